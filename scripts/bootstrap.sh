@@ -1,0 +1,66 @@
+#!/usr/bin/env bash
+# Installs what lipsynch needs on a fresh Debian/Ubuntu machine, and nothing twice:
+#   - system packages through apt-get, only those missing (sudo when not root);
+#   - Python packages into .venv at the repository root (reinstalled only when
+#     pyproject.toml or setup.py change).
+# Usage: scripts/bootstrap.sh [--server-only]
+set -euo pipefail
+
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$here"
+
+extras="client,dev"
+system_packages=(
+    libegl1 libegl-mesa0 libgl1-mesa-dri libgles2   # CPU rendering through EGL (Mesa llvmpipe)
+    xvfb xauth                                       # a display for the GLFW window
+    libportaudio2                                    # sounddevice (loads without devices)
+    espeak-ng                                        # speaks test sentences to files
+)
+if [[ "${1:-}" == "--server-only" ]]; then
+    extras="dev"
+    system_packages=()
+fi
+
+log() { printf 'bootstrap: %s\n' "$*" >&2; }
+
+if ! command -v python3 >/dev/null 2>&1; then
+    log "python3 is required (3.11 or newer)"; exit 1
+fi
+if ! python3 -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else 1)'; then
+    log "python3 is $(python3 -V 2>&1); lipsynch needs 3.11 or newer"; exit 1
+fi
+# Debian splits venv/ensurepip out of python3.
+if ! python3 -c 'import ensurepip, venv' >/dev/null 2>&1; then
+    pyver="$(python3 -c 'import sys; print(f"{sys.version_info[0]}.{sys.version_info[1]}")')"
+    system_packages+=("python${pyver}-venv")
+fi
+
+missing=()
+if command -v dpkg-query >/dev/null 2>&1; then
+    for pkg in "${system_packages[@]}"; do
+        if ! dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed"; then
+            missing+=("$pkg")
+        fi
+    done
+fi
+if ((${#missing[@]})); then
+    sudo=""
+    if [[ "$(id -u)" != 0 ]]; then sudo="sudo"; fi
+    log "installing system packages: ${missing[*]}"
+    $sudo apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+fi
+
+if [[ ! -x .venv/bin/python ]]; then
+    log "creating .venv"
+    python3 -m venv .venv
+fi
+stamp=".venv/.lipsynch-installed"
+want="$(cat pyproject.toml setup.py | sha256sum | cut -c1-16) $extras"
+if [[ ! -f "$stamp" ]] || [[ "$(cat "$stamp")" != "$want" ]]; then
+    log "installing Python packages into .venv ($extras)"
+    .venv/bin/python -m pip install -q --upgrade pip >/dev/null 2>&1 || true
+    .venv/bin/python -m pip install -q -e ".[${extras}]" 2>&1 | grep -v '^WARNING: Location' >&2 || true
+    .venv/bin/python -c 'import lipsynch.common' || { log "pip install failed"; exit 1; }
+    echo "$want" > "$stamp"
+fi

@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# The test command: installs what is missing, then lints, type-checks common/
+# strictly and runs the whole test suite. Extra arguments go to pytest.
+set -euo pipefail
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$here"
+bash scripts/bootstrap.sh
+
+echo "== ruff"
+.venv/bin/ruff check common server client tests scripts
+echo "== mypy --strict (common/)"
+bash scripts/typecheck.sh
+echo "== pytest"
+status=0
+.venv/bin/python -m pytest -q "$@" || status=$?
+# pytest's 5 means no test ran at all: that is a failure here, not a pass.
+if [[ $status == 5 ]]; then echo "no tests ran"; exit 1; fi
+exit $status
