@@ -1,0 +1,110 @@
+"""latency.png: the distributions a person reads to judge a call's latency.
+
+Three panels, drawn with Pillow (no plotting stack): the mouth-to-ear
+histogram with its p50/p95 marks, the per-stage breakdown (p50 bars with
+p95 whiskers), and the signed AV sync error histogram with the lip-sync
+perception bounds of ITU-R BT.1359: audio leading the picture is noticed
+from about 45 ms (a pose 45 ms older than the sound: error -45 ms), lagging
+from about 125 ms (error +125 ms).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+from PIL import Image, ImageDraw, ImageFont
+
+from .latency import LatencyLog, percentile
+
+WIDTH, PANEL_H, MARGIN = 900, 260, 60
+INK, GRID, BAR, MARK, WARN = (30, 30, 30), (215, 215, 215), (70, 120, 190), (200, 60, 40), (235, 160, 40)
+
+
+def _font() -> ImageFont.ImageFont | ImageFont.FreeTypeFont:
+    try:
+        return ImageFont.load_default(size=13)
+    except TypeError:  # Pillow < 10.1
+        return ImageFont.load_default()
+
+
+def _histogram(draw: ImageDraw.ImageDraw, top: int, values: Sequence[float], title: str,
+               lo: float, hi: float, marks: dict[str, float], bounds: Sequence[float] = ()) -> None:
+    font = _font()
+    left, right, bottom = MARGIN, WIDTH - 20, top + PANEL_H - 40
+    draw.text((left, top + 4), title, fill=INK, font=font)
+    plot_top = top + 28
+    draw.line([(left, bottom), (right, bottom)], fill=INK)
+    if hi <= lo:
+        hi = lo + 1.0
+    bins = 40
+    counts = [0] * bins
+    for v in values:
+        k = int((min(max(v, lo), hi) - lo) / (hi - lo) * bins)
+        counts[min(k, bins - 1)] += 1
+    top_count = max(counts) or 1
+    bw = (right - left) / bins
+    for k, c in enumerate(counts):
+        h = (bottom - plot_top) * c / top_count
+        draw.rectangle([left + k * bw + 1, bottom - h, left + (k + 1) * bw - 1, bottom], fill=BAR)
+
+    def x_of(v: float) -> float:
+        return left + (min(max(v, lo), hi) - lo) / (hi - lo) * (right - left)
+
+    for b in bounds:
+        draw.line([(x_of(b), plot_top), (x_of(b), bottom)], fill=WARN, width=2)
+    for i, (name, v) in enumerate(marks.items()):
+        if math.isfinite(v):
+            draw.line([(x_of(v), plot_top), (x_of(v), bottom)], fill=MARK, width=2)
+            draw.text((x_of(v) + 4, plot_top + 14 * i), f"{name} {v:.1f} ms", fill=MARK, font=font)
+    for k in range(6):
+        v = lo + (hi - lo) * k / 5
+        draw.line([(x_of(v), bottom), (x_of(v), bottom + 4)], fill=INK)
+        draw.text((x_of(v) - 12, bottom + 6), f"{v:.0f}", fill=INK, font=font)
+    draw.text((right - 30, bottom + 20), "ms", fill=INK, font=font)
+
+
+def _stages(draw: ImageDraw.ImageDraw, top: int, log: LatencyLog) -> None:
+    font = _font()
+    rows = [
+        ("encode", log.interval("capture", "send")),
+        ("network", log.interval("send", "receive")),
+        ("jitter buffer", log.interval("receive", "playout")),
+        ("render", log.render),
+    ]
+    rows = [(n, [v * 1000 for v in vals]) for n, vals in rows if vals]
+    draw.text((MARGIN, top + 4), "per stage: p50 bar, p95 whisker (ms)", fill=INK, font=font)
+    if not rows:
+        return
+    hi = max(percentile(v, 95) for _, v in rows) * 1.15 or 1.0
+    left, right = MARGIN + 70, WIDTH - 20
+    for i, (name, vals) in enumerate(rows):
+        y = top + 34 + i * 48
+        p50, p95 = percentile(vals, 50), percentile(vals, 95)
+        draw.text((MARGIN - 50, y + 8), name, fill=INK, font=font)
+        x50 = left + (right - left) * p50 / hi
+        x95 = left + (right - left) * p95 / hi
+        draw.rectangle([left, y, x50, y + 26], fill=BAR)
+        draw.line([(x50, y + 13), (x95, y + 13)], fill=INK, width=2)
+        draw.line([(x95, y + 5), (x95, y + 21)], fill=INK, width=2)
+        draw.text((x95 + 6, y + 6), f"{p50:.1f} / {p95:.1f}", fill=INK, font=font)
+
+
+def write_latency_png(path: str | Path, log: LatencyLog) -> None:
+    image = Image.new("RGB", (WIDTH, 3 * PANEL_H), "white")
+    draw = ImageDraw.Draw(image)
+    for k in range(1, 3):
+        draw.line([(0, k * PANEL_H), (WIDTH, k * PANEL_H)], fill=GRID, width=2)
+    m2e = [v * 1000 for v in log.mouth_to_ear()]
+    _histogram(draw, 0, m2e, f"mouth-to-ear latency, {len(m2e)} audio packets", 0,
+               max([250.0] + [v * 1.1 for v in m2e]),
+               {"p50": percentile(m2e, 50), "p95": percentile(m2e, 95)}, bounds=[150.0])
+    _stages(draw, PANEL_H, log)
+    av = [v * 1000 for v in log.av_sync]
+    _histogram(draw, 2 * PANEL_H, av,
+               f"AV sync error (pose minus audio media time), {len(av)} frames; "
+               "orange: noticeable (picture late 45 ms, early 125 ms)",
+               -60, 140, {"p50": percentile(av, 50), "p95 of |error|": percentile([abs(v) for v in av], 95)},
+               bounds=[-45.0, 125.0])
+    image.save(path)
