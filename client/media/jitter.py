@@ -1,0 +1,249 @@
+"""The jitter buffer: a pure, synchronous class between the network and the audio output.
+
+Packets go in with `add(packet, arrival)`; the audio output takes one frame
+every frame period with `pop(now)` (a pull design, as an audio device
+callback works). Every decision is a function of the times passed in, so a
+simulation, a real-time call and a test drive the very same object.
+
+How it decides, in terms of the *transit* of a packet, ``arrival -
+media_time`` (the sender's clock offset plus the network delay):
+
+- **Base.** The smallest transit over the last `window` seconds is the
+  fastest path; a packet's *jitter* is its transit above that base. A
+  sliding minimum follows a sender clock running fast or slow (drift shows
+  as a slowly moving base).
+- **Target delay.** How far behind the base playout runs: the `quantile` of
+  the jitter over the window plus `margin`, never below `min_delay` (the
+  scheduler's look-ahead raises it through that), never above `max_delay`.
+- **Playout start.** The first frame plays once ``now`` reaches its base
+  arrival time plus the target delay.
+- **Keeping the delay on target.** The *current delay* is ``now -
+  (next media time + base)``. Above ``target + frame`` one frame is
+  skipped (at most one every `skip_spacing` frames), below ``target -
+  frame / 2`` one stall frame is inserted; the band is 1.5 frames wide, more
+  than the one-frame step, so the control never oscillates. This is what absorbs +-1000 ppm of drift
+  (one frame every 20 s) and changes of the target.
+- **Missing packets.** When the awaited packet is not there at its turn but
+  a later one is, it is lost or later than the target allows: the frame is
+  concealed (the decoder's PLC) and the packet, if it comes, is dropped as
+  late. When nothing at all is buffered the output *stalls*: a frame of
+  concealment is played but media time does not advance (an underrun).
+
+Frames of kind ``stall`` hold the media time; ``audio`` and ``concealed``
+advance it by one frame. The audio clock reads that off the frames.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from lipsynch.common.errors import InvalidInput
+
+FrameKind = Literal["audio", "concealed", "stall"]
+
+
+@dataclass(frozen=True)
+class AudioPacket:
+    """One Opus packet as sent: its sequence number and the media time of its first sample."""
+
+    seq: int
+    media_time: float
+    payload: bytes
+
+
+@dataclass(frozen=True)
+class PlayoutFrame:
+    """What the audio output plays for one frame period.
+
+    `payload` None means conceal (decoder PLC). `media_time` is the media
+    time of the frame's first sample; for a ``stall`` it is the media time
+    held during the frame.
+    """
+
+    kind: FrameKind
+    seq: int
+    media_time: float
+    payload: bytes | None
+
+    @property
+    def advances(self) -> bool:
+        return self.kind != "stall"
+
+
+@dataclass
+class JitterStats:
+    received: int = 0
+    played: int = 0
+    concealed: int = 0
+    underruns: int = 0
+    stretched: int = 0
+    skipped: int = 0
+    late_drops: int = 0
+    duplicates: int = 0
+    overflow_drops: int = 0
+    target_delay: float = 0.0
+    current_delay: float = 0.0
+    jitter: float = 0.0
+
+
+class JitterBuffer:
+    """Reorders Opus packets and hands the audio output one frame per period."""
+
+    def __init__(
+        self,
+        frame_duration: float = 0.02,
+        *,
+        min_delay: float = 0.0,
+        max_delay: float = 0.5,
+        quantile: float = 0.99,
+        margin: float = 0.005,
+        window: float = 5.0,
+        skip_spacing: int = 10,
+    ) -> None:
+        if not frame_duration > 0:
+            raise InvalidInput(f"frame duration must be positive, got {frame_duration}")
+        if not 0.0 <= min_delay <= max_delay:
+            raise InvalidInput(f"need 0 <= min_delay <= max_delay, got {min_delay}, {max_delay}")
+        if not 0.0 < quantile <= 1.0:
+            raise InvalidInput(f"quantile must be within (0, 1], got {quantile}")
+        self.frame_duration = frame_duration
+        self.max_delay = max_delay
+        self.quantile = quantile
+        self.margin = margin
+        self.window = window
+        self.skip_spacing = skip_spacing
+        self._min_delay = min_delay
+        self._packets: dict[int, AudioPacket] = {}
+        self._transits: deque[tuple[float, float]] = deque()  # (arrival, transit)
+        self._target_cache: tuple[int, float] | None = None
+        self._changes = 0
+        self._next_seq: int | None = None
+        self._next_media = 0.0
+        self._since_skip = skip_spacing
+        self._capacity = max(8, int(round(4 * max_delay / frame_duration)))
+        self.stats = JitterStats()
+
+    # -- configuration -----------------------------------------------------------
+
+    @property
+    def min_delay(self) -> float:
+        return self._min_delay
+
+    @min_delay.setter
+    def min_delay(self, value: float) -> None:
+        """The floor of the target delay (the scheduler's look-ahead sets it)."""
+        self._min_delay = min(max(0.0, value), self.max_delay)
+
+    @property
+    def started(self) -> bool:
+        return self._next_seq is not None
+
+    @property
+    def depth(self) -> int:
+        """Packets waiting."""
+        return len(self._packets)
+
+    # -- input -------------------------------------------------------------------
+
+    def add(self, packet: AudioPacket, arrival: float) -> None:
+        """A packet arrived at receiver time `arrival`."""
+        self.stats.received += 1
+        if self._next_seq is not None and packet.seq < self._next_seq:
+            self.stats.late_drops += 1
+            self._observe(packet, arrival)
+            return
+        if packet.seq in self._packets:
+            self.stats.duplicates += 1
+            return
+        self._observe(packet, arrival)
+        self._packets[packet.seq] = packet
+        if len(self._packets) > self._capacity:
+            oldest = min(self._packets)
+            del self._packets[oldest]
+            self.stats.overflow_drops += 1
+
+    def _observe(self, packet: AudioPacket, arrival: float) -> None:
+        self._transits.append((arrival, arrival - packet.media_time))
+        while self._transits and self._transits[0][0] < arrival - self.window:
+            self._transits.popleft()
+        self._changes += 1
+
+    # -- delay estimates ---------------------------------------------------------
+
+    @property
+    def base_transit(self) -> float:
+        """The fastest transit over the window (sender clock offset + smallest network delay)."""
+        return min(t for _, t in self._transits) if self._transits else 0.0
+
+    @property
+    def jitter(self) -> float:
+        """The `quantile` of transit above the base, over the window."""
+        if self._target_cache is None or self._target_cache[0] != self._changes:
+            if self._transits:
+                transits = np.fromiter((t for _, t in self._transits), dtype=float)
+                value = float(np.quantile(transits, self.quantile) - transits.min())
+            else:
+                value = 0.0
+            self._target_cache = (self._changes, value)
+        return self._target_cache[1]
+
+    @property
+    def target_delay(self) -> float:
+        return min(max(self._min_delay, self.jitter + self.margin), self.max_delay)
+
+    # -- output ------------------------------------------------------------------
+
+    def pop(self, now: float) -> PlayoutFrame | None:
+        """The frame to play in the period starting at `now`; None before playout starts."""
+        target = self.target_delay
+        self.stats.target_delay = target
+        self.stats.jitter = self.jitter
+        if self._next_seq is None:
+            if not self._packets:
+                return None
+            first = self._packets[min(self._packets)]
+            if now < first.media_time + self.base_transit + target:
+                return None
+            self._next_seq = first.seq
+            self._next_media = first.media_time
+        frame = self._next_frame(now, target)
+        self.stats.current_delay = now - (self._next_media + self.base_transit)
+        return frame
+
+    def _next_frame(self, now: float, target: float) -> PlayoutFrame:
+        assert self._next_seq is not None
+        fd = self.frame_duration
+        seq = self._next_seq
+        expected = self._packets[seq].media_time if seq in self._packets else self._next_media
+        delay = now - (expected + self.base_transit)
+        self._since_skip += 1
+        if not self._packets:
+            self.stats.underruns += 1
+            return PlayoutFrame("stall", seq, self._next_media, None)
+        if delay < target - fd / 2:
+            self.stats.stretched += 1
+            return PlayoutFrame("stall", seq, self._next_media, None)
+        if (
+            delay > target + fd
+            and self._since_skip >= self.skip_spacing
+            and seq + 1 in self._packets
+        ):
+            self._packets.pop(seq, None)
+            self.stats.skipped += 1
+            self._since_skip = 0
+            seq += 1
+            self._next_seq = seq
+        packet = self._packets.pop(seq, None)
+        self._next_seq = seq + 1
+        if packet is None:
+            self.stats.concealed += 1
+            media = self._next_media
+            self._next_media = media + fd
+            return PlayoutFrame("concealed", seq, media, None)
+        self.stats.played += 1
+        self._next_media = packet.media_time + fd
+        return PlayoutFrame("audio", seq, packet.media_time, packet.payload)

@@ -1,0 +1,277 @@
+"""The look-ahead scheduler: FU and expression events in, the pose for a media time out.
+
+Events arrive as the network delivers them (late, revised, out of order, in
+bursts); `pose(media_time)` is asked for the media time the audio clock
+reports, so the face is on the audio by construction. The motion itself is
+common/'s `Timeline` (paper eqs. 1-4) over the FUs known so far, combined
+with expressions by the max rule (`expressions.combine`).
+
+How the known events become a timeline:
+
+- The newest revision of each `seq` counts; older or repeated revisions are
+  ignored. FUs are ordered by start. An FU without an end ends where the
+  next known FU starts; an end past the next start is cut there; a gap is
+  rest (the timeline fills it).
+- **The next FU is not known yet** (the last known FU has no successor):
+  the last FU *holds* its final key position (a phoneme its key, a diphthong
+  moves to its second position as if it lasted `provisional` seconds). If
+  nothing more arrives for `hold_grace` seconds past the known horizon (its
+  end, or start + `provisional` while it is open), the mouth *eases toward
+  rest* over `ease` seconds: a stalled sender ends with a closed mouth, not
+  a frozen open one.
+- **Correcting when an event arrives.** When the timeline changes, the
+  shown pose is not allowed to jump: the difference between what was shown
+  last and what the new timeline says for that instant becomes a residual
+  that fades linearly to zero by the next key frame (the end of the current
+  span), taking at least one frame and at most `correction_max`. A late
+  successor therefore turns the held key into a ramp that still lands on
+  the next key frame on time.
+- **Never backwards.** `pose(t)` with t earlier than a previous call is
+  answered for the latest t seen: the face never replays the past.
+- With every event known before it is shown, no residual ever arises and
+  the output at frame instants is exactly the timeline's (the paper's
+  discrete generator for whole-frame durations).
+
+**Playout delay.** To ramp from FU i-1 toward FU i, FU i must be known when
+FU i-1's key frame is shown. From each FU's `emitted_at` (sender media time
+at emission) and arrival, the scheduler estimates when it became available
+in sender media time over the fastest path observed, ``ready = arrival -
+min(arrival - emitted_at)``, and its *need* ``ready - start(previous FU)``:
+the delay behind the sender's clock at which it would have been in time.
+`playout_delay` is the `quantile` of the recent needs, within
+[`min_delay`, `max_delay`]: emit latency, FU length and jitter in one
+figure. It counts from the sender's capture; an audio jitter buffer whose
+delay counts from a packet's arrival takes ``playout_delay - frame``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from lipsynch.common.errors import InvalidInput
+from lipsynch.common.events import ExpressionEvent, FuEvent
+from lipsynch.common.expressions import combine, expression_pose
+from lipsynch.common.muscles import PARAMETERS, Pose, rest_pose
+from lipsynch.common.timeline import FuSpan, Timeline, check_fps, lerp_pose
+
+_EPS = 1e-9
+
+
+@dataclass
+class SchedulerStats:
+    fus: int = 0  # distinct FUs received
+    revisions: int = 0  # revisions that changed a known FU
+    ignored: int = 0  # duplicates and stale revisions
+    late: int = 0  # first known after their predecessor's key frame was shown
+    very_late: int = 0  # first known after their own start was shown
+    corrections: int = 0  # times the shown pose had to be corrected toward a new timeline
+    expressions: int = 0
+
+    @property
+    def late_share(self) -> float:
+        return self.late / self.fus if self.fus else 0.0
+
+
+class LookAheadScheduler:
+    """Turns streamed FU and expression events into the pose for any media time."""
+
+    def __init__(
+        self,
+        fps: float = 30.0,
+        *,
+        initial_delay: float = 0.18,
+        min_delay: float = 0.06,
+        max_delay: float = 0.40,
+        quantile: float = 0.8,
+        window: int = 60,
+        provisional: float = 0.25,
+        hold_grace: float = 0.2,
+        ease: float = 0.2,
+        correction_max: float = 0.15,
+        history: float = 3.0,
+    ) -> None:
+        self.fps = check_fps(fps)
+        if not 0.0 <= min_delay <= max_delay:
+            raise InvalidInput(f"need 0 <= min_delay <= max_delay, got {min_delay}, {max_delay}")
+        self.initial_delay = initial_delay
+        self.min_delay = min_delay
+        self.max_delay = max_delay
+        self.quantile = quantile
+        self.provisional = provisional
+        self.hold_grace = hold_grace
+        self.ease = ease
+        self.correction_max = correction_max
+        self.history = history
+        self._fus: dict[int, FuEvent] = {}
+        self._expressions: dict[int, ExpressionEvent] = {}
+        self._timeline: Timeline | None = None
+        self._horizon = 0.0
+        self._version = 0
+        self._shown_version = 0
+        self._last_t: float | None = None
+        self._last_mouth: Pose = rest_pose()
+        self._residual: Pose | None = None
+        self._residual_window = (0.0, 0.0)
+        self._offsets: deque[float] = deque(maxlen=4 * window)
+        self._needs: deque[float] = deque(maxlen=window)
+        self.stats = SchedulerStats()
+
+    # -- input -------------------------------------------------------------------
+
+    def add_fu(self, event: FuEvent, arrival: float) -> None:
+        """An FU event (first emission or revision) arrived at receiver time `arrival`."""
+        known = self._fus.get(event.seq)
+        if known is not None and event.revision <= known.revision:
+            self.stats.ignored += 1
+            return
+        if known is None:
+            self.stats.fus += 1
+            self._observe_new(event, arrival)
+        elif known == FuEvent(event.fu, event.start, event.end, event.seq, known.revision, known.emitted_at):
+            self._fus[event.seq] = event  # only the revision number moved: nothing to redraw
+            self.stats.ignored += 1
+            return
+        else:
+            self.stats.revisions += 1
+        self._fus[event.seq] = event
+        self._changed()
+
+    def add_expression(self, event: ExpressionEvent, arrival: float) -> None:
+        """An expression envelope arrived; one with the same `seq` replaces the earlier one."""
+        self._expressions[event.seq] = event
+        self.stats.expressions += 1
+
+    def _observe_new(self, event: FuEvent, arrival: float) -> None:
+        previous = max((e.start for e in self._fus.values() if e.start < event.start), default=None)
+        if self._last_t is not None:
+            if previous is not None and self._last_t > previous + _EPS:
+                self.stats.late += 1
+            if self._last_t > event.start + _EPS:
+                self.stats.very_late += 1
+        emitted = event.emitted_at if event.emitted_at is not None else event.start
+        self._offsets.append(arrival - emitted)
+        if previous is not None:
+            ready = arrival - min(self._offsets)
+            self._needs.append(ready - previous)
+
+    # -- playout delay -----------------------------------------------------------
+
+    @property
+    def playout_delay(self) -> float:
+        """Seconds the shown media time should lag the sender's capture (see the module doc)."""
+        if len(self._needs) < 5:
+            value = self.initial_delay
+        else:
+            value = float(np.quantile(np.asarray(self._needs), self.quantile))
+        return min(max(value, self.min_delay), self.max_delay)
+
+    # -- the timeline of known events -------------------------------------------
+
+    def _changed(self) -> None:
+        self._version += 1
+        self._prune()
+        self._timeline = None
+
+    def _prune(self) -> None:
+        if self._last_t is None or len(self._fus) < 8:
+            return
+        ordered = sorted(self._fus.values(), key=lambda e: (e.start, e.seq))
+        cutoff = self._last_t - self.history
+        drop = [e.seq for e in ordered[:-3] if (e.end if e.end is not None else e.start) < cutoff]
+        for seq in drop[:-2]:  # keep two before the window for h / NG
+            del self._fus[seq]
+        for seq, expr in list(self._expressions.items()):
+            if expr.end < cutoff:
+                del self._expressions[seq]
+
+    def timeline(self) -> Timeline:
+        """The timeline of the FUs known now (the open last FU with its provisional length)."""
+        if self._timeline is None:
+            self._timeline, self._horizon = self._build()
+        return self._timeline
+
+    def _build(self) -> tuple[Timeline, float]:
+        ordered = sorted(self._fus.values(), key=lambda e: (e.start, e.seq))
+        events: list[FuEvent] = []
+        for e in ordered:  # of two FUs starting together the later sequence wins
+            if events and abs(events[-1].start - e.start) <= _EPS:
+                events[-1] = e
+            else:
+                events.append(e)
+        spans: list[FuSpan] = []
+        horizon = 0.0
+        for i, e in enumerate(events):
+            nxt = events[i + 1].start if i + 1 < len(events) else None
+            if e.end is not None:
+                end = e.end if nxt is None else min(e.end, nxt)
+                horizon = e.end
+            elif nxt is not None:
+                end = nxt
+            else:
+                end = e.start + self.provisional
+                horizon = end
+            if end - e.start > _EPS:
+                spans.append(FuSpan(e.fu, e.start, end))
+        if spans:
+            horizon = max(horizon, spans[-1].end)
+        return Timeline(spans, self.fps), horizon
+
+    def _ideal(self, t: float) -> Pose:
+        timeline = self.timeline()
+        pose = timeline.pose_at(t)
+        if len(timeline) and t > self._horizon + self.hold_grace:
+            s = min((t - self._horizon - self.hold_grace) / self.ease, 1.0) if self.ease > 0 else 1.0
+            pose = lerp_pose(pose, rest_pose(), s)
+        return pose
+
+    def _next_key_after(self, t: float) -> float | None:
+        timeline = self.timeline()
+        index = timeline.index_at(t)
+        return None if index is None else timeline.spans[index].end
+
+    # -- output ------------------------------------------------------------------
+
+    def pose(self, media_time: float) -> dict[str, float]:
+        """The full pose (every `PARAMETERS` entry) to show for `media_time`."""
+        if not math.isfinite(media_time):
+            raise InvalidInput(f"media time must be finite, got {media_time}")
+        t = media_time if self._last_t is None else max(media_time, self._last_t)
+        if self._last_t is not None and self._version != self._shown_version:
+            self._start_correction(self._last_t)
+        self._shown_version = self._version
+        mouth = self._ideal(t)
+        if self._residual is not None:
+            t0, t1 = self._residual_window
+            fade = 1.0 - (t - t0) / (t1 - t0)
+            if fade <= 0.0:
+                self._residual = None
+            else:
+                mouth = {k: mouth[k] + self._residual[k] * fade for k in PARAMETERS}
+        self._last_t = t
+        self._last_mouth = mouth
+        return combine(mouth, self._expression_overlays(t))
+
+    def _start_correction(self, t0: float) -> None:
+        new = self._ideal(t0)
+        residual = {k: self._last_mouth[k] - new[k] for k in PARAMETERS}
+        if max(abs(v) for v in residual.values()) < 1e-9:
+            self._residual = None
+            return
+        key = self._next_key_after(t0)
+        frame = 1.0 / self.fps
+        span = self.correction_max if key is None else min(max(key - t0, frame), self.correction_max)
+        self._residual = residual
+        self._residual_window = (t0, t0 + span)
+        self.stats.corrections += 1
+
+    def _expression_overlays(self, t: float) -> list[Mapping[str, float]]:
+        overlays: list[Mapping[str, float]] = []
+        for expr in self._expressions.values():
+            if expr.start <= t <= expr.end:
+                overlays.append(expression_pose(expr.name, expr.intensity_at(t)))
+        return overlays
