@@ -15,7 +15,8 @@
     ├── CallError                        a call could not start or went away
     │   ├── ConnectFailed                the server is down or unreachable
     │   ├── Refused                      the server refused us (token, room full)
-    │   └── PeerLeft                     the other party ended the call
+    │   ├── PeerLeft                     the other party ended the call
+    │   └── ListenFailed                 the relay cannot listen on its address
     └── RenderError                      the renderer failed
 
 The command line catches `LipsynchError` and prints one line, never a
@@ -88,6 +89,10 @@ class Refused(CallError):
 
 class PeerLeft(CallError):
     """The other party ended the call."""
+
+
+class ListenFailed(CallError):
+    """The relay server cannot listen on the address it was given."""
 
 
 class RenderError(LipsynchError):
