@@ -1,0 +1,265 @@
+"""The participant's connection to the relay: hello, reconnect with backoff, send, receive.
+
+`Backoff` is the pure policy (delays grow from `initial` to `maximum`, with
+jitter so that both parties of a dropped call do not retry in lock step).
+`CallLink` is the asyncio adapter around one websocket at a time: it
+introduces the party with `Hello`, turns the server's refusals into
+`Refused` and an unreachable server into `ConnectFailed`, and when an
+established connection drops it reconnects and says hello again, so the
+call goes on. While it is reconnecting, audio is dropped (it would be too
+late to play) and FU/expression messages wait in a bounded queue, so the
+peer's face catches up when the link is back.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import random
+from collections import deque
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+
+from websockets.asyncio.client import ClientConnection, connect
+from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
+
+from lipsynch.common import wire
+from lipsynch.common.errors import CallError, ConnectFailed, ProtocolError, Refused
+
+log = logging.getLogger("lipsynch.call")
+
+#: Close codes after which trying again cannot help: bad token, unsupported version, room
+#: full, wrong path, a message that breaks the contract, server full; protocol violations.
+#: Timeouts, a slow receiver, rate limiting and shutdown are worth a reconnect.
+PERMANENT_CLOSE_CODES = frozenset({4001, 4002, 4003, 4004, 4400, 4503, 1002, 1003, 1007, 1008, 1009})
+
+
+@dataclass
+class Backoff:
+    """Reconnect delays: initial, initial * factor, ... capped at maximum, each +-jitter."""
+
+    initial: float = 0.2
+    factor: float = 2.0
+    maximum: float = 3.0
+    jitter: float = 0.2
+    seed: int | None = None
+
+    def delays(self) -> Iterator[float]:
+        rng = random.Random(self.seed)
+        delay = self.initial
+        while True:
+            yield delay * (1 + self.jitter * (2 * rng.random() - 1))
+            delay = min(delay * self.factor, self.maximum)
+
+
+class LinkClosed(CallError):
+    """The link was closed on purpose by this side."""
+
+
+class CallLink:
+    """One party's websocket to the relay, kept up for the length of a call."""
+
+    def __init__(
+        self,
+        url: str,
+        hello: wire.Hello,
+        *,
+        reconnect: bool = True,
+        give_up_after: float = 30.0,
+        first_connect_timeout: float = 5.0,
+        backoff: Backoff | None = None,
+        pending_limit: int = 512,
+        on_state: Callable[[str], None] | None = None,
+    ) -> None:
+        self.url = url
+        self.hello = hello
+        self.reconnect = reconnect
+        self.give_up_after = give_up_after
+        self.first_connect_timeout = first_connect_timeout
+        self.backoff = backoff or Backoff()
+        self._ws: ClientConnection | None = None
+        self._pending: deque[bytes] = deque(maxlen=pending_limit)
+        self._closing = False
+        self._connected = asyncio.Event()
+        self._reconnect_task: asyncio.Task[None] | None = None
+        self._fatal: CallError | None = None
+        self.on_state = on_state or (lambda state: None)
+        self.welcome: wire.Welcome | None = None
+        self.reconnects = 0
+        self.audio_dropped = 0
+        self.bytes_sent: dict[str, int] = {}
+        self.messages_sent: dict[str, int] = {}
+
+    # -- connecting ------------------------------------------------------------------
+
+    async def _open(self, timeout: float) -> ClientConnection:
+        """One attempt: open the socket, say hello, wait for the welcome."""
+        try:
+            ws = await connect(self.url, open_timeout=timeout, max_size=wire.MAX_MESSAGE_BYTES,
+                               ping_interval=10, ping_timeout=10, close_timeout=1)
+        except InvalidURI as exc:
+            raise ConnectFailed(f"{self.url} is not a websocket URL: {exc}") from None
+        except InvalidHandshake as exc:
+            raise ConnectFailed(f"{self.url} did not accept a websocket: {exc}") from None
+        try:
+            await ws.send(wire.encode(self.hello))
+            data = await asyncio.wait_for(ws.recv(), timeout)
+            if isinstance(data, str):
+                raise ConnectFailed(f"{self.url} answered the hello with text, not a lipsynch message")
+            msg = wire.parse(data)
+        except ConnectionClosed as exc:
+            await ws.close()
+            raise self._closed_error(exc) from None
+        except (ProtocolError, TimeoutError) as exc:
+            await ws.close()
+            raise ConnectFailed(f"{self.url} did not welcome us: {exc or 'no answer in time'}") from None
+        if isinstance(msg, wire.Error):
+            await ws.close()
+            raise Refused(f"server refused the call: {msg.reason} ({msg.code})")
+        if not isinstance(msg, wire.Welcome):
+            await ws.close()
+            raise ConnectFailed(f"{self.url} answered the hello with {msg.TYPE!r}, not a welcome")
+        self.welcome = msg
+        return ws
+
+    def _closed_error(self, exc: ConnectionClosed) -> CallError:
+        frame = exc.rcvd
+        if frame is None:
+            return ConnectFailed(f"{self.url} closed the connection before welcoming us")
+        if frame.code in PERMANENT_CLOSE_CODES:
+            return Refused(f"server refused the call: {frame.reason or 'no reason given'} ({frame.code})")
+        return ConnectFailed(f"{self.url} closed the connection: {frame.reason or frame.code}")
+
+    async def connect(self) -> wire.Welcome:
+        """The first connection; a few quick retries, then `ConnectFailed` or `Refused`."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + self.first_connect_timeout
+        delays = self.backoff.delays()
+        while True:
+            try:
+                self._ws = await self._open(max(0.5, deadline - loop.time()))
+                break
+            except Refused:
+                raise
+            except (OSError, ConnectFailed, TimeoutError) as exc:
+                delay = next(delays)
+                if loop.time() + delay >= deadline:
+                    reason = exc if isinstance(exc, ConnectFailed) else f"cannot reach {self.url}: {exc}"
+                    raise ConnectFailed(str(reason)) from None
+                await asyncio.sleep(delay)
+        self._connected.set()
+        self.on_state("connected")
+        assert self.welcome is not None
+        return self.welcome
+
+    async def _reconnect(self) -> None:
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + self.give_up_after
+        self.on_state("reconnecting")
+        for delay in self.backoff.delays():
+            if self._closing:
+                return
+            try:
+                self._ws = await self._open(2.0)
+            except Refused as exc:
+                log.warning("reconnect refused: %s", exc)
+                self._fatal = exc
+                break
+            except (OSError, ConnectFailed, TimeoutError):
+                if loop.time() + delay >= deadline:
+                    self._fatal = ConnectFailed(
+                        f"lost the connection to {self.url} and could not get it back "
+                        f"within {self.give_up_after:.0f} s")
+                    break
+                await asyncio.sleep(delay)
+                continue
+            self.reconnects += 1
+            while self._pending:
+                with contextlib.suppress(ConnectionClosed):
+                    await self._ws.send(self._pending.popleft())
+            self._connected.set()
+            self.on_state("connected")
+            return
+        self._connected.set()  # wake waiters so they see the fatal error
+
+    def _lost(self) -> None:
+        if self._closing or not self.reconnect:
+            return
+        if self._reconnect_task is None or self._reconnect_task.done():
+            self._connected.clear()
+            self._ws = None
+            self._reconnect_task = asyncio.get_running_loop().create_task(self._reconnect())
+
+    # -- traffic -----------------------------------------------------------------------
+
+    @property
+    def connected(self) -> bool:
+        return self._ws is not None and self._connected.is_set()
+
+    async def send(self, msg: wire.Message) -> None:
+        """Send now; while reconnecting drop audio and probes, queue FU/expression messages."""
+        if self._fatal is not None:
+            raise self._fatal
+        data = wire.encode(msg)
+        kind = msg.TYPE
+        if not self.connected:
+            if kind in ("audio", "ping", "pong"):
+                self.audio_dropped += kind == "audio"
+            else:
+                self._pending.append(data)
+            return
+        assert self._ws is not None
+        try:
+            await self._ws.send(data)
+        except ConnectionClosed:
+            if kind not in ("audio", "ping", "pong"):
+                self._pending.append(data)
+            self._lost()
+            return
+        self.bytes_sent[kind] = self.bytes_sent.get(kind, 0) + len(data)
+        self.messages_sent[kind] = self.messages_sent.get(kind, 0) + 1
+
+    async def recv(self) -> wire.Message:
+        """The next message from the server or the peer, across reconnects."""
+        while True:
+            if self._fatal is not None:
+                raise self._fatal
+            if self._closing:
+                raise LinkClosed("the link is closed")
+            if not self.connected:
+                await self._connected.wait()
+                continue
+            assert self._ws is not None
+            try:
+                data = await self._ws.recv()
+            except ConnectionClosed as exc:
+                if self._closing:
+                    raise LinkClosed("the link is closed") from None
+                if not self.reconnect:
+                    raise self._closed_error(exc) from None
+                if exc.rcvd is not None and exc.rcvd.code in PERMANENT_CLOSE_CODES:
+                    raise self._closed_error(exc) from None
+                log.warning("connection lost (%s); reconnecting", exc.rcvd.reason if exc.rcvd else exc)
+                self._lost()
+                continue
+            if isinstance(data, str):
+                log.warning("ignored a text frame from the server")
+                continue
+            try:
+                return wire.parse(data)
+            except ProtocolError as exc:
+                log.warning("ignored a bad message from the server: %s", exc)
+
+    async def close(self, reason: str = "bye") -> None:
+        self._closing = True
+        self._connected.set()
+        if self._reconnect_task is not None:
+            self._reconnect_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await self._reconnect_task
+        ws, self._ws = self._ws, None
+        if ws is not None:
+            with contextlib.suppress(Exception):
+                await ws.send(wire.encode(wire.Bye(reason)))
+                await ws.close(1000, reason[:100])

@@ -1,0 +1,116 @@
+"""An independent check of lip sync, from a recorded MP4 alone.
+
+The recorder's own figures (latency.json) come from stamps inside the
+pipeline; this module looks only at the file a person would watch. It
+decodes the video and the audio track, measures the mouth opening of every
+frame from pixels, and cross-correlates it with the sound:
+
+- with the audio envelope (RMS per frame): the plain measure, but biased,
+  because the paper's interpolation opens the jaw at a vowel's key frame,
+  before the vowel is loudest (the picture leads the envelope by tens of ms
+  even in perfect sync);
+- with the mouth opening the model predicts from the audio track: the
+  project's offline analysis of the MP4's own audio, posed through the
+  common timeline. Its lag is the picture's offset from the sound, with the
+  model's intrinsic lead taken out: this is the figure compared with what
+  latency.json claims.
+
+Lags are positive when the picture is late.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lipsynch.common.errors import AudioFormatError
+
+
+def best_lag(
+    picture: np.ndarray, sound: np.ndarray, rate: float, max_lag: float = 0.3
+) -> tuple[float, float]:
+    """(lag seconds, correlation) maximising the normalised cross-correlation.
+
+    `picture` and `sound` are sampled at `rate` Hz on one time base; the lag
+    is positive when `picture` follows `sound` later. Refined below one
+    sample by a parabola through the peak and its neighbours.
+    """
+    n = min(len(picture), len(sound))
+    a = np.asarray(picture[:n], dtype=np.float64)
+    b = np.asarray(sound[:n], dtype=np.float64)
+    a = (a - a.mean()) / (a.std() or 1.0)
+    b = (b - b.mean()) / (b.std() or 1.0)
+    k = int(round(max_lag * rate))
+    lags = np.arange(-k, k + 1)
+    scores = np.empty(len(lags))
+    for i, lag in enumerate(lags):
+        if lag >= 0:
+            x, y = a[lag:], b[: n - lag]
+        else:
+            x, y = a[: n + lag], b[-lag:]
+        scores[i] = float(np.dot(x, y) / len(x)) if len(x) > 2 else -1.0
+    i = int(np.argmax(scores))
+    frac = 0.0
+    if 0 < i < len(lags) - 1:
+        y0, y1, y2 = scores[i - 1], scores[i], scores[i + 1]
+        denom = y0 - 2 * y1 + y2
+        if denom < 0:
+            frac = 0.5 * (y0 - y2) / denom
+    return (lags[i] + frac) / rate, float(scores[i])
+
+
+def audio_envelope(samples: np.ndarray, sample_rate: int, fps: float, count: int) -> np.ndarray:
+    """RMS of the audio over each video frame's interval [k/fps, (k+1)/fps)."""
+    x = samples.astype(np.float64)
+    out = np.zeros(count)
+    for k in range(count):
+        a, b = int(k * sample_rate / fps), int((k + 1) * sample_rate / fps)
+        seg = x[a:b]
+        out[k] = float(np.sqrt(np.mean(seg**2))) if seg.size else 0.0
+    return out
+
+
+@dataclass(frozen=True)
+class SyncCheck:
+    fps: float
+    frames: int
+    envelope_lag_ms: float
+    envelope_correlation: float
+    model_lag_ms: float
+    model_correlation: float
+
+    def as_dict(self) -> dict[str, float | int]:
+        return {
+            "fps": self.fps,
+            "frames": self.frames,
+            "envelope_lag_ms": round(self.envelope_lag_ms, 2),
+            "envelope_correlation": round(self.envelope_correlation, 3),
+            "model_lag_ms": round(self.model_lag_ms, 2),
+            "model_correlation": round(self.model_correlation, 3),
+        }
+
+
+def read_mp4(path: str | Path) -> tuple[list[np.ndarray], float, np.ndarray, int]:
+    """(RGB frames, fps, mono int16 audio at 16 kHz, 16000) of a recorded call."""
+    import av
+
+    try:
+        container = av.open(str(path))
+    except (OSError, av.error.FFmpegError) as exc:  # type: ignore[attr-defined]
+        raise AudioFormatError(f"cannot read {path}: {exc}") from None
+    with container:
+        vstream = container.streams.video[0]
+        fps = float(vstream.average_rate or 30)
+        frames = [f.to_ndarray(format="rgb24") for f in container.decode(vstream)]
+    with av.open(str(path)) as container:
+        resampler = av.AudioResampler(format="s16", layout="mono", rate=16000)
+        chunks = []
+        for frame in container.decode(container.streams.audio[0]):
+            for out in resampler.resample(frame):
+                chunks.append(out.to_ndarray().reshape(-1))
+        for out in resampler.resample(None):
+            chunks.append(out.to_ndarray().reshape(-1))
+    audio = np.concatenate(chunks).astype(np.int16) if chunks else np.zeros(0, np.int16)
+    return frames, fps, audio, 16000
