@@ -1,0 +1,97 @@
+"""Run the call relay: rooms of two parties over websockets.
+
+  lipsynch server --host 0.0.0.0 --port 8765
+
+Parties connect to ws://HOST:PORT/ws and send a hello naming a room and the
+room's token (`lipsynch token ROOM` prints it). GET /healthz answers 200
+while the server takes calls; GET /metrics serves Prometheus text.
+
+The secret tokens are minted under comes from, first match wins:
+--secret-file F; the LIPSYNCH_SECRET environment variable; the default
+secret file $XDG_CONFIG_HOME/lipsynch/secret (~/.config/lipsynch/secret),
+created with a random secret on first use. `lipsynch token` reads the same
+places, so on one machine both agree without any setup.
+
+SIGTERM or Ctrl-C closes every call with a reason (code 1001) and exits 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import signal
+import sys
+
+from lipsynch.common.errors import InvalidInput, LipsynchError, ListenFailed
+
+from .config import DEFAULT_PORT, ServerConfig
+from .relay import RelayServer
+from .tokens import load_secret
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    parser.add_argument(
+        "--port",
+        type=int,
+        default=DEFAULT_PORT,
+        help=f"port to listen on, 0 for any free one (default {DEFAULT_PORT})",
+    )
+    parser.add_argument("--secret-file", metavar="F", help="file holding the token secret (see above)")
+    parser.add_argument(
+        "--hello-timeout",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="close connections that send no hello within S seconds (default 5)",
+    )
+    parser.add_argument(
+        "--idle-timeout",
+        type=float,
+        default=30.0,
+        metavar="S",
+        help="close parties that send nothing for S seconds (default 30)",
+    )
+    parser.add_argument("--quiet", action="store_true", help="log only warnings")
+
+
+async def _main(config: ServerConfig) -> int:
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        loop.add_signal_handler(sig, stop.set)
+    server = RelayServer(config)
+    try:
+        await server.start()
+    except OSError as exc:
+        raise ListenFailed(f"cannot listen on {config.host}:{config.port}: {exc.strerror or exc}") from None
+    print(
+        f"lipsynch relay on {server.url} (health: /healthz, metrics: /metrics)", file=sys.stderr, flush=True
+    )
+    await stop.wait()
+    await server.stop("server shutting down")
+    print("lipsynch relay stopped", file=sys.stderr, flush=True)
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    logging.basicConfig(
+        level=logging.WARNING if args.quiet else logging.INFO,
+        format="%(asctime)s %(name)s %(message)s",
+        stream=sys.stderr,
+    )
+    logging.getLogger("lipsynch.server.websockets").setLevel(logging.WARNING)
+    try:
+        config = ServerConfig(
+            host=args.host,
+            port=args.port,
+            secret=load_secret(args.secret_file),
+            hello_timeout=args.hello_timeout,
+            idle_timeout=args.idle_timeout,
+        )
+    except ValueError as exc:
+        if isinstance(exc, LipsynchError):
+            raise
+        raise InvalidInput(str(exc)) from None
+    return asyncio.run(_main(config))

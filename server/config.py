@@ -1,0 +1,75 @@
+"""The relay's tunables in one typed, validated dataclass (tests shrink the timeouts)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from lipsynch.common.errors import InvalidInput
+from lipsynch.common.wire import MAX_MESSAGE_BYTES
+
+from .tokens import generate_secret
+
+DEFAULT_PORT = 8765
+WS_PATH = "/ws"
+
+
+@dataclass(frozen=True)
+class ServerConfig:
+    """Where the relay listens and how much each connection may cost it.
+
+    Rates are per connection; the send queue bounds what the relay holds for
+    a receiver that reads too slowly (audio is dropped first, see `SendQueue`).
+    """
+
+    host: str = "127.0.0.1"
+    port: int = DEFAULT_PORT
+    #: The HMAC key tokens are minted under. Default: a fresh random one (use `RelayServer.token_for`).
+    secret: bytes = field(default_factory=generate_secret, repr=False)
+    max_message_bytes: int = MAX_MESSAGE_BYTES
+    hello_timeout: float = 5.0
+    idle_timeout: float = 30.0
+    #: websockets keepalive: ping every interval, close when no pong within the timeout.
+    ping_interval: float | None = 10.0
+    ping_timeout: float | None = 10.0
+    close_timeout: float = 2.0
+    send_queue_messages: int = 256
+    send_queue_bytes: int = 256 * 1024
+    rate_messages: float = 250.0
+    rate_burst_messages: float = 500.0
+    rate_bytes: float = 256 * 1024.0
+    rate_burst_bytes: float = 512 * 1024.0
+    max_connections: int = 4096
+    max_rooms: int = 2048
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.port <= 65535:
+            raise InvalidInput(f"port must be 0..65535, got {self.port}")
+        if len(self.secret) < 16:
+            raise InvalidInput("the server secret must be at least 16 bytes")
+        for name in (
+            "hello_timeout",
+            "idle_timeout",
+            "close_timeout",
+            "rate_messages",
+            "rate_bytes",
+            "rate_burst_messages",
+            "rate_burst_bytes",
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise InvalidInput(f"{name} must be a positive number, got {value}")
+        for name in (
+            "send_queue_messages",
+            "send_queue_bytes",
+            "max_connections",
+            "max_rooms",
+            "max_message_bytes",
+        ):
+            if getattr(self, name) < 1:
+                raise InvalidInput(f"{name} must be at least 1")
+
+    @property
+    def sweep_interval(self) -> float:
+        """How often hello and idle deadlines are checked: a quarter of the shortest one."""
+        return min(1.0, self.hello_timeout / 4, self.idle_timeout / 4)

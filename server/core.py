@@ -1,0 +1,352 @@
+"""The relay's logic without sockets: rooms, hello, validation, limits, timeouts.
+
+`RelayCore` is a synchronous state machine in the manner of a sans-I/O
+protocol. The asyncio adapter (`relay.RelayServer`) feeds it events -- a
+connection opened, a frame arrived, a connection went away, time passed --
+each with the monotonic time `now`, and carries out the `Action`s it
+returns: wake a connection's writer (its `SendQueue` has frames) or close a
+connection with a code and reason. Nothing here blocks, sleeps or reads a
+clock except the injected wall clock that stamps relayed probes.
+"""
+
+from __future__ import annotations
+
+import logging
+import secrets
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from lipsynch.common.errors import ProtocolError, UnsupportedVersion
+from lipsynch.common.wire import (
+    MAX_REASON_BYTES,
+    SERVER_RX_PING,
+    SERVER_RX_PONG,
+    Bye,
+    Error,
+    Hello,
+    PeerJoined,
+    PeerLeft,
+    Ping,
+    Pong,
+    Welcome,
+    encode,
+    parse,
+)  # fmt: skip
+
+from . import close_codes
+from .config import ServerConfig
+from .metrics import RelayMetrics
+from .rate_limit import TokenBucket, Verdict
+from .send_queue import QueuedFrame, SendQueue
+from .tokens import verify_token
+
+log = logging.getLogger("lipsynch.server")
+
+_SERVER_ONLY = frozenset({Welcome.TYPE, PeerJoined.TYPE, PeerLeft.TYPE, Error.TYPE})
+
+
+@dataclass(frozen=True)
+class Wake:
+    """The connection's send queue has frames: its writer should drain it."""
+
+    conn_id: int
+
+
+@dataclass(frozen=True)
+class Close:
+    """Close the connection with this code and reason (it has already left its room)."""
+
+    conn_id: int
+    code: int
+    reason: str
+
+
+Action = Wake | Close
+
+
+@dataclass(eq=False)
+class Party:
+    """One connection: before its hello, a party only by hope."""
+
+    conn_id: int
+    connected_at: float
+    last_rx: float
+    queue: SendQueue
+    messages: TokenBucket
+    bytes: TokenBucket
+    hello: Hello | None = None
+    party_id: str = ""
+    room: Room | None = None
+    closing: bool = False
+
+
+@dataclass(eq=False)
+class Room:
+    name: str
+    parties: list[Party] = field(default_factory=list)
+
+    def peer_of(self, party: Party) -> Party | None:
+        for other in self.parties:
+            if other is not party:
+                return other
+        return None
+
+
+def clip_reason(reason: str) -> str:
+    """A close reason fits in 123 bytes of UTF-8."""
+    data = reason.encode("utf-8")
+    if len(data) <= MAX_REASON_BYTES:
+        return reason
+    return data[: MAX_REASON_BYTES - 3].decode("utf-8", "ignore") + "..."
+
+
+class RelayCore:
+    """Rooms of two parties; validates every frame and relays it to the other party."""
+
+    def __init__(
+        self,
+        config: ServerConfig,
+        metrics: RelayMetrics | None = None,
+        wall_clock: Callable[[], float] = time.time,
+    ) -> None:
+        self.config = config
+        self.metrics = metrics if metrics is not None else RelayMetrics()
+        self.wall_clock = wall_clock
+        self.parties: dict[int, Party] = {}
+        self.rooms: dict[str, Room] = {}
+        self._next_id = 1
+
+    # ----------------------------------------------------------------- events
+
+    def connect(self, now: float) -> tuple[int, list[Action]]:
+        """A websocket opened. Returns its connection id (and a close if the server is full)."""
+        cfg = self.config
+        conn_id = self._next_id
+        self._next_id += 1
+        party = Party(
+            conn_id, now, now, SendQueue(cfg.send_queue_messages, cfg.send_queue_bytes),
+            TokenBucket(cfg.rate_messages, cfg.rate_burst_messages, now),
+            TokenBucket(cfg.rate_bytes, cfg.rate_burst_bytes, now),
+        )  # fmt: skip
+        self.parties[conn_id] = party
+        self.metrics.connections_total += 1
+        self.metrics.connections_open += 1
+        if len(self.parties) > cfg.max_connections:
+            return conn_id, self._refuse(
+                party, close_codes.SERVER_FULL, "server has too many connections", "server_full"
+            )
+        return conn_id, []
+
+    def receive(self, conn_id: int, data: bytes | str, now: float) -> list[Action]:
+        """A frame arrived from `conn_id`."""
+        party = self.parties.get(conn_id)
+        if party is None or party.closing:
+            return []
+        party.last_rx = now
+        if not isinstance(data, bytes):
+            self.metrics.messages_in["text"] += 1
+            return self._refuse(
+                party,
+                close_codes.BAD_MESSAGE,
+                "text frames are not accepted: send msgpack in binary frames",
+                "text_frame",
+            )
+        verdict = party.messages.take(1.0, now)
+        byte_verdict = party.bytes.take(float(len(data)), now)
+        if verdict is Verdict.CLOSE or byte_verdict is Verdict.CLOSE:
+            return self._refuse(
+                party, close_codes.RATE_LIMITED, "message rate limit exceeded", "rate_limited"
+            )
+        if verdict is Verdict.DROP or byte_verdict is Verdict.DROP:
+            self.metrics.drop("any", "rate_limited")
+            return []
+        try:
+            msg = parse(data)
+        except UnsupportedVersion as exc:
+            self.metrics.messages_in["invalid"] += 1
+            return self._refuse(party, close_codes.UNSUPPORTED_VERSION, str(exc), "unsupported_version")
+        except ProtocolError as exc:
+            self.metrics.messages_in["invalid"] += 1
+            return self._refuse(party, close_codes.BAD_MESSAGE, f"bad message: {exc}", "bad_message")
+        kind = msg.TYPE
+        self.metrics.messages_in[kind] += 1
+        self.metrics.bytes_in[kind] += len(data)
+        if party.hello is None:
+            if not isinstance(msg, Hello):
+                return self._refuse(
+                    party, close_codes.BAD_MESSAGE, f"the first message must be hello, got {kind}", "no_hello"
+                )
+            return self._join(party, msg)
+        if isinstance(msg, Hello):
+            return self._refuse(party, close_codes.BAD_MESSAGE, "hello sent twice", "bad_message")
+        if kind in _SERVER_ONLY:
+            return self._refuse(
+                party, close_codes.BAD_MESSAGE, f"{kind} is a server-to-client message", "bad_message"
+            )
+        if isinstance(msg, Bye):
+            return self._close(
+                party, close_codes.NORMAL, "bye", f"bye: {msg.reason}" if msg.reason else "bye"
+            )
+        if isinstance(msg, Ping):
+            data = encode(Ping(msg.id, {**msg.stamps, SERVER_RX_PING: self.wall_clock()}))
+        elif isinstance(msg, Pong):
+            data = encode(Pong(msg.id, {**msg.stamps, SERVER_RX_PONG: self.wall_clock()}))
+        peer = party.room.peer_of(party) if party.room is not None else None
+        if peer is None:
+            self.metrics.drop(kind, "no_peer")
+            return []
+        return self._deliver(peer, kind, data, now)
+
+    def disconnect(self, conn_id: int, code: int | None, reason: str) -> list[Action]:
+        """The connection is gone (closed by either side, or broken)."""
+        party = self.parties.pop(conn_id, None)
+        if party is None:
+            return []
+        self.metrics.connections_open -= 1
+        if party.closing:
+            return []
+        party.closing = True
+        what = f"code {code}" if code is not None else "no close frame"
+        if party.room is not None:
+            log.info(
+                "conn %d (%s) left room %s: %s%s",
+                conn_id,
+                party.party_id,
+                party.room.name,
+                what,
+                f", {reason}" if reason else "",
+            )
+        peer_reason = "peer disconnected" if code != close_codes.NORMAL else "peer left"
+        return self._leave(party, f"{peer_reason} ({what})")
+
+    def expire(self, now: float) -> list[Action]:
+        """Close connections past their hello or idle deadline."""
+        cfg = self.config
+        actions: list[Action] = []
+        for party in list(self.parties.values()):
+            if party.closing:
+                continue
+            if party.hello is None:
+                if now - party.connected_at >= cfg.hello_timeout:
+                    actions += self._refuse(
+                        party,
+                        close_codes.HELLO_TIMEOUT,
+                        f"no hello within {cfg.hello_timeout:g} s",
+                        "hello_timeout",
+                    )
+            elif now - party.last_rx >= cfg.idle_timeout:
+                actions += self._refuse(
+                    party,
+                    close_codes.IDLE_TIMEOUT,
+                    f"nothing received for {cfg.idle_timeout:g} s",
+                    "idle_timeout",
+                )
+        return actions
+
+    def shutdown(self, reason: str) -> list[Action]:
+        """Close every connection with `reason` (peers are not told separately: they are closing too)."""
+        actions: list[Action] = []
+        for party in list(self.parties.values()):
+            if not party.closing:
+                party.closing = True
+                self._detach(party)
+                party.queue.clear()
+                actions.append(Close(party.conn_id, close_codes.GOING_AWAY, clip_reason(reason)))
+        return actions
+
+    def token_for(self, room: str) -> str:
+        from .tokens import mint_token
+
+        return mint_token(self.config.secret, room)
+
+    # ----------------------------------------------------------------- internals
+
+    def _join(self, party: Party, hello: Hello) -> list[Action]:
+        if not verify_token(self.config.secret, hello.room, hello.token):
+            return self._refuse(party, close_codes.BAD_TOKEN, f"bad token for room {hello.room}", "bad_token")
+        room = self.rooms.get(hello.room)
+        if room is None:
+            if len(self.rooms) >= self.config.max_rooms:
+                return self._refuse(
+                    party, close_codes.SERVER_FULL, "server has too many rooms", "server_full"
+                )
+            room = self.rooms[hello.room] = Room(hello.room)
+            self.metrics.rooms_open = len(self.rooms)
+        elif len(room.parties) >= 2:
+            return self._refuse(
+                party, close_codes.ROOM_FULL, f"room {hello.room} already has two parties", "room_full"
+            )
+        party.hello = hello
+        party.party_id = secrets.token_hex(4)
+        party.room = room
+        room.parties.append(party)
+        self.metrics.parties_joined += 1
+        peer = room.peer_of(party)
+        log.info(
+            "conn %d (%s, %r) joined room %s%s",
+            party.conn_id,
+            party.party_id,
+            hello.party,
+            room.name,
+            " with a peer" if peer else "",
+        )
+        actions = self._control(party, Welcome(party.party_id, room.name, peer is not None))
+        if peer is not None and peer.hello is not None:
+            self.metrics.calls_total += 1
+            actions += self._control(
+                party, PeerJoined(peer.hello.party, peer.party_id, peer.hello.capabilities, peer.hello.face)
+            )
+            actions += self._control(
+                peer, PeerJoined(hello.party, party.party_id, hello.capabilities, hello.face)
+            )
+        return actions
+
+    def _deliver(self, receiver: Party, kind: str, data: bytes, now: float | None) -> list[Action]:
+        result = receiver.queue.put(QueuedFrame(kind, data, now))
+        for frame in result.dropped:
+            self.metrics.drop(frame.kind, "queue_full")
+        if result.overflow:
+            return self._refuse(
+                receiver,
+                close_codes.SLOW_RECEIVER,
+                "receiver too slow: its send queue is full of events",
+                "slow_receiver",
+            )
+        return [Wake(receiver.conn_id)]
+
+    def _control(self, receiver: Party, msg: PeerJoined | PeerLeft | Welcome) -> list[Action]:
+        return self._deliver(receiver, msg.TYPE, encode(msg), None)
+
+    def _refuse(self, party: Party, code: int, reason: str, kind: str) -> list[Action]:
+        self.metrics.errors[kind] += 1
+        return self._close(party, code, kind, reason)
+
+    def _close(self, party: Party, code: int, kind: str, reason: str) -> list[Action]:
+        reason = clip_reason(reason)
+        party.closing = True
+        party.queue.clear()
+        where = f" in room {party.room.name}" if party.room is not None else ""
+        log.info("conn %d%s closed %d (%s): %s", party.conn_id, where, code, kind, reason)
+        peer_reason = f"peer said {reason}" if code == close_codes.NORMAL else f"peer closed {code}: {reason}"
+        return [Close(party.conn_id, code, reason)] + self._leave(party, peer_reason)
+
+    def _detach(self, party: Party) -> Party | None:
+        """Take `party` out of its room; returns the peer left behind."""
+        room = party.room
+        if room is None:
+            return None
+        party.room = None
+        room.parties.remove(party)
+        self.metrics.parties_joined -= 1
+        if not room.parties:
+            del self.rooms[room.name]
+            self.metrics.rooms_open = len(self.rooms)
+            return None
+        return room.parties[0]
+
+    def _leave(self, party: Party, reason: str) -> list[Action]:
+        peer = self._detach(party)
+        if peer is None or peer.closing:
+            return []
+        return self._control(peer, PeerLeft(clip_reason(reason)))

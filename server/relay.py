@@ -1,0 +1,258 @@
+"""The asyncio adapter around `RelayCore`: websockets in, websockets out, a sweeper.
+
+One reader loop per connection feeds frames to the core; one writer task
+per connection drains that connection's `SendQueue` at the socket's pace,
+so a slow receiver only ever fills its own queue. Plain HTTP on the same
+port: ``GET /healthz`` (200 while the server takes calls, 503 once it is
+stopping) and ``GET /metrics`` (Prometheus text). The websocket endpoint is
+``/ws``.
+
+    async with RelayServer(ServerConfig(port=0)) as server:
+        url, token = server.url, server.token_for("room1")
+"""
+
+from __future__ import annotations
+
+import asyncio
+import http
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from websockets.asyncio.server import Server, ServerConnection
+from websockets.asyncio.server import serve as ws_serve
+from websockets.datastructures import Headers
+from websockets.exceptions import ConnectionClosed
+from websockets.http11 import Request, Response
+
+from lipsynch.common.wire import Error, encode
+
+from . import close_codes
+from .config import WS_PATH, ServerConfig
+from .core import Action, Close, RelayCore, Wake
+from .metrics import RelayMetrics
+
+log = logging.getLogger("lipsynch.server")
+_ws_log = logging.getLogger("lipsynch.server.websockets")
+
+#: Websocket close codes the library itself sends, and the error kinds they count as.
+_LIBRARY_CLOSES = {
+    1009: "oversized_frame",
+    1002: "protocol_error",
+    1007: "bad_utf8",
+    1011: "keepalive_timeout",
+}
+
+
+@dataclass(eq=False)
+class _Connection:
+    ws: ServerConnection
+    wake: asyncio.Event = field(default_factory=asyncio.Event)
+    writer: asyncio.Task[None] | None = None
+    closing: bool = False
+
+
+class RelayServer:
+    """A running relay: `start()`, `port`, `url`, `token_for(room)`, `stop(reason)`."""
+
+    def __init__(
+        self,
+        config: ServerConfig | None = None,
+        *,
+        clock: Callable[[], float] = time.monotonic,
+        wall_clock: Callable[[], float] = time.time,
+    ) -> None:
+        self.config = config if config is not None else ServerConfig()
+        self.metrics = RelayMetrics()
+        self.core = RelayCore(self.config, self.metrics, wall_clock)
+        self._clock = clock
+        self._server: Server | None = None
+        self._connections: dict[int, _Connection] = {}
+        self._tasks: set[asyncio.Task[Any]] = set()
+        self._sweeper: asyncio.Task[None] | None = None
+        self._stopping = False
+        self._stopped = asyncio.Event()
+
+    # ----------------------------------------------------------------- lifecycle
+
+    async def start(self) -> None:
+        cfg = self.config
+        self._server = await ws_serve(
+            self._handle, cfg.host, cfg.port,
+            process_request=self._http, max_size=cfg.max_message_bytes, compression=None,
+            ping_interval=cfg.ping_interval, ping_timeout=cfg.ping_timeout, close_timeout=cfg.close_timeout,
+            logger=_ws_log, server_header="lipsynch",
+        )  # fmt: skip
+        self._sweeper = asyncio.create_task(self._sweep())
+        log.info("relay listening on %s", self.url)
+
+    @property
+    def port(self) -> int:
+        """The port listened on (the one the OS chose when the config says 0)."""
+        if self._server is None:
+            raise RuntimeError("the relay is not started")
+        return int(self._server.sockets[0].getsockname()[1])
+
+    @property
+    def url(self) -> str:
+        host = self.config.host
+        host = f"[{host}]" if ":" in host else host
+        return f"ws://{host}:{self.port}{WS_PATH}"
+
+    @property
+    def healthy(self) -> bool:
+        return self._server is not None and not self._stopping
+
+    def token_for(self, room: str) -> str:
+        """The token that admits a party to `room` on this server."""
+        return self.core.token_for(room)
+
+    async def stop(self, reason: str = "server shutting down") -> None:
+        """Close every call with `reason` (code 1001), then stop listening."""
+        if self._stopping:
+            await self._stopped.wait()
+            return
+        self._stopping = True
+        log.info("relay stopping: %s (%d connections)", reason, len(self._connections))
+        self._apply(self.core.shutdown(reason))
+        if self._sweeper is not None:
+            self._sweeper.cancel()
+        if self._server is not None:
+            self._server.close(close_connections=True, code=close_codes.GOING_AWAY, reason=reason)
+            await self._server.wait_closed()
+        if self._tasks:
+            await asyncio.gather(*self._tasks, return_exceptions=True)
+        self._stopped.set()
+
+    async def wait_stopped(self) -> None:
+        await self._stopped.wait()
+
+    async def __aenter__(self) -> RelayServer:
+        await self.start()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.stop()
+
+    # ----------------------------------------------------------------- HTTP
+
+    def _http(self, connection: ServerConnection, request: Request) -> Response | None:
+        path = request.path.split("?", 1)[0]
+        if path == WS_PATH:
+            return None
+        if path == "/healthz":
+            if self.healthy:
+                return connection.respond(http.HTTPStatus.OK, "ok\n")
+            return connection.respond(http.HTTPStatus.SERVICE_UNAVAILABLE, "stopping\n")
+        if path == "/metrics":
+            response = connection.respond(http.HTTPStatus.OK, self.metrics.render())
+            response.headers = Headers(
+                [(k, v) for k, v in response.headers.raw_items() if k.lower() != "content-type"]
+                + [("Content-Type", "text/plain; version=0.0.4; charset=utf-8")]
+            )
+            return response
+        return connection.respond(
+            http.HTTPStatus.NOT_FOUND, f"not found: the websocket endpoint is {WS_PATH}\n"
+        )
+
+    # ----------------------------------------------------------------- websockets
+
+    async def _handle(self, ws: ServerConnection) -> None:
+        conn_id, actions = self.core.connect(self._clock())
+        conn = _Connection(ws)
+        conn.writer = asyncio.create_task(self._write(conn_id, conn))
+        self._connections[conn_id] = conn
+        self._apply(actions)
+        receive = self.core.receive
+        clock = self._clock
+        apply = self._apply
+        try:
+            async for data in ws:
+                apply(receive(conn_id, data, clock()))
+        except ConnectionClosed:
+            pass
+        finally:
+            conn.writer.cancel()
+            self._connections.pop(conn_id, None)
+            code = ws.close_code
+            kind = _LIBRARY_CLOSES.get(code or 0)
+            if kind is not None and not conn.closing:
+                self.metrics.errors[kind] += 1
+                log.info("conn %d closed %s by the websocket layer (%s)", conn_id, code, kind)
+            self._apply(self.core.disconnect(conn_id, code, ws.close_reason or ""))
+
+    def _apply(self, actions: list[Action]) -> None:
+        for action in actions:
+            conn = self._connections.get(action.conn_id)
+            if conn is None:
+                continue
+            if isinstance(action, Wake):
+                conn.wake.set()
+            elif isinstance(action, Close) and not conn.closing:
+                conn.closing = True
+                task = asyncio.create_task(self._close(conn, action))
+                self._tasks.add(task)
+                task.add_done_callback(self._tasks.discard)
+
+    async def _close(self, conn: _Connection, action: Close) -> None:
+        ws = conn.ws
+        if conn.writer is not None:
+            conn.writer.cancel()
+        try:
+            transport = ws.transport
+            if action.code != close_codes.GOING_AWAY and transport.get_write_buffer_size() < 16 * 1024:
+                await ws.send(encode(Error(action.code, action.reason)))
+            await ws.close(action.code, action.reason)
+        except ConnectionClosed:
+            pass
+
+    async def _write(self, conn_id: int, conn: _Connection) -> None:
+        party = self.core.parties[conn_id]
+        queue, wake, ws = party.queue, conn.wake, conn.ws
+        metrics, clock = self.metrics, self._clock
+        observe = metrics.relay_latency.observe
+        try:
+            while True:
+                await wake.wait()
+                wake.clear()
+                while (frame := queue.pop()) is not None:
+                    await ws.send(frame.data)
+                    metrics.messages_out[frame.kind] += 1
+                    metrics.bytes_out[frame.kind] += len(frame.data)
+                    if frame.received is not None:
+                        observe(clock() - frame.received)
+        except ConnectionClosed:
+            pass
+
+    async def _sweep(self) -> None:
+        interval = self.config.sweep_interval
+        while True:
+            await asyncio.sleep(interval)
+            self._apply(self.core.expire(self._clock()))
+
+
+async def run_until_stopped(
+    config: ServerConfig,
+    stop: asyncio.Event,
+    reason: str = "server shutting down",
+    on_ready: Callable[[RelayServer], None] | None = None,
+) -> RelayServer:
+    """Start a relay, wait for `stop`, close every call with `reason`. Returns the stopped server."""
+    server = RelayServer(config)
+    await server.start()
+    if on_ready is not None:
+        on_ready(server)
+    try:
+        await stop.wait()
+    finally:
+        await server.stop(reason)
+    return server
+
+
+async def serve(config: ServerConfig | None = None) -> RelayServer:
+    """Start a relay in the running loop and return it (call `stop()` when done)."""
+    server = RelayServer(config)
+    await server.start()
+    return server
