@@ -1,0 +1,173 @@
+"""Score the analysis of recordings against their reference alignments.
+
+One `ClipScore` per clip (streaming and offline), and `total()` pools them:
+RMSEs pooled over every 100 Hz sample of every clip, closures and latencies
+pooled over every clip, the real-time factor as total CPU over total audio.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lipsynch.client.audio.blocks import RATE, blocks_of
+from lipsynch.client.audio.files import read_audio_file
+from lipsynch.common.errors import InvalidInput
+from lipsynch.common.events import FuEvent
+
+from .measures import closure_counts, emit_latencies, final_spans, percentile, trajectory_error
+from .offline import analyze_offline
+from .reference import load_reference
+from .streaming import AnalyzerConfig, StreamingAnalyzer
+
+REFERENCE_SUFFIX = ".phone.json"
+
+
+@dataclass(frozen=True)
+class Clip:
+    name: str
+    audio: Path
+    reference: Path
+
+
+@dataclass
+class ClipScore:
+    """The measures of DESIGN.md section 5 for one clip (or pooled, see `total`)."""
+
+    name: str
+    mode: str  # "streaming" or "offline"
+    duration: float
+    jaw_rmse: float
+    lip_rmse: float
+    closures: int
+    closures_found: int
+    closures_analysed: int
+    closures_confirmed: int
+    latency_p50: float
+    latency_p95: float
+    rtf: float
+    fus: int
+    events: int
+    cpu: float
+    samples: int = 0
+    latencies: list[float] = field(default_factory=list, repr=False)
+
+    @property
+    def closure_recall(self) -> float:
+        return self.closures_found / self.closures if self.closures else math.nan
+
+    @property
+    def closure_precision(self) -> float:
+        return self.closures_confirmed / self.closures_analysed if self.closures_analysed else math.nan
+
+    def as_json(self) -> dict[str, object]:
+        d = asdict(self)
+        d.pop("latencies")
+        d["closure_recall"] = self.closure_recall
+        d["closure_precision"] = self.closure_precision
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
+
+
+def find_clips(paths: Iterable[str | Path]) -> list[Clip]:
+    """Clips from files or folders: every audio file with a `*.phone.json` beside it."""
+    clips: list[Clip] = []
+    for raw in paths:
+        path = Path(raw)
+        if path.is_dir():
+            refs = sorted(path.glob(f"*{REFERENCE_SUFFIX}"))
+            if not refs:
+                raise InvalidInput(f"{path}: no reference alignments (*{REFERENCE_SUFFIX}) in this folder")
+            for ref in refs:
+                clips.append(_clip_for_reference(ref))
+        elif path.name.endswith(REFERENCE_SUFFIX):
+            clips.append(_clip_for_reference(path))
+        elif path.exists():
+            ref = path.with_name(path.stem + REFERENCE_SUFFIX)
+            if not ref.exists():
+                raise InvalidInput(f"{path}: no reference alignment {ref.name} beside it")
+            clips.append(Clip(path.stem, path, ref))
+        else:
+            raise InvalidInput(f"{path}: no such file or folder")
+    return clips
+
+
+def _clip_for_reference(ref: Path) -> Clip:
+    stem = ref.name[: -len(REFERENCE_SUFFIX)]
+    for ext in (".wav", ".flac", ".mp3", ".ogg", ".opus", ".m4a"):
+        audio = ref.with_name(stem + ext)
+        if audio.exists():
+            return Clip(stem, audio, ref)
+    raise InvalidInput(f"{ref}: no audio file {stem}.wav (or .flac, .mp3, ...) beside it")
+
+
+def stream_events(samples: np.ndarray, config: AnalyzerConfig | None = None,
+                  block_samples: int = 320) -> tuple[list[FuEvent], float]:
+    """Every event a streaming analysis of `samples` emits, and its CPU seconds."""
+    analyzer = StreamingAnalyzer(RATE, config)
+    events: list[FuEvent] = []
+    for block in blocks_of(samples, block_samples):
+        events += analyzer.feed(block)
+    events += analyzer.finish()
+    return events, analyzer.cpu_seconds
+
+
+def score(name: str, mode: str, events: Sequence[FuEvent], reference_path: Path, duration: float,
+          cpu: float, fps: float = 30.0) -> ClipScore:
+    reference = load_reference(reference_path)
+    spans = final_spans(events)
+    err = trajectory_error(spans, reference, duration, fps)
+    cc = closure_counts(spans, reference, fps)
+    lat = emit_latencies(events) if mode == "streaming" else []
+    return ClipScore(name, mode, duration, err.jaw_rmse, err.lip_rmse, cc.reference, cc.found, cc.analysed,
+                     cc.confirmed, percentile(lat, 50), percentile(lat, 95), cpu / duration, len(spans),
+                     len(events), cpu, err.samples, lat)
+
+
+def evaluate_clip(clip: Clip, config: AnalyzerConfig | None = None, offline: bool = True,
+                  fps: float = 30.0) -> list[ClipScore]:
+    samples = read_audio_file(clip.audio)
+    duration = len(samples) / RATE
+    events, cpu = stream_events(samples, config)
+    out = [score(clip.name, "streaming", events, clip.reference, duration, cpu, fps)]
+    if offline:
+        t0 = time.process_time()
+        off = analyze_offline(samples, RATE, search=(config or AnalyzerConfig()).search)
+        out.append(score(clip.name, "offline", off, clip.reference, duration, time.process_time() - t0, fps))
+    return out
+
+
+def total(scores: Sequence[ClipScore], name: str = "total") -> ClipScore:
+    """Pool clip scores of one mode."""
+    if not scores:
+        raise InvalidInput("nothing to pool")
+    n = sum(s.samples for s in scores)
+    jaw = math.sqrt(sum(s.jaw_rmse ** 2 * s.samples for s in scores) / n)
+    lip = math.sqrt(sum(s.lip_rmse ** 2 * s.samples for s in scores) / n)
+    lat = [x for s in scores for x in s.latencies]
+    duration = sum(s.duration for s in scores)
+    cpu = sum(s.cpu for s in scores)
+    return ClipScore(name, scores[0].mode, duration, jaw, lip, sum(s.closures for s in scores),
+                     sum(s.closures_found for s in scores), sum(s.closures_analysed for s in scores),
+                     sum(s.closures_confirmed for s in scores), percentile(lat, 50), percentile(lat, 95),
+                     cpu / duration, sum(s.fus for s in scores), sum(s.events for s in scores), cpu, n, lat)
+
+
+def evaluate(clips: Sequence[Clip], config: AnalyzerConfig | None = None, offline: bool = True,
+             progress: Callable[[int, int, str], None] | None = None) -> list[ClipScore]:
+    """Per-clip scores (streaming, then offline if asked) followed by the totals."""
+    scores: list[ClipScore] = []
+    for i, clip in enumerate(clips):
+        if progress:
+            progress(i, len(clips), clip.name)
+        scores += evaluate_clip(clip, config, offline)
+    out = list(scores)
+    for mode in ("streaming", "offline"):
+        of_mode = [s for s in scores if s.mode == mode]
+        if of_mode:
+            out.append(total(of_mode))
+    return out

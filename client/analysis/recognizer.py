@@ -1,0 +1,147 @@
+"""PocketSphinx decoders, configured from the model files its wheel ships.
+
+Three uses, three decoders (a decoder runs one utterance of one search at a
+time): the allphone search (phones straight from the phone language model,
+fast and early), the word search (the n-gram language model and the CMU
+dictionary: better phone identities, but a word is known only after it has
+ended) and the forced aligner (phone boundaries for a known word sequence).
+
+Frames are 10 ms (100 per second). `Phone` times are in seconds from the
+start of the audio that was decoded.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from lipsynch.common.errors import DeviceError
+
+FRAME_S = 0.01
+FILLER_WORDS = frozenset({"<s>", "</s>", "<sil>", "[noise]", "++noise++"})
+_VARIANT = re.compile(r"\(\d+\)$")
+
+
+@dataclass(frozen=True)
+class Phone:
+    """A CMU phone (or SIL) from `start` to `end` seconds."""
+
+    name: str
+    start: float
+    end: float
+
+
+@dataclass(frozen=True)
+class Word:
+    """A recognised word from `start` to `end` seconds (dictionary variant kept, e.g. `and(2)`)."""
+
+    text: str
+    start: float
+    end: float
+
+    @property
+    def is_filler(self) -> bool:
+        t = self.text.lower()
+        return t in FILLER_WORDS or (t.startswith("[") and t.endswith("]")) or t.startswith("+")
+
+    @property
+    def base(self) -> str:
+        return _VARIANT.sub("", self.text)
+
+
+@dataclass(frozen=True)
+class SearchSettings:
+    """The tunable knobs of the searches (PocketSphinx option names)."""
+
+    allphone_lw: float = 2.0
+    word_beam: float = 1e-48
+    word_wbeam: float = 7e-29
+    word_pbeam: float = 1e-48
+    fwdflat: bool = False
+    bestpath: bool = False
+
+
+def model_dir() -> str:
+    from pocketsphinx import get_model_path
+
+    return os.path.join(get_model_path(), "en-us")
+
+
+def _decoder(**options: Any) -> Any:
+    from pocketsphinx import Decoder
+
+    base = model_dir()
+    try:
+        return Decoder(hmm=os.path.join(base, "en-us"), loglevel="FATAL", **options)
+    except RuntimeError as exc:  # the wheel's model files missing or unreadable
+        raise DeviceError(f"cannot start the PocketSphinx recogniser ({exc}); "
+                          f"check the model files in {base}") from None
+
+
+def allphone_decoder(settings: SearchSettings) -> Any:
+    base = model_dir()
+    return _decoder(allphone=os.path.join(base, "en-us-phone.lm.bin"), lw=settings.allphone_lw)
+
+
+def word_decoder(settings: SearchSettings) -> Any:
+    base = model_dir()
+    return _decoder(lm=os.path.join(base, "en-us.lm.bin"), dict=os.path.join(base, "cmudict-en-us.dict"),
+                    beam=settings.word_beam, wbeam=settings.word_wbeam, pbeam=settings.word_pbeam,
+                    fwdflat=settings.fwdflat, bestpath=settings.bestpath)
+
+
+def phones_of(decoder: Any, offset: float = 0.0) -> list[Phone]:
+    """The current (partial or final) allphone segmentation."""
+    return [Phone(s.word, offset + s.start_frame * FRAME_S, offset + (s.end_frame + 1) * FRAME_S)
+            for s in (decoder.seg() or []) if s.end_frame >= s.start_frame]
+
+
+def words_of(decoder: Any, offset: float = 0.0) -> list[Word]:
+    """The current (partial or final) word segmentation."""
+    return [Word(s.word, offset + s.start_frame * FRAME_S, offset + (s.end_frame + 1) * FRAME_S)
+            for s in (decoder.seg() or []) if s.end_frame >= s.start_frame]
+
+
+def decode_whole(decoder: Any, samples: np.ndarray) -> None:
+    decoder.start_utt()
+    decoder.process_raw(np.ascontiguousarray(samples, dtype=np.int16).tobytes(), full_utt=True)
+    decoder.end_utt()
+
+
+class Aligner:
+    """Forced alignment of a word sequence to a stretch of audio (two decoding passes)."""
+
+    def __init__(self, settings: SearchSettings) -> None:
+        self._decoder = word_decoder(settings)
+
+    def align(self, words: list[str], samples: np.ndarray, offset: float, rate: int = 16000) -> list[Phone]:
+        """Phones for `words` spoken in `samples` (starting at media time `offset`).
+
+        Words the dictionary lacks, or audio the words cannot be aligned to,
+        give an empty list: the caller keeps what it had.
+        """
+        words = [w for w in words if w]
+        if not words or len(samples) < rate // 20:
+            return []
+        d = self._decoder
+        try:
+            d.set_align_text(" ".join(words))
+            decode_whole(d, samples)
+            d.set_alignment()
+            decode_whole(d, samples)
+            alignment = d.get_alignment()
+        except RuntimeError:
+            return []
+        finally:
+            try:
+                d.activate_search()
+            except RuntimeError:
+                pass
+        if alignment is None:
+            return []
+        return [Phone(p.name, offset + p.start * FRAME_S, offset + (p.start + p.duration) * FRAME_S)
+                for p in alignment.phones() if p.duration > 0]
