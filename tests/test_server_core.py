@@ -192,7 +192,8 @@ def test_a_flood_is_dropped_then_closed():
     assert core.metrics.drops[("any", "rate_limited")] >= 10
     closed_at = [k for k, v in enumerate(verdicts) if closes(v)]
     assert len(closed_at) == 1 and 35 <= closed_at[0] <= 45
-    assert closes(verdicts[closed_at[0]]) == [Close(a, close_codes.RATE_LIMITED, "message rate limit exceeded")]
+    expected = Close(a, close_codes.RATE_LIMITED, "message rate limit exceeded")
+    assert closes(verdicts[closed_at[0]]) == [expected]
     assert all(v == [] for v in verdicts[closed_at[0] + 1 :])
 
 
