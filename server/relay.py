@@ -176,12 +176,14 @@ class RelayServer:
         finally:
             conn.writer.cancel()
             self._connections.pop(conn_id, None)
-            code = ws.close_code
-            kind = _LIBRARY_CLOSES.get(code or 0)
+            sent, rcvd = ws.protocol.close_sent, ws.protocol.close_rcvd
+            kind = _LIBRARY_CLOSES.get(sent.code) if sent is not None else None
             if kind is not None and not conn.closing:
                 self.metrics.errors[kind] += 1
-                log.info("conn %d closed %s by the websocket layer (%s)", conn_id, code, kind)
-            self._apply(self.core.disconnect(conn_id, code, ws.close_reason or ""))
+                log.info("conn %d closed %s by the websocket layer (%s)", conn_id, sent.code, kind)
+            final = rcvd if rcvd is not None else sent
+            code = final.code if final is not None else None
+            self._apply(self.core.disconnect(conn_id, code, final.reason if final is not None else ""))
 
     def _apply(self, actions: list[Action]) -> None:
         for action in actions:
