@@ -1,0 +1,254 @@
+"""One participant of a call, as asyncio tasks around the sender and receiver cores.
+
+    link (websocket, reconnecting) <- sender: source -> SenderCore -> Audio, Ping, Expr
+                                   <- analysis worker thread -> SenderCore.fus -> Fu, Expr
+                                   -> receiver: ReceiverCore (jitter buffer, scheduler)
+                                      -> Playout (audio clock, display slots) -> sink
+
+When it ends: sending is done when the source is exhausted and the last
+FUs are out (a microphone never is); receiving is done when the peer has
+left, or its stream has been silent on a live link for `idle_end` seconds,
+and everything received has been played. A participant with a source
+waits for its peer up to `wait_peer` seconds before it starts sending, so
+nothing it says is lost to an empty room. Ctrl-C, or closing the window,
+ends the call at once, with a bye.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from collections.abc import AsyncIterator, Callable, Sequence
+from dataclasses import dataclass, field
+
+from lipsynch.client.audio.blocks import AudioBlock
+from lipsynch.common import wire
+from lipsynch.common.errors import CallError, PeerLeft
+from lipsynch.common.events import ExpressionEvent
+
+from .latency import LatencyLog
+from .link import CallLink, LinkClosed
+from .receiver import FrameSink, Playout, ReceiverCore
+from .sender import SenderCore
+
+log = logging.getLogger("lipsynch.call")
+
+CAPABILITIES = ("audio:opus", "fu", "expr", "probe")
+
+
+@dataclass
+class ParticipantOptions:
+    server: str
+    room: str
+    token: str
+    party: str = "lipsynch"
+    fps: float = 30.0
+    auto_expressions: bool = True
+    script: Sequence[ExpressionEvent] = ()
+    wait_peer: float = 30.0
+    idle_end: float = 1.5
+    reconnect_give_up: float = 30.0
+    seed: int = 7
+
+
+@dataclass
+class ParticipantResult:
+    sent_blocks: int = 0
+    received_audio: int = 0
+    frames_shown: int = 0
+    reconnects: int = 0
+    peer_left: str | None = None
+    bytes_sent: dict[str, int] = field(default_factory=dict)
+    messages_sent: dict[str, int] = field(default_factory=dict)
+    bytes_received: dict[str, int] = field(default_factory=dict)
+    media_seconds_sent: float = 0.0
+    ended_by: str = ""
+
+
+class Participant:
+    """Runs one party: connects, sends its source (if any), plays and shows the peer (if a sink)."""
+
+    def __init__(self, options: ParticipantOptions, *, source: AsyncIterator[AudioBlock] | None,
+                 analysis: Callable[[], object] | None = None, sink: FrameSink | None = None,
+                 latency: LatencyLog | None = None, receive: bool = True,
+                 on_state: Callable[[str], None] | None = None,
+                 now: Callable[[], float] = time.monotonic, wall: Callable[[], float] = time.time) -> None:
+        self.options = options
+        self.source = source
+        self.analysis_factory = analysis
+        self.sink = sink
+        self.receive = receive
+        self.latency = latency or LatencyLog()
+        self.now = now
+        self.wall = wall
+        self.on_state = on_state or (lambda s: None)
+        hello = wire.Hello(options.room, options.token, options.party, capabilities=CAPABILITIES)
+        self.link = CallLink(options.server, hello, give_up_after=options.reconnect_give_up,
+                             on_state=self._link_state)
+        self.sender = SenderCore(auto_expressions=options.auto_expressions, script=options.script,
+                                 seed=options.seed) if source is not None else None
+        self.receiver = ReceiverCore(self.latency, fps=options.fps)
+        self.playout = Playout(self.receiver, sink, fps=options.fps, now=now) if receive else None
+        self.result = ParticipantResult()
+        self._peer_present = asyncio.Event()
+        self._sending_done = asyncio.Event()
+        self._stop = asyncio.Event()
+        self._last_peer_audio: float | None = None
+        self._keys: asyncio.Queue[str] = asyncio.Queue()
+
+    def _link_state(self, state: str) -> None:
+        self.on_state(state)
+
+    def press_key(self, key: str) -> None:
+        """A key of the live window (1-6: expressions); thread-safe via the loop."""
+        self._keys.put_nowait(key)
+
+    # -- tasks -----------------------------------------------------------------------
+
+    async def _receive_loop(self) -> None:
+        while True:
+            try:
+                msg = await self.link.recv()
+            except LinkClosed:
+                return
+            arrival = self.now()
+            if isinstance(msg, wire.Welcome):
+                if msg.peer_present:
+                    self._peer_present.set()
+                continue
+            if isinstance(msg, wire.PeerJoined):
+                self._peer_present.set()
+            if isinstance(msg, wire.PeerLeft):
+                self._peer_present.clear()
+                self.result.peer_left = msg.reason
+            if isinstance(msg, wire.Audio):
+                self._last_peer_audio = arrival
+            if isinstance(msg, wire.Pong):
+                continue
+            if isinstance(msg, wire.Error):
+                log.warning("server: %s (%s)", msg.reason, msg.code)
+                continue
+            size = len(wire.encode(msg)) if isinstance(msg, (wire.Fu, wire.Expr)) else 0
+            for reply in self.receiver.on_message(msg, arrival, size):
+                await self.link.send(reply)
+
+    async def _send_loop(self) -> None:
+        assert self.source is not None and self.sender is not None
+        sender = self.sender
+        if not self._peer_present.is_set():
+            self.on_state("waiting for the peer")
+            try:
+                await asyncio.wait_for(self._peer_present.wait(), self.options.wait_peer)
+            except TimeoutError:
+                raise CallError(f"no peer joined room {self.options.room!r} "
+                                f"within {self.options.wait_peer:.0f} s") from None
+        self.on_state("in call")
+        worker = self._start_analysis()
+        fu_task = asyncio.create_task(self._fu_loop(worker)) if worker is not None else None
+        try:
+            async for block in self.source:
+                captured = self.wall()
+                seq, audio = sender.audio(block)
+                self.latency.stamp(seq, "capture", captured)
+                await self.link.send(audio)
+                sent = self.wall()
+                self.latency.stamp(seq, "send", sent)
+                probe = sender.probe(seq, captured, sent)
+                if probe is not None:
+                    await self.link.send(probe)
+                for msg in sender.due_expressions():
+                    await self.link.send(msg)
+                while not self._keys.empty():
+                    for msg in sender.key(self._keys.get_nowait()):
+                        await self.link.send(msg)
+                if worker is not None:
+                    await worker.put(block)  # type: ignore[attr-defined]
+                self.result.sent_blocks += 1
+                self.result.media_seconds_sent = block.end
+        finally:
+            if worker is not None:
+                await worker.close()  # type: ignore[attr-defined]
+            if fu_task is not None:
+                await fu_task
+        self._sending_done.set()
+
+    def _start_analysis(self) -> object | None:
+        return self.analysis_factory() if self.analysis_factory is not None else None
+
+    async def _fu_loop(self, worker: object) -> None:
+        assert self.sender is not None
+        async for events in worker:  # type: ignore[attr-defined]
+            for msg in self.sender.fus(events):
+                await self.link.send(msg)
+
+    async def _end_watch(self) -> None:
+        """Set `_stop` once both halves are done (see the module docstring)."""
+        while True:
+            await asyncio.sleep(0.05)
+            sending_done = self.source is None or self._sending_done.is_set()
+            if not sending_done:
+                continue
+            if not self.receive:
+                self.result.ended_by = "sent everything"
+                break
+            core = self.receiver
+            left = core.stats.peer_left is not None and not self._peer_present.is_set()
+            idle = (
+                self._last_peer_audio is not None
+                and self.link.connected
+                and self.now() - self._last_peer_audio > self.options.idle_end
+            )
+            nobody = self._last_peer_audio is None and self.source is not None
+            if (left or idle or nobody) and core.drained:
+                self.result.ended_by = "peer left" if left else "peer stream ended"
+                break
+        self._stop.set()
+
+    # -- the whole call ----------------------------------------------------------------
+
+    async def run(self) -> ParticipantResult:
+        welcome = await self.link.connect()
+        if welcome.peer_present:
+            self._peer_present.set()
+        self.on_state("connected")
+        tasks = [asyncio.create_task(self._receive_loop(), name="receive"),
+                 asyncio.create_task(self._end_watch(), name="end")]
+        if self.source is not None:
+            tasks.append(asyncio.create_task(self._send_loop(), name="send"))
+        if self.playout is not None:
+            tasks.append(asyncio.create_task(self.playout.run(self._stop), name="playout"))
+        stopper = asyncio.create_task(self._stop.wait())
+        try:
+            pending = set(tasks)
+            while not self._stop.is_set():
+                done, pending = await asyncio.wait(pending | {stopper}, return_when=asyncio.FIRST_COMPLETED)
+                for task in done:
+                    if task is stopper:
+                        continue
+                    exc = task.exception()
+                    if exc is not None:
+                        raise exc
+                    if task.get_name() == "receive" and not self._stop.is_set():
+                        raise PeerLeft("the connection closed")
+                pending.discard(stopper)
+        finally:
+            self._stop.set()
+            for task in tasks:
+                if task.get_name() != "playout":
+                    task.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+            stopper.cancel()
+            await self.link.close("call ended")
+            self._collect()
+        return self.result
+
+    def _collect(self) -> None:
+        r = self.result
+        r.received_audio = self.receiver.stats.audio
+        r.frames_shown = self.receiver.stats.frames_shown
+        r.reconnects = self.link.reconnects
+        r.bytes_sent = dict(self.link.bytes_sent)
+        r.messages_sent = dict(self.link.messages_sent)
+        r.bytes_received = dict(self.receiver.stats.bytes_by_type)
+

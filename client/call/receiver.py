@@ -1,0 +1,258 @@
+"""The receiving half of a participant: messages in, audio out, the face posed on the audio clock.
+
+`ReceiverCore` is synchronous and clock-free: it takes each parsed message
+with its arrival time and feeds the jitter buffer (audio) or the look-ahead
+scheduler (FU and expression events), keeps the jitter buffer's delay at
+least the scheduler's look-ahead, answers probes, and decodes the frames
+the audio output pulls. `ReceiverCore.pose_for(media_time)` is what the
+face shows.
+
+`Playout` is the asyncio side. The audio output is a `VirtualAudioClock`
+paced in real time from an absolute start (no accumulated sleeps). The
+display shows frames at slots ``t0 + k / fps`` from the first audio heard;
+each frame is posed for the media time that will be heard at its slot (the
+audio clock now, plus the time to the slot) and rendered in the GL thread
+ahead of its slot by the render time measured so far. The AV sync error
+recorded is the posed media time minus the media time heard when the frame
+was shown (its slot, or later if it was not ready): DESIGN.md section 5.
+A frame that misses its slot is shown late, and slots it overran are
+filled by repeating it, so a recording's frames stay on their time stamps.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from lipsynch.client.media.clock import PlayedFrame, VirtualAudioClock
+from lipsynch.client.media.jitter import AudioPacket, JitterBuffer
+from lipsynch.client.media.opus import OpusDecoder
+from lipsynch.client.scheduler import LookAheadScheduler
+from lipsynch.common import wire
+from lipsynch.common.muscles import Pose
+
+from .latency import LatencyLog
+
+log = logging.getLogger("lipsynch.call")
+
+FRAME = 0.02  # seconds of audio per packet
+
+
+@dataclass
+class ReceiverStats:
+    audio: int = 0
+    fus: int = 0
+    expressions: int = 0
+    probes: int = 0
+    peer_left: str | None = None
+    peer_joined: int = 0
+    frames_shown: int = 0
+    frames_late: int = 0
+    frames_repeated: int = 0
+    bytes_by_type: dict[str, int] = field(default_factory=dict)
+
+
+class ReceiverCore:
+    """Jitter buffer, scheduler and decoder of the peer's stream; driven by arrival times.
+
+    `wall` is the clock latency stamps are taken on (shared with the sender
+    and the server); arrival and playout instants are on the pacing clock.
+    """
+
+    def __init__(self, latency: LatencyLog, *, fps: float = 30.0,
+                 wall_offset: Callable[[], float] = lambda: time.time() - time.monotonic()) -> None:
+        self.latency = latency
+        self._wall_offset = wall_offset()
+        self.jitter = JitterBuffer(FRAME, min_delay=0.10, max_delay=0.40)
+        self.scheduler = LookAheadScheduler(fps)
+        self.decoder = OpusDecoder()
+        self.stats = ReceiverStats()
+        self._fu_seen: set[int] = set()
+        self._fu_waiting: list[tuple[float, float]] = []  # (start, arrival) until heard
+        self._sync_look_ahead()
+
+    def wall(self, pacing_time: float) -> float:
+        return pacing_time + self._wall_offset
+
+    def _sync_look_ahead(self) -> None:
+        # The scheduler's delay counts from capture, the buffer's from arrival: one frame less.
+        self.jitter.min_delay = min(self.jitter.max_delay, max(0.0, self.scheduler.playout_delay - FRAME))
+
+    def on_message(self, msg: wire.Message, arrival: float, size: int = 0) -> list[wire.Message]:
+        """Take one message that arrived at `arrival` (pacing clock); return the replies to send."""
+        kind = msg.TYPE
+        self.stats.bytes_by_type[kind] = self.stats.bytes_by_type.get(kind, 0) + size
+        if isinstance(msg, wire.Audio):
+            self.stats.audio += 1
+            self.jitter.add(AudioPacket(msg.seq, msg.media_time, msg.payload), arrival)
+            self.latency.stamp(msg.seq, "receive", self.wall(arrival))
+        elif isinstance(msg, wire.Fu):
+            self.stats.fus += 1
+            event = msg.to_event()
+            self.scheduler.add_fu(event, arrival)
+            if event.seq not in self._fu_seen:
+                self._fu_seen.add(event.seq)
+                emit = None if event.emitted_at is None else event.emitted_at - event.start
+                self.latency.add_fu(emit, None)
+                self._fu_waiting.append((event.start, arrival))
+            self._sync_look_ahead()
+        elif isinstance(msg, wire.Expr):
+            self.stats.expressions += 1
+            self.scheduler.add_expression(msg.to_event(), arrival)
+        elif isinstance(msg, wire.Ping):
+            self.stats.probes += 1
+            self._probe(msg.stamps)
+            return [wire.Pong(msg.id, dict(msg.stamps) | {"peer_rx": self.wall(arrival)})]
+        elif isinstance(msg, wire.PeerLeft):
+            self.stats.peer_left = msg.reason
+        elif isinstance(msg, wire.PeerJoined):
+            self.stats.peer_joined += 1
+            self.stats.peer_left = None
+        return []
+
+    def _probe(self, stamps: dict[str, float]) -> None:
+        seq = int(stamps.get("seq", -1))
+        if seq < 0:
+            return
+        for stage in ("capture", "send"):
+            if stage in stamps:
+                self.latency.stamp(seq, stage, stamps[stage])
+        if wire.SERVER_RX_PING in stamps:
+            self.latency.stamp(seq, "server", stamps[wire.SERVER_RX_PING])
+
+    def played(self, item: PlayedFrame) -> np.ndarray | None:
+        """Decode a frame the audio output pulled at `item.at`; None before playout starts."""
+        frame = item.frame
+        if frame is None:
+            return None
+        if frame.kind == "audio":
+            self.latency.stamp(frame.seq, "playout", self.wall(item.at))
+            pcm = self.decoder.decode(frame.payload)
+        else:
+            pcm = self.decoder.decode(None)
+        waiting = []
+        for start, arrival in self._fu_waiting:
+            if start <= frame.media_time + FRAME:
+                heard_at = item.at + max(0.0, start - frame.media_time)
+                self.latency.add_fu(None, heard_at - arrival)
+            else:
+                waiting.append((start, arrival))
+        self._fu_waiting = waiting
+        return pcm
+
+    @property
+    def drained(self) -> bool:
+        """Nothing left to play: the buffer is empty."""
+        return self.jitter.depth == 0
+
+    def pose_for(self, media_time: float) -> Pose:
+        return self.scheduler.pose(media_time)
+
+
+class FrameSink(Protocol):
+    """Where the heard audio and the shown face go: an MP4 recording, a window.
+
+    `render` runs in the GL thread; `show` in the writer thread, in slot order.
+    """
+
+    def audio(self, samples: np.ndarray) -> None: ...
+    def render(self, pose: Pose) -> object: ...
+    def show(self, frame: object) -> None: ...
+    def close(self) -> None: ...
+
+
+class Playout:
+    """Paces the audio output and the display of one received stream in real time."""
+
+    def __init__(self, core: ReceiverCore, sink: FrameSink | None, *, fps: float = 30.0,
+                 now: Callable[[], float] = time.monotonic) -> None:
+        self.core = core
+        self.sink = sink
+        self.fps = fps
+        self.now = now
+        self.clock = VirtualAudioClock(core.jitter, now, frame_duration=FRAME, on_frame=self._on_frame)
+        self.t0: float | None = None  # pacing time of the first audio heard
+        self._started = asyncio.Event()
+        self._gl = ThreadPoolExecutor(1, thread_name_prefix="lipsynch-gl")
+        self._writer = ThreadPoolExecutor(1, thread_name_prefix="lipsynch-writer")
+        self._render_estimate = 0.02
+        self.samples_heard = 0
+
+    def _on_frame(self, item: PlayedFrame) -> None:
+        pcm = self.core.played(item)
+        if pcm is None:
+            return
+        if self.t0 is None:
+            self.t0 = item.at
+            self._started.set()
+        self.samples_heard += len(pcm)
+        if self.sink is not None:
+            self._writer.submit(self.sink.audio, pcm)
+
+    async def _audio_loop(self, stop: asyncio.Event) -> None:
+        while not stop.is_set():
+            delay = self.clock.next_frame_at - self.now()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            self.clock.advance()
+
+    async def _display_loop(self, stop: asyncio.Event) -> None:
+        assert self.sink is not None
+        sink = self.sink
+        loop = asyncio.get_running_loop()
+        await self._started.wait()
+        assert self.t0 is not None
+        k = 0
+        while not stop.is_set():
+            slot = self.t0 + k / self.fps
+            wait = slot - self._render_estimate - self.now()
+            if wait > 0:
+                await asyncio.sleep(wait)
+            now = self.now()
+            media = self.clock.media_time() + max(0.0, slot - now)
+            pose = self.core.pose_for(media)
+            began = self.now()
+            image = await loop.run_in_executor(self._gl, sink.render, pose)
+            ready = self.now()
+            self._render_estimate = 0.8 * self._render_estimate + 0.2 * (ready - began)
+            self.core.latency.render.append(ready - began)
+            shown = max(ready, slot)
+            self.clock.advance(shown)
+            self.core.latency.add_av_sync(media, self.clock.history.media_time(shown))
+            self.core.stats.frames_shown += 1
+            self.core.stats.frames_late += ready > slot + 1e-3
+            # Fill the slots this frame overran with it, so frame k stays at time k / fps.
+            overran = max(1, int((shown - self.t0) * self.fps) - k + 1) if ready > slot else 1
+            for _ in range(overran):
+                self._writer.submit(sink.show, image)
+            self.core.stats.frames_repeated += overran - 1
+            k += overran
+
+    async def run(self, stop: asyncio.Event) -> None:
+        """Play until `stop` is set; then flush the writer and close the sink."""
+        tasks = [asyncio.create_task(self._audio_loop(stop))]
+        if self.sink is not None:
+            tasks.append(asyncio.create_task(self._display_loop(stop)))
+        stopper = asyncio.create_task(stop.wait())
+        try:
+            done, _ = await asyncio.wait([*tasks, stopper], return_when=asyncio.FIRST_COMPLETED)
+            for task in done:
+                if task is not stopper:
+                    task.result()  # raise what failed
+        finally:
+            for task in [*tasks, stopper]:
+                task.cancel()
+            await asyncio.gather(*tasks, stopper, return_exceptions=True)
+            loop = asyncio.get_running_loop()
+            if self.sink is not None:
+                await loop.run_in_executor(self._writer, lambda: None)  # drain queued writes
+                await loop.run_in_executor(self._gl, self.sink.close)
+            self._gl.shutdown(wait=True)
+            self._writer.shutdown(wait=True)

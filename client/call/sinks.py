@@ -1,0 +1,91 @@
+"""Where a participant shows the peer: an MP4 recording (headless) or a GLFW window.
+
+Both render with the same `FaceRenderer` drawing code; `render` runs in the
+playout's GL thread (a GL context belongs to the thread that made it, so
+the context is created lazily there), `show` and `audio` in its writer
+thread.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from lipsynch.common.muscles import Pose
+
+
+class RecordingSink:
+    """Renders headless through EGL and writes the face and the heard audio to one MP4."""
+
+    def __init__(self, path: str | Path, *, width: int = 640, height: int = 480, fps: float = 30.0,
+                 audio_rate: int = 16000) -> None:
+        from lipsynch.client.video import Mp4Writer
+
+        self.path = Path(path)
+        self.width, self.height, self.fps = width, height, fps
+        self._writer = Mp4Writer(self.path, fps=fps, width=width, height=height, audio_rate=audio_rate)
+        self._renderer: object | None = None
+        self.frames = 0
+
+    def _face(self) -> object:
+        if self._renderer is None:
+            from lipsynch.client.face.renderer import FaceRenderer
+
+            self._renderer = FaceRenderer(self.width, self.height, backend="headless")
+        return self._renderer
+
+    def render(self, pose: Pose) -> object:
+        return self._face().render(pose)  # type: ignore[attr-defined]
+
+    def show(self, frame: object) -> None:
+        assert isinstance(frame, np.ndarray)
+        self._writer.write_frame(frame)
+        self.frames += 1
+
+    def audio(self, samples: np.ndarray) -> None:
+        self._writer.write_audio(samples)
+
+    def close(self) -> None:
+        self._writer.close()
+        if self._renderer is not None:
+            self._renderer.close()  # type: ignore[attr-defined]
+
+
+class WindowSink:
+    """A resizable GLFW window: mouse to orbit, keys 1-6 for expressions, Esc or close to hang up."""
+
+    def __init__(self, *, width: int = 640, height: int = 480, title: str = "lipsynch",
+                 on_key: Callable[[str], None] | None = None,
+                 on_close: Callable[[], None] | None = None) -> None:
+        self.width, self.height, self.title = width, height, title
+        self.on_key = on_key or (lambda key: None)
+        self.on_close = on_close or (lambda: None)
+        self._window: object | None = None
+
+    def _open(self) -> object:
+        if self._window is None:
+            from lipsynch.client.face.window import FaceWindow
+
+            self._window = FaceWindow(self.width, self.height, title=self.title)
+        return self._window
+
+    def render(self, pose: Pose) -> object:
+        window = self._open()
+        window.draw(pose)  # type: ignore[attr-defined]
+        for key in window.poll_keys():  # type: ignore[attr-defined]
+            self.on_key(key)
+        if window.should_close:  # type: ignore[attr-defined]
+            self.on_close()
+        return window
+
+    def show(self, frame: object) -> None:
+        pass  # the window swapped its buffers in render
+
+    def audio(self, samples: np.ndarray) -> None:
+        pass  # the device clock plays the audio
+
+    def close(self) -> None:
+        if self._window is not None:
+            self._window.close()  # type: ignore[attr-defined]
