@@ -52,6 +52,7 @@ class SenderCore:
         self.keys = KeyExpressions()
         self._script = sorted(script, key=lambda e: e.start)
         self._final_seen: set[int] = set()
+        self.latest: dict[int, FuEvent] = {}  # newest revision of every FU sent
         self._seq = 0
         self._probe = 0
         self.media_time = 0.0  # end of the newest captured block
@@ -91,6 +92,7 @@ class SenderCore:
         final: list[FuEvent] = []
         for event in events:
             out.append(wire.Fu.from_event(event))
+            self.latest[event.seq] = event
             if event.revision == 0:
                 self.stats.fus += 1
             else:

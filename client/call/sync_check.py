@@ -114,3 +114,30 @@ def read_mp4(path: str | Path) -> tuple[list[np.ndarray], float, np.ndarray, int
             chunks.append(out.to_ndarray().reshape(-1))
     audio = np.concatenate(chunks).astype(np.int16) if chunks else np.zeros(0, np.int16)
     return frames, fps, audio, 16000
+
+
+def model_opening(samples: np.ndarray, rate: int, fps: float, count: int) -> np.ndarray:
+    """The jaw opening the model predicts at each frame instant, from the audio alone."""
+    from lipsynch.client.analysis import analyze_offline
+    from lipsynch.client.analysis.measures import final_spans
+    from lipsynch.common.muscles import JAW, JAW_CLOSED
+    from lipsynch.common.timeline import Timeline
+
+    spans = final_spans(analyze_offline(samples, rate))
+    timeline = Timeline(spans, fps)
+    return np.array([timeline.pose_at(k / fps)[JAW] - JAW_CLOSED for k in range(count)])
+
+
+def check_recording(path: str | Path, max_lag: float = 0.3) -> SyncCheck:
+    """Measure the picture's lag behind the sound in a recorded call (module docstring)."""
+    from lipsynch.client.face import mouth_opening_px
+
+    frames, fps, audio, rate = read_mp4(path)
+    if len(frames) < 10 or audio.size < rate // 2:
+        raise AudioFormatError(f"{path} is too short to check ({len(frames)} frames)")
+    opening = np.array([mouth_opening_px(f) for f in frames], dtype=np.float64)
+    envelope = audio_envelope(audio, rate, fps, len(frames))
+    env_lag, env_corr = best_lag(opening, envelope, fps, max_lag)
+    model = model_opening(audio, rate, fps, len(frames))
+    model_lag, model_corr = best_lag(opening, model, fps, max_lag)
+    return SyncCheck(fps, len(frames), env_lag * 1000, env_corr, model_lag * 1000, model_corr)

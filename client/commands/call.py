@@ -1,0 +1,126 @@
+"""Join a call as one participant: send your audio, FUs and expressions; see and hear the peer.
+
+  lipsynch call --server ws://HOST:8765/ws --room R --token T --audio me.wav --headless --record peer.mp4
+  lipsynch call --server ws://HOST:8765/ws --room R --token T --mic
+
+The sender side streams the audio (Opus), the FUs its analysis recognises
+and expression events: keys 1-6 in the window (smile, surprise, frown,
+sadness, anger, blink), a scripted timeline (--expressions), and automatic
+blinks and brow raises from the voice. The receiver side plays the peer's
+audio and shows the peer's face posed on the audio clock: in a GLFW window,
+or headless (--headless), recorded with --record. A dropped connection is
+re-established with backoff and the call goes on. Get the token for a room
+from the server's owner ('lipsynch token ROOM' on the server machine).
+
+An expression script is a JSON list of
+  {"name": "smile", "start": 1.0, "end": 2.5, "intensity": 0.6}
+  {"name": "blink", "points": [[3.0, 0], [3.07, 1], [3.25, 0]]}
+with names smile surprise frown sadness anger blink, or a muscle name.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import sys
+from pathlib import Path
+
+from lipsynch.common.errors import DeviceError, InvalidSpec
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    width, sep, height = text.lower().partition("x")
+    try:
+        w, h = int(width), int(height)
+    except ValueError:
+        raise InvalidSpec(f"size {text!r} is not WIDTHxHEIGHT, e.g. 640x480") from None
+    if not sep or not (16 <= w <= 4096 and 16 <= h <= 4096):
+        raise InvalidSpec(f"size {text!r} must be WIDTHxHEIGHT between 16 and 4096")
+    return w, h
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--server", required=True, metavar="URL", help="the relay, e.g. ws://127.0.0.1:8765/ws")
+    parser.add_argument("--room", required=True, help="the room to join")
+    parser.add_argument("--token", default=os.environ.get("LIPSYNCH_TOKEN"),
+                        help="the room's token (default: $LIPSYNCH_TOKEN)")
+    parser.add_argument("--party", default="participant", help="your name in the room")
+    source = parser.add_mutually_exclusive_group()
+    source.add_argument("--audio", type=Path, metavar="FILE", help="send this recording (in real time)")
+    source.add_argument("--mic", action="store_true", help="send the default microphone")
+    parser.add_argument("--headless", action="store_true", help="no window: render off screen")
+    parser.add_argument("--record", type=Path, metavar="OUT.mp4",
+                        help="with --headless: record the peer's face and audio to an MP4")
+    parser.add_argument("--expressions", type=Path, metavar="SCRIPT",
+                        help="a JSON expression timeline to send")
+    parser.add_argument("--no-auto-expressions", action="store_true",
+                        help="no automatic blinks and brow raises from the voice")
+    parser.add_argument("--fps", type=float, default=30.0, help="display frame rate (default 30)")
+    parser.add_argument("--size", default="640x480", help="window or video size WxH (default 640x480)")
+    parser.add_argument("--wait-peer", type=float, default=30.0, metavar="S",
+                        help="how long to wait for the other party before giving up (default 30)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from lipsynch.client.call.expression_sources import load_expression_script
+    from lipsynch.client.call.participant import Participant, ParticipantOptions
+
+    if not args.token:
+        raise InvalidSpec("no token: pass --token or set LIPSYNCH_TOKEN ('lipsynch token ROOM' mints one)")
+    if args.record and not args.headless:
+        raise InvalidSpec("--record needs --headless (the window shows the call instead)")
+    if not args.headless and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+        raise DeviceError("no display for the call window: set DISPLAY, or run with --headless "
+                          "(and --record OUT.mp4 to keep what you would have seen)")
+    if args.fps <= 0:
+        raise InvalidSpec(f"--fps must be positive, got {args.fps}")
+    width, height = parse_size(args.size)
+    script = load_expression_script(args.expressions) if args.expressions else ()
+    source, analysis = _source(args)
+
+    def say(state: str) -> None:
+        print(f"call: {state}", file=sys.stderr, flush=True)
+
+    options = ParticipantOptions(args.server, args.room, args.token, party=args.party, fps=args.fps,
+                                 auto_expressions=not args.no_auto_expressions, script=script,
+                                 wait_peer=args.wait_peer)
+    participant: Participant | None = None
+
+    def key(k: str) -> None:
+        if participant is not None:
+            participant.press_key(k)
+
+    sink = _sink(args, width, height, key)
+    participant = Participant(options, source=source, analysis=analysis, sink=sink, on_state=say)
+    result = asyncio.run(participant.run())
+    m2e = participant.latency.mouth_to_ear()
+    say(f"ended ({result.ended_by or 'by this side'}): sent {result.media_seconds_sent:.1f} s, "
+        f"received {result.received_audio} audio packets, showed {result.frames_shown} frames, "
+        f"{result.reconnects} reconnects" + (f"; recorded {args.record}" if args.record else ""))
+    if m2e:
+        m2e.sort()
+        say(f"mouth-to-ear p50 {1000 * m2e[len(m2e) // 2]:.0f} ms (stamps of the peer's probes)")
+    return 0
+
+
+def _source(args: argparse.Namespace) -> tuple[object | None, object | None]:
+    if not (args.audio or args.mic):
+        return None, None
+    from lipsynch.client.analysis import AnalysisWorker, StreamingAnalyzer
+    from lipsynch.client.audio import FileAudioSource, MicrophoneSource, read_audio_file
+
+    if args.audio:
+        read_audio_file(args.audio)  # a clear error now, naming the file, rather than mid-call
+        source: object = FileAudioSource(args.audio, realtime=True)
+    else:
+        source = MicrophoneSource()
+    return source, (lambda: AnalysisWorker(StreamingAnalyzer()))
+
+
+def _sink(args: argparse.Namespace, width: int, height: int, key: object) -> object | None:
+    from lipsynch.client.call.sinks import RecordingSink, WindowSink
+
+    if args.headless:
+        return RecordingSink(args.record, width=width, height=height, fps=args.fps) if args.record else None
+    return WindowSink(width=width, height=height, title=f"lipsynch: {args.room}", on_key=key)  # type: ignore[arg-type]

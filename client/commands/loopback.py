@@ -1,0 +1,78 @@
+"""A two-party call through a local relay: party A sends a recording, party B records what it sees.
+
+  lipsynch loopback --audio speech.wav --headless --out out/loop
+
+starts a relay on 127.0.0.1 (a free port), sends the file from party A in
+real time (Opus audio, FU events from the streaming analysis, automatic
+expressions), and has party B play it on a virtual audio clock and render
+the face headless. It writes DIR/call.mp4 (B's view of A, with A's audio as
+B heard it), DIR/latency.json, DIR/latency.png and DIR/bitrate.json, then
+checks call.mp4 from its pixels and samples alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import sys
+from pathlib import Path
+
+from lipsynch.common.errors import InvalidSpec
+
+from .call import parse_size
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--audio", required=True, type=Path, metavar="FILE",
+                        help="the recording party A sends (WAV or anything PyAV reads; made 16 kHz mono)")
+    parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="where the results go")
+    parser.add_argument("--headless", action="store_true",
+                        help="render without a window (the only mode on a machine without a display)")
+    parser.add_argument("--fps", type=float, default=30.0, help="frame rate of the recording (default 30)")
+    parser.add_argument("--size", default="640x480", help="video size WxH (default 640x480)")
+    parser.add_argument("--expressions", type=Path, metavar="SCRIPT",
+                        help="a JSON expression timeline party A sends (see 'lipsynch call --help')")
+    parser.add_argument("--no-auto-expressions", action="store_true",
+                        help="no automatic blinks and brow raises from the voice")
+    parser.add_argument("--no-check", action="store_true", help="skip the check of call.mp4 from its pixels")
+
+
+def run(args: argparse.Namespace) -> int:
+    from lipsynch.client.call.expression_sources import load_expression_script
+    from lipsynch.client.call.loopback import LoopbackOptions, run_loopback
+
+    if not args.headless:
+        raise InvalidSpec("the loopback renders headless only for now: add --headless "
+                          "(watch a live call with 'lipsynch call' instead)")
+    if args.fps <= 0:
+        raise InvalidSpec(f"--fps must be positive, got {args.fps}")
+    width, height = parse_size(args.size)
+    script = load_expression_script(args.expressions) if args.expressions else ()
+    options = LoopbackOptions(args.audio, args.out, fps=args.fps, width=width, height=height,
+                              auto_expressions=not args.no_auto_expressions, script=script,
+                              check_mp4=not args.no_check)
+    result = asyncio.run(run_loopback(options, progress=lambda line: print(f"loopback: {line}",
+                                                                            file=sys.stderr, flush=True)))
+    print(summary(result.latency, result.bitrate, result.files, result.wall_seconds))
+    return 0
+
+
+def summary(latency: dict[str, object], bitrate: dict[str, object], files: dict[str, Path],
+            wall: float) -> str:
+    m2e = latency["mouth_to_ear_ms"]
+    av = latency["av_sync_ms"]
+    assert isinstance(m2e, dict) and isinstance(av, dict)
+    lines = [
+        f"mouth-to-ear latency  p50 {m2e['p50']:.0f} ms   p95 {m2e['p95']:.0f} ms   p99 {m2e['p99']:.0f} ms",
+        f"AV sync error         p50 {av['p50']:.1f} ms   p95 {av['p95']:.1f} ms",
+    ]
+    check = latency.get("mp4_check")
+    if isinstance(check, dict):
+        lines.append(f"from call.mp4 alone   picture lag {check['model_lag_ms']:+.1f} ms behind the sound "
+                     f"(vs the audio envelope {check['envelope_lag_ms']:+.1f} ms)")
+    lines.append(f"bitrate               FU + expressions {bitrate['fu_expr_bps']:.0f} bit/s, "
+                 f"audio {bitrate['audio_bps']:.0f} bit/s "
+                 f"(paper's key-frame bound {bitrate['paper_keyframe_bound_bps']:.0f} bit/s)")
+    lines.append(f"took {wall:.1f} s; files:")
+    lines += [f"  {path}" for path in files.values()]
+    return "\n".join(lines)
