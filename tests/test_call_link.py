@@ -1,0 +1,124 @@
+"""The participant's link to a real relay on 127.0.0.1: refusals, a server that is down, reconnects."""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+
+import pytest
+
+from lipsynch.client.call.link import Backoff, CallLink
+from lipsynch.common import wire
+from lipsynch.common.errors import ConnectFailed, Refused
+from lipsynch.server.config import ServerConfig
+from lipsynch.server.relay import RelayServer
+
+SECRET = b"0123456789abcdef0123456789abcdef"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def hello(server: RelayServer, room: str = "r1", party: str = "A", token: str | None = None) -> wire.Hello:
+    return wire.Hello(room, token or server.token_for(room), party)
+
+
+def fast_backoff() -> Backoff:
+    return Backoff(initial=0.05, maximum=0.2, seed=1)
+
+
+async def test_two_parties_exchange_messages() -> None:
+    async with RelayServer(ServerConfig(port=0, secret=SECRET)) as server:
+        a = CallLink(server.url, hello(server, party="A"))
+        b = CallLink(server.url, hello(server, party="B"))
+        welcome_a = await a.connect()
+        assert welcome_a.peer_present is False
+        welcome_b = await b.connect()
+        assert welcome_b.peer_present is True
+        assert isinstance(await asyncio.wait_for(a.recv(), 5), wire.PeerJoined)
+        await a.send(wire.Fu(1, 0, "AA", 0.5, 0.6))
+        got = await asyncio.wait_for(b.recv(), 5)
+        while not isinstance(got, wire.Fu):
+            got = await asyncio.wait_for(b.recv(), 5)
+        assert got.fu == "AA" and got.start == 0.5
+        assert a.messages_sent == {"fu": 1} and a.bytes_sent["fu"] == len(wire.encode(got))
+        await a.close("done")
+        left = await asyncio.wait_for(b.recv(), 5)
+        assert isinstance(left, wire.PeerLeft)
+        await b.close()
+
+
+async def test_wrong_token_is_refused_with_the_servers_reason() -> None:
+    async with RelayServer(ServerConfig(port=0, secret=SECRET)) as server:
+        link = CallLink(server.url, hello(server, token="not-the-token"), backoff=fast_backoff())
+        with pytest.raises(Refused, match="4001"):
+            await link.connect()
+
+
+async def test_third_party_is_refused() -> None:
+    async with RelayServer(ServerConfig(port=0, secret=SECRET)) as server:
+        links = [CallLink(server.url, hello(server, party=p)) for p in "AB"]
+        for link in links:
+            await link.connect()
+        with pytest.raises(Refused, match="4003"):
+            await CallLink(server.url, hello(server, party="C")).connect()
+        for link in links:
+            await link.close()
+
+
+async def test_server_down_fails_fast_with_a_clear_message() -> None:
+    url = f"ws://127.0.0.1:{free_port()}/ws"
+    link = CallLink(url, wire.Hello("r1", "tok", "A"), first_connect_timeout=1.0, backoff=fast_backoff())
+    loop = asyncio.get_running_loop()
+    began = loop.time()
+    with pytest.raises(ConnectFailed, match="cannot reach"):
+        await link.connect()
+    assert loop.time() - began < 3.0
+
+
+async def test_link_reconnects_after_a_server_restart_and_the_call_goes_on() -> None:
+    port = free_port()
+    config = ServerConfig(port=port, secret=SECRET, close_timeout=0.3)
+    server = RelayServer(config)
+    await server.start()
+    token = server.token_for("r1")
+    states: list[str] = []
+    a = CallLink(server.url, wire.Hello("r1", token, "A"), backoff=fast_backoff(), on_state=states.append)
+    b = CallLink(server.url, wire.Hello("r1", token, "B"), backoff=fast_backoff())
+    await a.connect()
+    await b.connect()
+    await server.stop("restart")
+    restarted = RelayServer(config)
+    await restarted.start()
+    try:
+        receive = asyncio.create_task(_next_of(b, wire.Fu))
+        for _ in range(200):  # sent while a is reconnecting: queued, then delivered
+            if a.connected and a.reconnects:
+                break
+            await asyncio.sleep(0.02)
+        await a.send(wire.Fu(7, 0, "m", 1.0, 1.1))
+        got = await asyncio.wait_for(receive, 10)
+        assert got.seq == 7
+        assert a.reconnects >= 1 and "reconnecting" in states
+    finally:
+        await a.close()
+        await b.close()
+        await restarted.stop()
+
+
+async def _next_of(link: CallLink, kind: type[wire.Fu]) -> wire.Fu:
+    while True:
+        msg = await link.recv()
+        if isinstance(msg, kind):
+            return msg
+
+
+def test_backoff_grows_to_its_cap_with_jitter() -> None:
+    delays = Backoff(initial=0.1, factor=2, maximum=1.0, jitter=0.1, seed=3).delays()
+    values = [next(delays) for _ in range(8)]
+    assert 0.09 <= values[0] <= 0.11
+    assert all(0.9 <= v <= 1.1 for v in values[4:])
+    assert values[1] > values[0] and values[2] > values[1]
