@@ -32,16 +32,22 @@ How the known events become a timeline:
   the output at frame instants is exactly the timeline's (the paper's
   discrete generator for whole-frame durations).
 
-**Playout delay.** To ramp from FU i-1 toward FU i, FU i must be known when
-FU i-1's key frame is shown. From each FU's `emitted_at` (sender media time
-at emission) and arrival, the scheduler estimates when it became available
-in sender media time over the fastest path observed, ``ready = arrival -
-min(arrival - emitted_at)``, and its *need* ``ready - start(previous FU)``:
-the delay behind the sender's clock at which it would have been in time.
-`playout_delay` is the `quantile` of the recent needs, within
-[`min_delay`, `max_delay`]: emit latency, FU length and jitter in one
-figure. It counts from the sender's capture; an audio jitter buffer whose
-delay counts from a packet's arrival takes ``playout_delay - frame``.
+**Playout delay.** FU i should be known before its own start is shown
+(else the mouth is late to it), and preferably before the middle of its
+predecessor's span (the ramp from FU i-1 toward it starts at FU i-1's key
+frame; known by mid-span, the correction still lands on FU i's key frame
+with a small error). From each FU's `emitted_at` (sender media time at
+emission) and arrival the scheduler estimates when it became available in
+sender media time over the fastest path observed, ``ready = arrival -
+min(arrival - emitted_at)``, and two *needs*: ``ready - start`` and
+``ready - (start(previous) + start) / 2``. `playout_delay` is the larger of
+the `own_quantile` of the first and the `mid_quantile` of the second over
+the last `window` FUs, within [`min_delay`, `max_delay`]: emit latency, FU
+length and jitter in one figure. `max_delay` (0.23 s) keeps mouth-to-ear
+within 250 ms over a 20 ms path: past it, lip-sync errors are traded for
+conversation. The delay counts from the sender's capture; an audio jitter
+buffer whose delay counts from a packet's arrival takes ``playout_delay -
+frame``.
 """
 
 from __future__ import annotations
@@ -86,8 +92,9 @@ class LookAheadScheduler:
         *,
         initial_delay: float = 0.18,
         min_delay: float = 0.06,
-        max_delay: float = 0.40,
-        quantile: float = 0.8,
+        max_delay: float = 0.23,
+        own_quantile: float = 0.98,
+        mid_quantile: float = 0.8,
         window: int = 60,
         provisional: float = 0.25,
         hold_grace: float = 0.2,
@@ -101,7 +108,8 @@ class LookAheadScheduler:
         self.initial_delay = initial_delay
         self.min_delay = min_delay
         self.max_delay = max_delay
-        self.quantile = quantile
+        self.own_quantile = own_quantile
+        self.mid_quantile = mid_quantile
         self.provisional = provisional
         self.hold_grace = hold_grace
         self.ease = ease
@@ -118,7 +126,8 @@ class LookAheadScheduler:
         self._residual: Pose | None = None
         self._residual_window = (0.0, 0.0)
         self._offsets: deque[float] = deque(maxlen=4 * window)
-        self._needs: deque[float] = deque(maxlen=window)
+        self._own_needs: deque[float] = deque(maxlen=window)
+        self._mid_needs: deque[float] = deque(maxlen=window)
         self.stats = SchedulerStats()
 
     # -- input -------------------------------------------------------------------
@@ -155,19 +164,22 @@ class LookAheadScheduler:
                 self.stats.very_late += 1
         emitted = event.emitted_at if event.emitted_at is not None else event.start
         self._offsets.append(arrival - emitted)
+        ready = arrival - min(self._offsets)
+        self._own_needs.append(ready - event.start)
         if previous is not None:
-            ready = arrival - min(self._offsets)
-            self._needs.append(ready - previous)
+            self._mid_needs.append(ready - (previous + event.start) / 2)
 
     # -- playout delay -----------------------------------------------------------
 
     @property
     def playout_delay(self) -> float:
         """Seconds the shown media time should lag the sender's capture (see the module doc)."""
-        if len(self._needs) < 5:
+        if len(self._mid_needs) < 5:
             value = self.initial_delay
         else:
-            value = float(np.quantile(np.asarray(self._needs), self.quantile))
+            own = float(np.quantile(np.asarray(self._own_needs), self.own_quantile))
+            mid = float(np.quantile(np.asarray(self._mid_needs), self.mid_quantile))
+            value = max(own, mid)
         return min(max(value, self.min_delay), self.max_delay)
 
     # -- the timeline of known events -------------------------------------------

@@ -8,19 +8,25 @@ simulation, a real-time call and a test drive the very same object.
 How it decides, in terms of the *transit* of a packet, ``arrival -
 media_time`` (the sender's clock offset plus the network delay):
 
-- **Base.** The smallest transit over the last `window` seconds is the
-  fastest path; a packet's *jitter* is its transit above that base. A
-  sliding minimum follows a sender clock running fast or slow (drift shows
-  as a slowly moving base).
+- **Base.** The smallest transit over the last `base_window` seconds is
+  the fastest path; a packet's *jitter* is its transit above the base at
+  its arrival. Drift shows as a slowly moving base (1 ms per second at
+  1000 ppm); a short sliding minimum follows it within a few milliseconds,
+  and jitter samples, taken against the base of their own time, stay
+  comparable over the longer `window`.
 - **Target delay.** How far behind the base playout runs: the `quantile` of
-  the jitter over the window plus `margin`, never below `min_delay` (the
+  the jitter over the last `window` seconds plus `margin`, never below `min_delay` (the
   scheduler's look-ahead raises it through that), never above `max_delay`.
+  It rises at once and falls by at most `decay` seconds per second, so the
+  noise of a quantile estimate does not turn into skips and stalls. Until
+  `warmup` packets have been seen it is at least `initial_delay`: a handful
+  of packets says little about the jitter to come.
 - **Playout start.** The first frame plays once ``now`` reaches its base
   arrival time plus the target delay.
 - **Keeping the delay on target.** The *current delay* is ``now -
-  (next media time + base)``. Above ``target + frame`` one frame is
+  (next media time + base)``. Above ``target + 1.25 frame`` one frame is
   skipped (at most one every `skip_spacing` frames), below ``target -
-  frame / 2`` one stall frame is inserted; the band is 1.5 frames wide, more
+  frame / 4`` one stall frame is inserted; the band is 1.5 frames wide, more
   than the one-frame step, so the control never oscillates. This is what absorbs +-1000 ppm of drift
   (one frame every 20 s) and changes of the target.
 - **Missing packets.** When the awaited packet is not there at its turn but
@@ -68,6 +74,7 @@ class PlayoutFrame:
     seq: int
     media_time: float
     payload: bytes | None
+    underrun: bool = False  # a stall because nothing at all was buffered
 
     @property
     def advances(self) -> bool:
@@ -101,7 +108,11 @@ class JitterBuffer:
         max_delay: float = 0.5,
         quantile: float = 0.99,
         margin: float = 0.005,
-        window: float = 5.0,
+        window: float = 8.0,
+        base_window: float = 2.0,
+        decay: float = 0.01,
+        initial_delay: float = 0.08,
+        warmup: int = 50,
         skip_spacing: int = 10,
     ) -> None:
         if not frame_duration > 0:
@@ -115,12 +126,20 @@ class JitterBuffer:
         self.quantile = quantile
         self.margin = margin
         self.window = window
+        self.base_window = base_window
         self.skip_spacing = skip_spacing
+        self.decay = decay
+        self.initial_delay = initial_delay
+        self.warmup = warmup
+        self._target: float | None = None
+        self._last_pop: float | None = None
         self._min_delay = min_delay
         self._packets: dict[int, AudioPacket] = {}
-        self._transits: deque[tuple[float, float]] = deque()  # (arrival, transit)
+        self._transits: deque[tuple[float, float]] = deque()  # (arrival, transit), base_window
+        self._jitters: deque[tuple[float, float]] = deque()  # (arrival, transit - base), window
         self._target_cache: tuple[int, float] | None = None
         self._changes = 0
+        self._base = 0.0
         self._next_seq: int | None = None
         self._next_media = 0.0
         self._since_skip = skip_spacing
@@ -167,39 +186,60 @@ class JitterBuffer:
             self.stats.overflow_drops += 1
 
     def _observe(self, packet: AudioPacket, arrival: float) -> None:
-        self._transits.append((arrival, arrival - packet.media_time))
-        while self._transits and self._transits[0][0] < arrival - self.window:
+        transit = arrival - packet.media_time
+        self._transits.append((arrival, transit))
+        while self._transits[0][0] < arrival - self.base_window:
             self._transits.popleft()
+        self._base = min(t for _, t in self._transits)
+        self._jitters.append((arrival, transit - self._base))
+        while self._jitters[0][0] < arrival - self.window:
+            self._jitters.popleft()
         self._changes += 1
 
     # -- delay estimates ---------------------------------------------------------
 
     @property
     def base_transit(self) -> float:
-        """The fastest transit over the window (sender clock offset + smallest network delay)."""
-        return min(t for _, t in self._transits) if self._transits else 0.0
+        """The fastest recent transit (sender clock offset + smallest network delay)."""
+        return self._base
 
     @property
     def jitter(self) -> float:
-        """The `quantile` of transit above the base, over the window."""
+        """The `quantile` of the transit above the base, over the window."""
         if self._target_cache is None or self._target_cache[0] != self._changes:
-            if self._transits:
-                transits = np.fromiter((t for _, t in self._transits), dtype=float)
-                value = float(np.quantile(transits, self.quantile) - transits.min())
+            if self._jitters:
+                values = np.fromiter((j for _, j in self._jitters), dtype=float)
+                value = float(np.quantile(values, self.quantile))
             else:
                 value = 0.0
             self._target_cache = (self._changes, value)
         return self._target_cache[1]
 
+    def _raw_target(self) -> float:
+        floor = self._min_delay
+        if self.stats.received < self.warmup:
+            floor = max(floor, self.initial_delay)
+        return min(max(floor, self.jitter + self.margin), self.max_delay)
+
     @property
     def target_delay(self) -> float:
-        return min(max(self._min_delay, self.jitter + self.margin), self.max_delay)
+        """The delay behind the base that playout aims for (see the module doc)."""
+        return self._raw_target() if self._target is None else self._target
+
+    def _update_target(self, now: float) -> float:
+        raw = self._raw_target()
+        if self._target is None or raw >= self._target or self._last_pop is None:
+            self._target = raw
+        else:
+            self._target = max(raw, self._target - self.decay * max(0.0, now - self._last_pop))
+        self._last_pop = now
+        return self._target
 
     # -- output ------------------------------------------------------------------
 
     def pop(self, now: float) -> PlayoutFrame | None:
         """The frame to play in the period starting at `now`; None before playout starts."""
-        target = self.target_delay
+        target = self._update_target(now)
         self.stats.target_delay = target
         self.stats.jitter = self.jitter
         if self._next_seq is None:
@@ -210,9 +250,7 @@ class JitterBuffer:
                 return None
             self._next_seq = first.seq
             self._next_media = first.media_time
-        frame = self._next_frame(now, target)
-        self.stats.current_delay = now - (self._next_media + self.base_transit)
-        return frame
+        return self._next_frame(now, target)
 
     def _next_frame(self, now: float, target: float) -> PlayoutFrame:
         assert self._next_seq is not None
@@ -220,15 +258,16 @@ class JitterBuffer:
         seq = self._next_seq
         expected = self._packets[seq].media_time if seq in self._packets else self._next_media
         delay = now - (expected + self.base_transit)
+        self.stats.current_delay = delay
         self._since_skip += 1
         if not self._packets:
             self.stats.underruns += 1
-            return PlayoutFrame("stall", seq, self._next_media, None)
-        if delay < target - fd / 2:
+            return PlayoutFrame("stall", seq, self._next_media, None, underrun=True)
+        if delay < target - fd / 4:
             self.stats.stretched += 1
             return PlayoutFrame("stall", seq, self._next_media, None)
         if (
-            delay > target + fd
+            delay > target + 1.25 * fd
             and self._since_skip >= self.skip_spacing
             and seq + 1 in self._packets
         ):

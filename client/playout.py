@@ -1,0 +1,99 @@
+"""One received stream kept in step: jitter buffer, Opus decoder, audio clock and scheduler.
+
+`ReceiverPlayout` is what a call's receiving side (or the simulation) drives:
+it is handed arrivals (`on_audio`, `on_fu`, `on_expression`) and asked for
+the pose to show now (`pose()`). It owns the one rule that ties the audio to
+the face: the audio buffer's delay never goes below what the scheduler's
+look-ahead needs (``scheduler.playout_delay - frame``: the scheduler counts
+from capture, the buffer from the arrival of a complete frame), and the face
+is posed for the media time the audio clock reports.
+
+It is pure and synchronous like its parts: the wall clock is injected (a
+`ManualClock` in a simulation, `time.monotonic` in a real-time run). Call
+`advance()` (or any method, which advances first) before delivering an
+arrival, so frames due before it are pulled first.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import numpy.typing as npt
+
+from lipsynch.common.events import ExpressionEvent, FuEvent
+
+from .media.clock import PlayedFrame, VirtualAudioClock
+from .media.jitter import AudioPacket, JitterBuffer
+from .media.opus import FRAME_DURATION, OpusDecoder
+from .scheduler import LookAheadScheduler
+
+AudioSink = Callable[[PlayedFrame, npt.NDArray[np.int16]], None]
+
+
+class ReceiverPlayout:
+    """The receiving half of a call, driven by arrivals and a wall clock."""
+
+    def __init__(
+        self,
+        now: Callable[[], float],
+        *,
+        scheduler: LookAheadScheduler | None = None,
+        jitter_buffer: JitterBuffer | None = None,
+        decoder: OpusDecoder | None = None,
+        frame_duration: float = FRAME_DURATION,
+        on_audio: AudioSink | None = None,
+        start: float | None = None,
+    ) -> None:
+        self.frame_duration = frame_duration
+        self.scheduler = scheduler if scheduler is not None else LookAheadScheduler()
+        self.jitter_buffer = jitter_buffer if jitter_buffer is not None else JitterBuffer(frame_duration)
+        self.decoder = decoder if decoder is not None else OpusDecoder()
+        self.on_audio = on_audio
+        self.clock = VirtualAudioClock(
+            self.jitter_buffer, now, frame_duration=frame_duration, start=start, on_frame=self._played
+        )
+        self._sync_delay()
+
+    def _sync_delay(self) -> None:
+        self.jitter_buffer.min_delay = max(0.0, self.scheduler.playout_delay - self.frame_duration)
+
+    def _played(self, item: PlayedFrame) -> None:
+        if item.frame is None:
+            samples = np.zeros(int(round(self.frame_duration * self.decoder.rate)), dtype=np.int16)
+        else:
+            samples = self.decoder.decode(item.frame.payload)
+        if self.on_audio is not None:
+            self.on_audio(item, samples)
+
+    # -- arrivals ----------------------------------------------------------------
+
+    def on_audio_packet(self, packet: AudioPacket, arrival: float) -> None:
+        self.clock.advance(arrival)
+        self.jitter_buffer.add(packet, arrival)
+
+    def on_fu(self, event: FuEvent, arrival: float) -> None:
+        self.clock.advance(arrival)
+        self.scheduler.add_fu(event, arrival)
+        self._sync_delay()
+
+    def on_expression(self, event: ExpressionEvent, arrival: float) -> None:
+        self.clock.advance(arrival)
+        self.scheduler.add_expression(event, arrival)
+
+    # -- output ------------------------------------------------------------------
+
+    def advance(self, until: float | None = None) -> list[PlayedFrame]:
+        """Play every frame due by `until` (default: now)."""
+        return self.clock.advance(until)
+
+    def media_time(self) -> float:
+        return self.clock.media_time()
+
+    def pose(self) -> dict[str, float]:
+        """The pose for the media time reaching the speaker now."""
+        return self.scheduler.pose(self.clock.media_time())
+
+    @property
+    def playout_delay(self) -> float:
+        return self.scheduler.playout_delay
