@@ -113,6 +113,12 @@ def trajectory_error(analysed: Sequence[FuSpan], reference: Sequence[FuSpan], du
     return TrajectoryError(jaw, lip, len(d))
 
 
+def is_retired(event: FuEvent) -> bool:
+    from .track import is_retired as retired
+
+    return retired(event)
+
+
 def final_spans(events: Iterable[FuEvent]) -> list[FuSpan]:
     """The latest revision of every occurrence, as spans in start order.
 
@@ -139,7 +145,7 @@ def final_spans(events: Iterable[FuEvent]) -> list[FuSpan]:
 
 
 def emit_latencies(events: Iterable[FuEvent]) -> list[float]:
-    """Per occurrence: first emission time minus its final start (seconds)."""
+    """Per occurrence: first emission time minus its final start (seconds); retired ones skipped."""
     first: dict[int, float] = {}
     latest: dict[int, FuEvent] = {}
     for ev in events:
@@ -147,7 +153,7 @@ def emit_latencies(events: Iterable[FuEvent]) -> list[float]:
             first[ev.seq] = ev.emitted_at
         if ev.seq not in latest or ev.revision >= latest[ev.seq].revision:
             latest[ev.seq] = ev
-    return [first[s] - latest[s].start for s in sorted(latest) if s in first]
+    return [first[s] - latest[s].start for s in sorted(latest) if s in first and not is_retired(latest[s])]
 
 
 def percentile(values: Sequence[float], q: float) -> float:

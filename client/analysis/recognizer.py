@@ -58,6 +58,7 @@ class SearchSettings:
     """The tunable knobs of the searches (PocketSphinx option names)."""
 
     allphone_lw: float = 2.0
+    allphone_wip: float = 0.65  # phone insertion: higher gives more, shorter phones
     word_beam: float = 1e-48
     word_wbeam: float = 7e-29
     word_pbeam: float = 1e-48
@@ -84,7 +85,8 @@ def _decoder(**options: Any) -> Any:
 
 def allphone_decoder(settings: SearchSettings) -> Any:
     base = model_dir()
-    return _decoder(allphone=os.path.join(base, "en-us-phone.lm.bin"), lw=settings.allphone_lw)
+    return _decoder(allphone=os.path.join(base, "en-us-phone.lm.bin"), lw=settings.allphone_lw,
+                    wip=settings.allphone_wip)
 
 
 def word_decoder(settings: SearchSettings) -> Any:
@@ -143,5 +145,33 @@ class Aligner:
                 pass
         if alignment is None:
             return []
-        return [Phone(p.name, offset + p.start * FRAME_S, offset + (p.start + p.duration) * FRAME_S)
-                for p in alignment.phones() if p.duration > 0]
+        phones = [Phone(p.name, offset + p.start * FRAME_S, offset + (p.start + p.duration) * FRAME_S)
+                  for p in alignment.phones() if p.duration > 0]
+        return drop_short_silences(phones)
+
+
+#: Silences the aligner puts between or after words that are shorter than this are not pauses.
+SHORT_SILENCE_S = 0.08
+
+
+def drop_short_silences(phones: list[Phone]) -> list[Phone]:
+    """Give a short SIL's time to the phone before it (or after it, at the start).
+
+    The aligner may end a stretch with a frame or three of SIL where the
+    speech goes on (the stretch was cut at a word boundary); shown, that is
+    a closed mouth in mid-word.
+    """
+    out: list[Phone] = []
+    pending_start: float | None = None
+    for p in phones:
+        if p.name == "SIL" and p.end - p.start < SHORT_SILENCE_S:
+            if out:
+                out[-1] = Phone(out[-1].name, out[-1].start, p.end)
+            elif pending_start is None:
+                pending_start = p.start
+            continue
+        if pending_start is not None:
+            p = Phone(p.name, pending_start, p.end)
+            pending_start = None
+        out.append(p)
+    return out

@@ -45,6 +45,7 @@ from lipsynch.common.events import FuEvent
 from lipsynch.common.fu import REST, fu_from_arpabet
 
 from .recognizer import (
+    SHORT_SILENCE_S,
     Aligner,
     Phone,
     SearchSettings,
@@ -80,22 +81,35 @@ def proposals_from_phones(phones: list[Phone], open_last: bool) -> list[Proposal
     return merge_proposals(out)
 
 
-def fill_rest(proposals: list[Proposal], start: float, end: float) -> list[Proposal]:
-    """`proposals` covering [start, end) exactly, with rest in every gap."""
+def fill_rest(proposals: list[Proposal], start: float, end: float, min_rest: float = 0.0) -> list[Proposal]:
+    """`proposals` covering [start, end) exactly, with rest in every gap.
+
+    A gap shorter than `min_rest` is not a pause (an aligner leaves a frame
+    or two at a cut): the span before it is stretched over it instead.
+    """
     out: list[Proposal] = []
     t = start
     for p in proposals:
         p_end = end if p.end is None else min(p.end, end)
         if p_end <= t + 1e-9:
             continue
-        if p.start > t + 1e-9:
-            out.append(Proposal(REST, t, min(p.start, end)))
-            t = min(p.start, end)
-        if p_end > t + 1e-9:
-            out.append(Proposal(p.fu, t, p_end))
-            t = p_end
+        p_start = min(p.start, end)
+        if p_start > t + 1e-9:
+            if p_start - t < min_rest:
+                if out:
+                    out[-1] = Proposal(out[-1].fu, out[-1].start, p_start)
+                else:
+                    p_start = t
+            else:
+                out.append(Proposal(REST, t, p_start))
+            t = p_start
+        out.append(Proposal(p.fu, t, p_end))
+        t = p_end
     if end > t + 1e-9:
-        out.append(Proposal(REST, t, end))
+        if out and end - t < min_rest:
+            out[-1] = Proposal(out[-1].fu, out[-1].start, end)
+        else:
+            out.append(Proposal(REST, t, end))
     return merge_proposals(out)
 
 
@@ -256,7 +270,7 @@ class StreamingAnalyzer:
             proposals = [p for p in self._fast_proposals(open_last=False) if p.start < until]
         else:
             proposals = proposals_from_phones(phones, open_last=False)
-        events = self.track.settle(fill_rest(proposals, start, until), until, now)
+        events = self.track.settle(fill_rest(proposals, start, until, SHORT_SILENCE_S), until, now)
         self._committed = until
         return events
 

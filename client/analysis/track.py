@@ -38,6 +38,10 @@ MIN_SPAN_S = 0.005
 #: What the settled boundary leaves of a span, if shorter, is given to the next span.
 MIN_SLIVER_S = 0.03
 _SAME_FU_BONUS = 0.02
+#: Matching favours an occurrence that starts where the proposed span starts: it was
+#: emitted when that start was first seen, so keeping it keeps the emit latency low.
+_START_WINDOW_S = 0.06
+_START_WEIGHT = 0.05
 
 
 @dataclass(frozen=True)
@@ -311,8 +315,9 @@ def _align(occs: Sequence[_Occurrence], props: Sequence[Proposal], horizon: floa
             if score[i][j - 1] > best:
                 best, how = score[i][j - 1], 2
             ov = _overlap(o.start, o.end, p.start, p.end, horizon)
-            if ov > 0:
-                sim = ov + (_SAME_FU_BONUS if o.fu == p.fu else 0.0)
+            near = max(0.0, 1.0 - abs(o.start - p.start) / _START_WINDOW_S)
+            if ov > 0 or near > 0:
+                sim = ov + _START_WEIGHT * near + (_SAME_FU_BONUS if o.fu == p.fu else 0.0)
                 if score[i - 1][j - 1] + sim > best:
                     best, how = score[i - 1][j - 1] + sim, 0
             score[i][j], move[i][j] = best, how
