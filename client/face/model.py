@@ -1,0 +1,190 @@
+"""`FaceModel`: the mesh, its muscles and jaw, and the pose -> vertex positions map.
+
+Posing happens in three steps on the rest surface, all vectorised numpy:
+
+1. the muscles displace the skin (Waters fields, combined by the paper's
+   rule, see `muscles`);
+2. the jaw turns everything weighted to it (lower lip, chin, lower teeth,
+   tongue, the floor of the mouth) about the joint's axis, by
+   ``JAW_GAIN * (jaw - 90)`` degrees (see `anatomy.model_jaw_degrees`), each vertex by its own jaw weight so
+   the cheeks stretch smoothly;
+3. BLINK turns the upper lids down about the eyes' centres.
+
+Contractions are clamped to [0, 1] and the jaw to [90, JAW_MAX] degrees; a
+parameter that is missing or not finite is relaxed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from lipsynch.common.errors import InvalidInput
+from lipsynch.common.muscles import CONTRACTION_MAX, JAW, JAW_CLOSED, JAW_MAX, MUSCLES, PARAMETERS
+
+from . import anatomy as A
+from . import parts
+from .head import COLUMNS, build_skin, surface_z
+from .mesh import FaceMesh, assemble, vertex_normals
+from .muscles import Muscle, MuscleField, build_fields, combine
+from .musculature import face_muscles
+
+
+@dataclass(frozen=True)
+class Landmarks:
+    """Vertex indices the measures and tests look at."""
+
+    upper_lip_mid: int  # upper copy of the parting line at x = 0
+    lower_lip_mid: int  # its lower copy
+    left_corner: int  # lip corner at x > 0
+    right_corner: int  # lip corner at x < 0
+    lip_z: float  # depth of the parting line at x = 0
+    eye_centres: np.ndarray  # (2, 3)
+
+
+def _build() -> tuple[FaceMesh, Landmarks]:
+    skin = build_skin()
+    p = skin.part.positions
+    cols = skin.seam_columns
+    n_cols = COLUMNS
+    originals = skin.seam_row * n_cols + cols
+    mid = int(np.argmin(np.abs(p[originals, 0])))
+    upper_mid = int(originals[mid])
+    lower_mid = int(skin.seam_copies[mid])
+    left_corner = int(skin.seam_row * n_cols + cols.max() + 1)
+    right_corner = int(skin.seam_row * n_cols + cols.min() - 1)
+    lip_z = float(p[upper_mid, 2])
+    eye_z = surface_z(skin.part, A.EYE_X, A.EYE_Y)
+    eyes = parts.eye_centres(eye_z)
+    front_teeth_z = lip_z - 0.06
+    pieces = [skin.part]
+    for i, c in enumerate(eyes):
+        pieces += [parts.eyeball(c), parts.eyelid(c, i, upper=True), parts.eyelid(c, i, upper=False)]
+    pieces += [parts.teeth(front_teeth_z, upper=True), parts.teeth(front_teeth_z, upper=False),
+               parts.tongue(front_teeth_z), parts.cavity(front_teeth_z), parts.neck(), parts.torso()]
+    mesh = assemble(pieces)
+    return mesh, Landmarks(upper_mid, lower_mid, left_corner, right_corner, lip_z, eyes)
+
+
+@lru_cache(maxsize=1)
+def _default() -> tuple[FaceMesh, Landmarks]:
+    return _build()
+
+
+def _clean(pose: Mapping[str, float]) -> dict[str, float]:
+    unknown = set(pose) - set(PARAMETERS)
+    if unknown:
+        raise InvalidInput(f"unknown pose parameter(s): {', '.join(sorted(unknown))}")
+    out: dict[str, float] = {}
+    for name in MUSCLES:
+        v = float(pose.get(name, 0.0))
+        out[name] = min(max(v, 0.0), CONTRACTION_MAX) if math.isfinite(v) else 0.0
+    jaw = float(pose.get(JAW, JAW_CLOSED))
+    out[JAW] = min(max(jaw, JAW_CLOSED), JAW_MAX) if math.isfinite(jaw) else JAW_CLOSED
+    return out
+
+
+class FaceModel:
+    """The face: mesh, muscles and jaw. `deform(pose)` gives the posed vertex positions."""
+
+    def __init__(self) -> None:
+        mesh, landmarks = _default()
+        self.mesh = mesh
+        self.landmarks = landmarks
+        self.muscles: list[Muscle] = face_muscles(landmarks.lip_z)
+        movable = mesh.mask("skin").astype(np.float32)
+        self.fields: list[MuscleField] = build_fields(self.muscles, mesh.positions, movable, mesh.lower)
+        self._rest = mesh.positions
+        self._jaw_idx = np.nonzero(mesh.jaw_weight > 1e-4)[0]
+        self._jaw_w = mesh.jaw_weight[self._jaw_idx]
+        self._lid_idx = np.nonzero(mesh.part == mesh.part[mesh.part_ranges["upper_lid"][0]])[0]
+        self._lid_eye = mesh.eye_index[self._lid_idx]
+        self._prepare_normals()
+
+    def _prepare_normals(self) -> None:
+        """Normals change only near vertices that can move: precompute that neighbourhood."""
+        mesh = self.mesh
+        n = mesh.vertex_count
+        moving = np.zeros(n, bool)
+        for f in self.fields:
+            moving[f.indices] = True
+        moving[self._jaw_idx] = True
+        moving[self._lid_idx] = True
+        tris = mesh.triangles
+        touched_tris = moving[tris].any(axis=1)
+        affected = np.zeros(n, bool)
+        affected[tris[touched_tris].reshape(-1)] = True
+        needed = affected[tris].any(axis=1)
+        self._affected = np.nonzero(affected)[0]
+        self._normal_tris = tris[needed]
+        self._rest_normals = vertex_normals(mesh.positions, tris)
+        # for each affected vertex, its incident triangles (padded with a zero-normal slot)
+        faces = self._normal_tris
+        corner_vertex = faces.reshape(-1)
+        corner_face = np.repeat(np.arange(faces.shape[0]), 3)
+        keep = affected[corner_vertex]
+        corner_vertex, corner_face = corner_vertex[keep], corner_face[keep]
+        order = np.argsort(corner_vertex, kind="stable")
+        corner_vertex, corner_face = corner_vertex[order], corner_face[order]
+        slot_of = np.full(n, -1, np.int64)
+        slot_of[self._affected] = np.arange(self._affected.size)
+        rows = slot_of[corner_vertex]
+        starts = np.searchsorted(rows, np.arange(self._affected.size))
+        rank = np.arange(rows.size) - starts[rows]
+        valence = int(rank.max()) + 1
+        incident = np.full((self._affected.size, valence), faces.shape[0], np.int64)
+        incident[rows, rank] = corner_face
+        self._incident = np.ascontiguousarray(incident.T.astype(np.int32))  # (valence, affected)
+
+    @property
+    def rest_positions(self) -> np.ndarray:
+        return self._rest
+
+    @property
+    def triangles(self) -> np.ndarray:
+        return self.mesh.triangles
+
+    def deform(self, pose: Mapping[str, float]) -> np.ndarray:
+        """(V, 3) float32 vertex positions for `pose` (keys from `PARAMETERS`; missing = relaxed)."""
+        p = _clean(pose)
+        out = self._rest + combine(self.fields, p, self._rest.shape[0])
+        angle = math.radians(A.model_jaw_degrees(p[JAW]))
+        if angle > 0.0:
+            self._rotate_x(out, self._jaw_idx, A.JAW_PIVOT, angle * self._jaw_w)
+        blink = p["BLINK"]
+        if blink > 0.0:
+            turn = math.radians(parts.UPPER_LID_OPEN_DEG - parts.UPPER_LID_CLOSED_DEG) * blink
+            for eye in (0, 1):
+                sel = self._lid_idx[self._lid_eye == eye]
+                self._rotate_x(out, sel, self.landmarks.eye_centres[eye], np.full(sel.size, turn))
+        return out
+
+    def normals(self, positions: np.ndarray) -> np.ndarray:
+        """Vertex normals of positions from `deform` (vertices that never move keep their rest normal)."""
+        f = self._normal_tris
+        p0, p1, p2 = positions[f[:, 0]], positions[f[:, 1]], positions[f[:, 2]]
+        e1, e2 = p1 - p0, p2 - p0
+        fn = np.empty((f.shape[0] + 1, 3), np.float32)
+        fn[:-1, 0] = e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1]
+        fn[:-1, 1] = e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2]
+        fn[:-1, 2] = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+        fn[-1] = 0.0
+        local = np.take(fn, self._incident, axis=0).sum(axis=0)
+        length = np.sqrt((local * local).sum(axis=1, keepdims=True))
+        local /= np.maximum(length, 1e-12)
+        out = self._rest_normals.copy()
+        out[self._affected] = local
+        return out
+
+    @staticmethod
+    def _rotate_x(points: np.ndarray, idx: np.ndarray, centre: np.ndarray, angles: np.ndarray) -> None:
+        """Turn points[idx] about the x axis through `centre`: positive angles move the front down."""
+        dy = points[idx, 1] - centre[1]
+        dz = points[idx, 2] - centre[2]
+        c, s = np.cos(angles), np.sin(angles)
+        points[idx, 1] = centre[1] + dy * c - dz * s
+        points[idx, 2] = centre[2] + dy * s + dz * c

@@ -1,0 +1,138 @@
+"""The parts besides the skin: eyes and lids, teeth, tongue, mouth cavity, neck, torso."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import anatomy as A
+from .mesh import MeshPart, grid_triangles
+
+UPPER_LID_OPEN_DEG = 24.0  # elevation of the upper lid's edge, open
+LOWER_LID_EDGE_DEG = -24.0
+UPPER_LID_CLOSED_DEG = -26.0  # just past the lower lid: closed
+
+
+def _shell(centre: np.ndarray, radius: float, elevations: np.ndarray, azimuths: np.ndarray) -> np.ndarray:
+    """Points of a sphere patch: elevation about the x axis (0 = facing +z), azimuth about y."""
+    E, Z = np.meshgrid(elevations, azimuths, indexing="ij")
+    d = np.stack([np.cos(E) * np.sin(Z), np.sin(E), np.cos(E) * np.cos(Z)], -1)
+    return (centre + radius * d).reshape(-1, 3)
+
+
+def eye_centres(skin_z_at_eye: float) -> np.ndarray:
+    z = skin_z_at_eye + A.EYE_PROTRUSION - A.EYE_RADIUS
+    return np.array([[-A.EYE_X, A.EYE_Y, z], [A.EYE_X, A.EYE_Y, z]], np.float32)
+
+
+def eyeball(centre: np.ndarray) -> MeshPart:
+    """A sphere whose front carries the iris and pupil (tile "eye", centred on +z)."""
+    el = np.linspace(-np.pi / 2, np.pi / 2, 22)
+    az = np.linspace(-np.pi, np.pi, 30)
+    pos = _shell(centre, A.EYE_RADIUS, el, az)
+    d = (pos - centre) / A.EYE_RADIUS
+    # planar map of the front hemisphere; the back never shows
+    uv = A.tile_uv("eye", 0.5 + 0.5 * d[:, 0], 0.5 - 0.5 * d[:, 1])
+    tris = grid_triangles(el.size, az.size, wrap=False)
+    return MeshPart("eye", pos, uv, tris, specular=0.9)
+
+
+def eyelid(centre: np.ndarray, eye: int, upper: bool) -> MeshPart:
+    """A shell just outside the eyeball; the upper lid turns down about the eye to blink."""
+    az = np.radians(np.linspace(-82, 82, 30))
+    if upper:
+        el = np.radians(np.linspace(UPPER_LID_OPEN_DEG, 100, 18))
+        radius = A.EYE_RADIUS * 1.07
+    else:
+        el = np.radians(np.linspace(LOWER_LID_EDGE_DEG, -100, 14))
+        radius = A.EYE_RADIUS * 1.045
+    pos = _shell(centre, radius, el, az)
+    E, Z = np.meshgrid(np.arange(el.size) / (el.size - 1), (az - az[0]) / (az[-1] - az[0]), indexing="ij")
+    uv = A.tile_uv("lid", Z.reshape(-1), E.reshape(-1))
+    tris = grid_triangles(el.size, az.size, wrap=False)
+    name = "upper_lid" if upper else "lower_lid"
+    return MeshPart(name, pos, uv, tris, specular=0.2, eye_index=np.full(pos.shape[0], eye, np.int8),
+                    closed=False)
+
+
+def teeth(front_z: float, upper: bool) -> MeshPart:
+    """A curved band of teeth following the dental arch, facing forward."""
+    half_width = 0.2 if upper else 0.18
+    depth = 0.2 if upper else 0.19
+    psi = np.linspace(-1.35, 1.35, 40)
+    if upper:
+        ys = np.linspace(A.MOUTH_Y + 0.10, A.MOUTH_Y - 0.018, 10)
+    else:
+        ys = np.linspace(A.MOUTH_Y + 0.004, A.MOUTH_Y - 0.11, 10)
+    z0 = front_z - (0.0 if upper else 0.012)
+    Y, PSI = np.meshgrid(ys, psi, indexing="ij")
+    X = half_width * np.sin(PSI)
+    Z = z0 - depth * (1 - np.cos(PSI))
+    pos = np.stack([X, Y, Z], -1).reshape(-1, 3)
+    s = (PSI.reshape(-1) - psi[0]) / (psi[-1] - psi[0])
+    t = np.linspace(0.0, 1.0, ys.size)
+    T = np.broadcast_to(t[:, None], Y.shape).reshape(-1)
+    uv = A.tile_uv("teeth", s, 0.5 * T if upper else 0.5 + 0.5 * (1 - T))
+    tris = grid_triangles(ys.size, psi.size, wrap=False)
+    jaw = None if upper else np.ones(pos.shape[0], np.float32)
+    name = "upper_teeth" if upper else "lower_teeth"
+    return MeshPart(name, pos, uv, tris, jaw_weight=jaw, occlusion=0.75, specular=0.35,
+                    closed=False)
+
+
+def tongue(front_z: float) -> MeshPart:
+    centre = np.array([0.0, A.MOUTH_Y - 0.085, front_z - 0.23])
+    el = np.linspace(0.0, np.pi / 2, 12)
+    az = np.linspace(-np.pi / 2, np.pi / 2, 28)
+    E, Z = np.meshgrid(el, az, indexing="ij")
+    d = np.stack([np.cos(E) * np.sin(Z), np.sin(E), np.cos(E) * np.cos(Z)], -1).reshape(-1, 3)
+    pos = centre + d * np.array([0.155, 0.055, 0.2])
+    uv = A.tile_uv("tongue", 0.5 + 0.5 * d[:, 0], 0.5 - 0.5 * d[:, 2])
+    tris = grid_triangles(el.size, az.size, wrap=False)
+    return MeshPart("tongue", pos, uv, tris, jaw_weight=np.ones(pos.shape[0], np.float32), occlusion=0.45,
+                    closed=False)
+
+
+def cavity(front_z: float) -> MeshPart:
+    """The back half of an ellipsoid behind the lips: what shows through an open mouth."""
+    centre = np.array([0.0, A.MOUTH_Y - 0.03, front_z - 0.05])
+    el = np.linspace(-np.pi / 2, np.pi / 2, 20)
+    az = np.linspace(np.pi / 2, 3 * np.pi / 2, 28)
+    E, Z = np.meshgrid(el, az, indexing="ij")
+    d = np.stack([np.cos(E) * np.sin(Z), np.sin(E), np.cos(E) * np.cos(Z)], -1).reshape(-1, 3)
+    pos = centre + d * np.array([0.27, 0.19, 0.45])
+    uv = A.tile_uv("tongue", 0.5 + 0.3 * d[:, 0], 0.97 - 0.02 * d[:, 1])
+    # the back wall stretches between the skull (top) and the jaw (bottom)
+    jaw = A.smoothstep(0.12, -0.16, pos[:, 1] - centre[1]).astype(np.float32)
+    tris = grid_triangles(el.size, az.size, wrap=False)
+    return MeshPart("cavity", pos, uv, tris, jaw_weight=jaw, occlusion=0.12, specular=0.0,
+                    closed=False)
+
+
+def neck() -> MeshPart:
+    ys = np.linspace(-0.55, -1.85, 10)
+    az = np.linspace(-np.pi, np.pi, 32, endpoint=False)
+    Y, Z = np.meshgrid(ys, az, indexing="ij")
+    flare = 1 + 0.35 * A.smoothstep(-1.45, -1.85, Y)
+    x = 0.45 * flare * np.sin(Z)
+    z = -0.08 + 0.44 * flare * np.cos(Z)
+    pos = np.stack([x, Y, z], -1).reshape(-1, 3)
+    uv = A.tile_uv("neck", (Z.reshape(-1) + np.pi) / (2 * np.pi), (Y.reshape(-1) + 0.55) / -1.3)
+    tris = grid_triangles(ys.size, az.size, wrap=True)
+    return MeshPart("neck", pos, uv, tris, specular=0.08)
+
+
+def torso() -> MeshPart:
+    """Shoulders and chest in a sweater, with a round neckline."""
+    ys = np.linspace(-1.38, -3.2, 18)
+    az = np.linspace(-np.pi, np.pi, 40, endpoint=False)
+    Y, Z = np.meshgrid(ys, az, indexing="ij")
+    spread = A.smoothstep(-1.38, -1.9, Y)
+    rx = 0.55 + 1.3 * np.sqrt(spread)
+    rz = 0.5 + 0.12 * spread
+    drop = 0.25 * (1 - spread) * (np.sin(Z) ** 2)  # the neckline dips toward the shoulders
+    x = rx * np.sign(np.sin(Z)) * np.abs(np.sin(Z)) ** 0.8
+    z = -0.1 + rz * np.cos(Z)
+    pos = np.stack([x, Y - drop, z], -1).reshape(-1, 3)
+    uv = A.tile_uv("cloth", (Z.reshape(-1) + np.pi) / (2 * np.pi), (Y.reshape(-1) + 1.38) / -1.82)
+    tris = grid_triangles(ys.size, az.size, wrap=True)
+    return MeshPart("torso", pos, uv, tris, specular=0.05)

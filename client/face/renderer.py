@@ -1,0 +1,106 @@
+"""`FaceRenderer`: pose in, RGB frame out, headless (EGL) or in a GLFW window.
+
+Headless rendering uses a standalone EGL context (Mesa llvmpipe on a machine
+without a GPU) and an offscreen framebuffer; the "glfw" backend draws into a
+visible `FaceWindow` with the same `FaceScene`, then reads the window back.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from types import TracebackType
+from typing import Literal
+
+import moderngl
+import numpy as np
+
+from lipsynch.common.errors import DeviceError, InvalidInput
+
+from .camera import Camera
+from .model import FaceModel
+from .scene import FaceScene
+
+Backend = Literal["headless", "glfw"]
+
+
+def create_headless_context() -> moderngl.Context:
+    """A standalone OpenGL 3.3+ context through EGL (no display needed)."""
+    try:
+        return moderngl.create_standalone_context(backend="egl", require=330)
+    except Exception as exc:  # moderngl raises plain Exception for a missing EGL/driver
+        raise DeviceError(f"cannot create a headless OpenGL context through EGL: {exc}") from exc
+
+
+class FaceRenderer:
+    """Renders poses of a `FaceModel` to (H, W, 3) uint8 RGB frames, top row first."""
+
+    def __init__(self, width: int = 640, height: int = 480, backend: Backend = "headless",
+                 model: FaceModel | None = None, camera: Camera | None = None, samples: int = 0,
+                 texture: np.ndarray | None = None) -> None:
+        if width < 16 or height < 16 or width > 8192 or height > 8192:
+            raise InvalidInput(f"frame size {width}x{height} is out of range (16..8192 pixels a side)")
+        self.width, self.height = int(width), int(height)
+        self.model = model or FaceModel()
+        self.camera = camera or Camera()
+        self.backend = backend
+        self.window = None
+        if backend == "headless":
+            self.ctx = create_headless_context()
+            self._fbo = self.ctx.simple_framebuffer((self.width, self.height), components=3)
+            size = (self.width, self.height)
+            self._msaa = (self.ctx.simple_framebuffer(size, components=3, samples=samples)
+                          if samples > 1 else None)
+        elif backend == "glfw":
+            from .window import FaceWindow
+
+            self.window = FaceWindow(self.width, self.height, model=self.model, texture=texture)
+            self.ctx = self.window.ctx
+            self._fbo = None
+            self._msaa = None
+        else:
+            raise InvalidInput(f"unknown render backend {backend!r} (headless or glfw)")
+        if self.window is not None:
+            self.scene = self.window.scene
+        else:
+            self.scene = FaceScene(self.ctx, self.model, texture)
+
+    def render(self, pose: Mapping[str, float]) -> np.ndarray:
+        """The face in `pose` as (H, W, 3) uint8 RGB, top row first."""
+        positions = self.model.deform(pose)
+        return self.render_positions(positions)
+
+    def render_positions(self, positions: np.ndarray) -> np.ndarray:
+        normals = self.model.normals(positions)
+        if self.window is not None:
+            self.window.camera = self.camera if self.window.camera is None else self.window.camera
+            return self.window.draw_positions(positions, normals, read=True)
+        target = self._msaa or self._fbo
+        assert self._fbo is not None
+        self.scene.draw(target, positions, normals, self.camera)
+        if self._msaa is not None:
+            self.ctx.copy_framebuffer(self._fbo, self._msaa)
+        data = self._fbo.read(components=3, alignment=1)
+        return np.frombuffer(data, np.uint8).reshape(self.height, self.width, 3)[::-1].copy()
+
+    def set_texture(self, rgb: np.ndarray) -> None:
+        self.scene.set_texture(rgb)
+
+    def close(self) -> None:
+        if self.window is not None:
+            self.window.close()
+            self.window = None
+            return
+        if getattr(self, "ctx", None) is not None:
+            self.scene.release()
+            for fbo in (self._fbo, self._msaa):
+                if fbo is not None:
+                    fbo.release()
+            self.ctx.release()
+            self.ctx = None  # type: ignore[assignment]
+
+    def __enter__(self) -> FaceRenderer:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()

@@ -1,0 +1,97 @@
+"""`FaceScene`: the drawing code shared by every backend (headless EGL, GLFW window).
+
+It owns the GL objects for one face (programs from the package's .glsl
+files, vertex buffers, the texture) in a given moderngl context, and draws
+posed vertex positions into whatever framebuffer is bound.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+
+import moderngl
+import numpy as np
+
+from .camera import Camera
+from .model import FaceModel
+from .texture import face_texture
+
+
+def load_shader(name: str) -> str:
+    folder = resources.files("lipsynch.client.face").joinpath("shaders")
+    return folder.joinpath(name).read_text(encoding="utf-8")
+
+
+class FaceScene:
+    """GL state for drawing one face in `ctx`; `draw` renders a posed mesh."""
+
+    def __init__(self, ctx: moderngl.Context, model: FaceModel, texture: np.ndarray | None = None) -> None:
+        self.ctx = ctx
+        self.model = model
+        mesh = model.mesh
+        self.program = ctx.program(vertex_shader=load_shader("face.vert"),
+                                   fragment_shader=load_shader("face.frag"))
+        self.background = ctx.program(vertex_shader=load_shader("background.vert"),
+                                      fragment_shader=load_shader("background.frag"))
+        n = mesh.vertex_count
+        self.positions = ctx.buffer(reserve=n * 12, dynamic=True)
+        self.normals = ctx.buffer(reserve=n * 12, dynamic=True)
+        static = np.hstack([mesh.uvs, mesh.material]).astype("f4")
+        self.static = ctx.buffer(static.tobytes())
+        self.indices = ctx.buffer(mesh.triangles.astype("i4").tobytes())
+        self.vao = ctx.vertex_array(
+            self.program,
+            [(self.positions, "3f", "in_position"), (self.normals, "3f", "in_normal"),
+             (self.static, "2f 2f", "in_uv", "in_material")],
+            index_buffer=self.indices,
+            index_element_size=4,
+        )
+        self._triangle_count = int(mesh.triangles.shape[0])
+        self.background_vao = ctx.vertex_array(self.background, [])
+        self.texture: moderngl.Texture | None = None
+        self.set_texture(face_texture() if texture is None else texture)
+
+    def set_texture(self, rgb: np.ndarray) -> None:
+        """Replace the face's texture atlas ((H, W, 3) uint8, row 0 at v = 0)."""
+        if self.texture is not None:
+            self.texture.release()
+        h, w = rgb.shape[:2]
+        tex = self.ctx.texture((w, h), 3, np.ascontiguousarray(rgb, dtype=np.uint8).tobytes())
+        tex.build_mipmaps()
+        tex.filter = (moderngl.LINEAR_MIPMAP_NEAREST, moderngl.LINEAR)
+        self.texture = tex
+
+    def draw(self, framebuffer: moderngl.Framebuffer, positions: np.ndarray, normals: np.ndarray,
+             camera: Camera) -> None:
+        """Draw the posed face (vertex positions and normals) into `framebuffer`."""
+        ctx = self.ctx
+        width, height = framebuffer.size
+        framebuffer.use()
+        framebuffer.clear(depth=1.0)
+        ctx.viewport = (0, 0, width, height)
+        ctx.disable(moderngl.CULL_FACE)
+        ctx.disable(moderngl.DEPTH_TEST)
+        ctx.depth_mask = False
+        self.background_vao.render(moderngl.TRIANGLES, vertices=3)
+        ctx.depth_mask = True
+        ctx.enable(moderngl.DEPTH_TEST)
+        self.positions.write(np.ascontiguousarray(positions, dtype="f4").tobytes())
+        self.normals.write(np.ascontiguousarray(normals, dtype="f4").tobytes())
+        vp = camera.view_projection(width / height)
+        self.program["u_view_projection"].write(vp.T.astype("f4").tobytes())
+        self.program["u_eye"].value = tuple(float(v) for v in camera.eye())
+        self.program["u_key_dir"].value = (0.0, 0.55, 1.0)
+        assert self.texture is not None
+        self.texture.use(0)
+        self.program["u_texture"].value = 0
+        closed = self.model.mesh.closed_triangles
+        ctx.enable(moderngl.CULL_FACE)
+        self.vao.render(moderngl.TRIANGLES, vertices=3 * closed)
+        ctx.disable(moderngl.CULL_FACE)
+        self.vao.render(moderngl.TRIANGLES, vertices=3 * (self._triangle_count - closed), first=3 * closed)
+
+    def release(self) -> None:
+        for obj in (self.vao, self.background_vao, self.positions, self.normals, self.static, self.indices,
+                    self.program, self.background, self.texture):
+            if obj is not None:
+                obj.release()

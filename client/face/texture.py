@@ -1,0 +1,173 @@
+"""The face's texture, painted procedurally: skin, lips, brows, hair, eyes, teeth.
+
+One atlas: the head is a frontal planar projection of model (x, y) (see
+`anatomy.head_uv`), painted by evaluating functions of those coordinates, so
+the lips and brows fall exactly on the geometry. The right column holds
+tiles for the eyes, teeth, tongue, eyelids, clothes and neck. Nothing is
+loaded from disk; the same seed always gives the same face.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from . import anatomy as A
+
+SIZE = 1024
+SKIN = np.array([0.86, 0.66, 0.54], np.float32)
+LIP = np.array([0.70, 0.36, 0.37], np.float32)
+BROW = np.array([0.24, 0.16, 0.11], np.float32)
+HAIR = np.array([0.21, 0.135, 0.085], np.float32)
+
+
+def smooth_noise(shape: tuple[int, int], scale: float, rng: np.random.Generator) -> np.ndarray:
+    """Zero-mean, unit-variance noise with features about `scale` pixels across (FFT low-pass)."""
+    white = rng.standard_normal(shape)
+    fy = np.fft.fftfreq(shape[0])[:, None]
+    fx = np.fft.rfftfreq(shape[1])[None, :]
+    spectrum = np.fft.rfft2(white) * np.exp(-((fx**2 + fy**2) * (scale**2) * 4))
+    out = np.fft.irfft2(spectrum, s=shape)
+    return ((out - out.mean()) / (out.std() + 1e-9)).astype(np.float32)
+
+
+def _soft(edge_distance: np.ndarray, width: float) -> np.ndarray:
+    """1 inside (distance > 0), 0 outside, a smooth edge of `width`."""
+    return A.smoothstep(-width, width, edge_distance).astype(np.float32)
+
+
+def _mix(base: np.ndarray, colour: np.ndarray, amount: np.ndarray) -> np.ndarray:
+    return base * (1 - amount[..., None]) + colour * amount[..., None]
+
+
+def _paint_head(h: int, w: int, rng: np.random.Generator) -> np.ndarray:
+    xs = A.HEAD_X_RANGE[0] + (np.arange(w) + 0.5) / w * (A.HEAD_X_RANGE[1] - A.HEAD_X_RANGE[0])
+    ys = A.HEAD_Y_RANGE[1] - (np.arange(h) + 0.5) / h * (A.HEAD_Y_RANGE[1] - A.HEAD_Y_RANGE[0])
+    X, Y = np.meshgrid(xs.astype(np.float32), ys.astype(np.float32))
+    ax = np.abs(X)
+    big = smooth_noise((h, w), 60, rng)
+    fine = smooth_noise((h, w), 4, rng)
+    img = np.broadcast_to(SKIN, (h, w, 3)).copy()
+    img *= (1 + 0.025 * big + 0.012 * fine)[..., None]
+
+    def g(x0: float, y0: float, sx: float, sy: float) -> np.ndarray:
+        return np.exp(-((ax - x0) ** 2) / (2 * sx * sx) - ((Y - y0) ** 2) / (2 * sy * sy)).astype(np.float32)
+
+    img = _mix(img, np.array([0.86, 0.52, 0.47], np.float32), 0.35 * g(0.36, -0.2, 0.11, 0.09))  # cheeks
+    img = _mix(img, np.array([0.84, 0.56, 0.50], np.float32), 0.3 * g(0.0, -0.25, 0.05, 0.05))  # nose tip
+    img = _mix(img, np.array([0.70, 0.52, 0.46], np.float32), 0.35 * g(A.EYE_X, A.EYE_Y - 0.02, 0.11, 0.07))
+    img = _mix(img, np.array([0.78, 0.58, 0.5], np.float32), 0.25 * g(0.0, -0.86, 0.15, 0.1))  # chin
+    # lips
+    dy = Y - A.MOUTH_Y
+    up = A.upper_lip_outline(X)
+    low = A.lower_lip_outline(X)
+    inside_up = np.minimum(up - dy, dy + 0.004)
+    inside_low = np.minimum(low + dy, 0.004 - dy)
+    inside_up = np.minimum(inside_up, A.MOUTH_HALF_WIDTH - ax)
+    inside_low = np.minimum(inside_low, A.MOUTH_HALF_WIDTH - ax)
+    lips = np.maximum(_soft(inside_up, 0.005), _soft(inside_low, 0.005)) * (ax < A.MOUTH_HALF_WIDTH + 0.01)
+    lip_colour = _mix(np.broadcast_to(LIP, (h, w, 3)).copy(), np.array([0.50, 0.22, 0.25], np.float32),
+                      np.exp(-np.abs(dy) / 0.012).astype(np.float32) * 0.45)
+    lip_colour *= (1 + 0.04 * fine)[..., None]
+    img = _mix(img, lip_colour, lips)
+    # brows: an arc over each eye, thick at the inner end
+    s = np.clip((ax - 0.08) / 0.42, 0.0, 1.0)
+    centre = A.BROW_Y + 0.035 + 0.035 * np.sin(np.pi * s * 0.9) - 0.02 * s
+    thickness = 0.026 * (1 - 0.6 * s)
+    strands = np.clip(0.85 + 0.3 * smooth_noise((h, w), 1.5, rng), 0.0, 1.0)
+    brow = _soft(thickness - np.abs(Y - centre), 0.008) * ((ax > 0.07) & (ax < 0.52)) * strands
+    img = _mix(img, BROW, brow * 0.92)
+    # hair: above the hairline and over the sides, where the ears would be
+    hairline = 0.70 + 0.05 * np.cos(X * 3.0) - 0.9 * np.clip(ax - 0.5, 0.0, None)
+    side = (ax > 0.64) & (Y > -0.05)
+    hair_noise = smooth_noise((h, w), 2, rng)
+    hair = np.maximum(_soft(Y - hairline, 0.018), _soft(ax - 0.64, 0.02) * _soft(Y + 0.05, 0.05) * side)
+    hair_colour = HAIR * (1 + 0.18 * hair_noise + 0.08 * big)[..., None]
+    return _mix(img, hair_colour, np.clip(hair, 0.0, 1.0))
+
+
+def _tile_grid(tile: str) -> tuple[slice, slice, np.ndarray, np.ndarray]:
+    u0, v0, u1, v1 = A.TILES[tile]
+    cols = slice(int(u0 * SIZE), int(u1 * SIZE))
+    rows = slice(int(v0 * SIZE), int(v1 * SIZE))
+    n_rows, n_cols = rows.stop - rows.start, cols.stop - cols.start
+    s = (np.arange(n_cols) + 0.5) / n_cols
+    t = (np.arange(n_rows) + 0.5) / n_rows
+    margin = 0.02
+    S, T = np.meshgrid((s - margin) / (1 - 2 * margin), (t - margin) / (1 - 2 * margin))
+    return rows, cols, S.astype(np.float32), T.astype(np.float32)
+
+
+def _paint_eye(S: np.ndarray, T: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    dx, dy = S - 0.5, T - 0.5
+    r = np.sqrt(dx * dx + dy * dy)
+    angle = np.arctan2(dy, dx)
+    img = np.broadcast_to(np.array([0.92, 0.90, 0.87], np.float32), S.shape + (3,)).copy()
+    img = _mix(img, np.array([0.85, 0.62, 0.6], np.float32), A.smoothstep(0.32, 0.5, r) * 0.6)
+    iris_r = 0.5 * A.IRIS_RADIUS / A.EYE_RADIUS
+    striae = 0.8 + 0.2 * np.sin(angle * 37) * np.sin(angle * 11 + 1.0)
+    iris = np.array([0.36, 0.25, 0.13], np.float32) * striae[..., None]
+    inner = A.smoothstep(iris_r * 0.75, iris_r * 0.4, r) * 0.5
+    iris = _mix(iris, np.array([0.55, 0.45, 0.25], np.float32), inner)
+    iris = _mix(iris, np.array([0.12, 0.08, 0.05], np.float32), A.smoothstep(iris_r * 0.8, iris_r, r))
+    img = _mix(img, iris, _soft(iris_r - r, 0.006))
+    return _mix(img, np.array([0.02, 0.02, 0.02], np.float32), _soft(iris_r * 0.42 - r, 0.004))
+
+
+def _paint_teeth(S: np.ndarray, T: np.ndarray) -> np.ndarray:
+    img = np.broadcast_to(np.array([0.93, 0.90, 0.82], np.float32), S.shape + (3,)).copy()
+    edges = 0.5 + np.array([0.0, 0.05, 0.09, 0.125, 0.16, 0.2, 0.25, 0.31, 0.38, 0.45])
+    edges = np.concatenate([edges, 1 - edges[1:]])
+    gap = np.min(np.abs(S[..., None] - edges), axis=-1)
+    img *= (0.62 + 0.38 * A.smoothstep(0.0, 0.006, gap))[..., None]
+    gum_up = A.smoothstep(0.12, 0.08, T)
+    gum_low = A.smoothstep(0.88, 0.92, T)
+    img = _mix(img, np.array([0.74, 0.40, 0.42], np.float32), np.maximum(gum_up, gum_low))
+    darker_sides = A.smoothstep(0.3, 0.0, np.minimum(S, 1 - S))
+    return img * (1 - 0.35 * darker_sides)[..., None]
+
+
+def _paint_tongue(S: np.ndarray, T: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    img = np.broadcast_to(np.array([0.72, 0.33, 0.34], np.float32), S.shape + (3,)).copy()
+    img *= (1 + 0.05 * smooth_noise(S.shape, 3, rng))[..., None]
+    return _mix(img, np.array([0.30, 0.06, 0.07], np.float32), A.smoothstep(0.85, 0.92, T))
+
+
+def _paint_lid(S: np.ndarray, T: np.ndarray) -> np.ndarray:
+    img = np.broadcast_to(SKIN * 0.93, S.shape + (3,)).copy()
+    img = _mix(img, np.array([0.78, 0.52, 0.48], np.float32), A.smoothstep(0.2, 0.06, T) * 0.6)
+    img = _mix(img, np.array([0.63, 0.47, 0.40], np.float32), np.exp(-((T - 0.45) ** 2) / 0.004) * 0.35)
+    return _mix(img, np.array([0.07, 0.05, 0.04], np.float32), A.smoothstep(0.09, 0.03, T))
+
+
+def _paint_cloth(S: np.ndarray, T: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    knit = 0.9 + 0.1 * np.sin(S * 900) * np.sin(T * 300)
+    base = np.array([0.18, 0.27, 0.40], np.float32) * (knit + 0.05 * smooth_noise(S.shape, 6, rng))[..., None]
+    return _mix(base, np.array([0.12, 0.18, 0.28], np.float32), A.smoothstep(0.06, 0.0, T))
+
+
+@lru_cache(maxsize=1)
+def face_texture(seed: int = 7) -> np.ndarray:
+    """The atlas as (SIZE, SIZE, 3) uint8 RGB, row 0 at v = 0."""
+    rng = np.random.default_rng(seed)
+    atlas = np.zeros((SIZE, SIZE, 3), np.float32)
+    head_w = int(A.HEAD_U_SPAN * SIZE)
+    atlas[:, :head_w] = _paint_head(SIZE, head_w, rng)
+    for tile in ("eye", "teeth", "tongue", "lid", "cloth", "neck"):
+        rows, cols, S, T = _tile_grid(tile)
+        if tile == "eye":
+            atlas[rows, cols] = _paint_eye(S, T, rng)
+        elif tile == "teeth":
+            atlas[rows, cols] = _paint_teeth(S, T)
+        elif tile == "tongue":
+            atlas[rows, cols] = _paint_tongue(S, T, rng)
+        elif tile == "lid":
+            atlas[rows, cols] = _paint_lid(S, T)
+        elif tile == "cloth":
+            atlas[rows, cols] = _paint_cloth(S, T, rng)
+        else:  # the neck; its top, inside the head, shows only through an open mouth: dark
+            neck = SKIN * 0.95 * (1 + 0.02 * smooth_noise(S.shape, 20, rng))[..., None]
+            inside = A.smoothstep(0.22, 0.16, T)
+            atlas[rows, cols] = _mix(neck, np.array([0.16, 0.04, 0.05], np.float32), inside)
+    return (np.clip(atlas, 0.0, 1.0) * 255 + 0.5).astype(np.uint8)
