@@ -26,6 +26,7 @@ from websockets.asyncio.server import serve as ws_serve
 from websockets.datastructures import Headers
 from websockets.exceptions import ConnectionClosed
 from websockets.http11 import Request, Response
+from websockets.protocol import State
 
 from lipsynch.common.wire import Error, encode
 
@@ -33,6 +34,7 @@ from . import close_codes
 from .config import WS_PATH, ServerConfig
 from .core import Action, Close, RelayCore, Wake
 from .metrics import RelayMetrics
+from .send_queue import QueuedFrame, SendQueue
 
 log = logging.getLogger("lipsynch.server")
 _ws_log = logging.getLogger("lipsynch.server.websockets")
@@ -50,7 +52,10 @@ _LIBRARY_CLOSES = {
 class _Connection:
     ws: ServerConnection
     wake: asyncio.Event = field(default_factory=asyncio.Event)
+    queue: SendQueue | None = None
     writer: asyncio.Task[None] | None = None
+    #: The writer task is between frames (awaiting the socket): frames wait in the queue for it.
+    busy: bool = False
     closing: bool = False
 
 
@@ -161,7 +166,7 @@ class RelayServer:
 
     async def _handle(self, ws: ServerConnection) -> None:
         conn_id, actions = self.core.connect(self._clock())
-        conn = _Connection(ws)
+        conn = _Connection(ws, queue=self.core.parties[conn_id].queue)
         conn.writer = asyncio.create_task(self._write(conn_id, conn))
         self._connections[conn_id] = conn
         self._apply(actions)
@@ -190,13 +195,40 @@ class RelayServer:
             conn = self._connections.get(action.conn_id)
             if conn is None:
                 continue
-            if isinstance(action, Wake):
-                conn.wake.set()
+            if type(action) is Wake:
+                self._flush(conn)
             elif isinstance(action, Close) and not conn.closing:
                 conn.closing = True
                 task = asyncio.create_task(self._close(conn, action))
                 self._tasks.add(task)
                 task.add_done_callback(self._tasks.discard)
+
+    def _flush(self, conn: _Connection) -> None:
+        """Write queued frames now while the socket takes them; else leave them to the writer task.
+
+        This is what `ws.send()` does minus its wait for the socket to drain:
+        a receiver whose socket is backed up (paused) is served by its
+        writer task alone, at its own pace, and never delays this caller.
+        """
+        ws, queue = conn.ws, conn.queue
+        if conn.busy or ws.paused or ws.protocol.state is not State.OPEN or queue is None:
+            conn.wake.set()
+            return
+        protocol, now = ws.protocol, self._clock()
+        while (frame := queue.pop()) is not None:
+            protocol.send_binary(frame.data)
+            ws.send_data()
+            self._sent(frame, now)
+            if ws.paused:
+                conn.wake.set()
+                return
+
+    def _sent(self, frame: QueuedFrame, now: float) -> None:
+        metrics = self.metrics
+        metrics.messages_out[frame.kind] += 1
+        metrics.bytes_out[frame.kind] += len(frame.data)
+        if frame.received is not None:
+            metrics.relay_latency.observe(now - frame.received)
 
     async def _close(self, conn: _Connection, action: Close) -> None:
         ws = conn.ws
@@ -211,20 +243,17 @@ class RelayServer:
             pass
 
     async def _write(self, conn_id: int, conn: _Connection) -> None:
-        party = self.core.parties[conn_id]
-        queue, wake, ws = party.queue, conn.wake, conn.ws
-        metrics, clock = self.metrics, self._clock
-        observe = metrics.relay_latency.observe
+        """Drain the queue of a receiver whose socket is backed up, waiting on the socket."""
+        queue, wake, ws = self.core.parties[conn_id].queue, conn.wake, conn.ws
         try:
             while True:
                 await wake.wait()
                 wake.clear()
+                conn.busy = True
                 while (frame := queue.pop()) is not None:
                     await ws.send(frame.data)
-                    metrics.messages_out[frame.kind] += 1
-                    metrics.bytes_out[frame.kind] += len(frame.data)
-                    if frame.received is not None:
-                        observe(clock() - frame.received)
+                    self._sent(frame, self._clock())
+                conn.busy = False
         except ConnectionClosed:
             pass
 

@@ -1,0 +1,548 @@
+#!/usr/bin/env python3
+"""Load benchmark of the call relay beside a bare websockets relay, on 127.0.0.1.
+
+    .venv/bin/python scripts/bench_relay.py --calls 200 --duration 10 --json out/bench_relay.json
+
+N two-party calls; each party sends 50 audio packets/s (realistic Opus size)
+plus about 15 FU/expression events/s, paced from an absolute schedule, for a
+bounded time. Two phases per relay, each relay in its own process:
+
+- **paced**: the realistic load above. Reports relay latency (client send ->
+  peer receive, measured in the load process, and the server's own receive ->
+  written histogram), delivered messages/s, server CPU, drops.
+- **saturated**: every sender keeps a window of messages in flight and sends
+  as fast as the relay lets it: the relay's message throughput. The lipsynch
+  relay runs with its per-connection rate limits lifted for this phase only
+  (they exist to stop floods, not to cap capacity).
+
+The bare relay pairs connections by path and forwards every frame with
+`await peer.send(frame)`: no rooms, no tokens, no validation, no queues.
+
+The load generator speaks websockets through a minimal hand-written client
+(RFC 6455 frames over an asyncio protocol) so that on two cores most of one
+core is left to the relay under test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import base64
+import json
+import math
+import multiprocessing as mp
+import os
+import struct
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+SECRET = b"bench-relay-secret-0123456789abcdef"
+AUDIO_RATE = 50.0  # packets per second per party (20 ms Opus frames)
+EVENT_RATE = 15.0  # FU + expression messages per second per party
+OPUS_BYTES = 64  # ~24 kbit/s Opus at 16 kHz, 20 ms
+TICK = 0.005  # the pacing loop's period; parties are spread over the 20 ms packet interval
+
+
+# --------------------------------------------------------------------------- servers (child processes)
+
+
+def _cpu_seconds() -> float:
+    t = os.times()
+    return t.user + t.system
+
+
+def _serve_lipsynch(conn, unlimited: bool) -> None:
+    from lipsynch.server import RelayServer, ServerConfig
+
+    overrides = {}
+    if unlimited:
+        overrides = {"rate_messages": 1e9, "rate_burst_messages": 1e9}
+        overrides.update(rate_bytes=1e12, rate_burst_bytes=1e12)
+    config = ServerConfig(port=0, secret=SECRET, hello_timeout=30.0, idle_timeout=60.0, **overrides)
+
+    async def main() -> None:
+        server = RelayServer(config)
+        await server.start()
+        await _serve_control(conn, server.port, lambda: server.metrics.render())
+        await server.stop("benchmark over")
+
+    profile_to = os.environ.get("BENCH_RELAY_PROFILE")
+    if profile_to:
+        import cProfile
+
+        cProfile.runctx("asyncio.run(main())", globals(), {"main": main, "asyncio": asyncio}, profile_to)
+    else:
+        asyncio.run(main())
+
+
+def _serve_bare(conn, unlimited: bool) -> None:
+    from websockets.asyncio.server import serve
+    from websockets.exceptions import ConnectionClosed
+
+    pairs: dict[str, list] = {}
+
+    async def handler(ws) -> None:
+        members = pairs.setdefault(ws.request.path, [])
+        members.append(ws)
+        try:
+            async for frame in ws:
+                for other in members:
+                    if other is not ws:
+                        await other.send(frame)
+        except ConnectionClosed:
+            pass
+        finally:
+            members.remove(ws)
+
+    async def main() -> None:
+        async with serve(handler, "127.0.0.1", 0, compression=None, max_size=64 * 1024) as server:
+            port = server.sockets[0].getsockname()[1]
+            await _serve_control(conn, port, lambda: "")
+
+    asyncio.run(main())
+
+
+async def _serve_control(conn, port: int, metrics: Callable[[], str]) -> None:
+    """Answer the parent over a pipe: port, CPU seconds and metrics on request, stop."""
+    loop = asyncio.get_running_loop()
+    conn.send(("port", port))
+    while True:
+        request = await loop.run_in_executor(None, conn.recv)
+        if request == "cpu":
+            conn.send(("cpu", _cpu_seconds()))
+        elif request == "metrics":
+            conn.send(("metrics", metrics()))
+        else:
+            conn.send(("bye", None))
+            return
+
+
+class ServerProcess:
+    def __init__(self, kind: str, unlimited: bool) -> None:
+        ctx = mp.get_context("spawn")
+        self.parent, child = ctx.Pipe()
+        target = _serve_lipsynch if kind == "lipsynch" else _serve_bare
+        self.proc = ctx.Process(target=target, args=(child, unlimited), daemon=True)
+        self.proc.start()
+        tag, self.port = self.parent.recv()
+        assert tag == "port"
+
+    def ask(self, what: str):
+        self.parent.send(what)
+        return self.parent.recv()[1]
+
+    def stop(self) -> None:
+        self.ask("stop")
+        self.proc.join(10)
+
+
+# --------------------------------------------------------------------------- a minimal websocket client
+
+
+class RawClient(asyncio.Protocol):
+    """An RFC 6455 client just big enough for the benchmark: binary frames, zero masking key."""
+
+    def __init__(self, path: str, host: str, on_message: Callable[[bytes], None]) -> None:
+        self.path, self.host, self.on_message = path, host, on_message
+        self.buffer = bytearray()
+        self.upgraded = asyncio.get_running_loop().create_future()
+        self.closed = asyncio.get_running_loop().create_future()
+        self.transport: asyncio.Transport | None = None
+        self.writable = asyncio.Event()
+        self.writable.set()
+
+    def connection_made(self, transport) -> None:
+        self.transport = transport
+        key = base64.b64encode(os.urandom(16)).decode()
+        transport.write(
+            f"GET {self.path} HTTP/1.1\r\nHost: {self.host}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+            f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n".encode()
+        )
+
+    def pause_writing(self) -> None:
+        self.writable.clear()
+
+    def resume_writing(self) -> None:
+        self.writable.set()
+
+    def send(self, data: bytes) -> None:
+        n = len(data)
+        if n < 126:
+            header = bytes((0x82, 0x80 | n)) + b"\0\0\0\0"
+        else:
+            header = bytes((0x82, 0x80 | 126)) + struct.pack("!H", n) + b"\0\0\0\0"
+        assert self.transport is not None
+        self.transport.write(header + data)
+
+    def close(self) -> None:
+        """A close frame (1000); the transport closes when the server answers."""
+        if self.transport is not None and not self.transport.is_closing():
+            self.transport.write(b"\x88\x82\0\0\0\0\x03\xe8")
+
+    def data_received(self, data: bytes) -> None:
+        buf = self.buffer
+        buf += data
+        if not self.upgraded.done():
+            end = buf.find(b"\r\n\r\n")
+            if end < 0:
+                return
+            status = bytes(buf[:end]).split(b"\r\n", 1)[0]
+            del buf[: end + 4]
+            if b" 101 " not in status + b" ":
+                self.upgraded.set_exception(ConnectionError(status.decode()))
+                return
+            self.upgraded.set_result(None)
+        pos, size = 0, len(buf)
+        while size - pos >= 2:
+            b0, b1 = buf[pos], buf[pos + 1]
+            length, start = b1 & 0x7F, pos + 2
+            if length == 126:
+                if size - pos < 4:
+                    break
+                length, start = (buf[pos + 2] << 8) | buf[pos + 3], pos + 4
+            elif length == 127:
+                if size - pos < 10:
+                    break
+                length, start = struct.unpack_from("!Q", buf, pos + 2)[0], pos + 10
+            if size < start + length:
+                break
+            opcode = b0 & 0x0F
+            payload = bytes(buf[start : start + length])
+            pos = start + length
+            if opcode == 2:
+                self.on_message(payload)
+            elif opcode == 9:  # ping -> pong
+                assert self.transport is not None
+                self.transport.write(bytes((0x8A, 0x80 | len(payload))) + b"\0\0\0\0" + payload)
+            elif opcode == 8:
+                if not self.closed.done():
+                    self.closed.set_result(payload[:2])
+                assert self.transport is not None
+                self.transport.close()
+        del buf[:pos]
+
+    def connection_lost(self, exc) -> None:
+        if not self.closed.done():
+            self.closed.set_result(b"")
+        if not self.upgraded.done():
+            self.upgraded.set_exception(ConnectionError("connection lost during the handshake"))
+
+
+# --------------------------------------------------------------------------- load generation (child process)
+
+
+def _seq_offset(data: bytes) -> int:
+    """Where the uint32 seq sits: after {"v": 1, "t": TYPE, "i": of our frames (the type's length varies)."""
+    return 10 + (data[6] & 0x1F)
+
+
+def _templates() -> tuple[bytes, bytes, bytes]:
+    """Encoded audio, FU and expression frames whose seq is a uint32 (so it can be patched in place)."""
+    from lipsynch.common.wire import Audio, Expr, Fu, encode
+
+    marker = 0xDEADBEEF
+    frames = (
+        encode(Audio(marker, 12.34, bytes(OPUS_BYTES))),
+        encode(Fu(marker, 0, "AW", 12.34, 12.5, 12.4)),
+        encode(Expr(marker, "smile", ((12.0, 0.0), (12.2, 0.8), (13.0, 0.0)))),
+    )
+    for data in frames:
+        at = _seq_offset(data)
+        assert data[at - 1 : at + 4] == b"\xce" + struct.pack("!I", marker), "unexpected frame layout"
+    return frames
+
+
+@dataclass
+class Party:
+    client: RawClient
+    sent_at: list[float] = field(default_factory=list)
+    received: int = 0
+    in_flight: int = 0
+
+
+async def _run_load(kind: str, port: int, calls: int, duration: float, warmup: float, saturate: bool,
+                    window: int, mark: Callable[[str], None]) -> dict:  # fmt: skip
+    from lipsynch.common.wire import Hello, encode
+    from lipsynch.server.tokens import mint_token
+
+    loop = asyncio.get_running_loop()
+    audio_t, fu_t, expr_t = _templates()
+    latencies: list[float] = []
+    measuring = False
+    clock = time.perf_counter
+    unpack_seq = struct.Struct("!I").unpack_from
+    parties: list[Party] = []
+
+    def make_receiver(me: int) -> Callable[[bytes], None]:
+        def on_message(data: bytes) -> None:
+            if len(parties) <= (me | 1):
+                return  # a welcome before the call is seated
+            peer = parties[me ^ 1]
+            mine = parties[me]
+            at = _seq_offset(data) if len(data) > 12 else 0
+            if at and len(data) >= at + 4 and data[at - 1] == 0xCE:
+                seq = unpack_seq(data, at)[0]
+                if seq < len(peer.sent_at):
+                    peer.in_flight -= 1
+                    if measuring:
+                        latencies.append(clock() - peer.sent_at[seq])
+                        mine.received += 1
+
+        return on_message
+
+    async def open_party(index: int, room: str) -> Party:
+        path = "/ws" if kind == "lipsynch" else f"/bare/{room}"
+        _, client = await loop.create_connection(
+            lambda: RawClient(path, f"127.0.0.1:{port}", make_receiver(index)), "127.0.0.1", port
+        )
+        await client.upgraded
+        if kind == "lipsynch":
+            client.send(encode(Hello(room, mint_token(SECRET, room), f"p{index}")))
+        return Party(client)
+
+    for call in range(calls):
+        room = f"bench{call}"
+        parties.append(await open_party(2 * call, room))
+        parties.append(await open_party(2 * call + 1, room))
+    await asyncio.sleep(0.5)  # let the relay seat everyone before timing anything
+
+    def frame_for(party: Party, k: int) -> bytes:
+        seq = len(party.sent_at)
+        template = audio_t if k % 13 < 10 else (fu_t if k % 13 < 12 else expr_t)  # 50 : 15 mix
+        data = bytearray(template)
+        struct.pack_into("!I", data, _seq_offset(template), seq)
+        return bytes(data)
+
+    events_per_tick = EVENT_RATE / AUDIO_RATE
+    sent = 0
+    start = clock()
+    end = start + warmup + duration
+    cpu0 = 0.0
+    t_measure = start + warmup
+    if saturate:
+        counters = [0] * len(parties)
+        while (now := clock()) < end:
+            if not measuring and now >= t_measure:
+                measuring, cpu0 = True, _cpu_seconds()
+                mark("start")
+            for i, party in enumerate(parties):
+                while party.in_flight < window and party.client.writable.is_set():
+                    party.client.send(frame_for(party, counters[i]))
+                    party.sent_at.append(clock())
+                    party.in_flight += 1
+                    counters[i] += 1
+                    sent += 1
+            await asyncio.sleep(0)
+    else:
+        credit = [0.0] * len(parties)
+        slots = max(1, round(1.0 / AUDIO_RATE / TICK))
+        tick = 0
+        while True:
+            due = start + tick * TICK
+            now = clock()
+            if due > now:
+                await asyncio.sleep(due - now)
+            if due >= end:
+                break
+            if not measuring and due >= t_measure:
+                measuring, cpu0 = True, _cpu_seconds()
+                mark("start")
+            for i in range(tick % slots, len(parties), slots):
+                party = parties[i]
+                party.client.send(frame_for(party, 0))
+                party.sent_at.append(clock())
+                credit[i] += events_per_tick
+                while credit[i] >= 1.0:
+                    credit[i] -= 1.0
+                    party.client.send(frame_for(party, 11 if (len(party.sent_at) % 2) else 12))
+                    party.sent_at.append(clock())
+                sent += 1
+            tick += 1
+    measuring = False
+    cpu = _cpu_seconds() - cpu0
+    mark("end")
+    await asyncio.sleep(0.3)  # let in-flight frames land (they are not counted)
+    received = sum(p.received for p in parties)
+    for party in parties:
+        party.client.close()
+    await asyncio.gather(*(p.client.closed for p in parties))
+    latencies.sort()
+    return {"received": received, "latencies_ms": _quantiles(latencies), "load_cpu_s": cpu}
+
+
+def _quantiles(values: list[float]) -> dict[str, float]:
+    if not values:
+        return {"p50": math.nan, "p99": math.nan, "max": math.nan}
+
+    def q(p: float) -> float:
+        return values[min(len(values) - 1, int(p * len(values)))] * 1000.0
+
+    return {"p50": q(0.50), "p99": q(0.99), "max": values[-1] * 1000.0}
+
+
+def _load_process(conn, kind, port, calls, duration, warmup, saturate, window) -> None:
+    result = asyncio.run(_run_load(kind, port, calls, duration, warmup, saturate, window,
+                                   lambda tag: conn.send((tag, None))))  # fmt: skip
+    conn.send(("result", result))
+
+
+# --------------------------------------------------------------------------- orchestration
+
+
+@dataclass
+class PhaseResult:
+    relay: str
+    phase: str
+    calls: int
+    messages_per_s: float
+    latency_p50_ms: float
+    latency_p99_ms: float
+    latency_max_ms: float
+    server_cpu_pct: float
+    load_cpu_pct: float
+    drops: int
+    server_p50_ms: float | None = None
+    server_p99_ms: float | None = None
+
+
+def _metric_sum(text: str, name: str) -> float:
+    total = 0.0
+    for line in text.splitlines():
+        if line.startswith(name) and not line.startswith("#"):
+            total += float(line.rsplit(" ", 1)[1])
+    return total
+
+
+def _histogram_quantiles(text: str) -> tuple[float | None, float | None]:
+    buckets: list[tuple[float, float]] = []
+    for line in text.splitlines():
+        if line.startswith("lipsynch_relay_latency_seconds_bucket"):
+            le = line.split('le="', 1)[1].split('"', 1)[0]
+            buckets.append((math.inf if le == "+Inf" else float(le), float(line.rsplit(" ", 1)[1])))
+    if not buckets or buckets[-1][1] == 0:
+        return None, None
+    total = buckets[-1][1]
+
+    def q(p: float) -> float:
+        for bound, cumulative in buckets:
+            if cumulative >= p * total:
+                return bound * 1000.0
+        return math.inf
+
+    return q(0.5), q(0.99)
+
+
+def run_phase(relay: str, phase: str, args: argparse.Namespace) -> PhaseResult:
+    server = ServerProcess(relay, unlimited=(phase == "saturated"))
+    try:
+        before = server.ask("metrics")
+        ctx = mp.get_context("spawn")
+        parent, child = ctx.Pipe()
+        load_args = (child, relay, server.port, args.calls, args.duration)
+        loader = ctx.Process(
+            target=_load_process, args=(*load_args, args.warmup, phase == "saturated", args.window)
+        )
+        loader.start()
+        tag, _ = parent.recv()
+        assert tag == "start", tag
+        cpu_before, t0 = server.ask("cpu"), time.perf_counter()
+        tag, _ = parent.recv()
+        assert tag == "end", tag
+        cpu_after, elapsed = server.ask("cpu"), time.perf_counter() - t0
+        tag, result = parent.recv()
+        loader.join(10)
+        after = server.ask("metrics")
+    finally:
+        server.stop()
+    drops = _metric_sum(after, "lipsynch_drops_total") - _metric_sum(before, "lipsynch_drops_total")
+    p50, p99 = _histogram_quantiles(after)
+    lat = result["latencies_ms"]
+    return PhaseResult(
+        relay=relay, phase=phase, calls=args.calls,
+        messages_per_s=result["received"] / args.duration,
+        latency_p50_ms=lat["p50"], latency_p99_ms=lat["p99"], latency_max_ms=lat["max"],
+        server_cpu_pct=100.0 * (cpu_after - cpu_before) / max(elapsed, 1e-9),
+        load_cpu_pct=100.0 * result["load_cpu_s"] / args.duration,
+        drops=int(drops), server_p50_ms=p50 if relay == "lipsynch" else None,
+        server_p99_ms=p99 if relay == "lipsynch" else None,
+    )  # fmt: skip
+
+
+def _fmt(value: float | None, digits: int = 2) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "-"
+    return f"{value:.{digits}f}"
+
+
+def print_table(results: list[PhaseResult]) -> None:
+    head = (f"{'relay':<9} {'phase':<10} {'calls':>5} {'msg/s':>9} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} "
+            f"{'srv p50':>7} {'srv p99':>7} {'srv CPU':>7} {'load CPU':>8} {'drops':>6}")  # fmt: skip
+    print(head)
+    print("-" * len(head))
+    for r in results:
+        print(
+            f"{r.relay:<9} {r.phase:<10} {r.calls:>5} {r.messages_per_s:>9.0f} {_fmt(r.latency_p50_ms):>7} "
+            f"{_fmt(r.latency_p99_ms):>7} {_fmt(r.latency_max_ms, 1):>7} {_fmt(r.server_p50_ms):>7} "
+            f"{_fmt(r.server_p99_ms):>7} {r.server_cpu_pct:>6.0f}% {r.load_cpu_pct:>7.0f}% {r.drops:>6}"
+        )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--calls", type=int, default=200, help="concurrent two-party calls (default 200)")
+    parser.add_argument(
+        "--duration", type=float, default=10.0, help="measured seconds per phase (default 10)"
+    )
+    parser.add_argument("--warmup", type=float, default=2.0, help="unmeasured seconds first (default 2)")
+    parser.add_argument(
+        "--window", type=int, default=8, help="saturated phase: messages in flight per sender (default 8)"
+    )
+    parser.add_argument("--phases", default="paced,saturated", help="comma-separated: paced, saturated")
+    parser.add_argument("--relays", default="lipsynch,bare", help="comma-separated: lipsynch, bare")
+    parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
+    args = parser.parse_args(argv)
+    results: list[PhaseResult] = []
+    phases = [p for p in args.phases.split(",") if p]
+    relays = [r for r in args.relays.split(",") if r]
+    for phase in phases:
+        for relay in relays:
+            print(
+                f"bench_relay: {relay} relay, {phase}, {args.calls} calls, {args.duration:g} s ...",
+                file=sys.stderr,
+                flush=True,
+            )
+            results.append(run_phase(relay, phase, args))
+    print_table(results)
+    summary: dict[str, object] = {}
+    by = {(r.relay, r.phase): r for r in results}
+    if ("lipsynch", "saturated") in by and ("bare", "saturated") in by:
+        ratio = by[("lipsynch", "saturated")].messages_per_s / max(
+            by[("bare", "saturated")].messages_per_s, 1
+        )
+        summary["throughput_vs_bare"] = ratio
+        print(f"\nlipsynch relay throughput = {100 * ratio:.0f} % of the bare relay's (target >= 70 %)")
+    if ("lipsynch", "paced") in by:
+        paced = by[("lipsynch", "paced")]
+        summary["paced_p99_ms"] = paced.latency_p99_ms
+        offered = args.calls * 2 * (AUDIO_RATE + EVENT_RATE)
+        print(
+            f"lipsynch relay, {args.calls} calls paced: p99 {paced.latency_p99_ms:.2f} ms (target <= 10 ms), "
+            f"{paced.messages_per_s:.0f} of {offered:.0f} offered msg/s delivered"
+        )
+    if args.json:
+        path = Path(args.json)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        payload = {"config": vars(args), "cores": os.cpu_count(), "results": [asdict(r) for r in results],
+                   "summary": summary}  # fmt: skip
+        path.write_text(json.dumps(payload, indent=2, default=str) + "\n")
+        print(f"wrote {path}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
