@@ -70,9 +70,11 @@ class FaceRenderer:
         return self.render_positions(positions)
 
     def render_positions(self, positions: np.ndarray) -> np.ndarray:
-        normals = self.model.normals(positions)
+        """Render vertex positions from `FaceModel.deform` (or a deformation of your own)."""
+        return self.draw_and_read(positions, self.model.normals(positions))
+
+    def draw_and_read(self, positions: np.ndarray, normals: np.ndarray) -> np.ndarray:
         if self.window is not None:
-            self.window.camera = self.camera if self.window.camera is None else self.window.camera
             return self.window.draw_positions(positions, normals, read=True)
         target = self._msaa or self._fbo
         assert self._fbo is not None

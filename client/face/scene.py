@@ -62,10 +62,10 @@ class FaceScene:
         self.texture = tex
 
     def draw(self, framebuffer: moderngl.Framebuffer, positions: np.ndarray, normals: np.ndarray,
-             camera: Camera) -> None:
-        """Draw the posed face (vertex positions and normals) into `framebuffer`."""
+             camera: Camera, size: tuple[int, int] | None = None) -> None:
+        """Draw the posed face (vertex positions and normals) into `framebuffer` (of `size`)."""
         ctx = self.ctx
-        width, height = framebuffer.size
+        width, height = size or framebuffer.size
         framebuffer.use()
         framebuffer.clear(depth=1.0)
         ctx.viewport = (0, 0, width, height)

@@ -1,0 +1,170 @@
+"""`FaceWindow`: the face in a resizable GLFW window, with the same `FaceScene` as headless.
+
+Mouse: drag with the left button to orbit, scroll to zoom, double-click (or
+R) to reset the view. Keys 1-6 ask for an expression (smile, surprise,
+frown, sadness, anger, blink, in `EXPRESSION_KEYS` order): the window does
+not pose the face itself, it queues the request; the caller reads
+`poll_expression_keys()` (or passes `on_expression`) and turns each into an
+expression event, as the live call does. Esc or Q closes the window.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable, Mapping
+from types import TracebackType
+
+import glfw
+import moderngl
+import numpy as np
+
+from lipsynch.common.errors import DeviceError
+
+from .camera import Camera
+from .model import FaceModel
+from .scene import FaceScene
+
+#: Keys 1..6 in order.
+EXPRESSION_KEYS: tuple[str, ...] = ("smile", "surprise", "frown", "sadness", "anger", "blink")
+_DIGITS = {glfw.KEY_1 + i: name for i, name in enumerate(EXPRESSION_KEYS)}
+_DIGITS.update({glfw.KEY_KP_1 + i: name for i, name in enumerate(EXPRESSION_KEYS)})
+
+
+def _init_glfw() -> None:
+    glfw.ERROR_REPORTING = "exception"
+    try:
+        ok = glfw.init()
+    except glfw.GLFWError as exc:
+        raise DeviceError(f"cannot open a window: {exc} (no display? use the headless backend)") from exc
+    if not ok:
+        raise DeviceError("cannot open a window: GLFW failed to initialise (no display? use headless)")
+
+
+class FaceWindow:
+    """A GLFW window showing the face; `show(pose)` draws one frame and handles input."""
+
+    def __init__(self, width: int = 640, height: int = 480, model: FaceModel | None = None,
+                 title: str = "lipsynch", texture: np.ndarray | None = None, visible: bool = True,
+                 on_expression: Callable[[str], None] | None = None) -> None:
+        _init_glfw()
+        glfw.window_hint(glfw.CONTEXT_VERSION_MAJOR, 3)
+        glfw.window_hint(glfw.CONTEXT_VERSION_MINOR, 3)
+        glfw.window_hint(glfw.OPENGL_PROFILE, glfw.OPENGL_CORE_PROFILE)
+        glfw.window_hint(glfw.OPENGL_FORWARD_COMPAT, True)
+        glfw.window_hint(glfw.RESIZABLE, True)
+        glfw.window_hint(glfw.VISIBLE, visible)
+        try:
+            self._window = glfw.create_window(int(width), int(height), title, None, None)
+        except glfw.GLFWError as exc:
+            glfw.terminate()
+            raise DeviceError(f"cannot open a {width}x{height} OpenGL 3.3 window: {exc}") from exc
+        glfw.make_context_current(self._window)
+        glfw.swap_interval(0)
+        self.ctx = moderngl.create_context(require=330)
+        self.model = model or FaceModel()
+        self.scene = FaceScene(self.ctx, self.model, texture)
+        self.camera: Camera = Camera()
+        self.on_expression = on_expression
+        self._keys: deque[str] = deque()
+        self._dragging = False
+        self._last_cursor = (0.0, 0.0)
+        self._last_click = 0.0
+        glfw.set_key_callback(self._window, self._on_key)
+        glfw.set_mouse_button_callback(self._window, self._on_mouse_button)
+        glfw.set_cursor_pos_callback(self._window, self._on_cursor)
+        glfw.set_scroll_callback(self._window, self._on_scroll)
+
+    # input -----------------------------------------------------------------
+
+    def _on_key(self, window: object, key: int, scancode: int, action: int, mods: int) -> None:
+        if action != glfw.PRESS:
+            return
+        if key in _DIGITS:
+            self.press_expression(_DIGITS[key])
+        elif key in (glfw.KEY_ESCAPE, glfw.KEY_Q):
+            glfw.set_window_should_close(self._window, True)
+        elif key == glfw.KEY_R:
+            self.camera = Camera()
+
+    def press_expression(self, name: str) -> None:
+        """What keys 1-6 do: queue the expression and tell `on_expression`."""
+        self._keys.append(name)
+        if self.on_expression is not None:
+            self.on_expression(name)
+
+    def _on_mouse_button(self, window: object, button: int, action: int, mods: int) -> None:
+        if button != glfw.MOUSE_BUTTON_LEFT:
+            return
+        self._dragging = action == glfw.PRESS
+        if action == glfw.PRESS:
+            now = time.monotonic()
+            if now - self._last_click < 0.3:
+                self.camera = Camera()
+            self._last_click = now
+            self._last_cursor = glfw.get_cursor_pos(self._window)
+
+    def _on_cursor(self, window: object, x: float, y: float) -> None:
+        if self._dragging:
+            dx, dy = x - self._last_cursor[0], y - self._last_cursor[1]
+            self.camera = self.camera.orbit(-0.4 * dx, 0.4 * dy)
+        self._last_cursor = (x, y)
+
+    def _on_scroll(self, window: object, dx: float, dy: float) -> None:
+        self.camera = self.camera.zoom(0.9 ** dy)
+
+    def poll_expression_keys(self) -> list[str]:
+        """The expressions asked for (keys 1-6) since the last call, oldest first."""
+        out = list(self._keys)
+        self._keys.clear()
+        return out
+
+    # drawing ---------------------------------------------------------------
+
+    @property
+    def should_close(self) -> bool:
+        return bool(glfw.window_should_close(self._window))
+
+    @property
+    def framebuffer_size(self) -> tuple[int, int]:
+        w, h = glfw.get_framebuffer_size(self._window)
+        return int(w), int(h)
+
+    def show(self, pose: Mapping[str, float]) -> None:
+        """Pose the face, draw it, present the frame and process window events."""
+        positions = self.model.deform(pose)
+        self.draw_positions(positions, self.model.normals(positions))
+
+    def draw_positions(self, positions: np.ndarray, normals: np.ndarray, read: bool = False) -> np.ndarray:
+        """Draw posed vertices; with `read` return the frame as (H, W, 3) RGB (else an empty array)."""
+        glfw.make_context_current(self._window)
+        size = self.framebuffer_size
+        self.scene.draw(self.ctx.screen, positions, normals, self.camera, size=size)
+        pixels = self.read_pixels() if read else np.empty((0, 0, 3), np.uint8)
+        glfw.swap_buffers(self._window)
+        glfw.poll_events()
+        return pixels
+
+    def read_pixels(self) -> np.ndarray:
+        w, h = self.framebuffer_size
+        data = self.ctx.screen.read(viewport=(0, 0, w, h), components=3, alignment=1)
+        return np.frombuffer(data, np.uint8).reshape(h, w, 3)[::-1].copy()
+
+    def poll(self) -> None:
+        glfw.poll_events()
+
+    def close(self) -> None:
+        if getattr(self, "_window", None) is None:
+            return
+        self.scene.release()
+        self.ctx.release()
+        glfw.destroy_window(self._window)
+        self._window = None
+        glfw.terminate()
+
+    def __enter__(self) -> FaceWindow:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()

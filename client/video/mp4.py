@@ -1,0 +1,123 @@
+"""`Mp4Writer`: H.264 video plus an audio track, kept in sync by timestamps.
+
+Video frame k has pts k in a 1/fps time base; audio sample n has pts n in a
+1/audio_rate time base. Both start at media time 0, so a reader aligns them
+by pts alone, whatever the order of the `write_frame` and `write_audio`
+calls. Video is libx264 (yuv420p, fast preset) when PyAV has it, otherwise
+MPEG-4 part 2; audio is AAC (Opus when AAC is missing), mono.
+"""
+
+from __future__ import annotations
+
+import os
+from fractions import Fraction
+from pathlib import Path
+from types import TracebackType
+
+import av
+import numpy as np
+
+from lipsynch.common.errors import InvalidInput, RenderError
+
+
+def _pick(*names: str) -> str:
+    for name in names:
+        if name in av.codecs_available:
+            return name
+    raise RenderError(f"PyAV has none of the codecs {', '.join(names)}")
+
+
+class Mp4Writer:
+    """Write RGB frames and int16 mono audio to an MP4 file."""
+
+    def __init__(self, path: str | os.PathLike[str], fps: int = 30, width: int = 640, height: int = 480,
+                 audio_rate: int | None = 16000, crf: int = 20) -> None:
+        if fps <= 0 or width <= 0 or height <= 0:
+            raise InvalidInput(f"bad video format {width}x{height} at {fps} fps")
+        if width % 2 or height % 2:
+            raise InvalidInput(f"frame size {width}x{height} must be even for H.264")
+        self.path = Path(path)
+        self.fps = int(fps)
+        self.width, self.height = int(width), int(height)
+        self.audio_rate = audio_rate
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._container = av.open(str(self.path), mode="w")
+        except OSError as exc:
+            raise InvalidInput(f"cannot write {self.path}: {exc.strerror or exc}") from exc
+        codec = _pick("libx264", "mpeg4")
+        self._video = self._container.add_stream(codec, rate=self.fps)
+        self._video.width, self._video.height = self.width, self.height
+        self._video.pix_fmt = "yuv420p"
+        if codec == "libx264":
+            self._video.options = {"crf": str(crf), "preset": "veryfast"}
+        else:
+            self._video.bit_rate = 2_000_000
+        self._audio = None
+        if audio_rate:
+            audio_codec = _pick("aac", "libopus")
+            rate = audio_rate if audio_codec == "aac" else 48000
+            self._audio = self._container.add_stream(audio_codec, rate=rate, layout="mono")
+        self._frames = 0
+        self._samples = 0
+        self._closed = False
+
+    @property
+    def frames_written(self) -> int:
+        return self._frames
+
+    @property
+    def samples_written(self) -> int:
+        return self._samples
+
+    def write_frame(self, rgb: np.ndarray) -> None:
+        """Append the next video frame ((H, W, 3) uint8 RGB, top row first)."""
+        img = np.asarray(rgb)
+        if img.shape != (self.height, self.width, 3) or img.dtype != np.uint8:
+            want = (self.height, self.width, 3)
+            raise InvalidInput(f"frame must be {want} uint8, got {img.shape} {img.dtype}")
+        frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(img), format="rgb24")
+        frame.pts = self._frames
+        frame.time_base = Fraction(1, self.fps)
+        self._frames += 1
+        for packet in self._video.encode(frame):
+            self._container.mux(packet)
+
+    def write_audio(self, samples: np.ndarray) -> None:
+        """Append mono int16 samples at `audio_rate` (any block size)."""
+        if self._audio is None:
+            raise InvalidInput("this writer has no audio track (audio_rate=None)")
+        pcm = np.asarray(samples)
+        if pcm.dtype != np.int16:
+            raise InvalidInput(f"audio must be int16 samples, got {pcm.dtype}")
+        pcm = pcm.reshape(-1)
+        if pcm.size == 0:
+            return
+        frame = av.AudioFrame.from_ndarray(pcm.reshape(1, -1), format="s16", layout="mono")
+        frame.sample_rate = int(self.audio_rate or 0)
+        frame.pts = self._samples
+        frame.time_base = Fraction(1, int(self.audio_rate or 1))
+        self._samples += pcm.size
+        for packet in self._audio.encode(frame):
+            self._container.mux(packet)
+
+    def close(self) -> None:
+        """Flush the encoders and finish the file (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            for packet in self._video.encode(None):
+                self._container.mux(packet)
+            if self._audio is not None:
+                for packet in self._audio.encode(None):
+                    self._container.mux(packet)
+        finally:
+            self._container.close()
+
+    def __enter__(self) -> Mp4Writer:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
