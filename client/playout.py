@@ -5,8 +5,9 @@ it is handed arrivals (`on_audio`, `on_fu`, `on_expression`) and asked for
 the pose to show now (`pose()`). It owns the one rule that ties the audio to
 the face: the audio buffer's delay never goes below what the scheduler's
 look-ahead needs (``scheduler.playout_delay - frame``: the scheduler counts
-from capture, the buffer from the arrival of a complete frame), and the face
-is posed for the media time the audio clock reports.
+from capture, the buffer from the arrival of a complete frame), nor below
+the `min_delay` the buffer was built with, and the face is posed for the
+media time the audio clock reports.
 
 It is pure and synchronous like its parts: the wall clock is injected (a
 `ManualClock` in a simulation, `time.monotonic` in a real-time run). Call
@@ -48,6 +49,7 @@ class ReceiverPlayout:
         self.frame_duration = frame_duration
         self.scheduler = scheduler if scheduler is not None else LookAheadScheduler()
         self.jitter_buffer = jitter_buffer if jitter_buffer is not None else JitterBuffer(frame_duration)
+        self.audio_floor = self.jitter_buffer.min_delay
         self.decoder = decoder if decoder is not None else OpusDecoder()
         self.on_audio = on_audio
         self.clock = VirtualAudioClock(
@@ -56,7 +58,8 @@ class ReceiverPlayout:
         self._sync_delay()
 
     def _sync_delay(self) -> None:
-        self.jitter_buffer.min_delay = max(0.0, self.scheduler.playout_delay - self.frame_duration)
+        look_ahead = self.scheduler.playout_delay - self.frame_duration
+        self.jitter_buffer.min_delay = max(self.audio_floor, look_ahead)
 
     def _played(self, item: PlayedFrame) -> None:
         if item.frame is None:

@@ -43,9 +43,14 @@ min(arrival - emitted_at)``, and two *needs*: ``ready - start`` and
 ``ready - (start(previous) + start) / 2``. `playout_delay` is the larger of
 the `own_quantile` of the first and the `mid_quantile` of the second over
 the last `window` FUs, within [`min_delay`, `max_delay`]: emit latency, FU
-length and jitter in one figure. `max_delay` (0.23 s) keeps mouth-to-ear
-within 250 ms over a 20 ms path: past it, lip-sync errors are traded for
-conversation. The delay counts from the sender's capture; an audio jitter
+length and jitter in one figure. Needs above `max_delay` are left out of
+the quantiles (no allowed delay would have helped them: typically FUs a
+sender inserts a second later when it settles its hypothesis, which show
+up in the past and change nothing on screen); when they are the majority
+the delay is `max_delay`. `max_delay` (0.21 s) keeps mouth-to-ear within
+250 ms over a 20 ms path with an audio device's frame of phase: past it,
+lip-sync errors are traded for conversation.
+The delay counts from the sender's capture; an audio jitter
 buffer whose delay counts from a packet's arrival takes ``playout_delay -
 frame``.
 """
@@ -92,7 +97,7 @@ class LookAheadScheduler:
         *,
         initial_delay: float = 0.18,
         min_delay: float = 0.06,
-        max_delay: float = 0.23,
+        max_delay: float = 0.21,
         own_quantile: float = 0.98,
         mid_quantile: float = 0.8,
         window: int = 60,
@@ -177,10 +182,16 @@ class LookAheadScheduler:
         if len(self._mid_needs) < 5:
             value = self.initial_delay
         else:
-            own = float(np.quantile(np.asarray(self._own_needs), self.own_quantile))
-            mid = float(np.quantile(np.asarray(self._mid_needs), self.mid_quantile))
-            value = max(own, mid)
+            value = max(self._quantile(self._own_needs, self.own_quantile),
+                        self._quantile(self._mid_needs, self.mid_quantile))
         return min(max(value, self.min_delay), self.max_delay)
+
+    def _quantile(self, needs: deque[float], q: float) -> float:
+        values = np.asarray(needs)
+        helpable = values[values <= self.max_delay]
+        if len(helpable) * 2 < len(values) or len(helpable) == 0:
+            return self.max_delay
+        return float(np.quantile(helpable, q))
 
     # -- the timeline of known events -------------------------------------------
 

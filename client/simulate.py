@@ -24,7 +24,12 @@ Measures (`SimulationResult`):
 - visual lag and pose RMSE: the jaw actually shown at each sampled instant
   against the jaw an ideal receiver shows for the same media time when
   every event (final revisions) is known in advance; the lag is the shift
-  that best aligns the two (positive: the picture is late);
+  within +-120 ms that best aligns the two (positive: the picture is late).
+  Beyond four frames the two are not one motion shifted but different
+  motions (an analysis that revises its FUs later than playout shows them
+  makes the shown and the ideal jaw differ in shape), and the best shift
+  there says nothing about timing; `visual_lag_gain_deg` says how much the
+  shift reduces the RMSE, so a lag that explains nothing can be told apart;
 - late FU share: FUs first known after their predecessor's key frame was shown;
 - underruns: stalls once playout has started, up to the last packet.
 """
@@ -270,7 +275,7 @@ class SimulationResult:
     mouth_to_ear_p99_ms: float
     visual_lag_ms: float
     pose_rmse_deg: float
-    pose_rmse_at_best_lag_deg: float
+    visual_lag_gain_deg: float
     late_fu_share: float
     very_late_fu_share: float
     underruns: int
@@ -296,7 +301,7 @@ def best_lag(
     times: npt.NDArray[np.float64],
     shown: npt.NDArray[np.float64],
     ideal: Callable[[npt.NDArray[np.float64]], npt.NDArray[np.float64]],
-    max_lag: float = 0.2,
+    max_lag: float = 0.12,
     step: float = 0.001,
 ) -> tuple[float, float]:
     """The lag τ minimising RMS(shown(t) - ideal(t - τ)) and that RMS; τ > 0: shown is late."""
@@ -435,7 +440,7 @@ def simulate(
         mouth_to_ear_p99_ms=float(np.percentile(m2e, 99)) * 1000,
         visual_lag_ms=lag * 1000,
         pose_rmse_deg=rmse,
-        pose_rmse_at_best_lag_deg=rmse_lag,
+        visual_lag_gain_deg=rmse - rmse_lag,
         late_fu_share=sstats.late_share,
         very_late_fu_share=sstats.very_late / sstats.fus if sstats.fus else 0.0,
         underruns=underruns_before_end,

@@ -81,3 +81,30 @@ def test_cli_reports_bad_input_in_one_line(capsys: pytest.CaptureFixture[str], t
     assert err.startswith("lipsynch: error:") and "nothing.wav" in err and len(err.strip().splitlines()) == 1
     assert main(["simulate", "--audio", str(CLIP), "--loss", "1.5"]) == 1
     assert "--loss" in capsys.readouterr().err
+
+
+def test_receiver_keeps_the_audio_buffer_above_both_the_look_ahead_and_its_own_floor() -> None:
+    from lipsynch.client.media.clock import ManualClock
+    from lipsynch.client.media.jitter import JitterBuffer
+    from lipsynch.client.playout import ReceiverPlayout
+    from lipsynch.client.scheduler import LookAheadScheduler
+
+    clock = ManualClock()
+    looked = ReceiverPlayout(clock, scheduler=LookAheadScheduler(initial_delay=0.18))
+    assert looked.jitter_buffer.min_delay == pytest.approx(0.16)
+    floored = ReceiverPlayout(clock, scheduler=LookAheadScheduler(initial_delay=0.18),
+                              jitter_buffer=JitterBuffer(0.02, min_delay=0.3))
+    assert floored.jitter_buffer.min_delay == pytest.approx(0.3)
+
+
+@pytest.mark.slow
+def test_the_real_streaming_analysis_drives_the_call() -> None:
+    if not sim.AnalyzerFuSource.available():
+        pytest.skip("the streaming analysis is not installed")
+    samples = sim.read_audio(CLIP)
+    config = sim.SimulationConfig(jitter=0.06, drift_ppm=1000.0)
+    result = sim.simulate(samples, sim.AnalyzerFuSource(), config)
+    assert result.fu_source == "analysis" and result.fu_events > 20
+    assert result.mouth_to_ear_p95_ms <= 250.0
+    assert abs(result.visual_lag_ms) <= 33.0
+    assert result.underruns == 0
