@@ -11,10 +11,11 @@ proposed spans that maximises time overlap (plus a small bonus for the same
 FU); what is left between two matched pairs is paired in order. A proposed
 span with no occurrence becomes a new occurrence. An occurrence with no
 proposed span cannot be deleted (a `FuEvent` can only be replaced), so it
-is *retired*: revised into a 1 ms ``h`` at the edge of a neighbouring span.
+is *retired*: revised into a 1 ms ``h`` just before a neighbouring span.
 ``h`` takes the position of the FU after it, and a span that short is held,
-never interpolated (eq. 1 gives n = 0), so a retired occurrence changes the
-trajectory by at most a millisecond. `is_retired` recognises them, for
+never interpolated (eq. 1 gives n = 0), so a retired occurrence barely
+changes the trajectory (its neighbour is 1 ms shorter, which can move eq.
+1's frame count by one). `is_retired` recognises them, for
 displays that want to hide them.
 
 Everything before `settled_until` is final: `settle()` fixes a region with
@@ -262,8 +263,9 @@ class FuTrack:
             if host.seq not in groups:
                 continue
             before, after = groups[host.seq]
-            if host.end is None:  # an open host keeps its retired ones in front of it
-                before, after = before + after, []
+            # always in front: an h takes the position of what follows it, so in front of its
+            # host it shows the host's own key position (behind the last FU it would show rest)
+            before, after = before + after, []
             before.sort(key=lambda o: o.seq)
             after.sort(key=lambda o: o.seq)
             room = RETIRED_S * (len(before) + len(after))

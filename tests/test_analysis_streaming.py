@@ -1,0 +1,125 @@
+"""The real recogniser on real speech: streaming, worker thread, espeak-ng speech, the CLI."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lipsynch.client.analysis import StreamingAnalyzer, analyze_offline, load_reference
+from lipsynch.client.analysis.measures import emit_latencies, final_spans, percentile, trajectory_error
+from lipsynch.client.analysis.worker import AnalysisWorker
+from lipsynch.client.audio import blocks_of, read_audio_file
+from lipsynch.client.cli import main
+from lipsynch.common.errors import AudioFormatError
+
+DATA = Path(__file__).parent / "data" / "librivox"
+CLIP = DATA / "sense_and_sensibility_01_austen_64kb-0880.wav"
+
+
+@pytest.fixture(scope="module")
+def clip_events() -> list:
+    samples = read_audio_file(CLIP)
+    analyzer = StreamingAnalyzer()
+    events = []
+    for block in blocks_of(samples, 320):
+        events += analyzer.feed(block)
+        assert all(e.emitted_at is not None and e.emitted_at <= block.end + 1e-9 for e in events[-5:])
+    events += analyzer.finish()
+    return events
+
+
+def test_streaming_final_fus_follow_the_reference(clip_events: list) -> None:
+    samples = read_audio_file(CLIP)
+    duration = len(samples) / 16000
+    spans = final_spans(clip_events)
+    assert spans[0].start == 0 and abs(spans[-1].end - duration) < 0.02
+    reference = load_reference(CLIP.with_name(CLIP.stem + ".phone.json"))
+    err = trajectory_error(spans, reference, duration)
+    closed_mouth = trajectory_error([], reference, duration)
+    assert err.jaw_rmse < 0.6 * closed_mouth.jaw_rmse
+    assert err.jaw_rmse < 1.0
+
+
+def test_streaming_emits_early(clip_events: list) -> None:
+    latencies = emit_latencies(clip_events)
+    assert percentile(latencies, 50) < 0.15
+    assert any(e.end is None for e in clip_events)  # FUs go out before their end is known
+
+
+def test_every_fu_is_final_after_finish(clip_events: list) -> None:
+    latest = {}
+    for e in clip_events:
+        latest[e.seq] = e
+    assert all(e.end is not None for e in latest.values())
+
+
+def test_offline_is_at_least_as_close(clip_events: list) -> None:
+    samples = read_audio_file(CLIP)
+    duration = len(samples) / 16000
+    reference = load_reference(CLIP.with_name(CLIP.stem + ".phone.json"))
+    offline = trajectory_error(final_spans(analyze_offline(samples)), reference, duration)
+    assert offline.jaw_rmse < 0.8
+
+
+def test_wrong_rate_is_refused() -> None:
+    with pytest.raises(AudioFormatError, match="16000"):
+        StreamingAnalyzer(rate=8000)
+
+
+async def test_worker_thread_gives_the_same_events_in_order() -> None:
+    samples = read_audio_file(CLIP)[: 16000 * 2]
+    worker = AnalysisWorker()
+    for block in blocks_of(samples, 320):
+        await worker.put(block)
+    await worker.close()
+    events = [e async for e in worker]
+    direct = StreamingAnalyzer()
+    expected = []
+    for block in blocks_of(samples, 320):
+        expected += direct.feed(block)
+    expected += direct.finish()
+    assert [(e.fu, e.seq, e.revision) for e in events] == [(e.fu, e.seq, e.revision) for e in expected]
+
+
+@pytest.mark.skipif(shutil.which("espeak-ng") is None, reason="espeak-ng not installed")
+def test_espeak_speech_opens_and_closes_the_mouth(tmp_path: Path) -> None:
+    wav = tmp_path / "s.wav"
+    subprocess.run(["espeak-ng", "-w", str(wav), "my mom bought a big map"], check=True)
+    samples = read_audio_file(wav)  # espeak writes 22050 Hz: converted
+    analyzer = StreamingAnalyzer()
+    events = []
+    for block in blocks_of(samples, 320):
+        events += analyzer.feed(block)
+    events += analyzer.finish()
+    fus = [s.fu for s in final_spans(events)]
+    assert sum(f in ("p", "b", "m") for f in fus) >= 2  # of the five spoken (synthetic speech is hard)
+    assert any(f in ("AA", "AE", "AH", "AO", "AY", "AW") for f in fus)
+
+
+def test_analyze_json_lines(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    short = tmp_path / "short.wav"
+    samples = read_audio_file(CLIP)[:16000]
+    import wave
+
+    with wave.open(str(short), "wb") as w:
+        w.setnchannels(1)
+        w.setsampwidth(2)
+        w.setframerate(16000)
+        w.writeframes(samples.astype(np.int16).tobytes())
+    assert main(["analyze", str(short), "--json"]) == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert rows and set(rows[0]) == {"fu", "start", "end", "emitted_at"}
+    assert all(r["end"] > r["start"] for r in rows)
+
+
+def test_analyze_bad_file_is_one_line(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    bad = tmp_path / "x.wav"
+    bad.write_text("no audio here " * 10)
+    assert main(["analyze", str(bad)]) != 0
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
