@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from lipsynch.client.analysis.measures import final_spans
-from lipsynch.client.analysis.track import FuTrack, Proposal, is_retired
+from lipsynch.client.analysis.track import FuTrack, is_retired
+from lipsynch.client.analysis.track import Proposal as P
 from lipsynch.common.timeline import FuSpan, Timeline
 
 
@@ -16,10 +17,10 @@ def latest(events):
 
 def test_open_fu_is_emitted_at_once_and_revised_with_the_same_seq() -> None:
     t = FuTrack()
-    first = t.propose([Proposal("rest", 0, 0.2), Proposal("AE", 0.2, None)], now=0.28)
+    first = t.propose([P("rest", 0, 0.2), P("AE", 0.2, None)], now=0.28)
     assert [(e.fu, e.end) for e in first] == [("rest", 0.2), ("AE", None)]
     ae_seq = first[1].seq
-    again = t.propose([Proposal("rest", 0, 0.2), Proposal("AA", 0.2, 0.3), Proposal("n", 0.3, None)], now=0.36)
+    again = t.propose([P("rest", 0, 0.2), P("AA", 0.2, 0.3), P("n", 0.3, None)], now=0.36)
     revised = [e for e in again if e.seq == ae_seq]
     assert revised and revised[0].fu == "AA" and revised[0].revision == 1 and revised[0].end == 0.3
     assert any(e.fu == "n" and e.seq != ae_seq for e in again)
@@ -27,15 +28,15 @@ def test_open_fu_is_emitted_at_once_and_revised_with_the_same_seq() -> None:
 
 def test_unchanged_hypothesis_emits_nothing() -> None:
     t = FuTrack()
-    props = [Proposal("rest", 0, 0.2), Proposal("IY", 0.2, None)]
+    props = [P("rest", 0, 0.2), P("IY", 0.2, None)]
     t.propose(props, now=0.3)
     assert t.propose(props, now=0.32) == []
 
 
 def test_a_vanished_fu_is_retired_into_an_invisible_h() -> None:
     t = FuTrack()
-    events = t.propose([Proposal("rest", 0, 0.2), Proposal("AA", 0.2, 0.3), Proposal("n", 0.3, None)], now=0.35)
-    later = t.propose([Proposal("rest", 0, 0.2), Proposal("AA", 0.2, None)], now=0.4)
+    events = t.propose([P("rest", 0, 0.2), P("AA", 0.2, 0.3), P("n", 0.3, None)], now=0.35)
+    later = t.propose([P("rest", 0, 0.2), P("AA", 0.2, None)], now=0.4)
     assert len([e for e in later if is_retired(e)]) == 1
     events += later + t.finish(0.5, now=0.5)
     spans = final_spans(events)
@@ -49,12 +50,12 @@ def test_a_vanished_fu_is_retired_into_an_invisible_h() -> None:
 
 def test_settle_fixes_a_region_and_later_proposals_leave_it_alone() -> None:
     t = FuTrack()
-    first = t.propose([Proposal("rest", 0, 0.2), Proposal("EH", 0.2, 0.35), Proposal("d", 0.35, None)], now=0.4)
-    ev = t.settle([Proposal("rest", 0, 0.2), Proposal("AE", 0.2, 0.33), Proposal("n", 0.33, 0.36)], 0.36, now=0.6)
+    first = t.propose([P("rest", 0, 0.2), P("EH", 0.2, 0.35), P("d", 0.35, None)], now=0.4)
+    ev = t.settle([P("rest", 0, 0.2), P("AE", 0.2, 0.33), P("n", 0.33, 0.36)], 0.36, now=0.6)
     assert t.settled_until == 0.36
     fus = {e.fu for e in ev}
     assert "AE" in fus and "n" in fus
-    later = t.propose([Proposal("rest", 0, 0.25), Proposal("IY", 0.25, None)], now=0.7)
+    later = t.propose([P("rest", 0, 0.25), P("IY", 0.25, None)], now=0.7)
     assert all(e.start >= 0.36 - 1e-9 for e in later)
     events = first + ev + later + t.finish(0.8, now=0.8)
     spans = final_spans(events)
@@ -63,7 +64,7 @@ def test_settle_fixes_a_region_and_later_proposals_leave_it_alone() -> None:
 
 def test_finish_closes_everything_contiguously() -> None:
     t = FuTrack()
-    events = t.propose([Proposal("rest", 0, 0.1), Proposal("m", 0.1, 0.2), Proposal("AA", 0.2, None)], now=0.3)
+    events = t.propose([P("rest", 0, 0.1), P("m", 0.1, 0.2), P("AA", 0.2, None)], now=0.3)
     events += t.finish(0.45, now=0.45)
     spans = final_spans(events)
     assert spans[-1].end == 0.45 and spans[-1].fu == "AA"
