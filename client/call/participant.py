@@ -88,7 +88,7 @@ class Participant:
                              on_state=self._link_state)
         self.sender = SenderCore(auto_expressions=options.auto_expressions, script=options.script,
                                  seed=options.seed) if source is not None else None
-        self.receiver = ReceiverCore(self.latency, fps=options.fps)
+        self.receiver = ReceiverCore(self.latency, fps=options.fps, now=now)
         self.playout = Playout(self.receiver, sink, fps=options.fps, now=now) if receive else None
         self.result = ParticipantResult()
         self._peer_present = asyncio.Event()

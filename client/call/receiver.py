@@ -1,11 +1,10 @@
 """The receiving half of a participant: messages in, audio out, the face posed on the audio clock.
 
-`ReceiverCore` is synchronous and clock-free: it takes each parsed message
-with its arrival time and feeds the jitter buffer (audio) or the look-ahead
-scheduler (FU and expression events), keeps the jitter buffer's delay at
-least the scheduler's look-ahead, answers probes, and decodes the frames
-the audio output pulls. `ReceiverCore.pose_for(media_time)` is what the
-face shows.
+`ReceiverCore` is synchronous: it takes each parsed message with its
+arrival time and hands it to the stream's `ReceiverPlayout` (jitter buffer
+for audio, look-ahead scheduler for FU and expression events, the audio
+clock between them), answers probes, and stamps every stage for the
+latency log. `ReceiverCore.pose_for(media_time)` is what the face shows.
 
 `Playout` is the asyncio side. The audio output is a `VirtualAudioClock`
 paced in real time from an absolute start (no accumulated sleeps). The
@@ -33,7 +32,7 @@ import numpy as np
 
 from lipsynch.client.media.clock import PlayedFrame, VirtualAudioClock
 from lipsynch.client.media.jitter import AudioPacket, JitterBuffer
-from lipsynch.client.media.opus import OpusDecoder
+from lipsynch.client.playout import ReceiverPlayout
 from lipsynch.client.scheduler import LookAheadScheduler
 from lipsynch.common import wire
 from lipsynch.common.muscles import Pose
@@ -60,30 +59,42 @@ class ReceiverStats:
 
 
 class ReceiverCore:
-    """Jitter buffer, scheduler and decoder of the peer's stream; driven by arrival times.
+    """The peer's stream (`ReceiverPlayout`: jitter buffer, decoder, clock, scheduler) fed by messages.
 
-    `wall` is the clock latency stamps are taken on (shared with the sender
-    and the server); arrival and playout instants are on the pacing clock.
+    Arrival and playout instants are on the pacing clock `now`; latency
+    stamps on the wall clock the sender and the relay share, `wall_offset`
+    seconds ahead of it.
     """
 
-    def __init__(self, latency: LatencyLog, *, fps: float = 30.0,
-                 wall_offset: Callable[[], float] = lambda: time.time() - time.monotonic()) -> None:
+    def __init__(self, latency: LatencyLog, *, fps: float = 30.0, now: Callable[[], float] = time.monotonic,
+                 wall_offset: float | None = None) -> None:
         self.latency = latency
-        self._wall_offset = wall_offset()
-        self.jitter = JitterBuffer(FRAME, min_delay=0.10, max_delay=0.40)
-        self.scheduler = LookAheadScheduler(fps)
-        self.decoder = OpusDecoder()
+        self._wall_offset = time.time() - time.monotonic() if wall_offset is None else wall_offset
+        self.playout = ReceiverPlayout(
+            now,
+            scheduler=LookAheadScheduler(fps),
+            jitter_buffer=JitterBuffer(FRAME, min_delay=0.10, max_delay=0.40),
+            on_audio=self._heard,
+        )
+        self.on_heard: Callable[[PlayedFrame, np.ndarray], None] | None = None
         self.stats = ReceiverStats()
         self._fu_seen: set[int] = set()
         self._fu_waiting: list[tuple[float, float]] = []  # (start, arrival) until heard
-        self._sync_look_ahead()
+
+    @property
+    def jitter(self) -> JitterBuffer:
+        return self.playout.jitter_buffer
+
+    @property
+    def scheduler(self) -> LookAheadScheduler:
+        return self.playout.scheduler
+
+    @property
+    def clock(self) -> VirtualAudioClock:
+        return self.playout.clock
 
     def wall(self, pacing_time: float) -> float:
         return pacing_time + self._wall_offset
-
-    def _sync_look_ahead(self) -> None:
-        # The scheduler's delay counts from capture, the buffer's from arrival: one frame less.
-        self.jitter.min_delay = min(self.jitter.max_delay, max(0.0, self.scheduler.playout_delay - FRAME))
 
     def on_message(self, msg: wire.Message, arrival: float, size: int = 0) -> list[wire.Message]:
         """Take one message that arrived at `arrival` (pacing clock); return the replies to send."""
@@ -91,21 +102,20 @@ class ReceiverCore:
         self.stats.bytes_by_type[kind] = self.stats.bytes_by_type.get(kind, 0) + size
         if isinstance(msg, wire.Audio):
             self.stats.audio += 1
-            self.jitter.add(AudioPacket(msg.seq, msg.media_time, msg.payload), arrival)
+            self.playout.on_audio_packet(AudioPacket(msg.seq, msg.media_time, msg.payload), arrival)
             self.latency.stamp(msg.seq, "receive", self.wall(arrival))
         elif isinstance(msg, wire.Fu):
             self.stats.fus += 1
             event = msg.to_event()
-            self.scheduler.add_fu(event, arrival)
+            self.playout.on_fu(event, arrival)
             if event.seq not in self._fu_seen:
                 self._fu_seen.add(event.seq)
                 emit = None if event.emitted_at is None else event.emitted_at - event.start
                 self.latency.add_fu(emit, None)
                 self._fu_waiting.append((event.start, arrival))
-            self._sync_look_ahead()
         elif isinstance(msg, wire.Expr):
             self.stats.expressions += 1
-            self.scheduler.add_expression(msg.to_event(), arrival)
+            self.playout.on_expression(msg.to_event(), arrival)
         elif isinstance(msg, wire.Ping):
             self.stats.probes += 1
             self._probe(msg.stamps)
@@ -127,16 +137,12 @@ class ReceiverCore:
         if wire.SERVER_RX_PING in stamps:
             self.latency.stamp(seq, "server", stamps[wire.SERVER_RX_PING])
 
-    def played(self, item: PlayedFrame) -> np.ndarray | None:
-        """Decode a frame the audio output pulled at `item.at`; None before playout starts."""
+    def _heard(self, item: PlayedFrame, pcm: np.ndarray) -> None:
         frame = item.frame
         if frame is None:
-            return None
+            return  # playout has not started: silence, not part of the call
         if frame.kind == "audio":
             self.latency.stamp(frame.seq, "playout", self.wall(item.at))
-            pcm = self.decoder.decode(frame.payload)
-        else:
-            pcm = self.decoder.decode(None)
         waiting = []
         for start, arrival in self._fu_waiting:
             if start <= frame.media_time + FRAME:
@@ -145,7 +151,8 @@ class ReceiverCore:
             else:
                 waiting.append((start, arrival))
         self._fu_waiting = waiting
-        return pcm
+        if self.on_heard is not None:
+            self.on_heard(item, pcm)
 
     @property
     def drained(self) -> bool:
@@ -177,7 +184,8 @@ class Playout:
         self.sink = sink
         self.fps = fps
         self.now = now
-        self.clock = VirtualAudioClock(core.jitter, now, frame_duration=FRAME, on_frame=self._on_frame)
+        self.clock = core.clock
+        core.on_heard = self._on_heard
         self.t0: float | None = None  # pacing time of the first audio heard
         self._started = asyncio.Event()
         self._gl = ThreadPoolExecutor(1, thread_name_prefix="lipsynch-gl")
@@ -185,10 +193,7 @@ class Playout:
         self._render_estimate = 0.02
         self.samples_heard = 0
 
-    def _on_frame(self, item: PlayedFrame) -> None:
-        pcm = self.core.played(item)
-        if pcm is None:
-            return
+    def _on_heard(self, item: PlayedFrame, pcm: np.ndarray) -> None:
         if self.t0 is None:
             self.t0 = item.at
             self._started.set()
