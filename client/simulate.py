@@ -92,15 +92,13 @@ def read_wav(path: str | Path) -> tuple[Int16Array, int]:
 def read_audio(path: str | Path) -> Int16Array:
     """The recording at 16 kHz, through the sender's reader when it is there."""
     try:
-        from lipsynch.client.audio import read_audio_file  # type: ignore[attr-defined]
-    except ImportError:
+        from lipsynch.client.audio import read_audio_file
+    except ImportError:  # a build without the sender's audio package: plain WAV only
         samples, rate = read_wav(path)
         if rate != SAMPLE_RATE:
             raise AudioFormatError(f"{path}: {rate} Hz; the simulation needs {SAMPLE_RATE} Hz") from None
         return samples
-    audio = read_audio_file(path)
-    samples = np.asarray(getattr(audio, "samples", audio))
-    return samples.astype(np.int16)
+    return np.asarray(read_audio_file(path)).astype(np.int16)
 
 
 def reference_for(audio: str | Path) -> Path:
@@ -178,13 +176,13 @@ class AnalyzerFuSource:
     @staticmethod
     def available() -> bool:
         try:
-            from lipsynch.client.analysis import StreamingAnalyzer  # type: ignore[attr-defined]  # noqa: F401
+            from lipsynch.client.analysis import StreamingAnalyzer  # noqa: F401
         except ImportError:
             return False
         return True
 
     def emissions(self, samples: Int16Array, rate: int) -> list[EmittedFu]:
-        from lipsynch.client.analysis import StreamingAnalyzer  # type: ignore[attr-defined]
+        from lipsynch.client.analysis import StreamingAnalyzer
         from lipsynch.client.audio import AudioBlock
 
         analyzer = StreamingAnalyzer()
@@ -198,6 +196,21 @@ class AnalyzerFuSource:
         for event in analyzer.finish():
             out.append(EmittedFu(max(end, event.emitted_at or end), event))
         return out
+
+
+@dataclass
+class RecordedFuSource:
+    """Emissions recorded once (from another source) and replayed: one analysis, many links."""
+
+    recorded: Sequence[EmittedFu]
+    name: str = "recorded"
+
+    @classmethod
+    def of(cls, source: FuSource, samples: Int16Array, rate: int = SAMPLE_RATE) -> RecordedFuSource:
+        return cls(source.emissions(samples, rate), source.name)
+
+    def emissions(self, samples: Int16Array, rate: int) -> list[EmittedFu]:
+        return list(self.recorded)
 
 
 # -- the link ---------------------------------------------------------------------------
@@ -325,7 +338,7 @@ def _ideal_jaw(events: Sequence[FuEvent], fps: float, start: float, end: float, 
     jaw = np.array([ideal.pose(float(t))[JAW] for t in grid])
 
     def at(t: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-        return np.interp(t, grid, jaw)
+        return np.asarray(np.interp(t, grid, jaw), dtype=np.float64)
 
     return at
 
@@ -397,14 +410,12 @@ def simulate(
     shown_jaw: list[float] = []
     while next_tick <= end_wall:
         while arrivals and arrivals[0][0] <= next_tick:
-            at, _, kind, payload = heapq.heappop(arrivals)
+            at, _, _, message = heapq.heappop(arrivals)
             clock.set(max(clock.now(), at))
-            if kind == "audio":
-                assert isinstance(payload, AudioPacket)
-                receiver.on_audio_packet(payload, at)
-            else:
-                assert isinstance(payload, FuEvent)
-                receiver.on_fu(payload, at)
+            if isinstance(message, AudioPacket):
+                receiver.on_audio_packet(message, at)
+            elif isinstance(message, FuEvent):
+                receiver.on_fu(message, at)
         clock.set(max(clock.now(), next_tick))
         m = receiver.media_time()
         pose = receiver.scheduler.pose(m)

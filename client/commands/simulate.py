@@ -22,6 +22,8 @@ import argparse
 import json
 import sys
 
+import numpy as np
+
 from lipsynch.common.errors import InvalidInput
 
 FIELDS = [
@@ -100,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
         jitter=args.jitter_ms / 1000, loss=args.loss, drift_ppm=args.drift_ppm, seed=args.seed,
         base_delay=args.base_delay_ms / 1000, ordered=args.ordered, fps=args.fps,
     )
-    written: list = []
+    written: list[np.ndarray] = []
     on_audio = (lambda item, pcm: written.append(pcm)) if args.out_wav else None
 
     def progress(share: float) -> None:

@@ -33,7 +33,7 @@ def _lowpass_taps() -> npt.NDArray[np.float64]:
     n = np.arange(_TAPS) - (_TAPS - 1) / 2
     cutoff = 7600.0 / _DECODE_RATE
     taps = 2 * cutoff * np.sinc(2 * cutoff * n) * np.blackman(_TAPS)
-    return taps / taps.sum()
+    return np.asarray(taps / taps.sum(), dtype=np.float64)
 
 
 #: Delay the decimator adds, in 16 kHz samples (group delay of the FIR).
