@@ -14,16 +14,21 @@ Two searches run side by side on every block (see `recognizer`):
   search emitted, with the same `seq`).
 
 So the emit latency is that of the allphone search, and the final FUs are
-those of word decoding plus forced alignment. The choice was made by
-measurement (scripts/bench_analysis.py, over tests/data/librivox, 24.7 s of
-speech, 29 closures; figures in the README of this package's closing note
-and below):
+those of word decoding plus forced alignment of stretches of stable words.
+Measured with scripts/bench_analysis.py over tests/data/librivox (24.7 s,
+29 closures; RTF on a shared 2-core machine):
 
-    search                    jaw RMSE  closure recall  emit p95  RTF
-    allphone, offline          1.31      26/29           -         0.04
-    words + alignment, offline 0.57      27/29           -         0.23
-    streaming: allphone only   see bench
-    streaming: allphone+words  see bench
+    variant                   jaw RMSE  lip    recall  precision  emit p50/p95  RTF
+    offline allphone           1.29     0.36   26/29   26/31        -            0.07
+    offline words + alignment  0.56     0.15   27/29   26/29        -            0.29
+    streaming allphone only    1.48     0.40   18/29   19/20       90/170 ms     0.07
+    streaming allphone + words 0.94     0.20   23/29   23/24       99/942 ms     0.34
+
+Not yet at the targets (jaw <= 0.8, recall >= 90 %, p95 <= 150 ms, RTF <=
+0.25): aligning short stretches cut at the streaming word boundaries loses
+against aligning whole utterances, and final phones the allphone search
+never proposed get a new occurrence when their stretch settles (the p95).
+The default is allphone + words: the best final FUs at the same p50.
 
 Decoders restart their utterance at a pause once it is longer than
 `restart_after_s`, so the cost per block stays bounded in a long call. Pure
