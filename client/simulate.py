@@ -15,7 +15,9 @@ overtakes an earlier one, as on one websocket.
 
 Receiver: `ReceiverPlayout` (jitter buffer, Opus decoder, virtual audio
 clock, look-ahead scheduler) on a `ManualClock` that jumps from one event to
-the next. The face is sampled at `sample_rate` Hz of receiver time.
+the next. The face is sampled at `sample_rate` Hz of receiver time (1 kHz:
+FU boundaries sit on a 10 ms grid and held FUs jump, so a coarser sampling
+would snap the measured lag to that grid).
 
 Measures (`SimulationResult`):
 
@@ -269,7 +271,7 @@ class SimulationConfig:
     base_delay: float = 0.02
     ordered: bool = False
     fps: float = 30.0
-    sample_rate: float = 100.0
+    sample_rate: float = 1000.0
     bitrate: int = 20000
 
 
