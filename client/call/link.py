@@ -90,6 +90,8 @@ class CallLink:
         self.audio_dropped = 0
         self.bytes_sent: dict[str, int] = {}
         self.messages_sent: dict[str, int] = {}
+        self.bytes_received: dict[str, int] = {}
+        self.messages_received: dict[str, int] = {}
 
     # -- connecting ------------------------------------------------------------------
 
@@ -247,9 +249,13 @@ class CallLink:
                 log.warning("ignored a text frame from the server")
                 continue
             try:
-                return wire.parse(data)
+                msg = wire.parse(data)
             except ProtocolError as exc:
                 log.warning("ignored a bad message from the server: %s", exc)
+                continue
+            self.bytes_received[msg.TYPE] = self.bytes_received.get(msg.TYPE, 0) + len(data)
+            self.messages_received[msg.TYPE] = self.messages_received.get(msg.TYPE, 0) + 1
+            return msg
 
     async def close(self, reason: str = "bye") -> None:
         self._closing = True

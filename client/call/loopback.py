@@ -1,11 +1,13 @@
 """A two-party call through a real relay started for the purpose: A sends a file, B records.
 
-Everything runs in this process on 127.0.0.1: the relay on a free port,
-party A (the file, paced in real time, analysed as it is captured) and
-party B (jitter buffer, scheduler, audio clock, headless face written to
-`call.mp4` with the audio B heard). One latency log gathers the stamps of
-both parties and of the relay's probes, so every stage is measured on one
-clock. Afterwards `call.mp4` is checked on its own (`sync_check`), and the
+Everything runs on 127.0.0.1: the relay on a free port and party B
+(jitter buffer, scheduler, audio clock, headless face written to
+`call.mp4` with the audio B heard) in this process, party A (the file,
+paced in real time, analysed as it is captured) as a `lipsynch call`
+process of its own, as it would be on another machine. A probes every
+audio packet, so B's latency log has every stage of every packet, on the
+one wall clock the machine has. Bit rates are what B received.
+Afterwards `call.mp4` is checked on its own (`sync_check`), and the
 reports are written beside it:
 
     DIR/call.mp4       B's view of A: the face and A's audio, in sync
@@ -18,13 +20,14 @@ from __future__ import annotations
 
 import asyncio
 import json
+import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from lipsynch.client.analysis.measures import final_spans
-from lipsynch.common.events import ExpressionEvent
+from lipsynch.common.errors import CallError
 
 from .bitrate import bitrate_report
 from .latency import LatencyLog
@@ -42,7 +45,7 @@ class LoopbackOptions:
     height: int = 480
     room: str = "loopback"
     auto_expressions: bool = True
-    script: Sequence[ExpressionEvent] = ()
+    script_path: Path | None = None
     check_mp4: bool = True
 
 
@@ -60,8 +63,7 @@ Progress = Callable[[str], None]
 
 
 async def run_loopback(options: LoopbackOptions, progress: Progress | None = None) -> LoopbackResult:
-    from lipsynch.client.analysis import AnalysisWorker, StreamingAnalyzer
-    from lipsynch.client.audio import FileAudioSource, read_audio_file
+    from lipsynch.client.audio.files import read_audio_file
     from lipsynch.server.config import ServerConfig
     from lipsynch.server.relay import RelayServer
 
@@ -74,37 +76,40 @@ async def run_loopback(options: LoopbackOptions, progress: Progress | None = Non
     began = time.monotonic()
     async with RelayServer(ServerConfig(host="127.0.0.1", port=0)) as server:
         token = server.token_for(options.room)
-
-        def opts(party: str) -> ParticipantOptions:
-            return ParticipantOptions(server.url, options.room, token, party=party, fps=options.fps,
-                                      auto_expressions=options.auto_expressions, script=options.script)
-
         sink = RecordingSink(files["call.mp4"], width=options.width, height=options.height, fps=options.fps)
-        receiver = Participant(opts("B"), source=None, sink=sink, latency=latency)
-        sender = Participant(opts("A"), source=FileAudioSource(options.audio, realtime=True),
-                             analysis=lambda: AnalysisWorker(StreamingAnalyzer()), latency=latency,
-                             receive=False)
-        ticker = asyncio.create_task(_report_progress(say, sender, receiver, duration))
+        receiver = Participant(
+            ParticipantOptions(server.url, options.room, token, party="B", fps=options.fps), source=None,
+            sink=sink, latency=latency)
+        receiving = asyncio.create_task(receiver.run())
+        sender = await _start_sender(options, server.url, token)
+        ticker = asyncio.create_task(_report_progress(say, receiver, duration))
+        stderr = ""
         try:
-            await asyncio.gather(receiver.run(), sender.run())
+            stderr = await _wait_sender(sender, receiving)
+            await receiving
         finally:
             ticker.cancel()
+            if sender.returncode is None:
+                sender.kill()
+                await sender.wait()
+        if sender.returncode != 0:
+            last = stderr.strip().splitlines()[-1] if stderr.strip() else f"exit {sender.returncode}"
+            raise CallError(f"party A failed: {last}")
     wall = time.monotonic() - began
-    assert sender.sender is not None
-    spans = final_spans(sender.sender.latest.values())
-    bitrate = bitrate_report(sender.link.bytes_sent, sender.link.messages_sent,
-                             sender.result.media_seconds_sent, spans)
+    core = receiver.receiver
+    seconds = (core.last_media or 0.0) - (core.first_media or 0.0)
+    bitrate = bitrate_report(receiver.link.bytes_received, receiver.link.messages_received, seconds,
+                             final_spans(core.fu_latest.values()))
     report = latency.report()
-    stats = receiver.receiver
     report["playout"] = {
-        "playout_delay_ms": round(stats.scheduler.playout_delay * 1000, 1),
-        "jitter_buffer_target_ms": round(stats.jitter.target_delay * 1000, 1),
-        "underruns": stats.jitter.stats.underruns,
-        "concealed": stats.jitter.stats.concealed,
-        "frames_shown": stats.stats.frames_shown,
-        "frames_late": stats.stats.frames_late,
-        "frames_repeated": stats.stats.frames_repeated,
-        "late_fu_share": round(stats.scheduler.stats.late_share, 4),
+        "playout_delay_ms": round(core.scheduler.playout_delay * 1000, 1),
+        "jitter_buffer_target_ms": round(core.jitter.target_delay * 1000, 1),
+        "underruns": core.jitter.stats.underruns,
+        "concealed": core.jitter.stats.concealed,
+        "frames_shown": core.stats.frames_shown,
+        "frames_late": core.stats.frames_late,
+        "frames_repeated": core.stats.frames_repeated,
+        "late_fu_share": round(core.scheduler.stats.late_share, 4),
     }
     write_latency_png(files["latency.png"], latency)
     if options.check_mp4:
@@ -114,14 +119,44 @@ async def run_loopback(options: LoopbackOptions, progress: Progress | None = Non
         report["mp4_check"] = check_recording(files["call.mp4"]).as_dict()
     files["latency.json"].write_text(json.dumps(report, indent=2, allow_nan=False) + "\n")
     files["bitrate.json"].write_text(json.dumps(bitrate, indent=2, allow_nan=False) + "\n")
-    return LoopbackResult(report, bitrate, files, sender.result.media_seconds_sent, wall)
+    return LoopbackResult(report, bitrate, files, seconds, wall)
 
 
-async def _report_progress(say: Progress, sender: Participant, receiver: Participant, total: float) -> None:
+async def _start_sender(options: LoopbackOptions, url: str, token: str) -> asyncio.subprocess.Process:
+    """Party A in its own process, as `lipsynch call` (its analysis gets a core of its own)."""
+    args = [sys.executable, "-m", "lipsynch.client.cli", "call", "--server", url, "--room", options.room,
+            "--token", token, "--party", "A", "--audio", str(options.audio), "--headless",
+            "--probe-every", "1", "--wait-peer", "20"]
+    if not options.auto_expressions:
+        args.append("--no-auto-expressions")
+    if options.script_path is not None:
+        args += ["--expressions", str(options.script_path)]
+    return await asyncio.create_subprocess_exec(*args, stdin=asyncio.subprocess.DEVNULL,
+                                                stdout=asyncio.subprocess.DEVNULL,
+                                                stderr=asyncio.subprocess.PIPE)
+
+
+async def _wait_sender(sender: asyncio.subprocess.Process, receiving: asyncio.Task[object]) -> str:
+    """Wait for party A to finish; if B fails first, stop A and raise B's error."""
+    assert sender.stderr is not None
+    reading = asyncio.create_task(sender.stderr.read())
+    done, _ = await asyncio.wait([reading, receiving], return_when=asyncio.FIRST_COMPLETED)
+    if receiving in done and receiving.exception() is not None:
+        sender.kill()
+        await sender.wait()
+        reading.cancel()
+        raise receiving.exception()  # type: ignore[misc]
+    data = await reading
+    await sender.wait()
+    return data.decode("utf-8", "replace")
+
+
+async def _report_progress(say: Progress, receiver: Participant, total: float) -> None:
     while True:
         await asyncio.sleep(1.0)
-        sent = sender.result.media_seconds_sent
+        core = receiver.receiver
+        got = (core.last_media or 0.0)
         heard = receiver.playout.samples_heard / 16000 if receiver.playout else 0.0
         m2e = receiver.latency.mouth_to_ear()
         tail = f", mouth-to-ear now {1000 * m2e[-1]:.0f} ms" if m2e else ""
-        say(f"sent {sent:4.1f} / {total:.1f} s of audio, played {heard:4.1f} s{tail}")
+        say(f"received {got:4.1f} / {total:.1f} s of A's audio, played {heard:4.1f} s{tail}")

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from lipsynch.client.audio.blocks import AudioBlock
 from lipsynch.common import wire
 from lipsynch.common.errors import CallError, PeerLeft
-from lipsynch.common.events import ExpressionEvent
+from lipsynch.common.events import ExpressionEvent, FuEvent
 
 from .latency import LatencyLog
 from .link import CallLink, LinkClosed
@@ -50,6 +50,7 @@ class ParticipantOptions:
     idle_end: float = 1.5
     reconnect_give_up: float = 30.0
     seed: int = 7
+    probe_every: int = 5
 
 
 @dataclass
@@ -87,7 +88,8 @@ class Participant:
         self.link = CallLink(options.server, hello, give_up_after=options.reconnect_give_up,
                              on_state=self._link_state)
         self.sender = SenderCore(auto_expressions=options.auto_expressions, script=options.script,
-                                 seed=options.seed) if source is not None else None
+                                 seed=options.seed, probe_every=options.probe_every,
+                                 ) if source is not None else None
         self.receiver = ReceiverCore(self.latency, fps=options.fps, now=now)
         self.playout = Playout(self.receiver, sink, fps=options.fps, now=now) if receive else None
         self.result = ParticipantResult()
@@ -177,10 +179,33 @@ class Participant:
         return self.analysis_factory() if self.analysis_factory is not None else None
 
     async def _fu_loop(self, worker: object) -> None:
+        """Send the analysis's events, one message per analysis step (they arrive together)."""
         assert self.sender is not None
-        async for events in worker:  # type: ignore[attr-defined]
-            for msg in self.sender.fus(events):
+        pending: list[FuEvent] = []
+        wake = asyncio.Event()
+
+        async def read() -> None:
+            try:
+                async for event in worker:  # type: ignore[attr-defined]
+                    pending.append(event)
+                    wake.set()
+            finally:
+                wake.set()
+
+        reader = asyncio.create_task(read())
+        while True:
+            await wake.wait()
+            wake.clear()
+            await asyncio.sleep(0)  # the rest of this step's events are already queued
+            batch = pending[:]
+            pending.clear()
+            for msg in self.sender.fus(batch):
                 await self.link.send(msg)
+            if reader.done() and not pending:
+                reader.result()
+                break
+        for msg in self.sender.close_stream():
+            await self.link.send(msg)
 
     async def _end_watch(self) -> None:
         """Set `_stop` once both halves are done (see the module docstring)."""

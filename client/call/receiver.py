@@ -35,6 +35,7 @@ from lipsynch.client.media.jitter import AudioPacket, JitterBuffer
 from lipsynch.client.playout import ReceiverPlayout
 from lipsynch.client.scheduler import LookAheadScheduler
 from lipsynch.common import wire
+from lipsynch.common.events import FuEvent
 from lipsynch.common.muscles import Pose
 
 from .latency import LatencyLog
@@ -79,6 +80,9 @@ class ReceiverCore:
         self.on_heard: Callable[[PlayedFrame, np.ndarray], None] | None = None
         self.stats = ReceiverStats()
         self._fu_seen: set[int] = set()
+        self.fu_latest: dict[int, FuEvent] = {}  # newest revision of every FU received
+        self.first_media: float | None = None
+        self.last_media: float | None = None
         self._fu_waiting: list[tuple[float, float]] = []  # (start, arrival) until heard
 
     @property
@@ -103,11 +107,15 @@ class ReceiverCore:
         if isinstance(msg, wire.Audio):
             self.stats.audio += 1
             self.playout.on_audio_packet(AudioPacket(msg.seq, msg.media_time, msg.payload), arrival)
+            if self.first_media is None:
+                self.first_media = msg.media_time
+            self.last_media = max(self.last_media or 0.0, msg.media_time + FRAME)
             self.latency.stamp(msg.seq, "receive", self.wall(arrival))
         elif isinstance(msg, wire.Fu):
             self.stats.fus += 1
             event = msg.to_event()
             self.playout.on_fu(event, arrival)
+            self.fu_latest[event.seq] = event
             if event.seq not in self._fu_seen:
                 self._fu_seen.add(event.seq)
                 emit = None if event.emitted_at is None else event.emitted_at - event.start
@@ -169,6 +177,7 @@ class FrameSink(Protocol):
     `render` runs in the GL thread; `show` in the writer thread, in slot order.
     """
 
+    def prepare(self) -> None: ...
     def audio(self, samples: np.ndarray) -> None: ...
     def render(self, pose: Pose) -> object: ...
     def show(self, frame: object) -> None: ...
@@ -242,6 +251,9 @@ class Playout:
 
     async def run(self, stop: asyncio.Event) -> None:
         """Play until `stop` is set; then flush the writer and close the sink."""
+        loop = asyncio.get_running_loop()
+        if self.sink is not None:  # the GL context and the first draw, before any slot is due
+            await loop.run_in_executor(self._gl, self.sink.prepare)
         tasks = [asyncio.create_task(self._audio_loop(stop))]
         if self.sink is not None:
             tasks.append(asyncio.create_task(self._display_loop(stop)))
@@ -255,7 +267,6 @@ class Playout:
             for task in [*tasks, stopper]:
                 task.cancel()
             await asyncio.gather(*tasks, stopper, return_exceptions=True)
-            loop = asyncio.get_running_loop()
             if self.sink is not None:
                 await loop.run_in_executor(self._writer, lambda: None)  # drain queued writes
                 await loop.run_in_executor(self._gl, self.sink.close)

@@ -32,6 +32,47 @@ FRAME_SAMPLES = 320
 SCRIPT_LEAD = 0.5
 
 
+class RevisionFilter:
+    """Which analysis events are worth sending live.
+
+    Every first emission goes. A revision goes only if it changes the FU's
+    identity or moves its start by at least `min_shift`, and only while the
+    FU's start is within `horizon` of the newest captured audio: older than
+    that, the receiver (whose playout runs a few hundred ms behind) has
+    already shown it, and the scheduler never goes back. An end goes only
+    for the last FU of a stream (FUs are contiguous otherwise). This keeps
+    the FU stream near a dozen events a second instead of the analysis's
+    three dozen, with the same picture.
+    """
+
+    def __init__(self, horizon: float = 0.35, min_shift: float = 0.02) -> None:
+        self.horizon = horizon
+        self.min_shift = min_shift
+        self._sent: dict[int, FuEvent] = {}
+        self.dropped = 0
+
+    def keep(self, events: Iterable[FuEvent], now: float, final: bool = False) -> list[FuEvent]:
+        out = []
+        for event in events:
+            sent = self._sent.get(event.seq)
+            if sent is None:
+                out.append(event)
+            elif final and event.end is not None:
+                out.append(event)
+            elif (event.fu != sent.fu or abs(event.start - sent.start) >= self.min_shift) and (
+                event.start > now - self.horizon
+            ):
+                out.append(event)
+            else:
+                self.dropped += 1
+                continue
+            self._sent[event.seq] = event
+        if len(self._sent) > 512:
+            for seq in sorted(self._sent)[:256]:
+                del self._sent[seq]
+        return out
+
+
 @dataclass
 class SenderStats:
     blocks: int = 0
@@ -52,7 +93,8 @@ class SenderCore:
         self.keys = KeyExpressions()
         self._script = sorted(script, key=lambda e: e.start)
         self._final_seen: set[int] = set()
-        self.latest: dict[int, FuEvent] = {}  # newest revision of every FU sent
+        self.latest: dict[int, FuEvent] = {}  # newest revision of every FU the analysis made
+        self.revisions = RevisionFilter()
         self._seq = 0
         self._probe = 0
         self.media_time = 0.0  # end of the newest captured block
@@ -88,11 +130,14 @@ class SenderCore:
         return self._expressions(events)
 
     def fus(self, events: Iterable[FuEvent]) -> list[wire.Message]:
+        """The messages for one analysis step's events (filtered by `RevisionFilter`)."""
         out: list[wire.Message] = []
         final: list[FuEvent] = []
+        events = list(events)
         for event in events:
-            out.append(wire.Fu.from_event(event))
             self.latest[event.seq] = event
+        for event in self.revisions.keep(events, self.media_time):
+            out.append(wire.Fu.from_event(event))
             if event.revision == 0:
                 self.stats.fus += 1
             else:
@@ -103,6 +148,15 @@ class SenderCore:
         if self.brows is not None and final:
             out += self._expressions(self.brows.add_fus(final))
         return out
+
+    def close_stream(self) -> list[wire.Message]:
+        """The end of the last FU, once the analysis has flushed."""
+        if not self.latest:
+            return []
+        last = self.latest[max(self.latest, key=lambda s: self.latest[s].start)]
+        if last.end is None:
+            return []
+        return [wire.Fu.from_event(e) for e in self.revisions.keep([last], self.media_time, final=True)]
 
     def key(self, key: str) -> list[wire.Message]:
         event = self.keys.press(key, self.media_time)

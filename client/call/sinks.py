@@ -36,6 +36,9 @@ class RecordingSink:
             self._renderer = FaceRenderer(self.width, self.height, backend="headless")
         return self._renderer
 
+    def prepare(self) -> None:
+        self._face().render({})  # type: ignore[attr-defined]
+
     def render(self, pose: Pose) -> object:
         return self._face().render(pose)  # type: ignore[attr-defined]
 
@@ -70,6 +73,9 @@ class WindowSink:
 
             self._window = FaceWindow(self.width, self.height, title=self.title)
         return self._window
+
+    def prepare(self) -> None:
+        self._open()
 
     def render(self, pose: Pose) -> object:
         window = self._open()

@@ -118,8 +118,8 @@ def read_mp4(path: str | Path) -> tuple[list[np.ndarray], float, np.ndarray, int
 
 def model_opening(samples: np.ndarray, rate: int, fps: float, count: int) -> np.ndarray:
     """The jaw opening the model predicts at each frame instant, from the audio alone."""
-    from lipsynch.client.analysis import analyze_offline
     from lipsynch.client.analysis.measures import final_spans
+    from lipsynch.client.analysis.offline import analyze_offline
     from lipsynch.common.muscles import JAW, JAW_CLOSED
     from lipsynch.common.timeline import Timeline
 

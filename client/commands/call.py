@@ -60,6 +60,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--size", default="640x480", help="window or video size WxH (default 640x480)")
     parser.add_argument("--wait-peer", type=float, default=30.0, metavar="S",
                         help="how long to wait for the other party before giving up (default 30)")
+    parser.add_argument("--probe-every", type=int, default=5, metavar="N",
+                        help="send a latency probe after every N-th audio packet (default 5)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -75,6 +77,8 @@ def run(args: argparse.Namespace) -> int:
                           "(and --record OUT.mp4 to keep what you would have seen)")
     if args.fps <= 0:
         raise InvalidSpec(f"--fps must be positive, got {args.fps}")
+    if args.probe_every < 1:
+        raise InvalidSpec(f"--probe-every must be at least 1, got {args.probe_every}")
     width, height = parse_size(args.size)
     script = load_expression_script(args.expressions) if args.expressions else ()
     source, analysis = _source(args)
@@ -84,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
 
     options = ParticipantOptions(args.server, args.room, args.token, party=args.party, fps=args.fps,
                                  auto_expressions=not args.no_auto_expressions, script=script,
-                                 wait_peer=args.wait_peer)
+                                 wait_peer=args.wait_peer, probe_every=args.probe_every)
     participant: Participant | None = None
 
     def key(k: str) -> None:
@@ -107,8 +111,10 @@ def run(args: argparse.Namespace) -> int:
 def _source(args: argparse.Namespace) -> tuple[object | None, object | None]:
     if not (args.audio or args.mic):
         return None, None
-    from lipsynch.client.analysis import AnalysisWorker, StreamingAnalyzer
-    from lipsynch.client.audio import FileAudioSource, MicrophoneSource, read_audio_file
+    from lipsynch.client.analysis.streaming import StreamingAnalyzer
+    from lipsynch.client.analysis.worker import AnalysisWorker
+    from lipsynch.client.audio.files import read_audio_file
+    from lipsynch.client.audio.sources import FileAudioSource, MicrophoneSource
 
     if args.audio:
         read_audio_file(args.audio)  # a clear error now, naming the file, rather than mid-call

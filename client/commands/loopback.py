@@ -47,9 +47,10 @@ def run(args: argparse.Namespace) -> int:
     if args.fps <= 0:
         raise InvalidSpec(f"--fps must be positive, got {args.fps}")
     width, height = parse_size(args.size)
-    script = load_expression_script(args.expressions) if args.expressions else ()
+    if args.expressions:
+        load_expression_script(args.expressions)  # refuse a bad script before the call starts
     options = LoopbackOptions(args.audio, args.out, fps=args.fps, width=width, height=height,
-                              auto_expressions=not args.no_auto_expressions, script=script,
+                              auto_expressions=not args.no_auto_expressions, script_path=args.expressions,
                               check_mp4=not args.no_check)
     result = asyncio.run(run_loopback(options, progress=lambda line: print(f"loopback: {line}",
                                                                             file=sys.stderr, flush=True)))
