@@ -264,7 +264,7 @@ class SimulatedLink:
 
 @dataclass(frozen=True)
 class SimulationConfig:
-    jitter: float = 0.06
+    jitter: float = 0.0
     loss: float = 0.0
     drift_ppm: float = 0.0
     seed: int = 0
@@ -408,6 +408,7 @@ def simulate(
     end_wall = wall(duration) + config.base_delay + 0.6 + 8 * config.jitter
     tick = 1.0 / config.sample_rate
     next_tick = 0.0
+    ticks = 0
     shown_t: list[float] = []
     shown_jaw: list[float] = []
     while next_tick <= end_wall:
@@ -424,7 +425,8 @@ def simulate(
         if receiver.jitter_buffer.started and m < last_media:
             shown_t.append(m)
             shown_jaw.append(pose[JAW])
-        if progress is not None and len(shown_t) % 200 == 0:
+        ticks += 1
+        if progress is not None and ticks % 500 == 0:
             progress(min(1.0, next_tick / end_wall))
         next_tick += tick
 

@@ -46,7 +46,7 @@ FIELDS = [
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--audio", required=True, metavar="FILE", help="a 16 kHz mono 16-bit WAV recording")
+    parser.add_argument("--audio", required=True, metavar="FILE", help="a speech recording (16 kHz mono WAV, or what the sender's file reader takes)")
     parser.add_argument("--fu-source", choices=("auto", "analysis", "reference"), default="auto",
                         help="where FU events come from: the streaming analysis, or the clip's reference "
                              "alignment (FILE's .phone.json) with a modelled emit latency; auto = analysis "
@@ -55,8 +55,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "(default: next to FILE, ID.phone.json)")
     parser.add_argument("--emit-lag-ms", type=float, default=60.0, metavar="MS",
                         help="reference source: analysis lag after an FU's identity is stable (default 60)")
-    parser.add_argument("--jitter-ms", type=float, default=60.0, metavar="J",
-                        help="95th percentile of the network delay above the base (default 60)")
+    parser.add_argument("--jitter-ms", type=float, default=0.0, metavar="J",
+                        help="95th percentile of the network delay above the base (default 0)")
     parser.add_argument("--base-delay-ms", type=float, default=20.0, metavar="MS",
                         help="smallest one-way network delay (default 20)")
     parser.add_argument("--loss", type=float, default=0.0, metavar="P",
@@ -106,13 +106,16 @@ def run(args: argparse.Namespace) -> int:
     on_audio = (lambda item, pcm: written.append(pcm)) if args.out_wav else None
 
     def progress(share: float) -> None:
-        if sys.stderr.isatty() and not args.json:
+        if sys.stderr.isatty():
             print(f"\rsimulating {share:5.0%}", end="", file=sys.stderr, flush=True)
 
-    result = sim.simulate(samples, source, config, audio_name=str(args.audio), on_audio=on_audio,
+    if sys.stderr.isatty():
+        print(f"analysing {args.audio} ({source.name}) ...", end="", file=sys.stderr, flush=True)
+    recorded = sim.RecordedFuSource.of(source, samples)
+    result = sim.simulate(samples, recorded, config, audio_name=str(args.audio), on_audio=on_audio,
                           progress=progress)
-    if sys.stderr.isatty() and not args.json:
-        print("\r" + " " * 20 + "\r", end="", file=sys.stderr)
+    if sys.stderr.isatty():
+        print("\r" + " " * 72 + "\r", end="", file=sys.stderr)
     if args.out_wav:
         sim.write_wav(args.out_wav, written)
     data = result.as_dict()
