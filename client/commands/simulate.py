@@ -46,7 +46,8 @@ FIELDS = [
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--audio", required=True, metavar="FILE", help="a speech recording (16 kHz mono WAV, or what the sender's file reader takes)")
+    parser.add_argument("--audio", required=True, metavar="FILE",
+                        help="a speech recording (16 kHz mono WAV, or what the sender's file reader takes)")
     parser.add_argument("--fu-source", choices=("auto", "analysis", "reference"), default="auto",
                         help="where FU events come from: the streaming analysis, or the clip's reference "
                              "alignment (FILE's .phone.json) with a modelled emit latency; auto = analysis "
