@@ -220,6 +220,16 @@ class Audio:
     TYPE: ClassVar[str] = "audio"
 
     def __post_init__(self) -> None:
+        # The common case in one expression (the relay checks every packet); anything else
+        # goes through the checks below, which name the problem.
+        if (
+            type(self.seq) is int and 0 <= self.seq <= MAX_SEQ
+            and type(self.media_time) is float and 0.0 <= self.media_time <= MAX_MEDIA_TIME
+            and type(self.payload) is bytes and len(self.payload) <= MAX_AUDIO_PAYLOAD
+            and self.codec == "opus" and type(self.rate) is int and self.rate == 16000
+            and type(self.samples) is int and 1 <= self.samples <= 16000 // 8
+        ):  # fmt: skip
+            return
         _int("audio seq", self.seq, 0, MAX_SEQ)
         _media_time("audio media_time", self.media_time)
         if type(self.payload) is not bytes:
@@ -247,6 +257,16 @@ class Fu:
     TYPE: ClassVar[str] = "fu"
 
     def __post_init__(self) -> None:
+        start, end, emitted = self.start, self.end, self.emitted_at
+        if (
+            type(self.seq) is int and 0 <= self.seq <= MAX_SEQ
+            and type(self.revision) is int and 0 <= self.revision <= MAX_REVISION
+            and type(self.fu) is str and self.fu in _FU_SET
+            and type(start) is float and 0.0 <= start <= MAX_MEDIA_TIME
+            and (end is None or (type(end) is float and start < end <= MAX_MEDIA_TIME))
+            and (emitted is None or (type(emitted) is float and 0.0 <= emitted <= MAX_MEDIA_TIME))
+        ):  # fmt: skip
+            return  # the common case; the checks below name the problem otherwise
         _int("fu seq", self.seq, 0, MAX_SEQ)
         _int("fu revision", self.revision, 0, MAX_REVISION)
         if type(self.fu) is not str or self.fu not in _FU_SET:
@@ -516,11 +536,10 @@ def _parse_peer_left(f: dict[str, Any]) -> PeerLeft:
 
 def _parse_audio(f: dict[str, Any]) -> Audio:
     _fields(f, "audio", ("i", "m", "p"), ("c", "r", "n"))
-    codec = f.get("c", "opus")
-    if type(codec) is not str:
-        raise InvalidField("audio codec must be a string")
-    rate = _int("audio rate", f.get("r", 16000), 1, 10**6)
-    return Audio(f["i"], _media_time("audio media_time", f["m"]), f["p"], codec, rate, f.get("n", 320))
+    media_time = f["m"]
+    if type(media_time) is int:
+        media_time = float(media_time)
+    return Audio(f["i"], media_time, f["p"], f.get("c", "opus"), f.get("r", 16000), f.get("n", 320))
 
 
 def _parse_fu(f: dict[str, Any]) -> Fu:

@@ -22,8 +22,11 @@ from lipsynch.common.wire import (
     MAX_REASON_BYTES,
     SERVER_RX_PING,
     SERVER_RX_PONG,
+    Audio,
     Bye,
     Error,
+    Expr,
+    Fu,
     Hello,
     PeerJoined,
     PeerLeft,
@@ -37,13 +40,15 @@ from lipsynch.common.wire import (
 from . import close_codes
 from .config import ServerConfig
 from .metrics import RelayMetrics
-from .rate_limit import TokenBucket, Verdict
-from .send_queue import QueuedFrame, SendQueue
+from .rate_limit import RateLimiter, Verdict
+from .send_queue import QUEUED, QueuedFrame, SendQueue
 from .tokens import verify_token
 
 log = logging.getLogger("lipsynch.server")
 
 _SERVER_ONLY = frozenset({Welcome.TYPE, PeerJoined.TYPE, PeerLeft.TYPE, Error.TYPE})
+#: Relayed byte for byte, no server stamps.
+_MEDIA = frozenset({Audio.TYPE, Fu.TYPE, Expr.TYPE})
 
 
 @dataclass(frozen=True)
@@ -73,12 +78,17 @@ class Party:
     connected_at: float
     last_rx: float
     queue: SendQueue
-    messages: TokenBucket
-    bytes: TokenBucket
+    limiter: RateLimiter
     hello: Hello | None = None
     party_id: str = ""
     room: Room | None = None
+    #: The other party in the room, if any.
+    peer: Party | None = None
     closing: bool = False
+    wake: Wake = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.wake = Wake(self.conn_id)
 
 
 @dataclass(eq=False)
@@ -124,11 +134,11 @@ class RelayCore:
         cfg = self.config
         conn_id = self._next_id
         self._next_id += 1
-        party = Party(
-            conn_id, now, now, SendQueue(cfg.send_queue_messages, cfg.send_queue_bytes),
-            TokenBucket(cfg.rate_messages, cfg.rate_burst_messages, now),
-            TokenBucket(cfg.rate_bytes, cfg.rate_burst_bytes, now),
-        )  # fmt: skip
+        queue = SendQueue(cfg.send_queue_messages, cfg.send_queue_bytes)
+        limiter = RateLimiter(
+            cfg.rate_messages, cfg.rate_burst_messages, cfg.rate_bytes, cfg.rate_burst_bytes, now
+        )
+        party = Party(conn_id, now, now, queue, limiter)
         self.parties[conn_id] = party
         self.metrics.connections_total += 1
         self.metrics.connections_open += 1
@@ -152,13 +162,12 @@ class RelayCore:
                 "text frames are not accepted: send msgpack in binary frames",
                 "text_frame",
             )
-        verdict = party.messages.take(1.0, now)
-        byte_verdict = party.bytes.take(float(len(data)), now)
-        if verdict is Verdict.CLOSE or byte_verdict is Verdict.CLOSE:
-            return self._refuse(
-                party, close_codes.RATE_LIMITED, "message rate limit exceeded", "rate_limited"
-            )
-        if verdict is Verdict.DROP or byte_verdict is Verdict.DROP:
+        verdict = party.limiter.take(len(data), now)
+        if verdict is not Verdict.ALLOW:
+            if verdict is Verdict.CLOSE:
+                return self._refuse(
+                    party, close_codes.RATE_LIMITED, "message rate limit exceeded", "rate_limited"
+                )
             self.metrics.drop("any", "rate_limited")
             return []
         try:
@@ -172,6 +181,11 @@ class RelayCore:
         kind = msg.TYPE
         self.metrics.messages_in[kind] += 1
         self.metrics.bytes_in[kind] += len(data)
+        if kind in _MEDIA and party.hello is not None:  # the hot path: relay the frame as it came
+            if party.peer is None:
+                self.metrics.drop(kind, "no_peer")
+                return []
+            return self._deliver(party.peer, kind, data, now)
         if party.hello is None:
             if not isinstance(msg, Hello):
                 return self._refuse(
@@ -192,11 +206,10 @@ class RelayCore:
             data = encode(Ping(msg.id, {**msg.stamps, SERVER_RX_PING: self.wall_clock()}))
         elif isinstance(msg, Pong):
             data = encode(Pong(msg.id, {**msg.stamps, SERVER_RX_PONG: self.wall_clock()}))
-        peer = party.room.peer_of(party) if party.room is not None else None
-        if peer is None:
+        if party.peer is None:
             self.metrics.drop(kind, "no_peer")
             return []
-        return self._deliver(peer, kind, data, now)
+        return self._deliver(party.peer, kind, data, now)
 
     def disconnect(self, conn_id: int, code: int | None, reason: str) -> list[Action]:
         """The connection is gone (closed by either side, or broken)."""
@@ -283,6 +296,8 @@ class RelayCore:
         room.parties.append(party)
         self.metrics.parties_joined += 1
         peer = room.peer_of(party)
+        if peer is not None:
+            party.peer, peer.peer = peer, party
         log.info(
             "conn %d (%s, %r) joined room %s%s",
             party.conn_id,
@@ -304,6 +319,8 @@ class RelayCore:
 
     def _deliver(self, receiver: Party, kind: str, data: bytes, now: float | None) -> list[Action]:
         result = receiver.queue.put(QueuedFrame(kind, data, now))
+        if result is QUEUED:
+            return [receiver.wake]
         for frame in result.dropped:
             self.metrics.drop(frame.kind, "queue_full")
         if result.overflow:
@@ -313,7 +330,7 @@ class RelayCore:
                 "receiver too slow: its send queue is full of events",
                 "slow_receiver",
             )
-        return [Wake(receiver.conn_id)]
+        return [receiver.wake]
 
     def _control(self, receiver: Party, msg: PeerJoined | PeerLeft | Welcome) -> list[Action]:
         return self._deliver(receiver, msg.TYPE, encode(msg), None)
@@ -337,6 +354,9 @@ class RelayCore:
         if room is None:
             return None
         party.room = None
+        if party.peer is not None:
+            party.peer.peer = None
+            party.peer = None
         room.parties.remove(party)
         self.metrics.parties_joined -= 1
         if not room.parties:

@@ -37,3 +37,27 @@ class TokenBucket:
             return Verdict.ALLOW
         self.tokens -= cost
         return Verdict.CLOSE if self.tokens < -self.burst else Verdict.DROP
+
+
+class RateLimiter:
+    """Two `TokenBucket`s in one, frames and bytes, charged together in one call per frame."""
+
+    __slots__ = ("rate", "burst", "byte_rate", "byte_burst", "tokens", "byte_tokens", "stamp")
+
+    def __init__(self, rate: float, burst: float, byte_rate: float, byte_burst: float, now: float) -> None:
+        self.rate, self.burst, self.byte_rate, self.byte_burst = rate, burst, byte_rate, byte_burst
+        self.tokens, self.byte_tokens, self.stamp = burst, byte_burst, now
+
+    def take(self, size: int, now: float) -> Verdict:
+        elapsed = now - self.stamp
+        if elapsed > 0:
+            self.tokens = min(self.burst, self.tokens + elapsed * self.rate)
+            self.byte_tokens = min(self.byte_burst, self.byte_tokens + elapsed * self.byte_rate)
+            self.stamp = now
+        self.tokens -= 1.0
+        self.byte_tokens -= size
+        if self.tokens >= 0.0 and self.byte_tokens >= 0.0:
+            return Verdict.ALLOW
+        if self.tokens < -self.burst or self.byte_tokens < -self.byte_burst:
+            return Verdict.CLOSE
+        return Verdict.DROP

@@ -173,8 +173,10 @@ class RelayServer:
         receive = self.core.receive
         clock = self._clock
         apply = self._apply
+        recv = ws.recv
         try:
-            async for data in ws:
+            while True:
+                data = await recv()
                 apply(receive(conn_id, data, clock()))
         except ConnectionClosed:
             pass

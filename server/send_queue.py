@@ -37,7 +37,7 @@ def priority_of(kind: str) -> Priority:
     return PRIORITY_BY_TYPE.get(kind, Priority.EVENT)
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class QueuedFrame:
     kind: str
     data: bytes
@@ -51,6 +51,10 @@ class PutResult:
     dropped: list[QueuedFrame]
     #: The queue is full of frames that may not be dropped: close the receiver.
     overflow: bool = False
+
+
+#: What `put` returns when the frame was queued and nothing dropped (shared: do not modify).
+QUEUED = PutResult(dropped=[])
 
 
 class SendQueue:
@@ -81,8 +85,12 @@ class SendQueue:
         return None
 
     def put(self, frame: QueuedFrame) -> PutResult:
-        result = PutResult(dropped=[])
         size = len(frame.data)
+        if len(self._frames) < self.max_messages and self.bytes + size <= self.max_bytes:
+            self._frames.append(frame)
+            self.bytes += size
+            return QUEUED
+        result = PutResult(dropped=[])
         if size > self.max_bytes:
             result.dropped.append(frame)
             return result
