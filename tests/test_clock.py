@@ -105,3 +105,27 @@ def test_device_clock_reports_a_missing_device_as_a_device_error() -> None:
         device.start()
     assert device.media_time() == 0.0
     device.stop()  # harmless when it never started
+
+
+def test_device_callback_plays_decoded_frames_and_stamps_them_with_the_dac_time() -> None:
+    from types import SimpleNamespace
+
+    frames: list[PlayoutFrame | None] = [None, audio(0), PlayoutFrame("stall", 1, F, None), audio(1)]
+    decoded = []
+
+    def decode(frame: PlayoutFrame) -> np.ndarray:
+        decoded.append(frame.kind)
+        return np.full(320, frame.seq + 1, dtype=np.int16)
+
+    device = DeviceAudioClock(ScriptedSource(frames), decode)
+    out = np.ones((320, 1), dtype=np.int16)
+    for k in range(4):  # PortAudio calls back a little ahead of the DAC
+        device._callback(out, 320, SimpleNamespace(outputBufferDacTime=10.0 + k * F), None)
+        if k == 0:
+            assert not out.any()  # nothing to play yet: silence
+    assert decoded == ["audio", "stall", "audio"]
+    assert out[:, 0].tolist() == [2] * 320
+    assert device.media_time_at(9.0) == 0.0
+    assert device.media_time_at(10.02 + 0.005) == pytest.approx(0.005)
+    assert device.media_time_at(10.04 + 0.01) == pytest.approx(F)  # the stall holds
+    assert device.media_time_at(10.06 + 0.01) == pytest.approx(F + 0.01)

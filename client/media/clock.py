@@ -234,9 +234,12 @@ class DeviceAudioClock:
     def media_time(self) -> float:
         if self._stream is None:
             return self.history.initial_media_time
-        now = float(self._stream.time)
+        return self.media_time_at(float(self._stream.time))
+
+    def media_time_at(self, stream_time: float) -> float:
+        """The media time at the DAC at `stream_time` (the stream's clock, as `outputBufferDacTime`)."""
         with self.lock:
-            return self.history.media_time(now)
+            return self.history.media_time(stream_time)
 
     def __enter__(self) -> DeviceAudioClock:
         self.start()
