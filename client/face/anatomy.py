@@ -91,3 +91,17 @@ def lower_lip_outline(x: np.ndarray) -> np.ndarray:
 def smoothstep(e0: float | np.ndarray, e1: float | np.ndarray, x: np.ndarray) -> np.ndarray:
     t = np.clip((x - e0) / (e1 - e0), 0.0, 1.0)
     return t * t * (3 - 2 * t)
+
+
+def hairline(x: np.ndarray) -> np.ndarray:
+    """Height of the front hairline over model x (it recedes at the temples)."""
+    ax = np.abs(x)
+    return (0.80 + 0.04 * np.cos(x * 3.0) - 1.1 * np.clip(ax - 0.45, 0.0, None) ** 1.2).astype(np.float32)
+
+
+def hair_amount(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """How much hair covers the front/sides at model (x, y): 0 skin, 1 hair (soft edges)."""
+    ax = np.abs(x)
+    top = smoothstep(-0.018, 0.018, y - hairline(x))
+    sides = smoothstep(0.62, 0.66, ax) * smoothstep(-0.1, 0.0, y)
+    return np.clip(np.maximum(top, sides), 0.0, 1.0).astype(np.float32)

@@ -39,9 +39,9 @@ def _profile(y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     e = np.clip((ys - 0.25) / 1.0, 0.0, 1.0)
     dome = np.sqrt(np.clip(1 - e**2, 0.0, 1.0))
     low_y = [-1.10, -1.06, -1.0, -0.92, -0.8, -0.6, -0.4, -0.2, 0.0, 0.25]
-    width_pts = [0.0, 0.2, 0.33, 0.44, 0.54, 0.64, 0.71, 0.76, 0.79, 0.80]
+    width_pts = [0.0, 0.24, 0.38, 0.49, 0.58, 0.67, 0.73, 0.77, 0.79, 0.80]
     front_pts = [0.0, 0.40, 0.62, 0.77, 0.85, 0.89, 0.91, 0.92, 0.93, 0.93]
-    back_pts = [0.0, 0.12, 0.2, 0.3, 0.42, 0.58, 0.72, 0.86, 0.97, 1.02]
+    back_pts = [0.0, 0.2, 0.32, 0.42, 0.52, 0.63, 0.74, 0.86, 0.97, 1.02]
     width = np.where(ys >= 0.25, 0.80 * dome, np.interp(ys, low_y, width_pts))
     front = np.where(ys >= 0.25, 0.93 * dome, np.interp(ys, low_y, front_pts))
     back = np.where(ys >= 0.25, 1.02 * dome, np.interp(ys, low_y, back_pts))
@@ -130,9 +130,20 @@ def build_skin() -> SkinSurface:
     z = np.where(cos_t > 0, zf * cos_t * (1 + 0.16 * sin_t**2), zb * cos_t)
     front = A.smoothstep(0.15, 0.55, cos_t)
     z = z + sculpt(x, y) * front
+    # hair stands out from the scalp; the back of the head is all hair down to the nape
+    back = A.smoothstep(-0.05, -0.2, cos_t) * A.smoothstep(-0.5, -0.3, y)
+    hair = np.maximum(A.hair_amount(x, y) * (cos_t > -0.05), back)
+    radial = np.stack([x, (y - 0.1) * 0.8, z], -1)
+    radial /= np.maximum(np.linalg.norm(radial, axis=-1, keepdims=True), 1e-9)
+    x, y, z = (c + 0.045 * hair * radial[..., k] for k, c in enumerate((x, y, z)))
     rows, cols = P.shape
     positions = np.stack([x, y, z], -1).reshape(-1, 3).astype(np.float32)
     uvs = A.head_uv(positions[:, 0], positions[:, 1])
+    # the back maps onto the painted hair above the forehead
+    back_uv = A.head_uv(0.8 * positions[:, 0], 1.0 + 0.12 * (positions[:, 1] / 1.3))
+    nape_uv = A.head_uv(0.5 * positions[:, 0], np.full(positions.shape[0], -1.12, np.float32))
+    behind = (cos_t < -0.05).reshape(-1)
+    uvs = np.where((back.reshape(-1) > 0.5)[:, None], back_uv, np.where(behind[:, None], nape_uv, uvs))
     triangles = grid_triangles(rows, cols, wrap=True)
 
     # the parting line: duplicate the row between the corners, lower triangles use the copies
@@ -152,8 +163,8 @@ def build_skin() -> SkinSurface:
     d[originals] = -0.01
     d[copies] = 0.01
     lateral = A.smoothstep(0.55 * A.MOUTH_HALF_WIDTH, 1.6 * A.MOUTH_HALF_WIDTH, np.abs(positions[:, 0]))
-    a = 1e-3 + 0.05 * lateral
-    b = 1e-3 + 0.2 * lateral
+    a = 1e-3 + 0.12 * lateral
+    b = 1e-3 + 0.12 * lateral
     lower = A.smoothstep(-a, b, d)
     behind = A.smoothstep(-0.15, 0.35, positions[:, 2])  # the back of the head stays put
     jaw = lower * behind

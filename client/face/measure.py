@@ -65,7 +65,7 @@ def interior_mask(rgb: np.ndarray) -> np.ndarray:
     r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
     luma = (299 * r + 587 * g + 114 * b) // 1000
     spread = rgb.max(axis=-1) - rgb.min(axis=-1)
-    dark = luma < 62
+    dark = luma < 45
     teeth = (spread < 45) & (luma > 95)
     return dark | teeth
 

@@ -65,7 +65,8 @@ def _build() -> tuple[FaceMesh, Landmarks]:
     for i, c in enumerate(eyes):
         pieces += [parts.eyeball(c), parts.eyelid(c, i, upper=True), parts.eyelid(c, i, upper=False)]
     pieces += [parts.teeth(front_teeth_z, upper=True), parts.teeth(front_teeth_z, upper=False),
-               parts.tongue(front_teeth_z), parts.cavity(front_teeth_z), parts.neck(), parts.torso()]
+               parts.tongue(front_teeth_z), parts.cavity(front_teeth_z), parts.neck(), parts.torso(),
+               parts.ear(1), parts.ear(-1)]
     mesh = assemble(pieces)
     return mesh, Landmarks(upper_mid, lower_mid, left_corner, right_corner, lip_z, eyes)
 

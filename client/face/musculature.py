@@ -28,9 +28,9 @@ def left_side(lip_z: float) -> list[Muscle]:
                      strength=0.10),
         # incisivi labii: from the front of the dental arch near the midline to the corner;
         # they draw the lips inward and forward (the pucker)
-        LinearMuscle("ILS", (0.03, Y + 0.02, lip_z + 0.16), (W, Y + 0.005, lip_z - 0.12), omega_deg=40,
+        LinearMuscle("ILS", (0.03, Y + 0.02, lip_z + 0.16), (W, Y + 0.005, lip_z - 0.12), omega_deg=65,
                      rs=0.85, rf=1.3, strength=0.08, side="upper"),
-        LinearMuscle("ILI", (0.03, Y - 0.02, lip_z + 0.16), (W, Y - 0.005, lip_z - 0.12), omega_deg=40,
+        LinearMuscle("ILI", (0.03, Y - 0.02, lip_z + 0.16), (W, Y - 0.005, lip_z - 0.12), omega_deg=65,
                      rs=0.85, rf=1.3, strength=0.08, side="lower"),
         # mentalis: from the mandible below the lower teeth into the chin skin: raises the chin
         LinearMuscle("MENT", (0.035, Y - 0.12, lip_z - 0.14), (0.035, Y - 0.33, lip_z - 0.02), omega_deg=50,

@@ -136,3 +136,20 @@ def torso() -> MeshPart:
     uv = A.tile_uv("cloth", (Z.reshape(-1) + np.pi) / (2 * np.pi), (Y.reshape(-1) + 1.38) / -1.82)
     tris = grid_triangles(ys.size, az.size, wrap=True)
     return MeshPart("torso", pos, uv, tris, specular=0.05)
+
+
+def ear(side: int) -> MeshPart:
+    """A flattened, slightly cupped oval on the side of the head (side = +1 left, -1 right)."""
+    el = np.linspace(-np.pi / 2, np.pi / 2, 12)
+    az = np.linspace(-np.pi, np.pi, 20)
+    E, Z = np.meshgrid(el, az, indexing="ij")
+    d = np.stack([np.cos(E) * np.sin(Z), np.sin(E), np.cos(E) * np.cos(Z)], -1).reshape(-1, 3)
+    local = d * np.array([0.035, 0.30, 0.17])
+    local[:, 0] += 0.05 * (1 - (d[:, 1] ** 2 + d[:, 2] ** 2))  # the bowl stands out from the head
+    tilt = np.radians(12.0)  # ears lean back a little
+    y = local[:, 1] * np.cos(tilt) - local[:, 2] * np.sin(tilt)
+    z = local[:, 1] * np.sin(tilt) + local[:, 2] * np.cos(tilt)
+    pos = np.stack([side * (0.775 + local[:, 0]), -0.06 + y, -0.07 + z], -1)
+    uv = A.tile_uv("neck", 0.5 + 0.4 * d[:, 2], 0.55 + 0.35 * (0.5 - 0.5 * d[:, 1]))
+    tris = grid_triangles(el.size, az.size, wrap=False)
+    return MeshPart("ear", pos, uv, tris, specular=0.1)

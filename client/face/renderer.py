@@ -78,14 +78,17 @@ class FaceRenderer:
             return self.window.draw_positions(positions, normals, read=True)
         target = self._msaa or self._fbo
         assert self._fbo is not None
-        self.scene.draw(target, positions, normals, self.camera)
-        if self._msaa is not None:
-            self.ctx.copy_framebuffer(self._fbo, self._msaa)
-        data = self._fbo.read(components=3, alignment=1)
+        with self.ctx:  # make our context current: another renderer may have taken over
+            self.scene.draw(target, positions, normals, self.camera)
+            if self._msaa is not None:
+                self.ctx.copy_framebuffer(self._fbo, self._msaa)
+            data = self._fbo.read(components=3, alignment=1)
         return np.frombuffer(data, np.uint8).reshape(self.height, self.width, 3)[::-1].copy()
 
     def set_texture(self, rgb: np.ndarray) -> None:
-        self.scene.set_texture(rgb)
+        """Replace the face's texture atlas ((H, W, 3) uint8, row 0 at v = 0)."""
+        with self.ctx:
+            self.scene.set_texture(rgb)
 
     def close(self) -> None:
         if self.window is not None:
@@ -93,10 +96,11 @@ class FaceRenderer:
             self.window = None
             return
         if getattr(self, "ctx", None) is not None:
-            self.scene.release()
-            for fbo in (self._fbo, self._msaa):
-                if fbo is not None:
-                    fbo.release()
+            with self.ctx:
+                self.scene.release()
+                for fbo in (self._fbo, self._msaa):
+                    if fbo is not None:
+                        fbo.release()
             self.ctx.release()
             self.ctx = None  # type: ignore[assignment]
 

@@ -23,12 +23,17 @@ HAIR = np.array([0.21, 0.135, 0.085], np.float32)
 
 
 def smooth_noise(shape: tuple[int, int], scale: float, rng: np.random.Generator) -> np.ndarray:
-    """Zero-mean, unit-variance noise with features about `scale` pixels across (FFT low-pass)."""
+    """Zero-mean, unit-variance noise with features about `scale` pixels across (FFT low-pass).
+
+    Mirror-symmetric left to right, like everything painted here: a symmetric
+    pose must render a symmetric image.
+    """
     white = rng.standard_normal(shape)
     fy = np.fft.fftfreq(shape[0])[:, None]
     fx = np.fft.rfftfreq(shape[1])[None, :]
     spectrum = np.fft.rfft2(white) * np.exp(-((fx**2 + fy**2) * (scale**2) * 4))
     out = np.fft.irfft2(spectrum, s=shape)
+    out = out + out[:, ::-1]
     return ((out - out.mean()) / (out.std() + 1e-9)).astype(np.float32)
 
 
@@ -79,10 +84,8 @@ def _paint_head(h: int, w: int, rng: np.random.Generator) -> np.ndarray:
     brow = _soft(thickness - np.abs(Y - centre), 0.008) * ((ax > 0.07) & (ax < 0.52)) * strands
     img = _mix(img, BROW, brow * 0.92)
     # hair: above the hairline and over the sides, where the ears would be
-    hairline = 0.70 + 0.05 * np.cos(X * 3.0) - 0.9 * np.clip(ax - 0.5, 0.0, None)
-    side = (ax > 0.64) & (Y > -0.05)
     hair_noise = smooth_noise((h, w), 2, rng)
-    hair = np.maximum(_soft(Y - hairline, 0.018), _soft(ax - 0.64, 0.02) * _soft(Y + 0.05, 0.05) * side)
+    hair = A.hair_amount(X, Y)
     hair_colour = HAIR * (1 + 0.18 * hair_noise + 0.08 * big)[..., None]
     return _mix(img, hair_colour, np.clip(hair, 0.0, 1.0))
 
@@ -102,7 +105,7 @@ def _tile_grid(tile: str) -> tuple[slice, slice, np.ndarray, np.ndarray]:
 def _paint_eye(S: np.ndarray, T: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     dx, dy = S - 0.5, T - 0.5
     r = np.sqrt(dx * dx + dy * dy)
-    angle = np.arctan2(dy, dx)
+    angle = np.arctan2(dy, np.abs(dx))  # both eyes share this tile: keep it symmetric
     img = np.broadcast_to(np.array([0.92, 0.90, 0.87], np.float32), S.shape + (3,)).copy()
     img = _mix(img, np.array([0.85, 0.62, 0.6], np.float32), A.smoothstep(0.32, 0.5, r) * 0.6)
     iris_r = 0.5 * A.IRIS_RADIUS / A.EYE_RADIUS

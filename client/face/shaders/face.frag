@@ -30,10 +30,12 @@ void main() {
     float k = max((dot(n, key) + wrap) / (1.0 + wrap), 0.0);
     float f = 0.5 * max(dot(n, fill_l), 0.0) + 0.5 * max(dot(n, fill_r), 0.0);
     float hemi = 0.5 + 0.5 * n.y;
-    vec3 ambient = mix(vec3(0.20, 0.18, 0.18), vec3(0.32, 0.33, 0.36), hemi);
-    vec3 diffuse = albedo * (vec3(1.0, 0.97, 0.93) * 0.95 * k + vec3(0.75, 0.8, 0.9) * 0.35 * f + ambient);
+    vec3 ambient = mix(vec3(0.16, 0.14, 0.14), vec3(0.26, 0.27, 0.30), hemi);
+    vec3 diffuse = albedo * (vec3(1.0, 0.97, 0.93) * 0.72 * k + vec3(0.75, 0.8, 0.9) * 0.3 * f + ambient);
     vec3 h = normalize(key + view);
-    float spec = pow(max(dot(n, h), 0.0), 40.0) * spec_strength * 0.5;
+    // shiny parts have small, sharp highlights (the eyes' glint), skin a broad sheen
+    float shininess = mix(16.0, 400.0, spec_strength * spec_strength);
+    float spec = pow(max(dot(n, h), 0.0), shininess) * spec_strength * 0.6;
     float rim = pow(1.0 - max(dot(n, view), 0.0), 3.0) * 0.12;
     vec3 color = (diffuse + vec3(spec) + vec3(rim) * albedo) * occlusion;
     f_color = vec4(to_srgb(color), 1.0);

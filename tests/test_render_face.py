@@ -1,0 +1,125 @@
+"""Real rendering through EGL on Mesa: pixel measures of the mouth, symmetry, the texture."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from lipsynch.client.face import Camera, FaceRenderer, mouth_opening_px, mouth_width_px
+from lipsynch.client.face.measure import LIP_Z, mouth_window
+from lipsynch.common.errors import InvalidInput
+from lipsynch.common.fu import CLOSED_FUS, key_positions
+from lipsynch.common.muscles import JAW
+
+
+@pytest.fixture(scope="module")
+def renderer() -> Iterator[FaceRenderer]:
+    with FaceRenderer(640, 480) as r:
+        yield r
+
+
+def fu_frame(renderer: FaceRenderer, fu: str, position: int = 0) -> np.ndarray:
+    positions = key_positions(fu).positions
+    assert positions is not None
+    return renderer.render(positions[position])
+
+
+def test_frame_is_rgb_top_row_first(renderer: FaceRenderer) -> None:
+    img = renderer.render({})
+    assert img.shape == (480, 640, 3) and img.dtype == np.uint8
+    top, bottom = img[:40, 300:340].astype(int), img[-15:, 180:240].astype(int)
+    assert top.mean() < 110  # hair at the top of the frame
+    assert (bottom[..., 2] - bottom[..., 0]).mean() > 20  # the blue sweater at the bottom
+
+
+def test_mouth_opening_grows_with_the_jaw(renderer: FaceRenderer) -> None:
+    jaws = [90.0, 91.0, 92.0, 93.0, 94.0, 95.0, 96.0]
+    openings = [mouth_opening_px(renderer.render({JAW: j})) for j in jaws]
+    assert openings[0] == 0.0
+    assert all(b > a for a, b in zip(openings[1:], openings[2:], strict=False)), openings
+    assert openings[-1] >= 20  # a wide vowel parts the lips by ~2 cm: 20+ pixels at 640x480
+    # in proportion to the jaw angle
+    assert np.corrcoef(jaws, openings)[0, 1] > 0.97
+
+
+@pytest.mark.parametrize("fu", CLOSED_FUS + ("rest",))
+def test_lips_are_closed_for_bilabials_and_rest(renderer: FaceRenderer, fu: str) -> None:
+    assert mouth_opening_px(fu_frame(renderer, fu)) == 0.0
+
+
+@pytest.mark.parametrize("fu", ["AA", "AH", "AX", "AO", "l", "w"])
+def test_open_vowels_show_the_inside_of_the_mouth(renderer: FaceRenderer, fu: str) -> None:
+    assert mouth_opening_px(fu_frame(renderer, fu)) >= 15
+
+
+def test_lip_corners_move_out_for_zmj_and_in_for_the_incisivi(renderer: FaceRenderer) -> None:
+    rest = mouth_width_px(renderer.render({}))
+    assert 60 < rest < 130
+    assert mouth_width_px(renderer.render({"ZMJ": 1.0})) > rest + 6
+    assert mouth_width_px(renderer.render({"ILS": 1.0})) < rest - 4
+    assert mouth_width_px(renderer.render({"ILI": 1.0})) < rest - 4
+
+
+def test_rounded_lips_for_uw_spread_for_iy(renderer: FaceRenderer) -> None:
+    rest = mouth_width_px(renderer.render({}))
+    assert mouth_width_px(fu_frame(renderer, "UW")) < rest - 6
+    assert mouth_width_px(fu_frame(renderer, "IY")) > rest + 5
+
+
+def test_symmetric_pose_renders_a_mirror_symmetric_image(renderer: FaceRenderer) -> None:
+    img = renderer.render({JAW: 94.0, "ZMJ": 0.6, "CORR": 0.5, "BLINK": 0.4}).astype(int)
+    diff = np.abs(img - img[:, ::-1])
+    assert diff.mean() < 1.0
+    assert np.percentile(diff, 99.5) < 40
+
+
+def test_asymmetric_camera_breaks_the_symmetry(renderer: FaceRenderer) -> None:
+    """The symmetry test can fail: a turned head is not symmetric."""
+    with FaceRenderer(320, 240, camera=Camera(yaw_deg=25.0)) as turned:
+        img = turned.render({}).astype(int)
+    assert np.abs(img - img[:, ::-1]).mean() > 5
+
+
+def test_texture_is_visible(renderer: FaceRenderer) -> None:
+    textured = renderer.render({})
+    win = mouth_window(640, 480)
+    lips = textured[win.y0:win.y1, win.x0:win.x1].astype(int)
+    red = (lips[..., 0] - lips[..., 1] > 55).mean()
+    assert red > 0.08  # the painted lips
+    (bx, by), = Camera().project(np.array([[0.25, 0.31, 0.9]]), 640, 480)
+    column = textured[int(by) - 20:int(by) + 20, int(bx) - 3:int(bx) + 4].astype(int).mean(axis=(1, 2))
+    forehead = textured[int(by) - 45:int(by) - 30, int(bx) - 3:int(bx) + 4].astype(int).mean()
+    assert column.min() < forehead - 60  # dark painted brows on pale skin
+    try:
+        renderer.set_texture(np.full((64, 64, 3), 128, np.uint8))
+        flat = renderer.render({})
+    finally:
+        from lipsynch.client.face.texture import face_texture
+
+        renderer.set_texture(face_texture())
+    flat_lips = flat[win.y0:win.y1, win.x0:win.x1].astype(int)
+    assert (flat_lips[..., 0] - flat_lips[..., 1] > 55).mean() < 0.01
+    assert np.abs(flat.astype(int) - textured.astype(int)).mean() > 10
+
+
+def test_blink_covers_the_eyes(renderer: FaceRenderer) -> None:
+    from lipsynch.client.face.anatomy import EYE_RADIUS
+
+    pupil = renderer.model.landmarks.eye_centres[1] + np.array([0.0, 0.0, EYE_RADIUS])
+    (ex, ey), = Camera().project(pupil[None, :], 640, 480)
+    box = (slice(int(ey) - 3, int(ey) + 4), slice(int(ex) - 3, int(ex) + 4))
+    open_eye = renderer.render({})[box].astype(int).mean()
+    closed = renderer.render({"BLINK": 1.0})[box].astype(int).mean()
+    assert open_eye < 90  # the iris and pupil
+    assert closed > open_eye + 60  # skin of the lid
+
+
+def test_lip_depth_constant_matches_the_model(renderer: FaceRenderer) -> None:
+    assert renderer.model.landmarks.lip_z == pytest.approx(LIP_Z, abs=0.02)
+
+
+def test_bad_frame_size_is_a_clear_error() -> None:
+    with pytest.raises(InvalidInput, match="frame size"):
+        FaceRenderer(4, 4)

@@ -1,0 +1,100 @@
+"""The GLFW window backend under a real X server (Xvfb), drawing with the same scene as headless."""
+
+from __future__ import annotations
+
+import os
+import select
+import subprocess
+from collections.abc import Iterator
+
+import glfw
+import numpy as np
+import pytest
+
+from lipsynch.client.face import FaceModel, FaceRenderer, FaceWindow, mouth_opening_px
+from lipsynch.client.face.window import EXPRESSION_KEYS
+
+
+@pytest.fixture(scope="module")
+def xvfb() -> Iterator[str]:
+    """An Xvfb server on a display it picks itself; -displayfd reports it once it accepts clients."""
+    read_fd, write_fd = os.pipe()
+    proc = subprocess.Popen(
+        ["Xvfb", "-displayfd", str(write_fd), "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
+        pass_fds=(write_fd,), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    os.close(write_fd)
+    try:
+        ready, _, _ = select.select([read_fd], [], [], 20.0)
+        assert ready, "Xvfb did not report a display within 20 s"
+        number = os.read(read_fd, 64).decode().strip()
+        assert number.isdigit(), f"Xvfb reported {number!r}"
+        yield f":{number}"
+    finally:
+        os.close(read_fd)
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+@pytest.fixture
+def display(xvfb: str, monkeypatch: pytest.MonkeyPatch) -> str:
+    monkeypatch.setenv("DISPLAY", xvfb)
+    return xvfb
+
+
+@pytest.fixture(scope="module")
+def model() -> FaceModel:
+    return FaceModel()
+
+
+def test_window_draws_the_face_and_reports_expression_keys(display: str, model: FaceModel) -> None:
+    pressed: list[str] = []
+    with FaceWindow(320, 240, model=model, on_expression=pressed.append) as window:
+        positions = model.deform({"jaw": 95.0})
+        img = window.draw_positions(positions, model.normals(positions), read=True)
+        assert img.shape == (240, 320, 3)
+        centre = img[80:160, 120:200].astype(int)
+        assert (centre[..., 0] - centre[..., 2]).mean() > 30  # skin, warm, in the middle of the window
+        assert mouth_opening_px(img) > 5
+        # GLFW calls this callback for a key press; drive it the way GLFW does
+        window._on_key(None, glfw.KEY_1, 0, glfw.PRESS, 0)
+        window._on_key(None, glfw.KEY_6, 0, glfw.PRESS, 0)
+        window._on_key(None, glfw.KEY_2, 0, glfw.RELEASE, 0)
+        assert window.poll_expression_keys() == [EXPRESSION_KEYS[0], EXPRESSION_KEYS[5]]
+        assert window.poll_expression_keys() == []
+        assert pressed == ["smile", "blink"]
+        assert not window.should_close
+        window._on_key(None, glfw.KEY_ESCAPE, 0, glfw.PRESS, 0)
+        assert window.should_close
+
+
+def test_window_resizes_and_orbits(display: str, model: FaceModel) -> None:
+    with FaceWindow(320, 240, model=model) as window:
+        glfw.set_window_size(window._window, 400, 300)
+        for _ in range(50):  # the X server confirms the resize asynchronously
+            window.poll()
+            if window.framebuffer_size == (400, 300):
+                break
+            glfw.wait_events_timeout(0.05)
+        assert window.framebuffer_size == (400, 300)
+        window.show({})
+        front = window.read_pixels()
+        assert front.shape == (300, 400, 3)
+        window._on_mouse_button(None, glfw.MOUSE_BUTTON_LEFT, glfw.PRESS, 0)
+        x, y = window._last_cursor
+        window._on_cursor(None, x + 100.0, y)
+        window._on_mouse_button(None, glfw.MOUSE_BUTTON_LEFT, glfw.RELEASE, 0)
+        assert window.camera.yaw_deg != 0.0
+        window.show({})
+        turned = window.read_pixels()
+        assert np.abs(front.astype(int) - turned.astype(int)).mean() > 3
+
+
+def test_glfw_backend_renders_what_headless_renders(display: str, model: FaceModel) -> None:
+    pose = {"jaw": 93.0, "ZMJ": 0.5}
+    with FaceRenderer(320, 240, backend="glfw", model=model) as windowed:
+        a = windowed.render(pose)
+    with FaceRenderer(320, 240, model=model) as headless:
+        b = headless.render(pose)
+    assert a.shape == b.shape
+    assert np.abs(a.astype(int) - b.astype(int)).mean() < 2.0

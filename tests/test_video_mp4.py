@@ -1,0 +1,89 @@
+"""MP4 with an audio track through PyAV (real H.264 and AAC), and PNG output."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import av
+import numpy as np
+import pytest
+from PIL import Image
+
+from lipsynch.client.video import Mp4Writer, write_png
+from lipsynch.common.errors import InvalidInput
+
+FPS, W, H, RATE = 30, 64, 48, 16000
+
+
+def _write_clip(path: Path, seconds: float = 1.5, flash_frame: int = 15) -> None:
+    """Grey frames with one white flash, and silence with a click at the flash's media time."""
+    frames = int(seconds * FPS)
+    audio = np.zeros(int(seconds * RATE), np.int16)
+    click = flash_frame * RATE // FPS
+    audio[click:click + 160] = 20000
+    with Mp4Writer(path, fps=FPS, width=W, height=H, audio_rate=RATE) as writer:
+        per_frame = RATE // FPS
+        for i in range(frames):
+            value = 250 if i == flash_frame else 40 + 2 * i
+            writer.write_frame(np.full((H, W, 3), value, np.uint8))
+            writer.write_audio(audio[i * per_frame:(i + 1) * per_frame])
+        writer.write_audio(audio[frames * per_frame:])
+        assert writer.frames_written == frames
+        assert writer.samples_written == audio.size
+
+
+def test_mp4_has_video_and_audio_of_the_same_length(tmp_path: Path) -> None:
+    path = tmp_path / "clip.mp4"
+    _write_clip(path)
+    with av.open(str(path)) as container:
+        video, audio = container.streams.video[0], container.streams.audio[0]
+        assert video.codec_context.name in ("h264", "mpeg4")
+        assert audio.codec_context.name in ("aac", "opus")
+        times = [float(f.time) for f in container.decode(video=0)]
+    assert len(times) == 45
+    np.testing.assert_allclose(times, np.arange(45) / FPS, atol=1e-3)
+    with av.open(str(path)) as container:
+        samples = sum(f.samples for f in container.decode(audio=0))
+        rate = container.streams.audio[0].rate
+    assert abs(samples / rate - 1.5) < 0.1
+
+
+def test_mp4_frames_and_audio_align_by_timestamp(tmp_path: Path) -> None:
+    path = tmp_path / "sync.mp4"
+    _write_clip(path, flash_frame=15)
+    with av.open(str(path)) as container:
+        flash_time = next(float(f.time) for f in container.decode(video=0)
+                          if f.to_ndarray(format="rgb24").mean() > 200)
+    with av.open(str(path)) as container:
+        pcm, starts = [], []
+        for f in container.decode(audio=0):
+            starts.append(float(f.time))
+            pcm.append(f.to_ndarray().reshape(-1))
+        rate = container.streams.audio[0].rate
+    signal = np.concatenate(pcm)
+    click_time = starts[0] + int(np.argmax(np.abs(signal) > 0.3)) / rate
+    assert abs(flash_time - 0.5) < 1e-3
+    assert abs(click_time - flash_time) < 1 / FPS  # within one frame
+
+
+def test_mp4_rejects_frames_of_the_wrong_shape(tmp_path: Path) -> None:
+    with Mp4Writer(tmp_path / "bad.mp4", fps=FPS, width=W, height=H, audio_rate=None) as writer:
+        with pytest.raises(InvalidInput, match="frame must be"):
+            writer.write_frame(np.zeros((10, 10, 3), np.uint8))
+        with pytest.raises(InvalidInput, match="no audio track"):
+            writer.write_audio(np.zeros(10, np.int16))
+    with pytest.raises(InvalidInput, match="even"):
+        Mp4Writer(tmp_path / "odd.mp4", width=65, height=48)
+
+
+def test_png_round_trip(tmp_path: Path) -> None:
+    rgb = np.zeros((20, 30, 3), np.uint8)
+    rgb[0, :, 0] = 255  # top row red
+    rgb[:, -1, 2] = 200
+    path = tmp_path / "sub" / "frame.png"
+    write_png(path, rgb)
+    with Image.open(path) as img:
+        back = np.asarray(img.convert("RGB"))
+    np.testing.assert_array_equal(back, rgb)
+    with pytest.raises(InvalidInput):
+        write_png(tmp_path / "x.png", np.zeros((4, 4), np.uint8))
