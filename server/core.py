@@ -211,6 +211,13 @@ class RelayCore:
             return []
         return self._deliver(party.peer, kind, data, now)
 
+    def refuse(self, conn_id: int, code: int, reason: str, kind: str) -> list[Action]:
+        """Close `conn_id` for a fault the adapter found (counted under `kind`)."""
+        party = self.parties.get(conn_id)
+        if party is None or party.closing:
+            return []
+        return self._refuse(party, code, reason, kind)
+
     def disconnect(self, conn_id: int, code: int | None, reason: str) -> list[Action]:
         """The connection is gone (closed by either side, or broken)."""
         party = self.parties.pop(conn_id, None)

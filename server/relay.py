@@ -14,6 +14,7 @@ stopping) and ``GET /metrics`` (Prometheus text). The websocket endpoint is
 from __future__ import annotations
 
 import asyncio
+import functools
 import http
 import logging
 import time
@@ -32,6 +33,7 @@ from lipsynch.common.wire import Error, encode
 
 from . import close_codes
 from .config import WS_PATH, ServerConfig
+from .connection import RelayConnection
 from .core import Action, Close, RelayCore, Wake
 from .metrics import RelayMetrics
 from .send_queue import QueuedFrame, SendQueue
@@ -89,6 +91,7 @@ class RelayServer:
             process_request=self._http, max_size=cfg.max_message_bytes, compression=None,
             ping_interval=cfg.ping_interval, ping_timeout=cfg.ping_timeout, close_timeout=cfg.close_timeout,
             logger=_ws_log, server_header="lipsynch",
+            create_connection=functools.partial(RelayConnection, frame_sink=self._frame),  # type: ignore[arg-type]
         )  # fmt: skip
         self._sweeper = asyncio.create_task(self._sweep())
         log.info("relay listening on %s", self.url)
@@ -164,24 +167,45 @@ class RelayServer:
 
     # ----------------------------------------------------------------- websockets
 
-    async def _handle(self, ws: ServerConnection) -> None:
+    def _register(self, ws: RelayConnection) -> tuple[int, _Connection]:
+        """The relay's state for `ws`, created on its first frame or when its handler starts."""
+        if ws.relay_id is not None:
+            return ws.relay_id, self._connections[ws.relay_id]
         conn_id, actions = self.core.connect(self._clock())
+        ws.relay_id = conn_id
         conn = _Connection(ws, queue=self.core.parties[conn_id].queue)
         conn.writer = asyncio.create_task(self._write(conn_id, conn))
         self._connections[conn_id] = conn
         self._apply(actions)
-        receive = self.core.receive
-        clock = self._clock
-        apply = self._apply
-        recv = ws.recv
+        return conn_id, conn
+
+    def _frame(self, ws: RelayConnection, data: bytes | str | None) -> None:
+        """One complete frame from `ws`, straight from its protocol callback."""
+        conn_id = ws.relay_id
+        if conn_id is None or conn_id not in self._connections:
+            if conn_id is not None:
+                return  # already gone
+            conn_id, _ = self._register(ws)
         try:
-            while True:
-                data = await recv()
-                apply(receive(conn_id, data, clock()))
-        except ConnectionClosed:
-            pass
+            if data is None:
+                actions = self.core.refuse(
+                    conn_id, close_codes.BAD_MESSAGE, "fragmented messages are not accepted", "fragmented"
+                )
+            else:
+                actions = self.core.receive(conn_id, data, self._clock())
+            self._apply(actions)
+        except Exception:  # a bug here must cost one connection, not the server
+            log.exception("conn %d: internal error on a frame", conn_id)
+            self._apply(self.core.refuse(conn_id, 1011, "internal server error", "internal_error"))
+
+    async def _handle(self, ws: ServerConnection) -> None:
+        assert isinstance(ws, RelayConnection)
+        conn_id, conn = self._register(ws)
+        try:
+            await ws.wait_closed()
         finally:
-            conn.writer.cancel()
+            if conn.writer is not None:
+                conn.writer.cancel()
             self._connections.pop(conn_id, None)
             sent, rcvd = ws.protocol.close_sent, ws.protocol.close_rcvd
             kind = _LIBRARY_CLOSES.get(sent.code) if sent is not None else None

@@ -170,6 +170,7 @@ MID_CALL_FAULTS = {
     "deep nesting": b"\x83\xa1v\x01\xa1t\xa3bye\xa6reason" + b"\x91" * 3000 + b"\xc0",
     "text frame": "a text frame",
     "second hello": "hello",
+    "fragmented": [b"\x83\xa1v\x01", b"\xa1t\xa3bye\xa6reason\xa0"],
 }
 
 
