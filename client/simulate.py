@@ -366,26 +366,23 @@ def simulate(
 
     model = LinkModel(config.base_delay, config.jitter, config.loss, config.ordered)
     link = SimulatedLink(model, config.seed)
-    arrivals: list[tuple[float, int, str, object]] = []
-    order = 0
 
     encoder = OpusEncoder(rate=rate, bitrate=config.bitrate)
     n_frames = len(samples) // FRAME_SAMPLES
     audio_bytes = 0
+    outgoing: list[tuple[float, int, AudioPacket | FuEvent]] = []  # (sender media time, order, message)
     for k in range(n_frames):
-        block = samples[k * FRAME_SAMPLES : (k + 1) * FRAME_SAMPLES]
-        payload = encoder.encode(block)
+        payload = encoder.encode(samples[k * FRAME_SAMPLES : (k + 1) * FRAME_SAMPLES])
         audio_bytes += len(payload)
-        at = link.send(wall((k + 1) * FRAME))
-        if at is not None:
-            heapq.heappush(arrivals, (at, order, "audio", AudioPacket(k, k * FRAME, payload)))
-            order += 1
+        outgoing.append(((k + 1) * FRAME, len(outgoing), AudioPacket(k, k * FRAME, payload)))
     emitted = source.emissions(samples, rate)
-    for item in emitted:
-        at = link.send(wall(item.sent_at))
+    outgoing += [(item.sent_at, len(outgoing) + i, item.event) for i, item in enumerate(emitted)]
+    outgoing.sort(key=lambda o: (o[0], o[1]))  # one sender: messages leave in time order
+    arrivals: list[tuple[float, int, AudioPacket | FuEvent]] = []
+    for sent_at, order, message in outgoing:
+        at = link.send(wall(sent_at))
         if at is not None:
-            heapq.heappush(arrivals, (at, order, "fu", item.event))
-            order += 1
+            heapq.heappush(arrivals, (at, order, message))
     duration = n_frames * FRAME
     last_media = (n_frames - 1) * FRAME
 
@@ -413,11 +410,11 @@ def simulate(
     shown_jaw: list[float] = []
     while next_tick <= end_wall:
         while arrivals and arrivals[0][0] <= next_tick:
-            at, _, _, message = heapq.heappop(arrivals)
+            at, _, message = heapq.heappop(arrivals)
             clock.set(max(clock.now(), at))
             if isinstance(message, AudioPacket):
                 receiver.on_audio_packet(message, at)
-            elif isinstance(message, FuEvent):
+            else:
                 receiver.on_fu(message, at)
         clock.set(max(clock.now(), next_tick))
         m = receiver.media_time()
