@@ -407,6 +407,11 @@ class PhaseResult:
     server_p50_ms: float | None = None
     server_p99_ms: float | None = None
 
+    @property
+    def per_cpu_second(self) -> float:
+        """Messages relayed per second of server CPU: capacity, robust to other load on the machine."""
+        return self.messages_per_s / max(self.server_cpu_pct / 100.0, 1e-9)
+
 
 def _metric_sum(text: str, name: str) -> float:
     total = 0.0
@@ -479,14 +484,16 @@ def _fmt(value: float | None, digits: int = 2) -> str:
 
 def print_table(results: list[PhaseResult]) -> None:
     head = (f"{'relay':<9} {'phase':<10} {'calls':>5} {'msg/s':>9} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} "
-            f"{'srv p50':>7} {'srv p99':>7} {'srv CPU':>7} {'load CPU':>8} {'drops':>6}")  # fmt: skip
+            f"{'srv p50':>7} {'srv p99':>7} {'srv CPU':>7} {'msg/CPU-s':>9} {'load CPU':>8} "
+            f"{'drops':>6}")  # fmt: skip
     print(head)
     print("-" * len(head))
     for r in results:
         print(
             f"{r.relay:<9} {r.phase:<10} {r.calls:>5} {r.messages_per_s:>9.0f} {_fmt(r.latency_p50_ms):>7} "
             f"{_fmt(r.latency_p99_ms):>7} {_fmt(r.latency_max_ms, 1):>7} {_fmt(r.server_p50_ms):>7} "
-            f"{_fmt(r.server_p99_ms):>7} {r.server_cpu_pct:>6.0f}% {r.load_cpu_pct:>7.0f}% {r.drops:>6}"
+            f"{_fmt(r.server_p99_ms):>7} {r.server_cpu_pct:>6.0f}% {r.per_cpu_second:>9.0f} "
+            f"{r.load_cpu_pct:>7.0f}% {r.drops:>6}"
         )
 
 
@@ -531,9 +538,13 @@ def main(argv: list[str] | None = None) -> int:
         ratio = ours.messages_per_s / max(bare.messages_per_s, 1.0)
         summary["throughput_msgs"] = {"lipsynch": ours.messages_per_s, "bare": bare.messages_per_s}
         summary["throughput_vs_bare"] = ratio
+        per_cpu = ours.per_cpu_second / max(bare.per_cpu_second, 1.0)
+        summary["per_cpu_second_vs_bare"] = per_cpu
         print(
             f"\nsaturated (best of {args.repeat}): lipsynch {ours.messages_per_s:.0f} msg/s, bare "
-            f"{bare.messages_per_s:.0f} msg/s: {100 * ratio:.0f} % of the bare relay's (target >= 70 %)"
+            f"{bare.messages_per_s:.0f} msg/s: {100 * ratio:.0f} % of the bare relay's (target >= 70 %); "
+            f"per server CPU-second: {ours.per_cpu_second:.0f} vs {bare.per_cpu_second:.0f} "
+            f"= {100 * per_cpu:.0f} %"
         )
     if ("lipsynch", "paced") in best:
         paced = best[("lipsynch", "paced")]
@@ -548,7 +559,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         path = Path(args.json)
         path.parent.mkdir(parents=True, exist_ok=True)
-        payload = {"config": vars(args), "cores": os.cpu_count(), "results": [asdict(r) for r in results],
+        rows = [{**asdict(r), "per_cpu_second": r.per_cpu_second} for r in results]
+        payload = {"config": vars(args), "cores": os.cpu_count(), "results": rows,
                    "summary": summary}  # fmt: skip
         path.write_text(json.dumps(payload, indent=2, default=str) + "\n")
         print(f"wrote {path}", file=sys.stderr)
