@@ -13,6 +13,9 @@ from dataclasses import dataclass, field
 
 #: Relay-latency bucket upper bounds, seconds (server receive -> written to the peer's socket).
 LATENCY_BUCKETS: tuple[float, ...] = (
+    0.00001,
+    0.000025,
+    0.00005,
     0.0001,
     0.00025,
     0.0005,

@@ -27,7 +27,7 @@ from lipsynch.common.wire import (
 from lipsynch.server import close_codes
 from lipsynch.server.config import ServerConfig
 from lipsynch.server.core import Close, RelayCore, Wake
-from lipsynch.server.rate_limit import TokenBucket, Verdict
+from lipsynch.server.rate_limit import RateLimiter, TokenBucket, Verdict
 from lipsynch.server.send_queue import QueuedFrame, SendQueue
 from lipsynch.server.tokens import SECRET_ENV, load_secret, mint_token, verify_token
 
@@ -254,6 +254,26 @@ def test_token_bucket_refills_at_its_rate():
     assert bucket.take(1, 0.25) is Verdict.ALLOW  # 2.5 tokens back, minus the debt of 1
     verdicts = [bucket.take(1, 0.25) for _ in range(8)]
     assert Verdict.CLOSE in verdicts
+
+
+def test_rate_limiter_counts_frames_and_bytes():
+    by_count = RateLimiter(rate=10.0, burst=3.0, byte_rate=1e9, byte_burst=1e9, now=0.0)
+    assert [by_count.take(10, 0.0) for _ in range(4)][-2:] == [Verdict.ALLOW, Verdict.DROP]
+    by_size = RateLimiter(rate=1e9, burst=1e9, byte_rate=1000.0, byte_burst=1000.0, now=0.0)
+    assert by_size.take(600, 0.0) is Verdict.ALLOW
+    assert by_size.take(600, 0.0) is Verdict.DROP  # 400 bytes of credit left
+    assert by_size.take(600, 1.0) is Verdict.ALLOW  # refilled to the burst, less the debt
+    assert by_size.take(5000, 1.0) is Verdict.CLOSE  # more than a whole burst in debt
+
+
+def test_a_byte_flood_is_limited_like_a_message_flood():
+    core, _ = make_core(rate_bytes=10_000.0, rate_burst_bytes=4_000.0)
+    a, b = call(core)
+    frame = encode(Audio(0, 0.0, bytes(1000)))
+    verdicts = [core.receive(a, frame, 1.0) for _ in range(12)]
+    assert sum(1 for v in verdicts if v == [Wake(b)]) == 3
+    (close,) = [c for v in verdicts for c in closes(v)]
+    assert close.code == close_codes.RATE_LIMITED
 
 
 def test_tokens_are_hmacs_of_the_room():
