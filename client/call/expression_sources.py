@@ -71,7 +71,8 @@ class KeyExpressions:
         self._seq = _Sequencer(seq_base)
 
     def press(self, key: str, media_time: float) -> ExpressionEvent | None:
-        name = KEY_EXPRESSIONS.get(key)
+        """The event for key `key` ("1".."6", or the expression's name), None for other keys."""
+        name = KEY_EXPRESSIONS.get(key, key if key in KEY_EXPRESSIONS.values() else None)
         if name is None:
             return None
         if name == "blink":

@@ -98,13 +98,24 @@ class Participant:
         self._stop = asyncio.Event()
         self._last_peer_audio: float | None = None
         self._keys: asyncio.Queue[str] = asyncio.Queue()
+        self._loop: asyncio.AbstractEventLoop | None = None
 
     def _link_state(self, state: str) -> None:
         self.on_state(state)
 
     def press_key(self, key: str) -> None:
-        """A key of the live window (1-6: expressions); thread-safe via the loop."""
-        self._keys.put_nowait(key)
+        """A key of the live window (1-6, or the expression it asks for); from any thread."""
+        if self._loop is not None:
+            self._loop.call_soon_threadsafe(self._keys.put_nowait, key)
+
+    def hang_up(self) -> None:
+        """End the call now (the window was closed); from any thread."""
+        if self._loop is not None:
+            self._loop.call_soon_threadsafe(self._hang_up)
+
+    def _hang_up(self) -> None:
+        self.result.ended_by = "hung up"
+        self._stop.set()
 
     # -- tasks -----------------------------------------------------------------------
 
@@ -233,6 +244,7 @@ class Participant:
     # -- the whole call ----------------------------------------------------------------
 
     async def run(self) -> ParticipantResult:
+        self._loop = asyncio.get_running_loop()
         welcome = await self.link.connect()
         if welcome.peer_present:
             self._peer_present.set()

@@ -159,6 +159,7 @@ class SenderCore:
         return [wire.Fu.from_event(e) for e in self.revisions.keep([last], self.media_time, final=True)]
 
     def key(self, key: str) -> list[wire.Message]:
+        """A key of the live window: 1-6, or the expression name it stands for."""
         event = self.keys.press(key, self.media_time)
         return self._expressions([event] if event else [])
 

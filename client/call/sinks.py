@@ -57,7 +57,11 @@ class RecordingSink:
 
 
 class WindowSink:
-    """A resizable GLFW window: mouse to orbit, keys 1-6 for expressions, Esc or close to hang up."""
+    """A resizable GLFW window: mouse to orbit, keys 1-6 for expressions, Esc or close to hang up.
+
+    `on_key` gets the expression a key asked for (smile, surprise, frown,
+    sadness, anger, blink); `on_close` is called when the user closes it.
+    """
 
     def __init__(self, *, width: int = 640, height: int = 480, title: str = "lipsynch",
                  on_key: Callable[[str], None] | None = None,
@@ -79,9 +83,9 @@ class WindowSink:
 
     def render(self, pose: Pose) -> object:
         window = self._open()
-        window.draw(pose)  # type: ignore[attr-defined]
-        for key in window.poll_keys():  # type: ignore[attr-defined]
-            self.on_key(key)
+        window.show(pose)  # type: ignore[attr-defined]
+        for name in window.poll_expression_keys():  # type: ignore[attr-defined]
+            self.on_key(name)
         if window.should_close:  # type: ignore[attr-defined]
             self.on_close()
         return window

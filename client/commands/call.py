@@ -24,6 +24,7 @@ import argparse
 import asyncio
 import os
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from lipsynch.common.errors import DeviceError, InvalidSpec
@@ -95,7 +96,11 @@ def run(args: argparse.Namespace) -> int:
         if participant is not None:
             participant.press_key(k)
 
-    sink = _sink(args, width, height, key)
+    def closed() -> None:
+        if participant is not None:
+            participant.hang_up()
+
+    sink = _sink(args, width, height, key, closed)
     participant = Participant(options, source=source, analysis=analysis, sink=sink, on_state=say)
     result = asyncio.run(participant.run())
     m2e = participant.latency.mouth_to_ear()
@@ -124,9 +129,10 @@ def _source(args: argparse.Namespace) -> tuple[object | None, object | None]:
     return source, (lambda: AnalysisWorker(StreamingAnalyzer()))
 
 
-def _sink(args: argparse.Namespace, width: int, height: int, key: object) -> object | None:
+def _sink(args: argparse.Namespace, width: int, height: int, key: Callable[[str], None],
+          closed: Callable[[], None]) -> object | None:
     from lipsynch.client.call.sinks import RecordingSink, WindowSink
 
     if args.headless:
         return RecordingSink(args.record, width=width, height=height, fps=args.fps) if args.record else None
-    return WindowSink(width=width, height=height, title=f"lipsynch: {args.room}", on_key=key)  # type: ignore[arg-type]
+    return WindowSink(width=width, height=height, title=f"lipsynch: {args.room}", on_key=key, on_close=closed)

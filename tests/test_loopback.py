@@ -1,0 +1,71 @@
+"""The headless loopback call end to end: relay, two parties, recording, reports, and the MP4 check."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from lipsynch.client.call.sync_check import read_mp4
+from lipsynch.client.cli import main
+from lipsynch.client.face import mouth_opening_px
+
+CLIP = Path(__file__).parent / "data" / "librivox" / "sense_and_sensibility_01_austen_64kb-0890.wav"
+
+
+@pytest.fixture(scope="module")
+def loopback(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("loop")
+    assert main(["loopback", "--audio", str(CLIP), "--headless", "--out", str(out)]) == 0
+    return out
+
+
+@pytest.mark.slow
+def test_writes_every_file(loopback: Path) -> None:
+    for name in ("call.mp4", "latency.json", "latency.png", "bitrate.json"):
+        assert (loopback / name).stat().st_size > 1000, name
+    assert Image.open(loopback / "latency.png").size == (900, 780)
+
+
+@pytest.mark.slow
+def test_latency_report(loopback: Path) -> None:
+    report = json.loads((loopback / "latency.json").read_text())
+    m2e, av = report["mouth_to_ear_ms"], report["av_sync_ms"]
+    assert m2e["count"] >= 250  # every packet of the 5.3 s clip was probed and played
+    assert 20 <= m2e["p50"] <= m2e["p95"] <= m2e["p99"] <= 400
+    assert av["count"] >= 100 and 0 <= av["p50"] <= av["p95"]
+    stages = report["stages_ms"]
+    for stage in ("encode", "uplink", "downlink", "jitter_buffer", "render"):
+        assert stages[stage]["count"] > 0, stage
+    # the stages add up to the whole
+    parts = stages["encode"]["p50"] + stages["network"]["p50"] + stages["jitter_buffer"]["p50"]
+    assert parts == pytest.approx(m2e["p50"], abs=40)
+    assert report["playout"]["frames_shown"] >= 100
+
+
+@pytest.mark.slow
+def test_bitrate_report(loopback: Path) -> None:
+    bitrate = json.loads((loopback / "bitrate.json").read_text())
+    assert 0 < bitrate["fu_expr_bps"] < bitrate["audio_bps"]
+    assert 10_000 <= bitrate["audio_bps"] <= 40_000
+    assert bitrate["paper_keyframe_bound_bps"] == pytest.approx(
+        bitrate["paper_keyframe_bits"] * bitrate["keyframes_per_s"], rel=0.01)
+
+
+@pytest.mark.slow
+def test_the_video_shows_the_face_talking_in_step_with_its_audio(loopback: Path) -> None:
+    frames, fps, audio, rate = read_mp4(loopback / "call.mp4")
+    assert fps == 30
+    seconds = len(frames) / fps
+    assert seconds == pytest.approx(len(audio) / rate, abs=0.15)
+    assert seconds >= 5.0
+    opening = np.array([mouth_opening_px(f) for f in frames])
+    assert opening[:3].max() <= 1.0  # closed before the first word
+    assert np.percentile(opening, 90) >= 5.0  # and open while it speaks
+    report = json.loads((loopback / "latency.json").read_text())
+    check = report["mp4_check"]
+    assert check["frames"] == len(frames)
+    assert check["model_correlation"] > 0.3
