@@ -5,7 +5,8 @@
 For each clip and FU source (the streaming analysis, or the reference
 alignment with a modelled emit latency) the analysis runs once and its
 emissions are replayed over each link: a quiet one, the target one (60 ms
-jitter, +1000 ppm drift), a slow sender (-1000 ppm) and a lossy one. Prints
+jitter, +1000 ppm drift), a slow sender (-1000 ppm), a lossy one and the
+target one as a single ordered stream (one websocket: head-of-line blocking). Prints
 one row per run and the worst case per link against the targets
 (mouth-to-ear p95 <= 250 ms, |visual lag| <= 33 ms, no underruns).
 """
@@ -24,6 +25,7 @@ LINKS = {
     "j60+1000ppm": dict(jitter=0.06, drift_ppm=1000.0),
     "j60-1000ppm": dict(jitter=0.06, drift_ppm=-1000.0),
     "j30 loss5%": dict(jitter=0.03, loss=0.05, seed=1),
+    "j60 ordered": dict(jitter=0.06, drift_ppm=1000.0, ordered=True),
 }
 COLUMNS = [
     ("playout_delay_ms", "P ms", "{:6.0f}"),
