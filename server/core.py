@@ -228,15 +228,8 @@ class RelayCore:
             return []
         party.closing = True
         what = f"code {code}" if code is not None else "no close frame"
-        if party.room is not None:
-            log.info(
-                "conn %d (%s) left room %s: %s%s",
-                conn_id,
-                party.party_id,
-                party.room.name,
-                what,
-                f", {reason}" if reason else "",
-            )
+        where = f"({party.party_id}) left room {party.room.name}" if party.room is not None else "went away"
+        log.info("conn %d %s: %s%s", conn_id, where, what, f" ({reason})" if reason else "")
         peer_reason = "peer disconnected" if code != close_codes.NORMAL else "peer left"
         return self._leave(party, f"{peer_reason} ({what})")
 

@@ -210,8 +210,7 @@ class RelayServer:
             sent, rcvd = ws.protocol.close_sent, ws.protocol.close_rcvd
             kind = _LIBRARY_CLOSES.get(sent.code) if sent is not None else None
             if kind is not None and not conn.closing:
-                self.metrics.errors[kind] += 1
-                log.info("conn %d closed %s by the websocket layer (%s)", conn_id, sent.code, kind)
+                self.metrics.errors[kind] += 1  # the core logs the departure, with the reason
             final = rcvd if rcvd is not None else sent
             code = final.code if final is not None else None
             self._apply(self.core.disconnect(conn_id, code, final.reason if final is not None else ""))

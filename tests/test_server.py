@@ -175,7 +175,8 @@ MID_CALL_FAULTS = {
 
 
 @pytest.mark.parametrize("case", list(MID_CALL_FAULTS))
-async def test_a_bad_frame_mid_call_closes_only_its_sender(case):
+async def test_a_bad_frame_mid_call_closes_only_its_sender(case, caplog):
+    caplog.set_level(logging.INFO, logger="lipsynch.server")
     async with running() as server:
         ref_a, ref_b = await call(server, "ref")
         a, b = await call(server, "room1")
@@ -188,15 +189,20 @@ async def test_a_bad_frame_mid_call_closes_only_its_sender(case):
         left = await recv(b)
         assert isinstance(left, PeerLeft) and "4400" in left.reason
         await still_serving(server, ref_a, ref_b)
+        about_a = [r for r in caplog.records if r.name == "lipsynch.server" and "conn 3 " in r.getMessage()]
+        assert len(about_a) == 2 and "joined" in about_a[0].getMessage(), [r.getMessage() for r in about_a]
 
 
-async def test_an_oversized_frame_closes_with_1009():
+async def test_an_oversized_frame_closes_with_1009(caplog):
+    caplog.set_level(logging.INFO, logger="lipsynch.server")
     async with running(max_message_bytes=4096) as server:
         ref_a, ref_b = await call(server, "ref")
         a, b = await call(server, "room1")
         await a.send(bytes(5000))
         assert (await closed(a))[0] == 1009
-        assert isinstance(await recv(b), PeerLeft)
+        assert isinstance(await recv(b), PeerLeft)  # sent once the server logged the departure
+        lines = [r.getMessage() for r in caplog.records if "conn 3 " in r.getMessage()]
+        assert len(lines) == 2 and "1009" in lines[1] and "exceeds" in lines[1], lines
         await still_serving(server, ref_a, ref_b)
         assert 'lipsynch_errors_total{kind="oversized_frame"} 1' in (await http_get(server, "/metrics"))[1]
 
