@@ -3,8 +3,8 @@
   .venv/bin/python scripts/bench_analysis.py tests/data/librivox
 
 Rows: offline allphone, offline words + alignment, and streaming variants
-(allphone alone; allphone early + words/alignment settling, at several
-allphone insertion settings). The default of `AnalyzerConfig` was chosen
+(allphone alone; allphone early + utterances settled by words/alignment,
+with other pause, utterance-length and search-width settings). The default of `AnalyzerConfig` was chosen
 from this table.
 """
 
@@ -14,7 +14,6 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 from lipsynch.client.analysis.evaluation import find_clips, score, stream_events, total
@@ -26,8 +25,9 @@ from lipsynch.client.audio.files import read_audio_file
 VARIANTS = {
     "stream allphone": AnalyzerConfig(search="allphone"),
     "stream words (default)": AnalyzerConfig(),
-    "stream words wip=100": replace(AnalyzerConfig(), settings=SearchSettings(allphone_wip=100)),
-    "stream words lag=0.6": AnalyzerConfig(commit_lag_s=0.6),
+    "stream words pause=0.15": AnalyzerConfig(pause_s=0.15),
+    "stream words max_utt=4": AnalyzerConfig(max_utterance_s=4.0),
+    "stream words maxhmmpf=30000": AnalyzerConfig(settings=SearchSettings(word_maxhmmpf=30000)),
 }
 
 

@@ -62,6 +62,7 @@ class SearchSettings:
     word_beam: float = 1e-48
     word_wbeam: float = 7e-29
     word_pbeam: float = 1e-48
+    word_maxhmmpf: int = 1500  # HMMs searched per frame: faster than 30000, and scored better here
     fwdflat: bool = False
     bestpath: bool = False
 
@@ -93,6 +94,7 @@ def word_decoder(settings: SearchSettings) -> Any:
     base = model_dir()
     return _decoder(lm=os.path.join(base, "en-us.lm.bin"), dict=os.path.join(base, "cmudict-en-us.dict"),
                     beam=settings.word_beam, wbeam=settings.word_wbeam, pbeam=settings.word_pbeam,
+                    maxhmmpf=settings.word_maxhmmpf,
                     fwdflat=settings.fwdflat, bestpath=settings.bestpath)
 
 

@@ -100,6 +100,7 @@ class FuTrack:
     def __init__(self) -> None:
         self._occ: list[_Occurrence] = []  # time order (retired ones included)
         self._next_seq = 0
+        self._last_final: _Occurrence | None = None
         self.settled_until = 0.0
 
     # -- queries -------------------------------------------------------------------
@@ -131,10 +132,25 @@ class FuTrack:
         else:
             clipped = [Proposal(REST, self.settled_until, until)]
         clipped = merge_proposals(clipped)
+        last = self._last_final
+        if last is not None and last.fu == clipped[0].fu and last.end is not None \
+                and abs(last.end - clipped[0].start) < 1e-6 and clipped[0].end is not None:
+            # the same FU goes on across the boundary (a pause, typically): one occurrence, longer
+            last.end = clipped[0].end
+            self._occ.append(last)
+            clipped = clipped[1:]
         tentative = [o for o in self._occ if not o.final and not o.retired and o.start < until]
-        self._reconcile(tentative, clipped, final=True, now=now)
+        if clipped:
+            self._reconcile(tentative, clipped, final=True, now=now)
+        else:
+            for o in tentative:
+                self._retire(o, last, -1)
+            self._layout_retired()
         self.settled_until = until
         finals = {o.seq for o in self._occ if o.final and not o.retired}
+        live_finals = [o for o in self._occ if o.final and not o.retired and o.end is not None]
+        if live_finals:
+            self._last_final = max(live_finals, key=lambda o: o.start)
         for o in self._occ:
             if o.retired and o.host in finals:
                 o.final = True

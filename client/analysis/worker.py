@@ -24,12 +24,18 @@ from lipsynch.common.errors import InvalidInput
 from lipsynch.common.events import FuEvent
 
 from .streaming import AnalyzerConfig, StreamingAnalyzer
+from .utterances import ThreadedSettler
 
 _END = object()
 
 
 class AnalysisWorker:
-    """Blocks in with `put`, `FuEvent`s out by async iteration (or `get`)."""
+    """Blocks in with `put`, `FuEvent`s out by async iteration (or `get`).
+
+    Built without an analyzer, it makes one whose utterance decoding runs in a
+    second thread (`ThreadedSettler`), so a long utterance never holds up the
+    next block's FUs: the way to run the analysis in real time.
+    """
 
     def __init__(self, analyzer: StreamingAnalyzer | None = None,
                  config: AnalyzerConfig | None = None) -> None:
@@ -63,14 +69,19 @@ class AnalysisWorker:
         def run() -> None:
             error: BaseException | None = None
             try:
-                analyzer = self._analyzer or StreamingAnalyzer(config=self._config)
-                self._analyzer = analyzer
+                analyzer = self._analyzer
+                if analyzer is None:  # utterances decode in a thread of their own: no stalls
+                    config = self._config or AnalyzerConfig()
+                    settler = ThreadedSettler(settings=config.settings) if config.search == "words" else None
+                    analyzer = StreamingAnalyzer(config=config, settler=settler)
+                    self._analyzer = analyzer
                 while True:
                     item = self._inbox.get()
                     events = analyzer.finish() if item is _END else analyzer.feed(item)  # type: ignore[arg-type]
                     if events:
                         loop.call_soon_threadsafe(_put_all, outbox, events)
                     if item is _END:
+                        analyzer.close()
                         break
             except BaseException as exc:  # handed to the reader, re-raised there
                 error = exc

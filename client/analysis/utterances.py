@@ -1,0 +1,166 @@
+"""The settling half of the analysis: one utterance at a time, decoded as a whole.
+
+When the allphone search hears a pause, the audio of the utterance that
+just ended becomes an `UtteranceJob`. `UtteranceDecoder` decodes it in one
+call (so PocketSphinx normalises it with the utterance's own cepstral mean,
+as offline decoding does: streaming word decoding with a running mean
+scored about twice the jaw error here) and force-aligns its best word
+hypothesis (a second pass). The aligned phones then settle that stretch of
+the `FuTrack`.
+
+A settler runs the jobs. `InlineSettler` runs each one as it is submitted
+(pure and synchronous, for tests and offline use); the asyncio worker uses a
+`ThreadedSettler`, so that a long utterance never delays the allphone
+search's next block (PocketSphinx releases the GIL while it decodes).
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from .recognizer import FRAME_S, Phone, SearchSettings, Word, decode_whole, drop_short_silences, word_decoder
+
+
+@dataclass(frozen=True)
+class UtteranceJob:
+    """Samples from media time `start`; the track is settled up to `until` with the result."""
+
+    start: float
+    samples: np.ndarray = field(repr=False)
+    until: float
+    final: bool = False  # the end of the stream
+
+
+@dataclass(frozen=True)
+class UtteranceResult:
+    job: UtteranceJob
+    words: tuple[str, ...]  # recognised words, fillers left out
+    phones: tuple[Phone, ...]  # aligned phones (empty: no speech, or the alignment failed)
+
+
+class UtteranceDecoder:
+    """Word decoding of a whole utterance, then forced alignment of the hypothesis."""
+
+    def __init__(self, settings: SearchSettings | None = None) -> None:
+        self._decoder: Any = word_decoder(settings or SearchSettings())
+
+    def decode(self, job: UtteranceJob) -> UtteranceResult:
+        d = self._decoder
+        if len(job.samples) < 800:  # under 50 ms: nothing to recognise
+            return UtteranceResult(job, (), ())
+        decode_whole(d, job.samples)
+        words = tuple(Word(s.word, 0.0, 0.0).base for s in (d.seg() or [])
+                      if not Word(s.word, 0.0, 0.0).is_filler)
+        if not words:
+            return UtteranceResult(job, (), ())
+        phones: list[Phone] = []
+        try:
+            d.set_alignment()
+            decode_whole(d, job.samples)
+            alignment = d.get_alignment()
+            if alignment is not None:
+                t0 = job.start
+                phones = [Phone(p.name, t0 + p.start * FRAME_S, t0 + (p.start + p.duration) * FRAME_S)
+                          for p in alignment.phones() if p.duration > 0]
+        except RuntimeError:
+            phones = []
+        finally:
+            d.activate_search()
+        return UtteranceResult(job, words, tuple(drop_short_silences(phones)))
+
+
+class Settler(Protocol):
+    def submit(self, job: UtteranceJob) -> None: ...
+
+    def poll(self) -> list[UtteranceResult]: ...
+
+    def drain(self) -> list[UtteranceResult]: ...
+
+    def close(self) -> None: ...
+
+
+class InlineSettler:
+    """Runs each job when it is submitted; `poll` hands the results back in order."""
+
+    def __init__(self, decoder: UtteranceDecoder | None = None,
+                 settings: SearchSettings | None = None) -> None:
+        self.decoder = decoder or UtteranceDecoder(settings)
+        self._done: list[UtteranceResult] = []
+
+    def submit(self, job: UtteranceJob) -> None:
+        self._done.append(self.decoder.decode(job))
+
+    def poll(self) -> list[UtteranceResult]:
+        out, self._done = self._done, []
+        return out
+
+    def drain(self) -> list[UtteranceResult]:
+        return self.poll()
+
+    def close(self) -> None:
+        pass
+
+
+_STOP = object()
+
+
+class ThreadedSettler:
+    """Runs jobs in its own thread, in order; `poll` returns what has finished so far.
+
+    `cpu_seconds` is the decoding thread's CPU time.
+    """
+
+    def __init__(self, decoder: UtteranceDecoder | None = None,
+                 settings: SearchSettings | None = None) -> None:
+        self.decoder = decoder or UtteranceDecoder(settings)
+        self._jobs: queue.Queue[object] = queue.Queue()
+        self._results: queue.Queue[UtteranceResult | BaseException] = queue.Queue()
+        self._submitted = 0
+        self._returned = 0
+        self.cpu_seconds = 0.0
+        self._thread = threading.Thread(target=self._run, name="lipsynch-utterances", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        import time
+
+        while (job := self._jobs.get()) is not _STOP:
+            assert isinstance(job, UtteranceJob)
+            t0 = time.thread_time()
+            try:
+                self._results.put(self.decoder.decode(job))
+            except BaseException as exc:  # handed back through poll
+                self._results.put(exc)
+            self.cpu_seconds += time.thread_time() - t0
+
+    def submit(self, job: UtteranceJob) -> None:
+        self._submitted += 1
+        self._jobs.put(job)
+
+    def _take(self, block: bool) -> list[UtteranceResult]:
+        out: list[UtteranceResult] = []
+        while self._returned < self._submitted:
+            try:
+                item = self._results.get(block=block)
+            except queue.Empty:
+                break
+            self._returned += 1
+            if isinstance(item, BaseException):
+                raise item
+            out.append(item)
+        return out
+
+    def poll(self) -> list[UtteranceResult]:
+        return self._take(block=False)
+
+    def drain(self) -> list[UtteranceResult]:
+        return self._take(block=True)
+
+    def close(self) -> None:
+        self._jobs.put(_STOP)
+        self._thread.join()
