@@ -1,8 +1,12 @@
 """The asyncio adapter around `RelayCore`: websockets in, websockets out, a sweeper.
 
-One reader loop per connection feeds frames to the core; one writer task
-per connection drains that connection's `SendQueue` at the socket's pace,
-so a slow receiver only ever fills its own queue. Plain HTTP on the same
+Each complete frame goes from the websocket protocol callback straight to
+the core (`RelayConnection`), and what the core queues for a receiver is
+written at once while that receiver's socket takes it. A receiver whose
+socket is backed up is served by its own writer task, at its own pace, from
+its bounded `SendQueue`: a slow receiver only ever fills its own queue,
+never delays its sender or other calls. A sweeper task applies the hello
+and idle deadlines; websockets sends the keepalive pings. Plain HTTP on the same
 port: ``GET /healthz`` (200 while the server takes calls, 503 once it is
 stopping) and ``GET /metrics`` (Prometheus text). The websocket endpoint is
 ``/ws``.
@@ -287,24 +291,6 @@ class RelayServer:
         while True:
             await asyncio.sleep(interval)
             self._apply(self.core.expire(self._clock()))
-
-
-async def run_until_stopped(
-    config: ServerConfig,
-    stop: asyncio.Event,
-    reason: str = "server shutting down",
-    on_ready: Callable[[RelayServer], None] | None = None,
-) -> RelayServer:
-    """Start a relay, wait for `stop`, close every call with `reason`. Returns the stopped server."""
-    server = RelayServer(config)
-    await server.start()
-    if on_ready is not None:
-        on_ready(server)
-    try:
-        await stop.wait()
-    finally:
-        await server.stop(reason)
-    return server
 
 
 async def serve(config: ServerConfig | None = None) -> RelayServer:
