@@ -103,5 +103,6 @@ def hair_amount(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """How much hair covers the front/sides at model (x, y): 0 skin, 1 hair (soft edges)."""
     ax = np.abs(x)
     top = smoothstep(-0.018, 0.018, y - hairline(x))
-    sides = smoothstep(0.62, 0.66, ax) * smoothstep(-0.1, 0.0, y)
+    front_edge = 0.67 - 0.25 * np.clip(y, 0.0, 0.5)  # sideburns narrow toward the ears
+    sides = smoothstep(front_edge - 0.02, front_edge + 0.02, ax) * smoothstep(-0.12, -0.02, y)
     return np.clip(np.maximum(top, sides), 0.0, 1.0).astype(np.float32)

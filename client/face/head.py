@@ -144,7 +144,7 @@ def build_skin() -> SkinSurface:
     nape_uv = A.head_uv(0.5 * positions[:, 0], np.full(positions.shape[0], -1.12, np.float32))
     behind = (cos_t < -0.05).reshape(-1)
     uvs = np.where((back.reshape(-1) > 0.5)[:, None], back_uv, np.where(behind[:, None], nape_uv, uvs))
-    triangles = grid_triangles(rows, cols, wrap=True)
+    triangles = grid_triangles(rows, cols, wrap=True, mirror_from=cols // 2)
 
     # the parting line: duplicate the row between the corners, lower triangles use the copies
     seam_x = x[seam_row]

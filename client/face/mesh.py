@@ -63,16 +63,25 @@ class FaceMesh:
         return np.isin(self.part, ids)
 
 
-def grid_triangles(rows: int, cols: int, wrap: bool) -> np.ndarray:
-    """Two triangles per cell of a rows x cols vertex grid (row-major); `wrap` closes the columns."""
+def grid_triangles(rows: int, cols: int, wrap: bool, mirror_from: int | None = None) -> np.ndarray:
+    """Two triangles per cell of a rows x cols vertex grid (row-major); `wrap` closes the columns.
+
+    Cells from column `mirror_from` on are split along the other diagonal, so
+    a grid symmetric about that column is triangulated symmetrically too.
+    """
     r = np.arange(rows - 1)[:, None]
     c = np.arange(cols if wrap else cols - 1)[None, :]
     c1 = (c + 1) % cols
-    a = r * cols + c
-    b = r * cols + c1
-    d = (r + 1) * cols + c
-    e = (r + 1) * cols + c1
-    tris = np.stack([np.stack([a, d, b], -1), np.stack([b, d, e], -1)], axis=2)
+    a = np.broadcast_to(r * cols + c, (rows - 1, c.shape[1]))
+    b = np.broadcast_to(r * cols + c1, a.shape)
+    d = np.broadcast_to((r + 1) * cols + c, a.shape)
+    e = np.broadcast_to((r + 1) * cols + c1, a.shape)
+    first, second = np.stack([a, d, b], -1), np.stack([b, d, e], -1)
+    if mirror_from is not None:
+        flip = np.broadcast_to(c >= mirror_from, a.shape)[..., None]
+        first = np.where(flip, np.stack([a, d, e], -1), first)
+        second = np.where(flip, np.stack([a, e, b], -1), second)
+    tris = np.stack([first, second], axis=2)
     return tris.reshape(-1, 3).astype(np.int32)
 
 

@@ -30,7 +30,7 @@ from . import anatomy as A
 from . import parts
 from .head import COLUMNS, build_skin, surface_z
 from .mesh import FaceMesh, assemble, vertex_normals
-from .muscles import Muscle, MuscleField, build_fields, combine
+from .muscles import Muscle, MuscleField, SurfaceSmoother, build_fields, combine
 from .musculature import face_muscles
 
 
@@ -97,8 +97,11 @@ class FaceModel:
         self.mesh = mesh
         self.landmarks = landmarks
         self.muscles: list[Muscle] = face_muscles(landmarks.lip_z)
-        movable = mesh.mask("skin").astype(np.float32)
-        self.fields: list[MuscleField] = build_fields(self.muscles, mesh.positions, movable, mesh.lower)
+        skin = mesh.mask("skin")
+        smoother = SurfaceSmoother(mesh.triangles, skin)
+        rest_normals = vertex_normals(mesh.positions, mesh.triangles)
+        self.fields: list[MuscleField] = build_fields(self.muscles, mesh.positions, skin.astype(np.float32),
+                                                      mesh.lower, smoother, rest_normals)
         self._rest = mesh.positions
         self._jaw_idx = np.nonzero(mesh.jaw_weight > 1e-4)[0]
         self._jaw_w = mesh.jaw_weight[self._jaw_idx]
@@ -177,8 +180,9 @@ class FaceModel:
         local = np.take(fn, self._incident, axis=0).sum(axis=0)
         length = np.sqrt((local * local).sum(axis=1, keepdims=True))
         local /= np.maximum(length, 1e-12)
+        degenerate = length[:, 0] < 1e-12  # grid poles: keep the rest normal
         out = self._rest_normals.copy()
-        out[self._affected] = local
+        out[self._affected[~degenerate]] = local[~degenerate]
         return out
 
     @staticmethod

@@ -48,6 +48,7 @@ class LinearMuscle:
     rf: float  # radial fall-off ends, as a fraction of the muscle's length
     strength: float  # largest displacement at contraction 1 (model units)
     side: Side = "both"
+    bulge: float = 0.0  # outward bulge per unit of sliding (volume kept, see `build_fields`)
 
     def field(self, rest: np.ndarray) -> np.ndarray:
         a = np.asarray(self.attachment, np.float64)
@@ -79,6 +80,7 @@ class SheetMuscle:
     half_width: float
     strength: float
     side: Side = "both"
+    bulge: float = 0.0
 
     def field(self, rest: np.ndarray) -> np.ndarray:
         o = np.asarray(self.origin, np.float64)
@@ -106,6 +108,7 @@ class SphincterMuscle:
     strength: float  # inward pull at contraction 1
     forward: float  # forward push (pucker) at contraction 1
     side: Side = "both"
+    bulge: float = 0.0
 
     def field(self, rest: np.ndarray) -> np.ndarray:
         c = np.asarray(self.centre, np.float64)
@@ -151,14 +154,57 @@ class MuscleField:
     magnitudes: np.ndarray  # (K,) float32
 
 
+class SurfaceSmoother:
+    """Averages a per-vertex field with its neighbours on the mesh (Jacobi passes).
+
+    A fan muscle converges on its attachment, which creases the skin there;
+    a few passes of neighbour averaging spread the pull over the surface the
+    way real tissue does. The lips' parting line is two rows of vertices
+    that are not neighbours, so nothing leaks from one lip to the other.
+    """
+
+    def __init__(self, triangles: np.ndarray, movable: np.ndarray) -> None:
+        edges = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
+        edges = edges[movable[edges[:, 0]] & movable[edges[:, 1]]]
+        edges = np.unique(np.sort(edges, axis=1), axis=0)
+        self.a = np.concatenate([edges[:, 0], edges[:, 1]])
+        self.b = np.concatenate([edges[:, 1], edges[:, 0]])
+        self.n = movable.shape[0]
+        self.degree = np.maximum(np.bincount(self.a, minlength=self.n), 1).astype(np.float64)
+
+    def smooth(self, field: np.ndarray, passes: int = 3) -> np.ndarray:
+        out = field.copy()
+        for _ in range(passes):
+            mean = np.stack([np.bincount(self.a, weights=out[self.b, k], minlength=self.n)
+                             for k in range(out.shape[1])], axis=1) / self.degree[:, None]
+            has = self.degree[:, None] > 0
+            out = np.where(has, 0.5 * out + 0.5 * mean, out)
+        return out
+
+
 def build_fields(muscles: Sequence[Muscle], rest: np.ndarray, movable: np.ndarray,
-                 lower: np.ndarray, threshold: float = 1e-5) -> list[MuscleField]:
-    """Precompute every muscle's sparse field over the movable (skin) vertices."""
+                 lower: np.ndarray, smoother: SurfaceSmoother | None = None,
+                 normals: np.ndarray | None = None, threshold: float = 1e-5) -> list[MuscleField]:
+    """Precompute every muscle's sparse field over the movable (skin) vertices.
+
+    With the rest `normals`, the skin slides over the tissue beneath instead
+    of sinking toward a deep attachment: the inward part of each pull is
+    dropped, and a muscle with a `bulge` pushes the skin out in proportion to
+    how far it slides (the paper's volume-conserving bulge).
+    """
     fields = []
     rest64 = rest.astype(np.float64)
     for m in muscles:
         f = m.field(rest64)
         f *= movable[:, None]
+        if normals is not None:
+            n = normals.astype(np.float64)
+            along = (f * n).sum(axis=1)
+            f -= np.minimum(along, 0.0)[:, None] * n
+            if m.bulge:
+                f += m.bulge * np.linalg.norm(f, axis=1)[:, None] * n
+        if smoother is not None:
+            f = smoother.smooth(f) * movable[:, None]
         if m.side == "upper":
             f *= (1.0 - lower)[:, None]
         elif m.side == "lower":

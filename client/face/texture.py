@@ -59,7 +59,7 @@ def _paint_head(h: int, w: int, rng: np.random.Generator) -> np.ndarray:
     def g(x0: float, y0: float, sx: float, sy: float) -> np.ndarray:
         return np.exp(-((ax - x0) ** 2) / (2 * sx * sx) - ((Y - y0) ** 2) / (2 * sy * sy)).astype(np.float32)
 
-    img = _mix(img, np.array([0.86, 0.52, 0.47], np.float32), 0.35 * g(0.36, -0.2, 0.11, 0.09))  # cheeks
+    img = _mix(img, np.array([0.86, 0.54, 0.48], np.float32), 0.22 * g(0.36, -0.2, 0.12, 0.1))  # cheeks
     img = _mix(img, np.array([0.84, 0.56, 0.50], np.float32), 0.3 * g(0.0, -0.25, 0.05, 0.05))  # nose tip
     img = _mix(img, np.array([0.70, 0.52, 0.46], np.float32), 0.35 * g(A.EYE_X, A.EYE_Y - 0.02, 0.11, 0.07))
     img = _mix(img, np.array([0.78, 0.58, 0.5], np.float32), 0.25 * g(0.0, -0.86, 0.15, 0.1))  # chin
