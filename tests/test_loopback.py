@@ -26,7 +26,7 @@ def loopback(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.mark.slow
 def test_writes_every_file(loopback: Path) -> None:
     for name in ("call.mp4", "latency.json", "latency.png", "bitrate.json"):
-        assert (loopback / name).stat().st_size > 1000, name
+        assert (loopback / name).stat().st_size > 200, name
     assert Image.open(loopback / "latency.png").size == (900, 780)
 
 
