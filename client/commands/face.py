@@ -18,6 +18,8 @@ import argparse
 import json
 import sys
 
+import numpy as np
+
 from lipsynch.common.errors import InvalidSpec
 from lipsynch.common.expressions import combine, expression_pose
 from lipsynch.common.fu import check_fu, is_diphthong, key_positions
@@ -41,6 +43,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--yaw", type=float, default=0.0, help="turn the camera about the head, degrees")
     parser.add_argument("--pitch", type=float, default=0.0, help="raise the camera, degrees")
     parser.add_argument("--out", metavar="PNG", help="where to write the image (pose or sheet)")
+    parser.add_argument("--photo", metavar="IMAGE", help="a frontal photograph to map onto the face")
+    parser.add_argument("--photo-eyes", metavar="X1,Y1,X2,Y2",
+                        help="pixel centres of the photo's eyes, left then right as seen (default: a guess)")
     parser.add_argument("--frames", type=int, default=300, help="benchmark length in frames (default 300)")
     parser.add_argument("--json", action="store_true", help="benchmark: print the result as JSON, last line")
 
@@ -120,11 +125,12 @@ def run(args: argparse.Namespace) -> int:
     from lipsynch.client.face import Camera, FaceRenderer
 
     camera = Camera(yaw_deg=args.yaw, pitch_deg=args.pitch)
+    texture = _photo_texture(args) if args.photo else None
     if args.window:
-        return _window(pose, width, height, camera)
+        return _window(pose, width, height, texture)
     if not args.out:
         raise InvalidSpec("give --out PATH.png (or --window, --sheet, --benchmark)")
-    with FaceRenderer(width, height, camera=camera) as renderer:
+    with FaceRenderer(width, height, camera=camera, texture=texture) as renderer:
         write_png(args.out, renderer.render(pose))
     print(args.out)
     return 0
@@ -153,11 +159,27 @@ def _benchmark(args: argparse.Namespace, width: int, height: int) -> int:
     return 0
 
 
-def _window(pose: Pose, width: int, height: int, camera: object) -> int:
+def _photo_texture(args: argparse.Namespace) -> np.ndarray:
+    from lipsynch.client.face.photo import load_photo, photo_texture
+
+    eyes = None
+    if args.photo_eyes:
+        bad = f"--photo-eyes {args.photo_eyes!r}: expected four numbers X1,Y1,X2,Y2"
+        try:
+            values = [float(v) for v in args.photo_eyes.split(",")]
+        except ValueError:
+            raise InvalidSpec(bad) from None
+        if len(values) != 4:
+            raise InvalidSpec(bad)
+        eyes = (values[0], values[1], values[2], values[3])
+    return photo_texture(load_photo(args.photo), eyes)
+
+
+def _window(pose: Pose, width: int, height: int, texture: np.ndarray | None) -> int:
     from lipsynch.client.face import FaceWindow
     from lipsynch.common.expressions import EXPRESSIONS
 
-    with FaceWindow(width, height, title="lipsynch face") as window:
+    with FaceWindow(width, height, title="lipsynch face", texture=texture) as window:
         shown: dict[str, float] = {}
         while not window.should_close:
             for name in window.poll_expression_keys():
