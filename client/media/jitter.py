@@ -26,7 +26,9 @@ media_time`` (the sender's clock offset plus the network delay):
 - **Keeping the delay on target.** The *current delay* is ``now -
   (next media time + base)``. Above ``target + 1.25 frame`` one frame is
   skipped (at most one every `skip_spacing` frames), below ``target -
-  frame / 4`` one stall frame is inserted; the band is 1.5 frames wide, more
+  frame / 4`` one stall frame is inserted (at most one every
+  `stretch_spacing` frames, so growing the delay by 100 ms does not freeze
+  the sound for 100 ms); the band is 1.5 frames wide, more
   than the one-frame step, so the control never oscillates. This is what absorbs +-1000 ppm of drift
   (one frame every 20 s) and changes of the target.
 - **Missing packets.** When the awaited packet is not there at its turn but
@@ -114,6 +116,7 @@ class JitterBuffer:
         initial_delay: float = 0.08,
         warmup: int = 50,
         skip_spacing: int = 10,
+        stretch_spacing: int = 3,
     ) -> None:
         if not frame_duration > 0:
             raise InvalidInput(f"frame duration must be positive, got {frame_duration}")
@@ -128,6 +131,8 @@ class JitterBuffer:
         self.window = window
         self.base_window = base_window
         self.skip_spacing = skip_spacing
+        self.stretch_spacing = stretch_spacing
+        self._since_stretch = stretch_spacing
         self.decay = decay
         self.initial_delay = initial_delay
         self.warmup = warmup
@@ -260,10 +265,12 @@ class JitterBuffer:
         delay = now - (expected + self.base_transit)
         self.stats.current_delay = delay
         self._since_skip += 1
+        self._since_stretch += 1
         if not self._packets:
             self.stats.underruns += 1
             return PlayoutFrame("stall", seq, self._next_media, None, underrun=True)
-        if delay < target - fd / 4:
+        if delay < target - fd / 4 and self._since_stretch >= self.stretch_spacing:
+            self._since_stretch = 0
             self.stats.stretched += 1
             return PlayoutFrame("stall", seq, self._next_media, None)
         if (
