@@ -87,3 +87,22 @@ def test_png_round_trip(tmp_path: Path) -> None:
     np.testing.assert_array_equal(back, rgb)
     with pytest.raises(InvalidInput):
         write_png(tmp_path / "x.png", np.zeros((4, 4), np.uint8))
+
+
+def test_mouth_measure_survives_h264(tmp_path: Path) -> None:
+    """The lead's sync check measures the mouth on decoded MP4 frames: compression must not change it."""
+    from lipsynch.client.face import FaceRenderer, mouth_opening_px
+
+    jaws = [90.0, 91.0, 92.0, 94.0, 96.0, 93.0, 90.0]
+    path = tmp_path / "jaw.mp4"
+    raw = []
+    with FaceRenderer() as renderer, Mp4Writer(path, audio_rate=None) as writer:
+        for jaw in jaws:
+            img = renderer.render({"jaw": jaw})
+            raw.append(mouth_opening_px(img))
+            writer.write_frame(img)
+    with av.open(str(path)) as container:
+        decoded = [mouth_opening_px(f.to_ndarray(format="rgb24")) for f in container.decode(video=0)]
+    assert len(decoded) == len(raw)
+    assert decoded[0] == 0.0 and decoded[-1] == 0.0
+    assert np.abs(np.array(decoded) - np.array(raw)).max() <= 2.0
