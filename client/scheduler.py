@@ -130,7 +130,7 @@ class LookAheadScheduler:
         self._last_mouth: Pose = rest_pose()
         self._residual: Pose | None = None
         self._residual_window = (0.0, 0.0)
-        self._offsets: deque[float] = deque(maxlen=4 * window)
+        self._offsets: deque[float] = deque(maxlen=window)  # short: a drifting clock moves it
         self._own_needs: deque[float] = deque(maxlen=window)
         self._mid_needs: deque[float] = deque(maxlen=window)
         self.stats = SchedulerStats()
