@@ -39,7 +39,9 @@ frame; known by mid-span, the correction still lands on FU i's key frame
 with a small error). From each FU's `emitted_at` (sender media time at
 emission) and arrival the scheduler estimates when it became available in
 sender media time over the fastest path observed, ``ready = arrival -
-min(arrival - emitted_at)``, and two *needs*: ``ready - start`` and
+min(arrival - emitted_at)`` (an FU without `emitted_at` counts from its
+start, so only its emit latency above the fastest FU's is seen), and two
+*needs*: ``ready - start`` and
 ``ready - (start(previous) + start) / 2``. `playout_delay` is the larger of
 the `own_quantile` of the first and the `mid_quantile` of the second over
 the last `window` FUs, within [`min_delay`, `max_delay`]: emit latency, FU
