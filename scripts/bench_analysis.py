@@ -25,8 +25,10 @@ from lipsynch.client.audio.files import read_audio_file
 VARIANTS = {
     "stream allphone": AnalyzerConfig(search="allphone"),
     "stream words (default)": AnalyzerConfig(),
+    "stream words absorb=0": AnalyzerConfig(absorb_s=0.0),
+    "stream words wip=0.65": AnalyzerConfig(settings=SearchSettings(allphone_wip=0.65)),
+    "stream words wip=1000": AnalyzerConfig(settings=SearchSettings(allphone_wip=1000)),
     "stream words pause=0.15": AnalyzerConfig(pause_s=0.15),
-    "stream words max_utt=4": AnalyzerConfig(max_utterance_s=4.0),
     "stream words maxhmmpf=30000": AnalyzerConfig(settings=SearchSettings(word_maxhmmpf=30000)),
 }
 

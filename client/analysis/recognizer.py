@@ -58,7 +58,9 @@ class SearchSettings:
     """The tunable knobs of the searches (PocketSphinx option names)."""
 
     allphone_lw: float = 2.0
-    allphone_wip: float = 0.65  # phone insertion: higher gives more, shorter phones
+    #: phone insertion: above PocketSphinx's 0.65 the allphone search proposes more, shorter phones,
+    #: so more of the aligned phones find an occurrence that was emitted early
+    allphone_wip: float = 100.0
     word_beam: float = 1e-48
     word_wbeam: float = 7e-29
     word_pbeam: float = 1e-48

@@ -56,6 +56,8 @@ class AnalyzerConfig:
     max_utterance_s: float = 8.0  # cut an utterance without a pause after this long
     allphone_settle_s: float = 1.0  # allphone only: phones this old are final
     restart_after_s: float = 15.0  # restart the allphone utterance at the next pause after this long
+    #: a final phone up to this long that no emitted FU can carry joins its neighbour (see FuTrack)
+    absorb_s: float = 0.08
 
 
 def proposals_from_phones(phones: list[Phone], open_last: bool) -> list[Proposal]:
@@ -107,7 +109,7 @@ class StreamingAnalyzer:
             raise AudioFormatError(f"the analysis needs {RATE} Hz audio, got {rate} Hz (convert it first)")
         self.config = config or AnalyzerConfig()
         self.rate = rate
-        self.track = FuTrack()
+        self.track = FuTrack(absorb_s=self.config.absorb_s)
         self.cpu_seconds = 0.0
         self._next_sample = 0
         self._finished = False

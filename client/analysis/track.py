@@ -30,7 +30,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from lipsynch.common.events import FuEvent
-from lipsynch.common.fu import FOLLOWING_FU, REST
+from lipsynch.common.fu import CLOSED_FUS, FOLLOWING_FU, REST
 
 #: Length of a retired occurrence (seconds).
 RETIRED_S = 0.001
@@ -97,7 +97,9 @@ def _overlap(a0: float, a1: float | None, b0: float, b1: float | None, horizon: 
 class FuTrack:
     """Occurrences and their revisions; see the module docstring."""
 
-    def __init__(self) -> None:
+    def __init__(self, absorb_s: float = 0.0) -> None:
+        #: settle() gives final spans up to this long that no occurrence carries to a neighbour
+        self.absorb_s = absorb_s
         self._occ: list[_Occurrence] = []  # time order (retired ones included)
         self._next_seq = 0
         self._last_final: _Occurrence | None = None
@@ -199,20 +201,10 @@ class FuTrack:
     def _reconcile(self, occs: list[_Occurrence], props: list[Proposal], final: bool, now: float) -> None:
         ends = [p.end or p.start for p in props] + [o.end or o.start for o in occs]
         horizon = max([now, *ends])  # an open span reaches the newest analysed sample
-        pairs = _align(occs, props, horizon)
-        matched: dict[int, int] = {}  # proposal index -> occurrence index
-        used = set()
-        prev_i, prev_j = -1, -1
-        for i, j in pairs + [(len(occs), len(props))]:
-            gap_o = list(range(prev_i + 1, i))
-            gap_p = list(range(prev_j + 1, j))
-            for a, b in zip(gap_o, gap_p, strict=False):
-                matched[b] = a
-                used.add(a)
-            if i < len(occs) and j < len(props):
-                matched[j] = i
-                used.add(i)
-            prev_i, prev_j = i, j
+        matched, used = _match(occs, props, horizon)
+        if final and self.absorb_s > 0:
+            props = self._absorb_unmatched(props, matched)
+            matched, used = _match(occs, props, horizon)
         new_order: list[_Occurrence] = []
         for j, p in enumerate(props):
             if j in matched:
@@ -248,6 +240,30 @@ class FuTrack:
         retired = [o for o in self._occ if o.retired]
         self._occ = sorted(kept + new_order, key=lambda o: o.start) + retired
         self._layout_retired()
+
+    def _absorb_unmatched(self, props: list[Proposal], matched: dict[int, int]) -> list[Proposal]:
+        """Give a short final span that no emitted occurrence can carry to its neighbour.
+
+        Such a span would be a new occurrence, emitted only now, long after it
+        started: too late for the receiver to show. Closures (p, b, m) are kept.
+        """
+        out: list[Proposal] = []
+        pending: float | None = None
+        for j, p in enumerate(props):
+            short = p.end is not None and p.end - p.start <= self.absorb_s
+            if j not in matched and short and p.fu not in CLOSED_FUS:
+                if out:
+                    out[-1] = Proposal(out[-1].fu, out[-1].start, p.end)
+                elif pending is None:
+                    pending = p.start
+                continue
+            if pending is not None:
+                p = Proposal(p.fu, pending, p.end)
+                pending = None
+            out.append(p)
+        if pending is not None:  # nothing to give it to
+            return list(props)
+        return merge_proposals(out)
 
     def _by_seq(self, seq: int) -> _Occurrence | None:
         return next((o for o in self._occ if o.seq == seq), None)
@@ -316,6 +332,24 @@ class FuTrack:
             o.sent = state
             events.append(FuEvent(o.fu, state[1], state[2], o.seq, o.revision, round(now, 6)))
         return events
+
+
+def _match(occs: Sequence[_Occurrence], props: Sequence[Proposal],
+           horizon: float) -> tuple[dict[int, int], set[int]]:
+    """Proposal index -> occurrence index: the alignment, then what lies between pairs, in order."""
+    pairs = _align(occs, props, horizon)
+    matched: dict[int, int] = {}
+    used: set[int] = set()
+    prev_i, prev_j = -1, -1
+    for i, j in pairs + [(len(occs), len(props))]:
+        for a, b in zip(range(prev_i + 1, i), range(prev_j + 1, j), strict=False):
+            matched[b] = a
+            used.add(a)
+        if i < len(occs) and j < len(props):
+            matched[j] = i
+            used.add(i)
+        prev_i, prev_j = i, j
+    return matched, used
 
 
 def _align(occs: Sequence[_Occurrence], props: Sequence[Proposal], horizon: float) -> list[tuple[int, int]]:
