@@ -26,6 +26,9 @@ How the known events become a timeline:
   span), taking at least one frame and at most `correction_max`. A late
   successor therefore turns the held key into a ramp that still lands on
   the next key frame on time.
+  The corrected pose is kept within the model's range (jaw 90 degrees to
+  `JAW_MAX`, contractions 0 to 1): a residual fading while the timeline
+  moves the other way must not open the jaw past closed.
 - **Never backwards.** `pose(t)` with t earlier than a previous call is
   answered for the latest t seen: the face never replays the past.
 - With every event known before it is shown, no residual ever arises and
@@ -69,7 +72,7 @@ import numpy as np
 from lipsynch.common.errors import InvalidInput
 from lipsynch.common.events import ExpressionEvent, FuEvent
 from lipsynch.common.expressions import combine, expression_pose
-from lipsynch.common.muscles import PARAMETERS, Pose, rest_pose
+from lipsynch.common.muscles import CONTRACTION_MAX, JAW, JAW_CLOSED, JAW_MAX, PARAMETERS, Pose, rest_pose
 from lipsynch.common.timeline import FuSpan, Timeline, check_fps, lerp_pose
 
 _EPS = 1e-9
@@ -276,7 +279,7 @@ class LookAheadScheduler:
             if fade <= 0.0:
                 self._residual = None
             else:
-                mouth = {k: mouth[k] + self._residual[k] * fade for k in PARAMETERS}
+                mouth = _within_range({k: mouth[k] + self._residual[k] * fade for k in PARAMETERS})
         self._last_t = t
         self._last_mouth = mouth
         return combine(mouth, self._expression_overlays(t))
@@ -300,3 +303,12 @@ class LookAheadScheduler:
             if expr.start <= t <= expr.end:
                 overlays.append(expression_pose(expr.name, expr.intensity_at(t)))
         return overlays
+
+
+def _within_range(pose: Pose) -> Pose:
+    for name, value in pose.items():
+        if name == JAW:
+            pose[name] = min(max(value, JAW_CLOSED), JAW_MAX)
+        else:
+            pose[name] = min(max(value, 0.0), CONTRACTION_MAX)
+    return pose

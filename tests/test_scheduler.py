@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -211,3 +212,21 @@ def test_bad_media_time_is_refused() -> None:
     scheduler = LookAheadScheduler(FPS)
     with pytest.raises(ValueError, match="finite"):
         scheduler.pose(math.nan)
+
+
+def test_a_correction_never_takes_the_pose_out_of_the_models_range() -> None:
+    scheduler = LookAheadScheduler(FPS)
+    scheduler.add_fu(FuEvent("m", 0.0, None, seq=0), 0.0)  # closed, held
+    assert scheduler.pose(0.2)[JAW] == JAW_CLOSED
+    # late news: the lips had opened at 0.1 and close again at 0.21; the residual (shown minus
+    # new ideal) is negative and fades over a frame while the new ideal is already closed
+    scheduler.add_fu(FuEvent("m", 0.0, 0.1, seq=0, revision=1), 0.2)
+    scheduler.add_fu(FuEvent("AX", 0.1, 0.21, seq=1), 0.2)
+    scheduler.add_fu(FuEvent("p", 0.21, 0.5, seq=2), 0.2)
+    jaws = []
+    for t in np.arange(0.2, 0.3, 0.002):
+        pose = scheduler.pose(float(t))
+        jaws.append(pose[JAW])
+        assert all(0.0 <= pose[name] <= 1.0 for name in PARAMETERS if name != JAW)
+    assert min(jaws) >= JAW_CLOSED
+    assert jaws[-1] == JAW_CLOSED
