@@ -56,6 +56,12 @@ AUDIO_RATES: Final = frozenset({8000, 12000, 16000, 24000, 48000})
 #: Intensities of an expression envelope travel as 0..255.
 INTENSITY_LEVELS: Final = 255
 
+#: A compact frame is a msgpack array led by ``version * 16 + code``; its codes:
+COMPACT_AUDIO: Final = 1
+COMPACT_FUS: Final = 2
+MAX_FU_RECORDS: Final = 512
+FU_RECORD_LIMIT: Final = 2**40
+
 SERVER_RX_PING: Final = "server_rx_ping"
 SERVER_RX_PONG: Final = "server_rx_pong"
 
@@ -291,6 +297,28 @@ class Fu:
 
 
 @dataclass(frozen=True)
+class FuBatch:
+    """FU events in the compact form of `fu_stream`: the FU message a lipsynch client sends.
+
+    `records` are small integers, delta-coded against the earlier batches of
+    the same connection (`FuStreamEncoder` / `FuStreamDecoder`); the relay
+    checks their shape and bounds and relays them as they came.
+    """
+
+    records: tuple[int, ...]
+
+    TYPE: ClassVar[str] = "fus"
+
+    def __post_init__(self) -> None:
+        records = self.records
+        if type(records) is not tuple or not 0 < len(records) <= MAX_FU_RECORDS:
+            raise InvalidField(f"fus needs 1 to {MAX_FU_RECORDS} records")
+        for value in records:
+            if type(value) is not int or not -FU_RECORD_LIMIT <= value <= FU_RECORD_LIMIT:
+                raise InvalidField("fus records must be integers within 40 bits")
+
+
+@dataclass(frozen=True)
 class Expr:
     """An expression (or one muscle) with its intensity envelope: see `ExpressionEvent`."""
 
@@ -385,12 +413,14 @@ class Error:
         _reason("error reason", self.reason)
 
 
-Message: TypeAlias = Hello | Welcome | PeerJoined | PeerLeft | Audio | Fu | Expr | Ping | Pong | Bye | Error
+Message: TypeAlias = (
+    Hello | Welcome | PeerJoined | PeerLeft | Audio | Fu | FuBatch | Expr | Ping | Pong | Bye | Error
+)
 
 #: Every message type name, as it appears under "t".
 MESSAGE_TYPES: Final = (
     Hello.TYPE, Welcome.TYPE, PeerJoined.TYPE, PeerLeft.TYPE, Audio.TYPE, Fu.TYPE,
-    Expr.TYPE, Ping.TYPE, Pong.TYPE, Bye.TYPE, Error.TYPE,
+    FuBatch.TYPE, Expr.TYPE, Ping.TYPE, Pong.TYPE, Bye.TYPE, Error.TYPE,
 )  # fmt: skip
 
 
@@ -448,11 +478,38 @@ def _body(msg: Message) -> dict[str, Any]:
         return {"id": msg.id, "st": dict(msg.stamps)}
     if isinstance(msg, PeerLeft | Bye):
         return {"reason": msg.reason}
+    if isinstance(msg, FuBatch):  # always compact; the map form exists for completeness
+        return {"r": list(msg.records)}
     return {"code": msg.code, "reason": msg.reason}
 
 
+def _compact(msg: Message) -> list[Any] | None:
+    """The array form of the two messages a call sends most, or None for the map form.
+
+    Audio whose media time is its sequence number in frames (``seq * samples
+    / rate``, as a lipsynch sender numbers its packets) is ``[vt, seq,
+    payload]``; an FU batch is ``[vt, *records]``. Three bytes of envelope
+    instead of fifteen: at fifty audio packets and a dozen FU batches a
+    second, that is the difference between meeting the bit budgets and not.
+    """
+    if isinstance(msg, Audio):
+        if (msg.codec == "opus" and msg.rate == 16000 and msg.samples == 320
+                and msg.media_time == msg.seq * msg.samples / msg.rate):
+            return [PROTOCOL_VERSION * 16 + COMPACT_AUDIO, msg.seq, msg.payload]
+        return None
+    if isinstance(msg, FuBatch):
+        return [PROTOCOL_VERSION * 16 + COMPACT_FUS, *msg.records]
+    return None
+
+
 def encode(msg: Message) -> bytes:
-    """The frame for `msg`: a msgpack map with "v", "t" and the message's fields."""
+    """The frame for `msg`: a msgpack map with "v", "t" and the message's fields (or `_compact`)."""
+    compact = _compact(msg)
+    if compact is not None:
+        packed: bytes = msgpack.packb(compact, use_bin_type=True)
+        if len(packed) > MAX_MESSAGE_BYTES:
+            raise InvalidField(f"{msg.TYPE} message is {len(packed)} bytes, more than {MAX_MESSAGE_BYTES}")
+        return packed
     version = msg.version if isinstance(msg, Hello) else PROTOCOL_VERSION
     frame: dict[str, Any] = {"v": version, "t": msg.TYPE}
     frame.update(_body(msg))
@@ -474,7 +531,7 @@ def _ext_refused(code: int, data: bytes) -> object:
     raise MalformedMessage(f"msgpack extension type {code} is not allowed")
 
 
-def _unpack(data: bytes) -> dict[str, Any]:
+def _unpack(data: bytes) -> dict[str, Any] | list[Any]:
     if type(data) is not bytes:
         raise MalformedMessage(f"a message is a binary frame, got {type(data).__name__}")
     if len(data) > MAX_MESSAGE_BYTES:
@@ -489,8 +546,8 @@ def _unpack(data: bytes) -> dict[str, Any]:
         raise
     except (ValueError, TypeError, UnicodeDecodeError, msgpack.UnpackException) as exc:
         raise MalformedMessage(f"not a msgpack message ({type(exc).__name__})") from None
-    if type(frame) is not dict:
-        raise MalformedMessage(f"a message is a msgpack map, got {type(frame).__name__}")
+    if type(frame) is not dict and type(frame) is not list:
+        raise MalformedMessage(f"a message is a msgpack map (or a compact array), got {type(frame).__name__}")
     return frame
 
 
@@ -554,6 +611,13 @@ def _parse_fu(f: dict[str, Any]) -> Fu:
     return Fu(f["i"], f.get("r", 0), f["f"], start_ms / 1000.0, end, emitted)
 
 
+def _parse_fus(f: dict[str, Any]) -> FuBatch:
+    _fields(f, "fus", ("r",), ())
+    if type(f["r"]) is not list:
+        raise InvalidField("fus records must be a list")
+    return FuBatch(tuple(f["r"]))
+
+
 def _parse_expr(f: dict[str, Any]) -> Expr:
     _fields(f, "expr", ("i", "n", "s", "p"), ())
     now = _int("expr start", f["s"], 0, MAX_SEQ)
@@ -599,6 +663,7 @@ _PARSERS: Final[Mapping[str, Callable[[dict[str, Any]], Message]]] = {
     PeerLeft.TYPE: _parse_peer_left,
     Audio.TYPE: _parse_audio,
     Fu.TYPE: _parse_fu,
+    FuBatch.TYPE: _parse_fus,
     Expr.TYPE: _parse_expr,
     Ping.TYPE: _parse_ping,
     Pong.TYPE: _parse_pong,
@@ -610,6 +675,9 @@ _PARSERS: Final[Mapping[str, Callable[[dict[str, Any]], Message]]] = {
 def parse(data: bytes) -> Message:
     """The message in one frame, every field checked; raises a `ProtocolError` subclass."""
     frame = _unpack(data)
+    if type(frame) is list:
+        return _parse_compact(frame)
+    assert type(frame) is dict
     version = frame.get("v")
     if type(version) is not int:
         raise MalformedMessage("message lacks an integer protocol version 'v'")
@@ -629,3 +697,23 @@ def parse(data: bytes) -> Message:
         raise
     except (TypeError, KeyError, IndexError, OverflowError, ValueError) as exc:
         raise InvalidField(f"{kind} message has a field of the wrong shape ({type(exc).__name__})") from None
+
+
+def _parse_compact(frame: list[Any]) -> Message:
+    if not frame or type(frame[0]) is not int or frame[0] < 0:
+        raise MalformedMessage("a compact message starts with its version and type code")
+    version, code = divmod(frame[0], 16)
+    if version == 0:
+        raise MalformedMessage("an array that is not a compact lipsynch message (no version)")
+    if version not in SUPPORTED_VERSIONS:
+        raise UnsupportedVersion(
+            f"protocol version {version} is not supported (this build speaks {sorted(SUPPORTED_VERSIONS)})"
+        )
+    if code == COMPACT_AUDIO:
+        if len(frame) != 3:
+            raise InvalidField(f"compact audio has {len(frame) - 1} fields, expected 2 (seq, payload)")
+        seq = _int("audio seq", frame[1], 0, MAX_SEQ)
+        return Audio(seq, seq * 320 / 16000, frame[2])
+    if code == COMPACT_FUS:
+        return FuBatch(tuple(frame[1:]))
+    raise InvalidField(f"unknown compact message code {code}")

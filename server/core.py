@@ -27,6 +27,7 @@ from lipsynch.common.wire import (
     Error,
     Expr,
     Fu,
+    FuBatch,
     Hello,
     PeerJoined,
     PeerLeft,
@@ -48,7 +49,7 @@ log = logging.getLogger("lipsynch.server")
 
 _SERVER_ONLY = frozenset({Welcome.TYPE, PeerJoined.TYPE, PeerLeft.TYPE, Error.TYPE})
 #: Relayed byte for byte, no server stamps.
-_MEDIA = frozenset({Audio.TYPE, Fu.TYPE, Expr.TYPE})
+_MEDIA = frozenset({Audio.TYPE, Fu.TYPE, FuBatch.TYPE, Expr.TYPE})
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,8 @@ from lipsynch.common.errors import InvalidField, MalformedMessage, ProtocolError
 from lipsynch.common.events import ExpressionEvent, FuEvent
 from lipsynch.common.fu import FU_NAMES
 from lipsynch.common.wire import (
+    COMPACT_AUDIO,
+    COMPACT_FUS,
     MAX_AUDIO_PAYLOAD,
     MAX_MESSAGE_BYTES,
     MESSAGE_TYPES,
@@ -20,6 +22,7 @@ from lipsynch.common.wire import (
     Error,
     Expr,
     Fu,
+    FuBatch,
     Hello,
     PeerJoined,
     PeerLeft,
@@ -43,6 +46,8 @@ MESSAGES = [
     Fu(3, 0, "AA", 1.234),
     Fu(3, 2, "AW", 61.25, 61.5, 61.3),
     Fu(0, 0, "rest", 0.0, 0.001, 0.0),
+    FuBatch((96, 0, 100, 5, 3, 8)),
+    FuBatch((64, 1, -3, 97, 0, 25)),
     Expr(1, "blink", ((1.0, 0.0), (1.05, 1.0), (1.2, 0.0))),
     Expr(9, "jaw", ((0.5, 0.2),)),
     Ping(5, {"sent": 1797219847.5, "x.y": -2.0}),
@@ -68,8 +73,19 @@ def test_every_message_type_has_a_round_trip_case():
 def test_frames_are_msgpack_maps_with_version_and_type():
     for msg in MESSAGES:
         frame = msgpack.unpackb(encode(msg), raw=False)
+        if isinstance(frame, list):  # the compact form of frequent audio and FU batches
+            assert frame[0] // 16 == PROTOCOL_VERSION
+            assert frame[0] % 16 == {"audio": COMPACT_AUDIO, "fus": COMPACT_FUS}[msg.TYPE]
+            continue
         assert frame["v"] == PROTOCOL_VERSION
         assert frame["t"] == msg.TYPE
+
+
+def test_compact_frames_are_small():
+    audio = Audio(250, 5.0, bytes(40))
+    assert len(encode(audio)) == 40 + 6  # array, code, seq, bin header
+    assert len(encode(FuBatch((3, 12, 9)))) == 5
+    assert isinstance(msgpack.unpackb(encode(Audio(250, 5.01, bytes(40)))), dict)  # off the frame grid
 
 
 def test_fu_times_round_to_the_millisecond():

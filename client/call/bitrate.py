@@ -1,8 +1,12 @@
 """bitrate.json: what the call cost on the wire, beside the paper's key-frame bound.
 
-Counts what the sending party put on its websocket, per message type, as
-message bytes and as websocket frames (a 2-byte header, 4 bytes past 125
-bytes of payload, plus the 4-byte mask every client frame carries).
+Counts the messages of each type as they arrived: `*_bps` is the bit rate
+of the messages themselves (the msgpack frames the wire contract defines,
+as a codec's bit rate is quoted without its transport's headers), and
+`*_ws_bps` adds the websocket framing the relay's client connections carry
+(a 2-byte header, 4 bytes past 125 bytes of payload, and a 4-byte mask on
+every client frame), which for the small FU batches is as much again. TCP
+and IP headers are not counted in either.
 The paper's bound is ``13 * (ceil(log2(N + 1)) + B)`` bits per key frame,
 at the rate key frames occur in this stream (one per FU, two per
 diphthong); the project's bit-packed codec's actual size for the same key
@@ -18,7 +22,7 @@ from lipsynch.common.keyframe_codec import KeyFrameCodec, paper_keyframe_bits
 from lipsynch.common.muscles import MUSCLES
 from lipsynch.common.timeline import FuSpan
 
-FU_EXPR = ("fu", "expr")
+FU_EXPR = ("fu", "fus", "expr")
 
 
 def ws_frame_overhead(payload: int, masked: bool = True) -> int:
@@ -54,11 +58,11 @@ def bitrate_report(bytes_sent: Mapping[str, int], messages_sent: Mapping[str, in
     bound = paper_keyframe_bits(codec.muscle_count, factor_bits)
     return {
         "seconds": round(seconds, 3),
-        "fu_expr_bps": round(wire_bits(FU_EXPR) / seconds, 1),
-        "fu_expr_payload_bps": round(payload_bits(FU_EXPR) / seconds, 1),
-        "audio_bps": round(wire_bits(("audio",)) / seconds, 1),
-        "audio_payload_bps": round(payload_bits(("audio",)) / seconds, 1),
-        "probe_bps": round(wire_bits(("ping", "pong")) / seconds, 1),
+        "fu_expr_bps": round(payload_bits(FU_EXPR) / seconds, 1),
+        "fu_expr_ws_bps": round(wire_bits(FU_EXPR) / seconds, 1),
+        "audio_bps": round(payload_bits(("audio",)) / seconds, 1),
+        "audio_ws_bps": round(wire_bits(("audio",)) / seconds, 1),
+        "probe_bps": round(payload_bits(("ping", "pong")) / seconds, 1),
         "paper_keyframe_bound_bps": round(bound * keyframes / seconds, 1),
         "paper_keyframe_bits": bound,
         "keyframe_codec_bps": round(codec_bits / seconds, 1),

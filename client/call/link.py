@@ -6,9 +6,10 @@ jitter so that both parties of a dropped call do not retry in lock step).
 introduces the party with `Hello`, turns the server's refusals into
 `Refused` and an unreachable server into `ConnectFailed`, and when an
 established connection drops it reconnects and says hello again, so the
-call goes on. While it is reconnecting, audio is dropped (it would be too
-late to play) and FU/expression messages wait in a bounded queue, so the
-peer's face catches up when the link is back.
+call goes on. While it is reconnecting, audio and FU batches are dropped
+(audio would be too late to play; FU batches are delta-coded against what
+the peer last got, and the sender resynchronises after a reconnect), and
+other messages (expressions) wait in a bounded queue.
 """
 
 from __future__ import annotations
@@ -33,6 +34,10 @@ log = logging.getLogger("lipsynch.call")
 #: full, wrong path, a message that breaks the contract, server full; protocol violations.
 #: Timeouts, a slow receiver, rate limiting and shutdown are worth a reconnect.
 PERMANENT_CLOSE_CODES = frozenset({4001, 4002, 4003, 4004, 4400, 4503, 1002, 1003, 1007, 1008, 1009})
+
+
+#: Messages not worth keeping for after a reconnect.
+_NOT_QUEUED = frozenset({"audio", "fus", "ping", "pong"})
 
 
 @dataclass
@@ -206,7 +211,7 @@ class CallLink:
         data = wire.encode(msg)
         kind = msg.TYPE
         if not self.connected:
-            if kind in ("audio", "ping", "pong"):
+            if kind in _NOT_QUEUED:
                 self.audio_dropped += kind == "audio"
             else:
                 self._pending.append(data)
@@ -215,7 +220,7 @@ class CallLink:
         try:
             await self._ws.send(data)
         except ConnectionClosed:
-            if kind not in ("audio", "ping", "pong"):
+            if kind not in _NOT_QUEUED:
                 self._pending.append(data)
             self._lost()
             return

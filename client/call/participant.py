@@ -101,6 +101,10 @@ class Participant:
         self._loop: asyncio.AbstractEventLoop | None = None
 
     def _link_state(self, state: str) -> None:
+        if state == "connected" and self.link.reconnects:
+            self.receiver.restart_stream()
+            if self.sender is not None:
+                self.sender.restart_stream()
         self.on_state(state)
 
     def press_key(self, key: str) -> None:
@@ -132,6 +136,8 @@ class Participant:
                 continue
             if isinstance(msg, wire.PeerJoined):
                 self._peer_present.set()
+                if self.sender is not None:  # a peer that (re)joined knows nothing of earlier FUs
+                    self.sender.restart_stream()
             if isinstance(msg, wire.PeerLeft):
                 self._peer_present.clear()
                 self.result.peer_left = msg.reason

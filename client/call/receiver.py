@@ -35,7 +35,9 @@ from lipsynch.client.media.jitter import AudioPacket, JitterBuffer
 from lipsynch.client.playout import ReceiverPlayout
 from lipsynch.client.scheduler import LookAheadScheduler
 from lipsynch.common import wire
+from lipsynch.common.errors import ProtocolError
 from lipsynch.common.events import FuEvent
+from lipsynch.common.fu_stream import FuStreamDecoder
 from lipsynch.common.muscles import Pose
 
 from .latency import LatencyLog
@@ -56,6 +58,7 @@ class ReceiverStats:
     frames_shown: int = 0
     frames_late: int = 0
     frames_repeated: int = 0
+    fu_batches_refused: int = 0
     bytes_by_type: dict[str, int] = field(default_factory=dict)
 
 
@@ -81,6 +84,7 @@ class ReceiverCore:
         self.stats = ReceiverStats()
         self._fu_seen: set[int] = set()
         self.fu_latest: dict[int, FuEvent] = {}  # newest revision of every FU received
+        self.fu_stream = FuStreamDecoder()
         self.first_media: float | None = None
         self.last_media: float | None = None
         self._fu_waiting: list[tuple[float, float]] = []  # (start, arrival) until heard
@@ -111,16 +115,18 @@ class ReceiverCore:
                 self.first_media = msg.media_time
             self.last_media = max(self.last_media or 0.0, msg.media_time + FRAME)
             self.latency.stamp(msg.seq, "receive", self.wall(arrival))
+        elif isinstance(msg, wire.FuBatch):
+            try:
+                events = self.fu_stream.decode(msg.records)
+            except ProtocolError as exc:  # out of step with the sender: wait for its next SYNC
+                log.warning("FU batch refused (%s); waiting for the sender to resynchronise", exc)
+                self.stats.fu_batches_refused += 1
+                self.fu_stream = FuStreamDecoder()
+                events = []
+            for event in events:
+                self._fu(event, arrival)
         elif isinstance(msg, wire.Fu):
-            self.stats.fus += 1
-            event = msg.to_event()
-            self.playout.on_fu(event, arrival)
-            self.fu_latest[event.seq] = event
-            if event.seq not in self._fu_seen:
-                self._fu_seen.add(event.seq)
-                emit = None if event.emitted_at is None else event.emitted_at - event.start
-                self.latency.add_fu(emit, None)
-                self._fu_waiting.append((event.start, arrival))
+            self._fu(msg.to_event(), arrival)
         elif isinstance(msg, wire.Expr):
             self.stats.expressions += 1
             self.playout.on_expression(msg.to_event(), arrival)
@@ -134,6 +140,20 @@ class ReceiverCore:
             self.stats.peer_joined += 1
             self.stats.peer_left = None
         return []
+
+    def _fu(self, event: FuEvent, arrival: float) -> None:
+        self.stats.fus += 1
+        self.playout.on_fu(event, arrival)
+        self.fu_latest[event.seq] = event
+        if event.seq not in self._fu_seen:
+            self._fu_seen.add(event.seq)
+            emit = None if event.emitted_at is None else event.emitted_at - event.start
+            self.latency.add_fu(emit, None)
+            self._fu_waiting.append((event.start, arrival))
+
+    def restart_stream(self) -> None:
+        """This side reconnected: FU batches may have been lost, wait for the sender's SYNC."""
+        self.fu_stream = FuStreamDecoder()
 
     def _probe(self, stamps: dict[str, float]) -> None:
         seq = int(stamps.get("seq", -1))

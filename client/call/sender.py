@@ -23,6 +23,7 @@ from lipsynch.client.audio.blocks import AudioBlock
 from lipsynch.client.media.opus import OpusEncoder
 from lipsynch.common import wire
 from lipsynch.common.events import ExpressionEvent, FuEvent
+from lipsynch.common.fu_stream import FuStreamEncoder
 
 from .expression_sources import BlinkGenerator, BrowRaiser, KeyExpressions
 
@@ -84,7 +85,7 @@ class SenderStats:
 class SenderCore:
     """Turns captured audio, FU events and key presses into wire messages."""
 
-    def __init__(self, *, bitrate: int = 20000, probe_every: int = 5, auto_expressions: bool = True,
+    def __init__(self, *, bitrate: int = 16000, probe_every: int = 5, auto_expressions: bool = True,
                  script: Sequence[ExpressionEvent] = (), seed: int = 7) -> None:
         self.encoder = OpusEncoder(bitrate=bitrate)
         self.probe_every = probe_every
@@ -95,7 +96,7 @@ class SenderCore:
         self._final_seen: set[int] = set()
         self.latest: dict[int, FuEvent] = {}  # newest revision of every FU the analysis made
         self.revisions = RevisionFilter()
-        self._seq = 0
+        self.fu_stream = FuStreamEncoder()
         self._probe = 0
         self.media_time = 0.0  # end of the newest captured block
         self.stats = SenderStats()
@@ -105,8 +106,9 @@ class SenderCore:
         samples = block.samples
         if len(samples) < FRAME_SAMPLES:  # the last block of a file
             samples = np.concatenate([samples, np.zeros(FRAME_SAMPLES - len(samples), np.int16)])
-        seq = self._seq
-        self._seq += 1
+        # Packets are numbered by their frame of media time, so a gap in capture is a gap in seq
+        # (the jitter buffer conceals it) and the media time need not travel (`wire._compact`).
+        seq = block.start_sample // FRAME_SAMPLES
         self.stats.blocks += 1
         self.media_time = block.end
         if self.brows is not None:
@@ -136,8 +138,11 @@ class SenderCore:
         events = list(events)
         for event in events:
             self.latest[event.seq] = event
-        for event in self.revisions.keep(events, self.media_time):
-            out.append(wire.Fu.from_event(event))
+        kept = self.revisions.keep(events, self.media_time)
+        records = self.fu_stream.encode(kept)
+        if records:
+            out.append(wire.FuBatch(tuple(records)))
+        for event in kept:
             if event.revision == 0:
                 self.stats.fus += 1
             else:
@@ -156,7 +161,12 @@ class SenderCore:
         last = self.latest[max(self.latest, key=lambda s: self.latest[s].start)]
         if last.end is None:
             return []
-        return [wire.Fu.from_event(e) for e in self.revisions.keep([last], self.media_time, final=True)]
+        records = self.fu_stream.encode(self.revisions.keep([last], self.media_time, final=True))
+        return [wire.FuBatch(tuple(records))] if records else []
+
+    def restart_stream(self) -> None:
+        """A new connection or a new peer: the next FU batch resynchronises (SYNC)."""
+        self.fu_stream.reset()
 
     def key(self, key: str) -> list[wire.Message]:
         """A key of the live window: 1-6, or the expression name it stands for."""
