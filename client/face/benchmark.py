@@ -79,7 +79,7 @@ def run_benchmark(width: int = 640, height: int = 480, frames: int = 300, warmup
             if progress is not None and (i + 1) % 50 == 0:
                 progress(i + 1, frames)
         seconds = time.perf_counter() - start
-        name = str(renderer.ctx.info.get("GL_RENDERER", "?"))
+        name = renderer.gl_renderer
     ms = np.array(per_frame) * 1000
     return RenderBenchmark(
         width, height, frames, seconds, frames / seconds, deform / frames * 1000, normals / frames * 1000,

@@ -76,6 +76,21 @@ def _default() -> tuple[FaceMesh, Landmarks]:
     return _build()
 
 
+@lru_cache(maxsize=1)
+def _default_fields() -> list[MuscleField]:
+    """The muscles' fields on the default mesh (read-only once built; shared by every model)."""
+    mesh, landmarks = _default()
+    skin = mesh.mask("skin")
+    smoother = SurfaceSmoother(mesh.triangles, skin)
+    rest_normals = vertex_normals(mesh.positions, mesh.triangles)
+    fields = build_fields(face_muscles(landmarks.lip_z), mesh.positions, skin.astype(np.float32), mesh.lower,
+                          smoother, rest_normals)
+    for f in fields:
+        for array in (f.indices, f.vectors, f.magnitudes):
+            array.setflags(write=False)
+    return fields
+
+
 def _clean(pose: Mapping[str, float]) -> dict[str, float]:
     unknown = set(pose) - set(PARAMETERS)
     if unknown:
@@ -97,11 +112,7 @@ class FaceModel:
         self.mesh = mesh
         self.landmarks = landmarks
         self.muscles: list[Muscle] = face_muscles(landmarks.lip_z)
-        skin = mesh.mask("skin")
-        smoother = SurfaceSmoother(mesh.triangles, skin)
-        rest_normals = vertex_normals(mesh.positions, mesh.triangles)
-        self.fields: list[MuscleField] = build_fields(self.muscles, mesh.positions, skin.astype(np.float32),
-                                                      mesh.lower, smoother, rest_normals)
+        self.fields: list[MuscleField] = _default_fields()
         self._rest = mesh.positions
         self._jaw_idx = np.nonzero(mesh.jaw_weight > 1e-4)[0]
         self._jaw_w = mesh.jaw_weight[self._jaw_idx]

@@ -204,7 +204,7 @@ def build_fields(muscles: Sequence[Muscle], rest: np.ndarray, movable: np.ndarra
             if m.bulge:
                 f += m.bulge * np.linalg.norm(f, axis=1)[:, None] * n
         if smoother is not None:
-            f = smoother.smooth(f) * movable[:, None]
+            f = smoother.smooth(f, passes=6) * movable[:, None]
         if m.side == "upper":
             f *= (1.0 - lower)[:, None]
         elif m.side == "lower":

@@ -63,6 +63,8 @@ class FaceRenderer:
             self.scene = self.window.scene
         else:
             self.scene = FaceScene(self.ctx, self.model, texture)
+        #: the OpenGL renderer's name, e.g. "llvmpipe (LLVM 15.0.6, 256 bits)"
+        self.gl_renderer = str(self.ctx.info.get("GL_RENDERER", "unknown"))
 
     def render(self, pose: Mapping[str, float]) -> np.ndarray:
         """The face in `pose` as (H, W, 3) uint8 RGB, top row first."""
