@@ -170,3 +170,16 @@ def test_nothing_plays_before_the_first_packet() -> None:
     jb = JitterBuffer(F)
     assert jb.pop(0.0) is None and jb.pop(1.0) is None
     assert not jb.started and jb.stats.underruns == 0
+
+
+def test_after_an_outage_with_a_gap_playout_jumps_to_the_first_packet_there_is() -> None:
+    jb = JitterBuffer(F, min_delay=0.04, initial_delay=0.0)
+    arrivals = [(k * F + 0.021, packet(k)) for k in range(10)]
+    arrivals += [(k * F + 0.021, packet(k)) for k in range(60, 90)]  # 10-59 never come (1 s outage)
+    frames = run(jb, arrivals, until=90 * F + 0.1)
+    assert [f.seq for f in frames if f.kind == "audio"] == list(range(10)) + list(range(60, 90))
+    assert jb.stats.gap_jumps == 1
+    assert jb.stats.concealed == 0  # the 50 missing frames are not played as 1 s of concealment
+    resumed = next(f for f in frames if f.seq == 60 and f.kind == "audio")
+    assert resumed.media_time == pytest.approx(60 * F)
+    assert jb.stats.underruns > 0 and jb.stats.late_drops == 0

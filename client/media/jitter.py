@@ -28,14 +28,17 @@ media_time`` (the sender's clock offset plus the network delay):
   skipped (at most one every `skip_spacing` frames), below ``target -
   frame / 4`` one stall frame is inserted (at most one every
   `stretch_spacing` frames, so growing the delay by 100 ms does not freeze
-  the sound for 100 ms); the band is 1.5 frames wide, more
-  than the one-frame step, so the control never oscillates. This is what absorbs +-1000 ppm of drift
-  (one frame every 20 s) and changes of the target.
+  the sound for 100 ms); the band is 1.5 frames wide, more than the
+  one-frame step, so the control never oscillates. This is what absorbs
+  +-1000 ppm of drift (one frame every 20 s) and changes of the target.
 - **Missing packets.** When the awaited packet is not there at its turn but
   a later one is, it is lost or later than the target allows: the frame is
   concealed (the decoder's PLC) and the packet, if it comes, is dropped as
-  late. When nothing at all is buffered the output *stalls*: a frame of
-  concealment is played but media time does not advance (an underrun).
+  late. When playout is already more than a frame behind for the missing
+  one (after an outage), the gap is not concealed frame by frame: playout
+  jumps to the first packet there is, and media time with it. When nothing
+  at all is buffered the output *stalls*: a frame of concealment is played
+  but media time does not advance (an underrun).
 
 Frames of kind ``stall`` hold the media time; ``audio`` and ``concealed``
 advance it by one frame. The audio clock reads that off the frames.
@@ -94,6 +97,7 @@ class JitterStats:
     late_drops: int = 0
     duplicates: int = 0
     overflow_drops: int = 0
+    gap_jumps: int = 0
     target_delay: float = 0.0
     current_delay: float = 0.0
     jitter: float = 0.0
@@ -269,6 +273,14 @@ class JitterBuffer:
         if not self._packets:
             self.stats.underruns += 1
             return PlayoutFrame("stall", seq, self._next_media, None, underrun=True)
+        if seq not in self._packets and delay > target + fd:
+            # Late for a packet that is not here while later ones wait: a gap the sender went on
+            # through (an outage, a burst of losses). Go straight to the first packet there is.
+            seq = min(self._packets)
+            self._next_seq = seq
+            self._next_media = self._packets[seq].media_time
+            delay = now - (self._next_media + self.base_transit)
+            self.stats.gap_jumps += 1
         if delay < target - fd / 4 and self._since_stretch >= self.stretch_spacing:
             self._since_stretch = 0
             self.stats.stretched += 1
