@@ -1,10 +1,11 @@
 """PocketSphinx decoders, configured from the model files its wheel ships.
 
-Three uses, three decoders (a decoder runs one utterance of one search at a
-time): the allphone search (phones straight from the phone language model,
-fast and early), the word search (the n-gram language model and the CMU
+Two searches (a decoder runs one utterance of one search at a time): the
+allphone search (phones straight from the phone language model, fast and
+early) and the word search (the n-gram language model and the CMU
 dictionary: better phone identities, but a word is known only after it has
-ended) and the forced aligner (phone boundaries for a known word sequence).
+ended), whose hypothesis the same decoder then force-aligns for phone
+boundaries.
 
 Frames are 10 ms (100 per second). `Phone` times are in seconds from the
 start of the audio that was decoded.
@@ -116,42 +117,6 @@ def decode_whole(decoder: Any, samples: np.ndarray) -> None:
     decoder.start_utt()
     decoder.process_raw(np.ascontiguousarray(samples, dtype=np.int16).tobytes(), full_utt=True)
     decoder.end_utt()
-
-
-class Aligner:
-    """Forced alignment of a word sequence to a stretch of audio (two decoding passes)."""
-
-    def __init__(self, settings: SearchSettings) -> None:
-        self._decoder = word_decoder(settings)
-
-    def align(self, words: list[str], samples: np.ndarray, offset: float, rate: int = 16000) -> list[Phone]:
-        """Phones for `words` spoken in `samples` (starting at media time `offset`).
-
-        Words the dictionary lacks, or audio the words cannot be aligned to,
-        give an empty list: the caller keeps what it had.
-        """
-        words = [w for w in words if w]
-        if not words or len(samples) < rate // 20:
-            return []
-        d = self._decoder
-        try:
-            d.set_align_text(" ".join(words))
-            decode_whole(d, samples)
-            d.set_alignment()
-            decode_whole(d, samples)
-            alignment = d.get_alignment()
-        except RuntimeError:
-            return []
-        finally:
-            try:
-                d.activate_search()
-            except RuntimeError:
-                pass
-        if alignment is None:
-            return []
-        phones = [Phone(p.name, offset + p.start * FRAME_S, offset + (p.start + p.duration) * FRAME_S)
-                  for p in alignment.phones() if p.duration > 0]
-        return drop_short_silences(phones)
 
 
 #: Silences the aligner puts between or after words that are shorter than this are not pauses.
