@@ -22,7 +22,7 @@ from . import anatomy as A
 from .mesh import MeshPart, grid_triangles
 
 Y_CENTRE, Y_RADIUS = 0.075, 1.175  # y = Y_CENTRE + Y_RADIUS cos(phi): top 1.25, bottom -1.10
-COLUMNS = 144
+COLUMNS = 112
 
 
 @dataclass
@@ -105,7 +105,7 @@ def sculpt(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 def _rows() -> tuple[np.ndarray, int]:
     """Polar angles of the grid rows, denser over the face, with the parting line as an exact row."""
     phi_m = float(np.arccos((A.MOUTH_Y - Y_CENTRE) / Y_RADIUS))
-    fine = 0.0145
+    fine = 0.017
     below = int(round(0.42 / fine))
     above = int(round(0.78 / fine))
     band = phi_m + fine * np.arange(-above, below + 1)
@@ -116,7 +116,7 @@ def _rows() -> tuple[np.ndarray, int]:
 
 def _columns() -> np.ndarray:
     s = np.linspace(-1.0, 1.0, COLUMNS + 1)[:-1]
-    return np.pi * (0.27 * s + 0.73 * s**3)
+    return np.pi * (0.3 * s + 0.7 * s**3)
 
 
 def build_skin() -> SkinSurface:
