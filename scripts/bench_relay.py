@@ -42,7 +42,7 @@ from pathlib import Path
 SECRET = b"bench-relay-secret-0123456789abcdef"
 AUDIO_RATE = 50.0  # packets per second per party (20 ms Opus frames)
 EVENT_RATE = 15.0  # FU + expression messages per second per party
-OPUS_BYTES = 64  # ~24 kbit/s Opus at 16 kHz, 20 ms
+OPUS_BYTES = 40  # 16 kbit/s Opus at 16 kHz, 20 ms frames (what the client sends)
 TICK = 0.005  # the pacing loop's period; parties are spread over the 20 ms packet interval
 
 
@@ -235,18 +235,23 @@ class RawClient(asyncio.Protocol):
 
 
 def _seq_offset(data: bytes) -> int:
-    """Where the uint32 seq sits: after {"v": 1, "t": TYPE, "i": of our frames (the type's length varies)."""
-    return 10 + (data[6] & 0x1F)
+    """Where the uint32 seq sits in our frames: third in a compact array, after "i" in a map."""
+    if data[0] & 0xF0 == 0x90:  # [version/code, seq, ...]
+        return 3
+    return 10 + (data[6] & 0x1F)  # {"v": 1, "t": TYPE, "i": seq, ...}: the type's length varies
 
 
 def _templates() -> tuple[bytes, bytes, bytes]:
-    """Encoded audio, FU and expression frames whose seq is a uint32 (so it can be patched in place)."""
-    from lipsynch.common.wire import Audio, Expr, Fu, encode
+    """Audio, FU-batch and expression frames as a lipsynch sender makes them, seq as a uint32.
 
-    marker = 0xDEADBEEF
+    Audio and FU batches take the compact array form, expressions the map form.
+    """
+    from lipsynch.common.wire import Audio, Expr, FuBatch, encode
+
+    marker = 0x00012345  # >= 2**16, so msgpack writes it as a uint32 that can be patched in place
     frames = (
-        encode(Audio(marker, 12.34, bytes(OPUS_BYTES))),
-        encode(Fu(marker, 0, "AW", 12.34, 12.5, 12.4)),
+        encode(Audio(marker, marker * 320 / 16000, bytes(OPUS_BYTES))),
+        encode(FuBatch((marker, 1, -3, 97, 0, 25))),
         encode(Expr(marker, "smile", ((12.0, 0.0), (12.2, 0.8), (13.0, 0.0)))),
     )
     for data in frames:
@@ -282,7 +287,7 @@ async def _run_load(kind: str, port: int, calls: int, duration: float, warmup: f
                 return  # a welcome before the call is seated
             peer = parties[me ^ 1]
             mine = parties[me]
-            at = _seq_offset(data) if len(data) > 12 else 0
+            at = _seq_offset(data) if len(data) >= 8 else 0  # (welcome and peer-joined are not ours)
             if at and len(data) >= at + 4 and data[at - 1] == 0xCE:
                 seq = unpack_seq(data, at)[0]
                 if seq < len(peer.sent_at):
@@ -311,7 +316,8 @@ async def _run_load(kind: str, port: int, calls: int, duration: float, warmup: f
 
     def frame_for(party: Party, k: int) -> bytes:
         seq = len(party.sent_at)
-        template = audio_t if k % 13 < 10 else (fu_t if k % 13 < 12 else expr_t)  # 50 : 15 mix
+        # 50 audio : 10 FU batches : 5 expressions
+        template = audio_t if k % 13 < 10 else (fu_t if k % 13 < 12 else expr_t)
         data = bytearray(template)
         struct.pack_into("!I", data, _seq_offset(template), seq)
         return bytes(data)
@@ -357,7 +363,7 @@ async def _run_load(kind: str, port: int, calls: int, duration: float, warmup: f
                 credit[i] += events_per_tick
                 while credit[i] >= 1.0:
                     credit[i] -= 1.0
-                    party.client.send(frame_for(party, 11 if (len(party.sent_at) % 2) else 12))
+                    party.client.send(frame_for(party, 10 + len(party.sent_at) % 3))  # 2 FU : 1 expr
                     party.sent_at.append(clock())
                 sent += 1
             tick += 1
