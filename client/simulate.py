@@ -406,6 +406,7 @@ def simulate(
     tick = 1.0 / config.sample_rate
     next_tick = 0.0
     ticks = 0
+    audio_arrival: dict[int, float] = {}
     shown_t: list[float] = []
     shown_jaw: list[float] = []
     while next_tick <= end_wall:
@@ -414,6 +415,7 @@ def simulate(
             clock.set(max(clock.now(), at))
             if isinstance(message, AudioPacket):
                 receiver.on_audio_packet(message, at)
+                audio_arrival.setdefault(message.seq, at)
             else:
                 receiver.on_fu(message, at)
         clock.set(max(clock.now(), next_tick))
@@ -464,7 +466,22 @@ def simulate(
         corrections=sstats.corrections,
         audio_kbps=audio_bytes * 8 / duration / 1000,
         sim_seconds=time.perf_counter() - t_start,
+        extra={"mouth_to_ear_stages_ms": _stages(played, audio_arrival, wall)},
     )
+
+
+def _stages(played: Sequence[PlayedFrame], arrival: dict[int, float],
+            wall: Callable[[float], float]) -> dict[str, dict[str, float]]:
+    """Mouth-to-ear split into packetisation, network and jitter buffer (p50, p95, ms)."""
+    rows = [(wall(p.frame.media_time), arrival[p.frame.seq], p.at) for p in played
+            if p.frame is not None and p.frame.kind == "audio" and p.frame.seq in arrival]
+    if not rows:
+        return {}
+    capture, arrived, out = (np.array(c) for c in zip(*rows, strict=True))
+    sent = capture + FRAME
+    stages = {"packetisation": sent - capture, "network": arrived - sent, "jitter_buffer": out - arrived}
+    return {name: {"p50": round(float(np.percentile(v, 50)) * 1000, 2),
+                   "p95": round(float(np.percentile(v, 95)) * 1000, 2)} for name, v in stages.items()}
 
 
 def write_wav(path: str | Path, blocks: Sequence[Int16Array], rate: int = SAMPLE_RATE) -> None:

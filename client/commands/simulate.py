@@ -129,4 +129,9 @@ def run(args: argparse.Namespace) -> int:
         value = data[key]
         text = f"{value:.3f}" if isinstance(value, float) else str(value)
         print(f"  {title:<38} {text:>9} {unit}")
+    stages = data["extra"].get("mouth_to_ear_stages_ms", {})
+    if stages:
+        parts = ", ".join(f"{name.replace('_', ' ')} {v['p50']:.0f}/{v['p95']:.0f}"
+                          for name, v in stages.items())
+        print(f"  mouth-to-ear stages p50/p95 (ms): {parts}")
     return 0
