@@ -139,6 +139,7 @@ class FuStreamEncoder:
         return out
 
     def _end(self, known: _Known, end_cs: int) -> list[int]:
+        end_cs = max(end_cs, known.start_cs + 1)  # an FU lasts at least 10 ms on the wire
         known.end_cs = end_cs
         return [END, self._known[-1].seq - known.seq, end_cs - known.start_cs]
 

@@ -28,6 +28,10 @@ Our reading of the paper, where it is ambiguous:
 - Every parameter is interpolated, relaxed ones included (a muscle the next
   FU does not use relaxes along the ramp).
 - The last FU of a timeline has no successor: it holds its own final position.
+- ``rest`` (silence, our addition to the paper's FUs) ramps toward the next
+  FU only over its last `REST_RAMP_S` seconds (at least one frame) and holds
+  the closed mouth before that: eq. 2 over a whole pause would open the
+  mouth slowly through a second of silence. Speech FUs follow eq. 2 as printed.
 - h takes the first position of the FU after it; NG holds the last position
   of the FU before it. Resolved right to left for h, then left to right for
   NG, then h again (so "NG h" and "h NG" both resolve); what still has no
@@ -54,6 +58,8 @@ from .fu import FOLLOWING_FU, HELD_FU, REST, check_fu, is_diphthong, key_positio
 from .muscles import PARAMETERS, Pose, rest_pose
 
 FRAME_TOLERANCE = 1e-9
+#: How long before the next FU a pause starts to move toward it (about 4 frames at 30 fps).
+REST_RAMP_S = 0.12
 TIME_TOLERANCE = 1e-9
 
 FrameKind = Literal["key", "between"]
@@ -267,6 +273,9 @@ class Timeline:
         if n == 0:
             return dict(first)
         target = self.target_after(index)
+        if item.span.fu == REST:
+            ramp = min(n, max(1, math.ceil(REST_RAMP_S * self.fps - FRAME_TOLERANCE)))
+            return lerp_pose(first, target, min(max(u - (n - ramp), 0.0) / ramp, 1.0))
         if len(item.positions) == 1:
             return lerp_pose(first, target, min(u / n, 1.0))
         second = item.positions[1]

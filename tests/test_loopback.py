@@ -27,7 +27,8 @@ def loopback(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_writes_every_file(loopback: Path) -> None:
     for name in ("call.mp4", "latency.json", "latency.png", "bitrate.json"):
         assert (loopback / name).stat().st_size > 200, name
-    assert Image.open(loopback / "latency.png").size == (900, 780)
+    with Image.open(loopback / "latency.png") as image:
+        assert image.size == (900, 780)
 
 
 @pytest.mark.slow

@@ -241,3 +241,13 @@ def test_clock_driven_pose_is_continuous_within_an_fu_with_in_betweens(
     t0 = span.start + where * (span.duration - step)
     a, b = tl.pose_at(t0), tl.pose_at(t0 + step)
     assert abs(a[JAW] - b[JAW]) <= 20 * 1000 * step / span.duration
+
+
+def test_a_pause_stays_closed_until_shortly_before_the_next_fu() -> None:
+    frames = timeline("rest:1.0 AA:0.1", 30).frames()
+    jaw = jaws(frames)
+    assert jaw[:27] == [90.0] * 27  # 30 frames of rest; only the last 4 move (0.12 s)
+    assert jaw[27:30] == pytest.approx([90 + 4.25 * k / 4 for k in (1, 2, 3)])
+    assert frames[30].kind == "key" and jaw[30] == 94.25
+    short = jaws(timeline("rest:0.1 AA:0.1", 30).frames())  # shorter than the ramp: eq. 2 as printed
+    assert short[:3] == pytest.approx([90, 90 + 4.25 / 3, 90 + 8.5 / 3])

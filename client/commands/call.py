@@ -61,8 +61,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--size", default="640x480", help="window or video size WxH (default 640x480)")
     parser.add_argument("--wait-peer", type=float, default=30.0, metavar="S",
                         help="how long to wait for the other party before giving up (default 30)")
-    parser.add_argument("--probe-every", type=int, default=5, metavar="N",
-                        help="send a latency probe after every N-th audio packet (default 5)")
+    parser.add_argument("--probe-every", type=int, default=25, metavar="N",
+                        help="send a latency probe after every N-th audio packet (default 25)")
 
 
 def run(args: argparse.Namespace) -> int:
