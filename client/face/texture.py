@@ -65,13 +65,15 @@ def _paint_head(h: int, w: int, rng: np.random.Generator) -> np.ndarray:
     img = _mix(img, np.array([0.78, 0.58, 0.5], np.float32), 0.25 * g(0.0, -0.86, 0.15, 0.1))  # chin
     # lips
     dy = Y - A.MOUTH_Y
-    up = A.upper_lip_outline(X)
-    low = A.lower_lip_outline(X)
+    # painted a little past the corners, so an open mouth is framed by lip, not skin
+    reach = (A.MOUTH_HALF_WIDTH + 0.014) / A.MOUTH_HALF_WIDTH
+    up = A.upper_lip_outline(X / reach) + 0.006
+    low = A.lower_lip_outline(X / reach) + 0.006
     inside_up = np.minimum(up - dy, dy + 0.004)
     inside_low = np.minimum(low + dy, 0.004 - dy)
-    inside_up = np.minimum(inside_up, A.MOUTH_HALF_WIDTH - ax)
-    inside_low = np.minimum(inside_low, A.MOUTH_HALF_WIDTH - ax)
-    lips = np.maximum(_soft(inside_up, 0.005), _soft(inside_low, 0.005)) * (ax < A.MOUTH_HALF_WIDTH + 0.01)
+    inside_up = np.minimum(inside_up, A.MOUTH_HALF_WIDTH * reach - ax)
+    inside_low = np.minimum(inside_low, A.MOUTH_HALF_WIDTH * reach - ax)
+    lips = np.maximum(_soft(inside_up, 0.005), _soft(inside_low, 0.005)) * (ax < A.MOUTH_HALF_WIDTH * reach)
     lip_colour = _mix(np.broadcast_to(LIP, (h, w, 3)).copy(), np.array([0.50, 0.22, 0.25], np.float32),
                       np.exp(-np.abs(dy) / 0.012).astype(np.float32) * 0.45)
     lip_colour *= (1 + 0.04 * fine)[..., None]
