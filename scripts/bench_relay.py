@@ -35,6 +35,7 @@ import os
 import struct
 import sys
 import time
+from array import array
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -268,8 +269,10 @@ class Party:
     in_flight: int = 0
 
 
-async def _run_load(kind: str, port: int, calls: int, duration: float, warmup: float, saturate: bool,
-                    window: int, mark: Callable[[str], None]) -> dict:  # fmt: skip
+async def _run_load(
+    kind: str, port: int, calls: int, duration: float, warmup: float, saturate: bool, window: int,
+    mark: Callable[[str], None], go: Callable[[], object], prefix: str,
+) -> dict:  # fmt: skip
     from lipsynch.common.wire import Hello, encode
     from lipsynch.server.tokens import mint_token
 
@@ -309,10 +312,12 @@ async def _run_load(kind: str, port: int, calls: int, duration: float, warmup: f
         return Party(client)
 
     for call in range(calls):
-        room = f"bench{call}"
+        room = f"bench{prefix}-{call}"
         parties.append(await open_party(2 * call, room))
         parties.append(await open_party(2 * call + 1, room))
     await asyncio.sleep(0.5)  # let the relay seat everyone before timing anything
+    mark("ready")
+    await loop.run_in_executor(None, go)  # every load process starts its clock together
 
     def frame_for(party: Party, k: int) -> bytes:
         seq = len(party.sent_at)
@@ -375,8 +380,7 @@ async def _run_load(kind: str, port: int, calls: int, duration: float, warmup: f
     for party in parties:
         party.client.close()
     await asyncio.gather(*(p.client.closed for p in parties))
-    latencies.sort()
-    return {"received": received, "latencies_ms": _quantiles(latencies), "load_cpu_s": cpu}
+    return {"received": received, "latencies": array("d", latencies).tobytes(), "load_cpu_s": cpu}
 
 
 def _quantiles(values: list[float]) -> dict[str, float]:
@@ -389,9 +393,9 @@ def _quantiles(values: list[float]) -> dict[str, float]:
     return {"p50": q(0.50), "p99": q(0.99), "max": values[-1] * 1000.0}
 
 
-def _load_process(conn, kind, port, calls, duration, warmup, saturate, window) -> None:
+def _load_process(conn, index, kind, port, calls, duration, warmup, saturate, window) -> None:
     result = asyncio.run(_run_load(kind, port, calls, duration, warmup, saturate, window,
-                                   lambda tag: conn.send((tag, None))))  # fmt: skip
+                                   lambda tag: conn.send((tag, None)), conn.recv, str(index)))  # fmt: skip
     conn.send(("result", result))
 
 
@@ -451,32 +455,50 @@ def run_phase(relay: str, phase: str, args: argparse.Namespace) -> PhaseResult:
     try:
         before = server.ask("metrics")
         ctx = mp.get_context("spawn")
-        parent, child = ctx.Pipe()
-        load_args = (child, relay, server.port, args.calls, args.duration)
-        loader = ctx.Process(
-            target=_load_process, args=(*load_args, args.warmup, phase == "saturated", args.window)
-        )
-        loader.start()
-        tag, _ = parent.recv()
-        assert tag == "start", tag
+        procs = max(1, min(args.load_procs, args.calls))
+        shares = [args.calls // procs + (1 if i < args.calls % procs else 0) for i in range(procs)]
+        loaders = []
+        for index, share in enumerate(shares):
+            parent, child = ctx.Pipe()
+            load_args = (child, index, relay, server.port, share, args.duration, args.warmup)
+            loader = ctx.Process(target=_load_process, args=(*load_args, phase == "saturated", args.window))
+            loader.start()
+            loaders.append((loader, parent))
+
+        def expect(tag: str) -> list:
+            out = []
+            for _, pipe in loaders:
+                got, value = pipe.recv()
+                assert got == tag, (got, tag)
+                out.append(value)
+            return out
+
+        expect("ready")
+        for _, pipe in loaders:
+            pipe.send("go")
+        expect("start")
         cpu_before, t0 = server.ask("cpu"), time.perf_counter()
-        tag, _ = parent.recv()
-        assert tag == "end", tag
+        expect("end")
         cpu_after, elapsed = server.ask("cpu"), time.perf_counter() - t0
-        tag, result = parent.recv()
-        loader.join(10)
+        results = expect("result")
+        for loader, _ in loaders:
+            loader.join(10)
         after = server.ask("metrics")
     finally:
         server.stop()
     drops = _metric_sum(after, "lipsynch_drops_total") - _metric_sum(before, "lipsynch_drops_total")
     p50, p99 = _histogram_quantiles(after)
-    lat = result["latencies_ms"]
+    latencies: list[float] = []
+    for result in results:
+        latencies.extend(array("d", result["latencies"]))
+    latencies.sort()
+    lat = _quantiles(latencies)
     return PhaseResult(
         relay=relay, phase=phase, calls=args.calls,
-        messages_per_s=result["received"] / args.duration,
+        messages_per_s=sum(r["received"] for r in results) / args.duration,
         latency_p50_ms=lat["p50"], latency_p99_ms=lat["p99"], latency_max_ms=lat["max"],
         server_cpu_pct=100.0 * (cpu_after - cpu_before) / max(elapsed, 1e-9),
-        load_cpu_pct=100.0 * result["load_cpu_s"] / args.duration,
+        load_cpu_pct=100.0 * sum(r["load_cpu_s"] for r in results) / args.duration,
         drops=int(drops), server_p50_ms=p50 if relay == "lipsynch" else None,
         server_p99_ms=p99 if relay == "lipsynch" else None,
     )  # fmt: skip
@@ -517,6 +539,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--phases", default="paced,saturated", help="comma-separated: paced, saturated")
     parser.add_argument("--relays", default="lipsynch,bare", help="comma-separated: lipsynch, bare")
+    parser.add_argument(
+        "--load-procs", type=int, default=2, help="load-generator processes sharing the calls (default 2)"
+    )
     parser.add_argument("--repeat", type=int, default=1, help="rounds per relay, alternating (default 1)")
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     args = parser.parse_args(argv)
