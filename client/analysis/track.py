@@ -43,6 +43,10 @@ _SAME_FU_BONUS = 0.02
 #: emitted when that start was first seen, so keeping it keeps the emit latency low.
 _START_WINDOW_S = 0.06
 _START_WEIGHT = 0.05
+#: ... and one the receiver has known since (nearly) the span's start: an occurrence emitted
+#: within ON_TIME_S of the start is the one worth keeping for it.
+ON_TIME_S = 0.15
+_ON_TIME_BONUS = 0.1
 
 
 @dataclass(frozen=True)
@@ -68,6 +72,7 @@ class _Occurrence:
     shown_start: float = 0.0  # start/end as sent: the span, less the room its retired ones take
     shown_end: float | None = None
     sent: tuple[str, float, float | None] | None = field(default=None)
+    first_sent: float | None = None  # media time of its first emission
 
 
 def is_retired(event: FuEvent) -> bool:
@@ -329,6 +334,8 @@ class FuTrack:
                 continue
             if o.sent is not None:
                 o.revision += 1
+            else:
+                o.first_sent = now
             o.sent = state
             events.append(FuEvent(o.fu, state[1], state[2], o.seq, o.revision, round(now, 6)))
         return events
@@ -370,6 +377,8 @@ def _align(occs: Sequence[_Occurrence], props: Sequence[Proposal], horizon: floa
             near = max(0.0, 1.0 - abs(o.start - p.start) / _START_WINDOW_S)
             if ov > 0 or near > 0:
                 sim = ov + _START_WEIGHT * near + (_SAME_FU_BONUS if o.fu == p.fu else 0.0)
+                if o.first_sent is not None and o.first_sent <= p.start + ON_TIME_S:
+                    sim += _ON_TIME_BONUS
                 if score[i - 1][j - 1] + sim > best:
                     best, how = score[i - 1][j - 1] + sim, 0
             score[i][j], move[i][j] = best, how
