@@ -143,7 +143,8 @@ def build_skin() -> SkinSurface:
     back_uv = A.head_uv(0.8 * positions[:, 0], 1.0 + 0.12 * (positions[:, 1] / 1.3))
     nape_uv = A.head_uv(0.5 * positions[:, 0], np.full(positions.shape[0], -1.12, np.float32))
     behind = (cos_t < -0.05).reshape(-1)
-    uvs = np.where((back.reshape(-1) > 0.5)[:, None], back_uv, np.where(behind[:, None], nape_uv, uvs))
+    nape = behind & (positions[:, 1] < -0.4)
+    uvs = np.where((behind & ~nape)[:, None], back_uv, np.where(nape[:, None], nape_uv, uvs))
     triangles = grid_triangles(rows, cols, wrap=True, mirror_from=cols // 2)
 
     # the parting line: duplicate the row between the corners, lower triangles use the copies

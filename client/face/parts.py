@@ -112,9 +112,9 @@ def neck() -> MeshPart:
     ys = np.linspace(-0.55, -1.85, 10)
     az = np.linspace(-np.pi, np.pi, 32, endpoint=False)
     Y, Z = np.meshgrid(ys, az, indexing="ij")
-    flare = 1 + 0.35 * A.smoothstep(-1.45, -1.85, Y)
-    x = 0.45 * flare * np.sin(Z)
-    z = -0.08 + 0.44 * flare * np.cos(Z)
+    flare = 1 + 0.3 * A.smoothstep(-1.3, -1.75, Y)
+    x = 0.5 * flare * np.sin(Z)
+    z = -0.1 + 0.46 * flare * np.cos(Z)
     pos = np.stack([x, Y, z], -1).reshape(-1, 3)
     uv = A.tile_uv("neck", (Z.reshape(-1) + np.pi) / (2 * np.pi), (Y.reshape(-1) + 0.55) / -1.3)
     tris = grid_triangles(ys.size, az.size, wrap=True)
@@ -123,17 +123,17 @@ def neck() -> MeshPart:
 
 def torso() -> MeshPart:
     """Shoulders and chest in a sweater, with a round neckline."""
-    ys = np.linspace(-1.38, -3.2, 18)
+    ys = np.linspace(-1.28, -3.2, 18)
     az = np.linspace(-np.pi, np.pi, 40, endpoint=False)
     Y, Z = np.meshgrid(ys, az, indexing="ij")
-    spread = A.smoothstep(-1.38, -1.9, Y)
-    rx = 0.55 + 1.3 * np.sqrt(spread)
-    rz = 0.5 + 0.12 * spread
+    spread = A.smoothstep(-1.28, -1.78, Y)
+    rx = 0.6 + 1.3 * np.sqrt(spread)
+    rz = 0.55 + 0.12 * spread
     drop = 0.25 * (1 - spread) * (np.sin(Z) ** 2)  # the neckline dips toward the shoulders
     x = rx * np.sign(np.sin(Z)) * np.abs(np.sin(Z)) ** 0.8
     z = -0.1 + rz * np.cos(Z)
     pos = np.stack([x, Y - drop, z], -1).reshape(-1, 3)
-    uv = A.tile_uv("cloth", (Z.reshape(-1) + np.pi) / (2 * np.pi), (Y.reshape(-1) + 1.38) / -1.82)
+    uv = A.tile_uv("cloth", (Z.reshape(-1) + np.pi) / (2 * np.pi), (Y.reshape(-1) + 1.28) / -1.92)
     tris = grid_triangles(ys.size, az.size, wrap=True)
     return MeshPart("torso", pos, uv, tris, specular=0.05)
 
@@ -144,8 +144,8 @@ def ear(side: int) -> MeshPart:
     az = np.linspace(-np.pi, np.pi, 20)
     E, Z = np.meshgrid(el, az, indexing="ij")
     d = np.stack([np.cos(E) * np.sin(Z), np.sin(E), np.cos(E) * np.cos(Z)], -1).reshape(-1, 3)
-    local = d * np.array([0.035, 0.30, 0.17])
-    local[:, 0] += 0.05 * (1 - (d[:, 1] ** 2 + d[:, 2] ** 2))  # the bowl stands out from the head
+    local = d * np.array([0.03, 0.28, 0.15])
+    local[:, 0] += 0.03 * (1 - (d[:, 1] ** 2 + d[:, 2] ** 2))  # the bowl stands out from the head
     tilt = np.radians(12.0)  # ears lean back a little
     y = local[:, 1] * np.cos(tilt) - local[:, 2] * np.sin(tilt)
     z = local[:, 1] * np.sin(tilt) + local[:, 2] * np.cos(tilt)
