@@ -6,8 +6,8 @@ Posing happens in three steps on the rest surface, all vectorised numpy:
    rule, see `muscles`);
 2. the jaw turns everything weighted to it (lower lip, chin, lower teeth,
    tongue, the floor of the mouth) about the joint's axis, by
-   ``JAW_GAIN * (jaw - 90)`` degrees (see `anatomy.model_jaw_degrees`), each vertex by its own jaw weight so
-   the cheeks stretch smoothly;
+   ``JAW_GAIN * (jaw - 90)`` degrees (see `anatomy.model_jaw_degrees`),
+   each vertex by its own jaw weight so the cheeks stretch smoothly;
 3. BLINK turns the upper lids down about the eyes' centres.
 
 Contractions are clamped to [0, 1] and the jaw to [90, JAW_MAX] degrees; a
@@ -50,7 +50,7 @@ def _build() -> tuple[FaceMesh, Landmarks]:
     skin = build_skin()
     p = skin.part.positions
     cols = skin.seam_columns
-    n_cols = COLUMNS
+    n_cols = COLUMNS  # grid vertices are row-major, COLUMNS to a row
     originals = skin.seam_row * n_cols + cols
     mid = int(np.argmin(np.abs(p[originals, 0])))
     upper_mid = int(originals[mid])
@@ -116,7 +116,7 @@ class FaceModel:
         self._rest = mesh.positions
         self._jaw_idx = np.nonzero(mesh.jaw_weight > 1e-4)[0]
         self._jaw_w = mesh.jaw_weight[self._jaw_idx]
-        self._lid_idx = np.nonzero(mesh.part == mesh.part[mesh.part_ranges["upper_lid"][0]])[0]
+        self._lid_idx = np.nonzero(mesh.mask("upper_lid"))[0]
         self._lid_eye = mesh.eye_index[self._lid_idx]
         self._prepare_normals()
 

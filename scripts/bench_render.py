@@ -1,0 +1,42 @@
+"""Render rate of the face, headless: deformation + normals + draw + read-back per frame.
+
+    .venv/bin/python scripts/bench_render.py [--frames 300] [--sizes 640x480,320x240] [--json out.json]
+
+Prints one row per frame size; `lipsynch face --benchmark` measures the
+default size alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from lipsynch.client.commands.face import parse_size
+from lipsynch.client.face.benchmark import run_benchmark
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--frames", type=int, default=300)
+    parser.add_argument("--sizes", default="640x480,320x240,1280x720")
+    parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
+    args = parser.parse_args(argv)
+    results = []
+    print(f"{'size':>10} {'fps':>7} {'deform':>8} {'normals':>8} {'draw+read':>10} {'p95 ms':>7}")
+    for spec in args.sizes.split(","):
+        width, height = parse_size(spec)
+        r = run_benchmark(width, height, args.frames)
+        results.append(r.as_dict())
+        print(f"{spec:>10} {r.fps:7.1f} {r.deform_ms:8.2f} {r.normals_ms:8.2f} {r.draw_read_ms:10.2f} "
+              f"{r.p95_ms:7.2f}", flush=True)
+    print(f"renderer: {results[0]['renderer'] if results else '?'}", file=sys.stderr)
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(results, fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
