@@ -65,6 +65,7 @@ from .scheduler import LookAheadScheduler
 
 FRAME = FRAME_SAMPLES / SAMPLE_RATE
 Int16Array = npt.NDArray[np.int16]
+JawTrack = Callable[[npt.NDArray[np.float64]], npt.NDArray[np.float64]]
 
 
 # -- audio and reference input ------------------------------------------------------
@@ -315,7 +316,7 @@ class SimulationResult:
 def best_lag(
     times: npt.NDArray[np.float64],
     shown: npt.NDArray[np.float64],
-    ideal: Callable[[npt.NDArray[np.float64]], npt.NDArray[np.float64]],
+    ideal: JawTrack,
     max_lag: float = 0.12,
     step: float = 0.001,
 ) -> tuple[float, float]:
@@ -328,7 +329,9 @@ def best_lag(
     return best
 
 
-def _ideal_jaw(events: Sequence[FuEvent], fps: float, start: float, end: float, step: float = 0.001):  # type: ignore[no-untyped-def]
+def _ideal_jaw(events: Sequence[FuEvent], fps: float, start: float, end: float,
+               step: float = 0.001) -> JawTrack:
+    """The jaw an ideal receiver shows, every event (final revisions) known in advance."""
     final: dict[int, FuEvent] = {}
     for e in events:
         if e.seq not in final or e.revision > final[e.seq].revision:
@@ -427,7 +430,7 @@ def simulate(
         ticks += 1
         if progress is not None and ticks % 500 == 0:
             progress(min(1.0, next_tick / end_wall))
-        next_tick += tick
+        next_tick = ticks * tick  # from the start, so the ticks do not accumulate rounding
 
     m2e = np.array([p.at - wall(p.frame.media_time) for p in played
                     if p.frame is not None and p.frame.kind == "audio"])
