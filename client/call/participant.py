@@ -251,6 +251,8 @@ class Participant:
 
     async def run(self) -> ParticipantResult:
         self._loop = asyncio.get_running_loop()
+        if self.playout is not None:
+            await self.playout.prepare()
         welcome = await self.link.connect()
         if welcome.peer_present:
             self._peer_present.set()

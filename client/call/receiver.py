@@ -220,6 +220,7 @@ class Playout:
         self._gl = ThreadPoolExecutor(1, thread_name_prefix="lipsynch-gl")
         self._writer = ThreadPoolExecutor(1, thread_name_prefix="lipsynch-writer")
         self._render_estimate = 0.02
+        self._prepared = False
         self.samples_heard = 0
 
     def _on_heard(self, item: PlayedFrame, pcm: np.ndarray) -> None:
@@ -250,7 +251,11 @@ class Playout:
             if wait > 0:
                 await asyncio.sleep(wait)
             now = self.now()
-            media = self.clock.media_time() + max(0.0, slot - now)
+            self.clock.advance(now)
+            if slot <= now:  # a slot already heard: pose it for what was heard then
+                media = self.clock.history.media_time(slot)
+            else:
+                media = self.clock.media_time() + (slot - now)
             pose = self.core.pose_for(media)
             began = self.now()
             image = await loop.run_in_executor(self._gl, sink.render, pose)
@@ -261,19 +266,27 @@ class Playout:
             self.clock.advance(shown)
             self.core.latency.add_av_sync(media, self.clock.history.media_time(shown))
             self.core.stats.frames_shown += 1
-            self.core.stats.frames_late += ready > slot + 1e-3
-            # Fill the slots this frame overran with it, so frame k stays at time k / fps.
-            overran = max(1, int((shown - self.t0) * self.fps) - k + 1) if ready > slot else 1
-            for _ in range(overran):
-                self._writer.submit(sink.show, image)
-            self.core.stats.frames_repeated += overran - 1
-            k += overran
+            late = ready > slot + 1e-3
+            self.core.stats.frames_late += late
+            self._writer.submit(sink.show, image)
+            k += 1
+            # More than a few slots behind: repeat this frame over them rather than fall further back.
+            behind = int((self.now() - self.t0) * self.fps) - k
+            if behind > 3:
+                for _ in range(behind):
+                    self._writer.submit(sink.show, image)
+                self.core.stats.frames_repeated += behind
+                k += behind
+
+    async def prepare(self) -> None:
+        """The GL context and a first draw, in the GL thread, before the call starts."""
+        if self.sink is not None and not self._prepared:
+            await asyncio.get_running_loop().run_in_executor(self._gl, self.sink.prepare)
+        self._prepared = True
 
     async def run(self, stop: asyncio.Event) -> None:
         """Play until `stop` is set; then flush the writer and close the sink."""
-        loop = asyncio.get_running_loop()
-        if self.sink is not None:  # the GL context and the first draw, before any slot is due
-            await loop.run_in_executor(self._gl, self.sink.prepare)
+        await self.prepare()
         tasks = [asyncio.create_task(self._audio_loop(stop))]
         if self.sink is not None:
             tasks.append(asyncio.create_task(self._display_loop(stop)))
@@ -287,6 +300,7 @@ class Playout:
             for task in [*tasks, stopper]:
                 task.cancel()
             await asyncio.gather(*tasks, stopper, return_exceptions=True)
+            loop = asyncio.get_running_loop()
             if self.sink is not None:
                 await loop.run_in_executor(self._writer, lambda: None)  # drain queued writes
                 await loop.run_in_executor(self._gl, self.sink.close)
