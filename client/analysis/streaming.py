@@ -58,6 +58,8 @@ class AnalyzerConfig:
     restart_after_s: float = 15.0  # restart the allphone utterance at the next pause after this long
     #: a final phone up to this long that no emitted FU can carry joins its neighbour (see FuTrack)
     absorb_s: float = 0.08
+    #: the allphone hypothesis is read after every this many samples (a frame is 160)
+    step_samples: int = 160
 
 
 def proposals_from_phones(phones: list[Phone], open_last: bool) -> list[Proposal]:
@@ -146,11 +148,15 @@ class StreamingAnalyzer:
         if block.start_sample > self._next_sample:  # dropped audio: silence keeps media time right
             gap = np.zeros(block.start_sample - self._next_sample, dtype=np.int16)
             samples = np.concatenate([gap, samples])
-        self._fast.process_raw(np.ascontiguousarray(samples, dtype=np.int16).tobytes())
-        self._next_sample += len(samples)
-        if self._settler is not None:
-            self._audio.append(samples)
-        events = self._step()
+        events: list[FuEvent] = []
+        step = max(1, self.config.step_samples)
+        for i in range(0, len(samples), step):  # a hypothesis every 10 ms, whatever the block size
+            piece = np.ascontiguousarray(samples[i:i + step], dtype=np.int16)
+            self._fast.process_raw(piece.tobytes())
+            self._next_sample += len(piece)
+            if self._settler is not None:
+                self._audio.append(piece)
+            events += self._step()
         self.cpu_seconds += time.thread_time() - t0
         return events
 

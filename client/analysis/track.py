@@ -343,8 +343,16 @@ class FuTrack:
 
 def _match(occs: Sequence[_Occurrence], props: Sequence[Proposal],
            horizon: float) -> tuple[dict[int, int], set[int]]:
-    """Proposal index -> occurrence index: the alignment, then what lies between pairs, in order."""
-    pairs = _align(occs, props, horizon)
+    """Proposal index -> occurrence index: the alignment, then what lies between pairs, in order.
+
+    The unchanged head (same FU, start and end) pairs off directly; only the
+    rest, usually the last few phones, goes through the alignment.
+    """
+    k = 0
+    while (k < len(occs) and k < len(props) and occs[k].fu == props[k].fu
+           and abs(occs[k].start - props[k].start) < 1e-9 and occs[k].end == props[k].end):
+        k += 1
+    pairs = [(i, i) for i in range(k)] + [(i + k, j + k) for i, j in _align(occs[k:], props[k:], horizon)]
     matched: dict[int, int] = {}
     used: set[int] = set()
     prev_i, prev_j = -1, -1
