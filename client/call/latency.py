@@ -68,6 +68,7 @@ class LatencyLog:
     fu_emit: list[float] = field(default_factory=list)  # seconds of media time
     fu_margin: list[float] = field(default_factory=list)  # seconds; negative = arrived late
     render: list[float] = field(default_factory=list)  # seconds per rendered frame
+    display_lateness: list[float] = field(default_factory=list)  # seconds a frame was ready after its slot
 
     def stamp(self, seq: int, stage: str, wall: float) -> None:
         if stage not in AUDIO_STAGES:
@@ -101,6 +102,7 @@ class LatencyLog:
         }
         stages["device"] = {"p50": self.device_latency * ms, "p95": self.device_latency * ms}
         stages["render"] = summarise([v * ms for v in self.render])
+        stages["display_lateness"] = summarise([v * ms for v in self.display_lateness])
         av = [abs(v) * ms for v in self.av_sync]
         late = sum(1 for m in self.fu_margin if m < 0)
         return {

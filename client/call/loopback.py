@@ -104,7 +104,8 @@ async def run_loopback(options: LoopbackOptions, progress: Progress | None = Non
     report["playout"] = {
         "playout_delay_ms": round(core.scheduler.playout_delay * 1000, 1),
         "jitter_buffer_target_ms": round(core.jitter.target_delay * 1000, 1),
-        "underruns": core.jitter.stats.underruns,
+        "underruns": core.underruns_mid_stream(),
+        "underruns_total": core.jitter.stats.underruns,
         "concealed": core.jitter.stats.concealed,
         "frames_shown": core.stats.frames_shown,
         "frames_late": core.stats.frames_late,

@@ -85,6 +85,7 @@ class ReceiverCore:
         self._fu_seen: set[int] = set()
         self.fu_latest: dict[int, FuEvent] = {}  # newest revision of every FU received
         self.fu_stream = FuStreamDecoder()
+        self.stalls: list[float] = []  # media times at which the output stalled
         self.first_media: float | None = None
         self.last_media: float | None = None
         self._fu_waiting: list[tuple[float, float]] = []  # (start, arrival) until heard
@@ -171,6 +172,8 @@ class ReceiverCore:
             return  # playout has not started: silence, not part of the call
         if frame.kind == "audio":
             self.latency.stamp(frame.seq, "playout", self.wall(item.at))
+        elif frame.kind == "stall":
+            self.stalls.append(frame.media_time)
         waiting = []
         for start, arrival in self._fu_waiting:
             if start <= frame.media_time + FRAME:
@@ -181,6 +184,11 @@ class ReceiverCore:
         self._fu_waiting = waiting
         if self.on_heard is not None:
             self.on_heard(item, pcm)
+
+    def underruns_mid_stream(self) -> int:
+        """Stalls before the last audio received: the stream ending is not an underrun."""
+        end = (self.last_media or 0.0) - FRAME
+        return sum(1 for m in self.stalls if m < end)
 
     @property
     def drained(self) -> bool:
@@ -221,6 +229,8 @@ class Playout:
         self._writer = ThreadPoolExecutor(1, thread_name_prefix="lipsynch-writer")
         self._render_estimate = 0.02
         self._prepared = False
+        self._last_image: object | None = None
+        self._frames_out = 0
         self.samples_heard = 0
 
     def _on_heard(self, item: PlayedFrame, pcm: np.ndarray) -> None:
@@ -262,14 +272,18 @@ class Playout:
             ready = self.now()
             self._render_estimate = 0.8 * self._render_estimate + 0.2 * (ready - began)
             self.core.latency.render.append(ready - began)
-            shown = max(ready, slot)
-            self.clock.advance(shown)
+            # A recording shows each frame at its slot (its time stamp); a window when it is drawn.
+            shown = slot if getattr(sink, "shows_at_slot", False) else max(ready, slot)
+            self.clock.advance(max(ready, slot))
             self.core.latency.add_av_sync(media, self.clock.history.media_time(shown))
+            self.core.latency.display_lateness.append(max(0.0, ready - slot))
             self.core.stats.frames_shown += 1
             late = ready > slot + 1e-3
             self.core.stats.frames_late += late
             self._writer.submit(sink.show, image)
+            self._last_image = image
             k += 1
+            self._frames_out = k
             # More than a few slots behind: repeat this frame over them rather than fall further back.
             behind = int((self.now() - self.t0) * self.fps) - k
             if behind > 3:
@@ -277,6 +291,7 @@ class Playout:
                     self._writer.submit(sink.show, image)
                 self.core.stats.frames_repeated += behind
                 k += behind
+                self._frames_out = k
 
     async def prepare(self) -> None:
         """The GL context and a first draw, in the GL thread, before the call starts."""
@@ -301,6 +316,11 @@ class Playout:
                 task.cancel()
             await asyncio.gather(*tasks, stopper, return_exceptions=True)
             loop = asyncio.get_running_loop()
+            if self.sink is not None and self._last_image is not None:
+                # The picture lasts as long as the sound: hold the last frame to the end of the audio.
+                heard_frames = int(self.samples_heard / 16000 * self.fps + 0.999)
+                for _ in range(heard_frames - self._frames_out):
+                    self._writer.submit(self.sink.show, self._last_image)
             if self.sink is not None:
                 await loop.run_in_executor(self._writer, lambda: None)  # drain queued writes
                 await loop.run_in_executor(self._gl, self.sink.close)

@@ -17,7 +17,12 @@ from lipsynch.common.muscles import Pose
 
 
 class RecordingSink:
-    """Renders headless through EGL and writes the face and the heard audio to one MP4."""
+    """Renders headless through EGL and writes the face and the heard audio to one MP4.
+
+    A frame is seen at its time stamp in the file, whenever it was rendered.
+    """
+
+    shows_at_slot = True
 
     def __init__(self, path: str | Path, *, width: int = 640, height: int = 480, fps: float = 30.0,
                  audio_rate: int = 16000) -> None:
