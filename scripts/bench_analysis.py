@@ -24,6 +24,7 @@ from lipsynch.client.audio.files import read_audio_file
 
 VARIANTS = {
     "stream allphone": AnalyzerConfig(search="allphone"),
+    "stream allphone wip=0.65": AnalyzerConfig(search="allphone", settings=SearchSettings(allphone_wip=0.65)),
     "stream words (default)": AnalyzerConfig(),
     "stream words absorb=0": AnalyzerConfig(absorb_s=0.0),
     "stream words wip=0.65": AnalyzerConfig(settings=SearchSettings(allphone_wip=0.65)),
@@ -58,13 +59,14 @@ def main() -> int:
             scores.append(score(c.name, "streaming", ev, c.reference, len(audio[c.name]) / 16000, cpu))
         rows.append((name, total(scores)))
         print(f"done: {name}", file=sys.stderr, flush=True)
-    print(f"{'variant':<26} {'jaw°':>6} {'lip':>6} {'recall':>8} {'prec':>8} "
-          f"{'p50ms':>6} {'p95ms':>6} {'RTF':>6}")
+    print(f"{'variant':<28} {'jaw°':>6} {'lip':>6} {'recall':>8} {'prec':>8} "
+          f"{'p50ms':>6} {'p95ms':>6} {'RTF':>6} {'ev/s':>5}")
     for name, s in rows:
         p50 = f"{1000 * s.latency_p50:6.0f}" if s.latencies else f"{'-':>6}"
         p95 = f"{1000 * s.latency_p95:6.0f}" if s.latencies else f"{'-':>6}"
-        print(f"{name:<26} {s.jaw_rmse:6.3f} {s.lip_rmse:6.3f} {s.closures_found:>4}/{s.closures:<3} "
-              f"{s.closures_confirmed:>4}/{s.closures_analysed:<3} {p50} {p95} {s.rtf:6.3f}")
+        print(f"{name:<28} {s.jaw_rmse:6.3f} {s.lip_rmse:6.3f} {s.closures_found:>4}/{s.closures:<3} "
+              f"{s.closures_confirmed:>4}/{s.closures_analysed:<3} {p50} {p95} {s.rtf:6.3f} "
+              f"{s.events / s.duration:5.0f}")
     if args.json:
         Path(args.json).write_text(json.dumps({n: s.as_json() for n, s in rows}, indent=2) + "\n")
     return 0
