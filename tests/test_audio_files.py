@@ -11,7 +11,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lipsynch.client.audio import AudioBlock, FileAudioSource, MicrophoneSource, blocks_of, read_audio_file
+from lipsynch.client.audio import (
+    AudioBlock,
+    FileAudioSource,
+    MicrophoneSource,
+    blocks_of,
+    list_devices,
+    read_audio_file,
+)
 from lipsynch.common.errors import AudioFormatError, DeviceError
 
 CLIP = Path(__file__).parent / "data" / "librivox" / "sense_and_sensibility_01_austen_64kb-0880.wav"
@@ -161,3 +168,21 @@ async def test_microphone_callback_blocks_are_stamped_in_order() -> None:
     await asyncio.sleep(0)
     assert [b.start_sample for b in got] == [0, 160, 320]
     assert [int(b.samples[0]) for b in got] == [0, 1, 2]
+
+
+@pytest.mark.skipif(bool(list_devices()), reason="this machine has audio devices")
+async def test_no_microphone_at_all_is_a_device_error() -> None:
+    with pytest.raises(DeviceError, match="lipsynch devices"):
+        async for _ in MicrophoneSource():
+            pass
+
+
+def test_devices_command_without_devices(capsys: pytest.CaptureFixture[str]) -> None:
+    from lipsynch.client.cli import main
+
+    code = main(["devices"])
+    out = capsys.readouterr().out
+    if list_devices():
+        assert code == 0 and "name" in out
+    else:
+        assert code == 1 and "no audio devices" in out

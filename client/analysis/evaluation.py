@@ -19,11 +19,13 @@ from lipsynch.client.audio.blocks import RATE, blocks_of
 from lipsynch.client.audio.files import read_audio_file
 from lipsynch.common.errors import InvalidInput
 from lipsynch.common.events import FuEvent
+from lipsynch.common.fu import FOLLOWING_FU
 
 from .measures import closure_counts, emit_latencies, final_spans, percentile, trajectory_error
 from .offline import analyze_offline
 from .reference import load_reference
 from .streaming import AnalyzerConfig, StreamingAnalyzer
+from .track import RETIRED_S
 
 REFERENCE_SUFFIX = ".phone.json"
 
@@ -51,8 +53,8 @@ class ClipScore:
     latency_p50: float
     latency_p95: float
     rtf: float
-    fus: int
-    events: int
+    fus: int  # final FUs, retired occurrences left out
+    events: int  # every event sent, revisions included
     cpu: float
     samples: int = 0
     latencies: list[float] = field(default_factory=list, repr=False)
@@ -124,7 +126,8 @@ def score(name: str, mode: str, events: Sequence[FuEvent], reference_path: Path,
     cc = closure_counts(spans, reference, fps)
     lat = emit_latencies(events) if mode == "streaming" else []
     return ClipScore(name, mode, duration, err.jaw_rmse, err.lip_rmse, cc.reference, cc.found, cc.analysed,
-                     cc.confirmed, percentile(lat, 50), percentile(lat, 95), cpu / duration, len(spans),
+                     cc.confirmed, percentile(lat, 50), percentile(lat, 95), cpu / duration,
+                     sum(not (sp.fu == FOLLOWING_FU and sp.duration <= RETIRED_S * 1.5) for sp in spans),
                      len(events), cpu, err.samples, lat)
 
 
