@@ -11,7 +11,7 @@ dozen FUs a second:
   start relative to the FU before it, a revision's as a shift;
 - ends are implicit: FUs are contiguous (silence is the FU ``rest``), so an
   FU ends where the next starts; only the last FU of a stream gets an
-  explicit end;
+  explicit end (`encode(..., final=True)`);
 - revision numbers are implicit: each revision record is the next one.
 
 Records (the first integer says which):
@@ -84,13 +84,14 @@ class FuStreamEncoder:
         """
         self._synced = False
 
-    def encode(self, events: Iterable[FuEvent]) -> list[int]:
+    def encode(self, events: Iterable[FuEvent], final: bool = False) -> list[int]:
+        """Records for `events`; ends only with `final` (the end of the stream)."""
         out: list[int] = []
         for event in events:
             if event.seq in self._wire_seq:
-                out += self._revise(event)
+                out += self._revise(event, final)
             else:
-                out += self._new(event)
+                out += self._new(event, final)
         return out
 
     def _last_start(self) -> int:
@@ -102,7 +103,7 @@ class FuStreamEncoder:
         self._base = base_cs
         return [SYNC, self._next_seq, base_cs]
 
-    def _new(self, event: FuEvent) -> list[int]:
+    def _new(self, event: FuEvent, final: bool) -> list[int]:
         out: list[int] = []
         start = to_cs(event.start)
         delay = max(0, to_cs(event.emitted_at) - start) if event.emitted_at is not None else 0
@@ -114,11 +115,11 @@ class FuStreamEncoder:
         self._wire_seq[event.seq] = seq
         self._known.append(_Known(seq, start, event.fu))
         out += [_FU_INDEX[event.fu], delta, min(delay, MAX_DELTA_CS)]
-        if event.end is not None:
+        if final and event.end is not None:
             out += self._end(self._known[-1], to_cs(event.end))
         return out
 
-    def _revise(self, event: FuEvent) -> list[int]:
+    def _revise(self, event: FuEvent, final: bool) -> list[int]:
         seq = self._wire_seq[event.seq]
         if not self._synced or not self._known:
             self.dropped_revisions += 1
@@ -134,7 +135,7 @@ class FuStreamEncoder:
         if event.fu != known.fu or start != known.start_cs:
             out += [REVISE_BASE + back, _FU_INDEX[event.fu], start - known.start_cs]
             known.fu, known.start_cs = event.fu, start
-        if event.end is not None and seq == newest and to_cs(event.end) != known.end_cs:
+        if final and event.end is not None and seq == newest and to_cs(event.end) != known.end_cs:
             out += self._end(known, to_cs(event.end))
         return out
 

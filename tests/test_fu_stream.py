@@ -82,10 +82,12 @@ def test_first_emissions_carry_emit_time_and_cost_three_bytes() -> None:
 def test_end_of_stream_and_revisions() -> None:
     enc, dec = FuStreamEncoder(), FuStreamDecoder()
     out = dec.decode(enc.encode([FuEvent("m", 1.0, None, 1), FuEvent("AA", 1.1, None, 2)]))
-    out += dec.decode(enc.encode([FuEvent("b", 1.02, None, 1, 1), FuEvent("AA", 1.1, 1.35, 2, 1)]))
+    batch = [FuEvent("b", 1.02, None, 1, 1), FuEvent("AA", 1.1, 1.35, 2, 1)]
+    out += dec.decode(enc.encode(batch, final=True))
     assert [(e.fu, e.seq, e.revision) for e in out] == [("m", 0, 0), ("AA", 1, 0), ("b", 0, 1), ("AA", 1, 1)]
     assert out[2].start == pytest.approx(1.02) and out[3].end == pytest.approx(1.35)
-    assert enc.encode([FuEvent("AA", 1.1, 1.35, 2, 2)]) == []  # nothing changed: nothing sent
+    assert enc.encode([FuEvent("AA", 1.1, 1.35, 2, 2)], final=True) == []  # nothing changed: nothing sent
+    assert enc.encode([FuEvent("AA", 1.1, 1.5, 2, 3)]) == []  # ends travel only at the end of a stream
 
 
 def test_reset_resynchronises_and_forgets_older_fus() -> None:

@@ -23,7 +23,9 @@ from lipsynch.client.audio.blocks import AudioBlock
 from lipsynch.client.media.opus import OpusEncoder
 from lipsynch.common import wire
 from lipsynch.common.events import ExpressionEvent, FuEvent
+from lipsynch.common.fu import key_positions
 from lipsynch.common.fu_stream import FuStreamEncoder
+from lipsynch.common.muscles import JAW, MOUTH_MUSCLES, Pose
 
 from .expression_sources import BlinkGenerator, BrowRaiser, KeyExpressions
 
@@ -33,24 +35,46 @@ FRAME_SAMPLES = 320
 SCRIPT_LEAD = 0.5
 
 
+def _mouth(fu: str) -> tuple[Pose, ...] | None:
+    return key_positions(fu).positions
+
+
 class RevisionFilter:
     """Which analysis events are worth sending live.
 
-    Every first emission goes. A revision goes only if it changes the FU's
-    identity or moves its start by at least `min_shift`, and only while the
-    FU's start is within `horizon` of the newest captured audio: older than
-    that, the receiver (whose playout runs a few hundred ms behind) has
-    already shown it, and the scheduler never goes back. An end goes only
-    for the last FU of a stream (FUs are contiguous otherwise). This keeps
-    the FU stream near a dozen events a second instead of the analysis's
-    three dozen, with the same picture.
+    Every first emission goes. A revision goes only if it changes what the
+    face shows: an FU whose mouth positions differ from the one sent (by
+    `min_jaw` degrees or `min_contraction`; t for d changes nothing a viewer
+    sees, as the paper says of homophones), or a start moved by at least
+    `min_shift`; and only while the FU's start is within `horizon` of the
+    newest captured audio: older than that, the receiver (whose playout runs
+    a few hundred ms behind) has shown it already, and the scheduler never
+    goes back. An end goes only for the last FU of a stream (FUs are
+    contiguous otherwise). The analysis revises about thirty times a second;
+    this keeps the FU stream under a kilobit per second with the same picture.
     """
 
-    def __init__(self, horizon: float = 0.35, min_shift: float = 0.02) -> None:
+    def __init__(self, horizon: float = 0.35, min_shift: float = 0.03, min_jaw: float = 0.6,
+                 min_contraction: float = 0.15) -> None:
         self.horizon = horizon
         self.min_shift = min_shift
+        self.min_jaw = min_jaw
+        self.min_contraction = min_contraction
         self._sent: dict[int, FuEvent] = {}
         self.dropped = 0
+
+    def _looks_different(self, a: str, b: str) -> bool:
+        if a == b:
+            return False
+        pa, pb = _mouth(a), _mouth(b)
+        if pa is None or pb is None or len(pa) != len(pb):  # h, NG, or a diphthong for a phoneme
+            return True
+        for x, y in zip(pa, pb, strict=True):
+            if abs(x[JAW] - y[JAW]) >= self.min_jaw:
+                return True
+            if any(abs(x[m] - y[m]) >= self.min_contraction for m in MOUTH_MUSCLES):
+                return True
+        return False
 
     def keep(self, events: Iterable[FuEvent], now: float, final: bool = False) -> list[FuEvent]:
         out = []
@@ -60,15 +84,15 @@ class RevisionFilter:
                 out.append(event)
             elif final and event.end is not None:
                 out.append(event)
-            elif (event.fu != sent.fu or abs(event.start - sent.start) >= self.min_shift) and (
-                event.start > now - self.horizon
+            elif event.start > now - self.horizon and (
+                self._looks_different(event.fu, sent.fu) or abs(event.start - sent.start) >= self.min_shift
             ):
                 out.append(event)
             else:
                 self.dropped += 1
                 continue
             self._sent[event.seq] = event
-        if len(self._sent) > 512:
+        if len(self._sent) > 512:  # FUs this old are past revising
             for seq in sorted(self._sent)[:256]:
                 del self._sent[seq]
         return out
@@ -161,7 +185,7 @@ class SenderCore:
         last = self.latest[max(self.latest, key=lambda s: self.latest[s].start)]
         if last.end is None:
             return []
-        records = self.fu_stream.encode(self.revisions.keep([last], self.media_time, final=True))
+        records = self.fu_stream.encode(self.revisions.keep([last], self.media_time, final=True), final=True)
         return [wire.FuBatch(tuple(records))] if records else []
 
     def restart_stream(self) -> None:
