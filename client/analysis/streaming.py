@@ -18,12 +18,31 @@ default) or in its own thread (`ThreadedSettler`, what `AnalysisWorker`
 uses so that the allphone search never waits for an utterance).
 
 Measured with scripts/bench_analysis.py over tests/data/librivox (24.7 s of
-speech, 29 closures); see that script for the table. The earlier variants,
-word decoding in streaming mode with short stretches aligned as soon as
-their words were stable, scored jaw 0.93 degrees and 23/29 closures: a
-streaming word search normalises with a running cepstral mean that is wrong
-at the start of a stream, and stretches cut at streaming word boundaries
-align worse than utterances cut at pauses.
+speech, 29 closures of 30 ms or more; RTF = CPU seconds per audio second on
+one core of a shared 2-core machine; ev/s = events sent, revisions included):
+
+    variant                      jaw deg  lip    recall  prec   emit p50/p95  RTF   ev/s
+    offline words + alignment     0.50    0.14   27/29   26/30     -           0.24   10
+    streaming allphone alone      1.61    0.48   19/29   21/26   80/140 ms     0.07   70
+    streaming, the default        0.69    0.15   27/29   26/30   79/140 ms     0.25   85
+      allphone wip 0.65 (PS's)    0.88    0.22   27/29   26/30   80/363 ms     0.22   51
+      word maxhmmpf 30000 (PS's)  0.77    0.16   27/29   27/30   79/140 ms     0.32   85
+
+Why these settings: the allphone search with a high word (phone) insertion
+weight over-segments, so nearly every aligned phone finds an occurrence that
+was emitted within a few frames of its start (the p95); the surplus is
+retired. The price is more revisions on the wire and a rougher live view
+before settling (allphone alone: jaw 1.61 against 1.47 with PocketSphinx's
+insertion weight). A narrower word search (maxhmmpf 1500) is both faster
+and, here, closer to the reference. An aligned phone of 80 ms or less that
+no emitted occurrence can carry is given to its neighbour instead of going
+out late (closures excepted).
+
+The variants tried before, word decoding in streaming mode with short
+stretches aligned as soon as their words were stable, scored jaw 0.93 and
+23/29 closures: a streaming word search normalises with a running cepstral
+mean that is wrong at the start of a stream, and stretches cut at streaming
+word boundaries align worse than utterances cut at pauses.
 """
 
 from __future__ import annotations
