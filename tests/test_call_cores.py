@@ -1,0 +1,97 @@
+"""The sender and receiver cores of a participant, without sockets: messages in, messages out."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lipsynch.client.audio.blocks import AudioBlock
+from lipsynch.client.call.latency import LatencyLog
+from lipsynch.client.call.receiver import ReceiverCore
+from lipsynch.client.call.sender import RevisionFilter, SenderCore
+from lipsynch.client.media.clock import ManualClock
+from lipsynch.common import wire
+from lipsynch.common.events import FuEvent
+
+
+def tone_block(index: int, samples: int = 320) -> AudioBlock:
+    t = (np.arange(samples) + index * 320) / 16000
+    return AudioBlock((3000 * np.sin(2 * np.pi * 220 * t)).astype(np.int16), index * 320)
+
+
+def test_audio_packets_are_numbered_by_frame_and_travel_compact() -> None:
+    core = SenderCore(auto_expressions=False)
+    seq, audio = core.audio(tone_block(7))
+    assert seq == 7 and audio.media_time == pytest.approx(0.14)
+    data = wire.encode(audio)
+    assert len(data) <= len(audio.payload) + 6
+    assert wire.parse(data) == audio
+    short = AudioBlock(np.zeros(100, np.int16), 8 * 320)  # the end of a file
+    seq, audio = core.audio(short)
+    assert seq == 8 and len(audio.payload) > 0
+
+
+def test_probes_every_nth_packet_carry_the_stamps() -> None:
+    core = SenderCore(auto_expressions=False, probe_every=5)
+    probes = [core.probe(seq, 100.0 + seq, 100.5 + seq) for seq in range(11)]
+    sent = [p for p in probes if p is not None]
+    assert len(sent) == 3
+    assert sent[1].stamps == {"seq": 5.0, "capture": 105.0, "send": 105.5}
+
+
+def test_revisions_that_change_nothing_visible_are_not_sent() -> None:
+    keep = RevisionFilter()
+    first = [FuEvent("n", 1.00, None, 1), FuEvent("AA", 1.10, None, 2)]
+    assert keep.keep(first, now=1.2) == first
+    same_look = FuEvent("t", 1.00, None, 1, 1)  # n and t: both jaw 91.5, nothing pulled
+    other_look = FuEvent("UW", 1.10, None, 2, 1)
+    moved = FuEvent("n", 1.05, None, 1, 2)
+    assert keep.keep([same_look, other_look, moved], now=1.25) == [other_look, moved]
+    stale = FuEvent("m", 1.05, None, 1, 3)
+    assert keep.keep([stale], now=2.0) == []  # shown long ago
+    end = FuEvent("UW", 1.10, 1.4, 2, 2)
+    assert keep.keep([end], now=3.0) == [] and keep.keep([end], now=3.0, final=True) == [end]
+
+
+def test_fu_batches_reach_the_receivers_scheduler_intact() -> None:
+    sender = SenderCore(auto_expressions=False)
+    clock = ManualClock(50.0)
+    receiver = ReceiverCore(LatencyLog(), now=clock, wall_offset=0.0)
+    for i in range(20):
+        sender.audio(tone_block(i))
+    steps = [
+        [FuEvent("rest", 0.0, None, 10, 0, 0.08)],
+        [FuEvent("m", 0.12, None, 11, 0, 0.2)],
+        [FuEvent("AA", 0.2, None, 12, 0, 0.3), FuEvent("b", 0.12, None, 11, 1)],  # b looks like m
+        [FuEvent("AA", 0.26, None, 12, 1), FuEvent("UW", 0.12, None, 11, 2)],
+    ]
+    for step in steps:
+        for msg in sender.fus(step):
+            assert isinstance(msg, wire.FuBatch)
+            receiver.on_message(wire.parse(wire.encode(msg)), clock.advance(0.02))
+    known = {(e.fu, round(e.start, 3)) for e in receiver.fu_latest.values()}
+    assert known == {("rest", 0.0), ("UW", 0.12), ("AA", 0.26)}
+    first = min(receiver.fu_latest.values(), key=lambda e: e.start)
+    assert first.emitted_at == pytest.approx(0.08)
+
+
+def test_probes_are_answered_and_logged() -> None:
+    log = LatencyLog()
+    clock = ManualClock(10.0)
+    receiver = ReceiverCore(log, now=clock, wall_offset=1000.0)
+    stamps = {"seq": 3.0, "capture": 1009.0, "send": 1009.001, wire.SERVER_RX_PING: 1009.002}
+    (reply,) = receiver.on_message(wire.Ping(1, stamps), 10.0)
+    assert isinstance(reply, wire.Pong) and reply.stamps["peer_rx"] == pytest.approx(1010.0)
+    receiver.on_message(wire.Audio(3, 0.06, b"\xf8\xff\xfe"), 10.003)
+    assert log.audio[3] == {"capture": 1009.0, "send": 1009.001, "server": 1009.002, "receive": 1010.003}
+
+
+def test_a_batch_out_of_step_is_refused_and_the_stream_resynchronises() -> None:
+    receiver = ReceiverCore(LatencyLog(), now=ManualClock(0.0), wall_offset=0.0)
+    receiver.on_message(wire.FuBatch((64 + 5, 1, 0)), 0.0)  # revises an FU it never had
+    assert receiver.stats.fu_batches_refused == 0  # before any SYNC: ignored, not an error
+    receiver.on_message(wire.FuBatch((96, 0, 0, 3, 10, 2)), 0.1)
+    receiver.on_message(wire.FuBatch((64 + 5, 1, 0)), 0.2)
+    assert receiver.stats.fu_batches_refused == 1
+    receiver.on_message(wire.FuBatch((96, 5, 100, 3, 10, 2)), 0.3)
+    assert 5 in receiver.fu_latest
