@@ -44,6 +44,8 @@ class FaceRenderer:
         self.camera = camera or Camera()
         self.backend = backend
         self.window = None
+        self._last_key: tuple[tuple[str, float], ...] | None = None
+        self._last_mesh: tuple[np.ndarray, np.ndarray] | None = None
         if backend == "headless":
             self.ctx = create_headless_context()
             self._fbo = self.ctx.simple_framebuffer((self.width, self.height), components=3)
@@ -68,8 +70,13 @@ class FaceRenderer:
 
     def render(self, pose: Mapping[str, float]) -> np.ndarray:
         """The face in `pose` as (H, W, 3) uint8 RGB, top row first."""
-        positions = self.model.deform(pose)
-        return self.render_positions(positions)
+        key = tuple(sorted(pose.items()))
+        if key != self._last_key:  # a held pose (silence, a long vowel) is deformed once
+            positions = self.model.deform(pose)
+            self._last_mesh = (positions, self.model.normals(positions))
+            self._last_key = key
+        assert self._last_mesh is not None
+        return self.draw_and_read(*self._last_mesh)
 
     def render_positions(self, positions: np.ndarray) -> np.ndarray:
         """Render vertex positions from `FaceModel.deform` (or a deformation of your own)."""
