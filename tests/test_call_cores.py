@@ -95,3 +95,30 @@ def test_a_batch_out_of_step_is_refused_and_the_stream_resynchronises() -> None:
     assert receiver.stats.fu_batches_refused == 1
     receiver.on_message(wire.FuBatch((96, 5, 100, 3, 10, 2)), 0.3)
     assert 5 in receiver.fu_latest
+
+
+def test_the_device_queue_primes_then_follows_a_fast_or_slow_device() -> None:
+    from lipsynch.client.call.audio_out import FrameQueue
+
+    queue = FrameQueue(target=3, high=6)
+    frames = [np.full(320, k, np.int16) for k in range(1, 20)]
+    queue.put(frames[0])
+    assert not queue.take().any()  # not primed yet: silence
+    queue.put(frames[1])
+    queue.put(frames[2])
+    assert [int(queue.take()[0]) for _ in range(3)] == [1, 2, 3]
+    assert int(queue.take()[0]) == 1 and queue.repeated == 1  # device faster: the last frame, softer
+    for f in frames[3:12]:
+        queue.put(f)
+    assert len(queue) == 6 and queue.dropped == 3  # device slower: the oldest go
+
+
+def test_no_sound_card_is_a_device_error_naming_devices() -> None:
+    from lipsynch.client.audio.sources import list_devices
+    from lipsynch.client.call.audio_out import DeviceAudioOut
+    from lipsynch.common.errors import DeviceError
+
+    if any(d.get("max_output_channels", 0) > 0 for d in list_devices()):
+        pytest.skip("this machine has an audio output")
+    with pytest.raises(DeviceError, match="lipsynch devices|no audio output"):
+        DeviceAudioOut()

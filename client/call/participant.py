@@ -29,7 +29,7 @@ from lipsynch.common.events import ExpressionEvent, FuEvent
 
 from .latency import LatencyLog
 from .link import CallLink, LinkClosed
-from .receiver import FrameSink, Playout, ReceiverCore
+from .receiver import AudioOut, FrameSink, Playout, ReceiverCore
 from .sender import SenderCore
 
 log = logging.getLogger("lipsynch.call")
@@ -72,7 +72,7 @@ class Participant:
 
     def __init__(self, options: ParticipantOptions, *, source: AsyncIterator[AudioBlock] | None,
                  analysis: Callable[[], object] | None = None, sink: FrameSink | None = None,
-                 latency: LatencyLog | None = None, receive: bool = True,
+                 latency: LatencyLog | None = None, receive: bool = True, audio_out: AudioOut | None = None,
                  on_state: Callable[[str], None] | None = None,
                  now: Callable[[], float] = time.monotonic, wall: Callable[[], float] = time.time) -> None:
         self.options = options
@@ -91,7 +91,8 @@ class Participant:
                                  seed=options.seed, probe_every=options.probe_every,
                                  ) if source is not None else None
         self.receiver = ReceiverCore(self.latency, fps=options.fps, now=now)
-        self.playout = Playout(self.receiver, sink, fps=options.fps, now=now) if receive else None
+        self.playout = (Playout(self.receiver, sink, fps=options.fps, now=now, audio_out=audio_out)
+                        if receive else None)
         self.result = ParticipantResult()
         self._peer_present = asyncio.Event()
         self._sending_done = asyncio.Event()

@@ -199,6 +199,15 @@ class ReceiverCore:
         return self.scheduler.pose(media_time)
 
 
+class AudioOut(Protocol):
+    """A sound card behind the audio clock (`audio_out.DeviceAudioOut`)."""
+
+    latency: float
+
+    def write(self, pcm: np.ndarray) -> None: ...
+    def close(self) -> None: ...
+
+
 class FrameSink(Protocol):
     """Where the heard audio and the shown face go: an MP4 recording, a window.
 
@@ -216,9 +225,13 @@ class Playout:
     """Paces the audio output and the display of one received stream in real time."""
 
     def __init__(self, core: ReceiverCore, sink: FrameSink | None, *, fps: float = 30.0,
-                 now: Callable[[], float] = time.monotonic) -> None:
+                 now: Callable[[], float] = time.monotonic, audio_out: AudioOut | None = None) -> None:
         self.core = core
         self.sink = sink
+        self.audio_out = audio_out
+        # With a sound card the frame the clock pulls is heard its output latency later.
+        self.audio_delay = audio_out.latency if audio_out is not None else 0.0
+        core.latency.device_latency = self.audio_delay
         self.fps = fps
         self.now = now
         self.clock = core.clock
@@ -238,6 +251,8 @@ class Playout:
             self.t0 = item.at
             self._started.set()
         self.samples_heard += len(pcm)
+        if self.audio_out is not None:
+            self.audio_out.write(pcm)
         if self.sink is not None:
             self._writer.submit(self.sink.audio, pcm)
 
@@ -262,10 +277,11 @@ class Playout:
                 await asyncio.sleep(wait)
             now = self.now()
             self.clock.advance(now)
-            if slot <= now:  # a slot already heard: pose it for what was heard then
-                media = self.clock.history.media_time(slot)
+            heard_at = slot - self.audio_delay  # when the clock pulled what the slot will sound
+            if heard_at <= now:  # a slot already heard: pose it for what was heard then
+                media = self.clock.history.media_time(heard_at)
             else:
-                media = self.clock.media_time() + (slot - now)
+                media = self.clock.media_time() + (heard_at - now)
             pose = self.core.pose_for(media)
             began = self.now()
             image = await loop.run_in_executor(self._gl, sink.render, pose)
@@ -275,7 +291,7 @@ class Playout:
             # A recording shows each frame at its slot (its time stamp); a window when it is drawn.
             shown = slot if getattr(sink, "shows_at_slot", False) else max(ready, slot)
             self.clock.advance(max(ready, slot))
-            self.core.latency.add_av_sync(media, self.clock.history.media_time(shown))
+            self.core.latency.add_av_sync(media, self.clock.history.media_time(shown - self.audio_delay))
             self.core.latency.display_lateness.append(max(0.0, ready - slot))
             self.core.stats.frames_shown += 1
             late = ready > slot + 1e-3
@@ -326,3 +342,5 @@ class Playout:
                 await loop.run_in_executor(self._gl, self.sink.close)
             self._gl.shutdown(wait=True)
             self._writer.shutdown(wait=True)
+            if self.audio_out is not None:
+                self.audio_out.close()

@@ -3,6 +3,10 @@
   lipsynch call --server ws://HOST:8765/ws --room R --token T --audio me.wav --headless --record peer.mp4
   lipsynch call --server ws://HOST:8765/ws --room R --token T --mic
 
+With a window, the peer's audio plays on the default output device (the
+face is posed the device's output latency later, so both stay in step); a
+machine without one shows the face and says so.
+
 The sender side streams the audio (Opus), the FUs its analysis recognises
 and expression events: keys 1-6 in the window (smile, surprise, frown,
 sadness, anger, blink), a scripted timeline (--expressions), and automatic
@@ -101,7 +105,16 @@ def run(args: argparse.Namespace) -> int:
             participant.hang_up()
 
     sink = _sink(args, width, height, key, closed)
-    participant = Participant(options, source=source, analysis=analysis, sink=sink, on_state=say)
+    audio_out = None
+    if not args.headless:
+        from lipsynch.client.call.audio_out import DeviceAudioOut
+
+        try:
+            audio_out = DeviceAudioOut()
+        except DeviceError as exc:
+            say(f"{exc}: the peer's face is shown, its audio is not played")
+    participant = Participant(options, source=source, analysis=analysis, sink=sink, on_state=say,
+                              audio_out=audio_out)
     result = asyncio.run(participant.run())
     m2e = participant.latency.mouth_to_ear()
     say(f"ended ({result.ended_by or 'by this side'}): sent {result.media_seconds_sent:.1f} s, "
