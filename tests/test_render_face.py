@@ -123,3 +123,14 @@ def test_lip_depth_constant_matches_the_model(renderer: FaceRenderer) -> None:
 def test_bad_frame_size_is_a_clear_error() -> None:
     with pytest.raises(InvalidInput, match="frame size"):
         FaceRenderer(4, 4)
+
+
+def test_skipping_the_hidden_back_changes_no_pixel(renderer: FaceRenderer) -> None:
+    pose = {JAW: 93.0, "ZMJ": 0.5}
+    skipped = renderer.render(pose)
+    renderer.scene.skip_hidden_back = False
+    try:
+        full = renderer.render(pose)
+    finally:
+        renderer.scene.skip_hidden_back = True
+    np.testing.assert_array_equal(skipped, full)

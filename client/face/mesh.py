@@ -53,6 +53,9 @@ class FaceMesh:
     part_ranges: dict[str, tuple[int, int]] = field(default_factory=dict)
     #: triangles of closed parts come first (drawn with back-face culling), open parts after
     closed_triangles: int = 0
+    #: the closed triangles facing forward come first: the rest (rest normal z < BACK_FACING_Z)
+    #: never shows to a camera within BACK_SKIP_DEGREES of straight ahead
+    front_closed_triangles: int = 0
 
     @property
     def vertex_count(self) -> int:
@@ -61,6 +64,13 @@ class FaceMesh:
     def mask(self, *names: str) -> np.ndarray:
         ids = [PART_ID[n] for n in names]
         return np.isin(self.part, ids)
+
+
+#: Rest normals with z below this point backward...
+BACK_FACING_Z = -0.5
+#: ...and face away from any camera within this angle of the +z axis (60 degrees of cone,
+#: less 10 for the perspective spread over the head at the default distance and 10 for motion).
+BACK_SKIP_DEGREES = 10.0
 
 
 def grid_triangles(rows: int, cols: int, wrap: bool, mirror_from: int | None = None) -> np.ndarray:
@@ -105,18 +115,29 @@ def assemble(parts: Sequence[MeshPart]) -> FaceMesh:
         eye.append(np.full(n, -1, np.int8) if p.eye_index is None else p.eye_index.astype(np.int8))
         ranges[p.name] = (base, base + n) if p.name not in ranges else (ranges[p.name][0], base + n)
         base += n
+    closed_all = np.concatenate(closed)
+    all_positions = np.concatenate(positions)
+    facing_back = _normal_z(all_positions, closed_all) < BACK_FACING_Z
+    closed_all = np.concatenate([closed_all[~facing_back], closed_all[facing_back]])
     return FaceMesh(
-        positions=np.concatenate(positions),
+        positions=all_positions,
         uvs=np.concatenate(uvs),
-        triangles=np.concatenate(closed + open_),
+        triangles=np.concatenate([closed_all] + open_),
         part=np.concatenate(part),
         jaw_weight=np.concatenate(jaw),
         lower=np.concatenate(lower),
         material=np.concatenate(material),
         eye_index=np.concatenate(eye),
         part_ranges=ranges,
-        closed_triangles=int(sum(t.shape[0] for t in closed)),
+        closed_triangles=int(closed_all.shape[0]),
+        front_closed_triangles=int(np.count_nonzero(~facing_back)),
     )
+
+
+def _normal_z(positions: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    p0, p1, p2 = (positions[triangles[:, k]] for k in range(3))
+    n = np.cross(p1 - p0, p2 - p0)
+    return n[:, 2] / np.maximum(np.linalg.norm(n, axis=1), 1e-12)
 
 
 def outward(positions: np.ndarray, triangles: np.ndarray) -> np.ndarray:

@@ -7,12 +7,14 @@ posed vertex positions into whatever framebuffer is bound.
 
 from __future__ import annotations
 
+import math
 from importlib import resources
 
 import moderngl
 import numpy as np
 
 from .camera import Camera
+from .mesh import BACK_SKIP_DEGREES
 from .model import FaceModel
 from .texture import face_texture
 
@@ -49,6 +51,8 @@ class FaceScene:
         self._triangle_count = int(mesh.triangles.shape[0])
         self.background_vao = ctx.vertex_array(self.background, [])
         self.texture: moderngl.Texture | None = None
+        #: skip the backward-facing triangles when the camera is near the front (they would be culled)
+        self.skip_hidden_back = True
         self.set_texture(face_texture() if texture is None else texture)
 
     def set_texture(self, rgb: np.ndarray) -> None:
@@ -84,9 +88,14 @@ class FaceScene:
         assert self.texture is not None
         self.texture.use(0)
         self.program["u_texture"].value = 0
-        closed = self.model.mesh.closed_triangles
+        mesh = self.model.mesh
+        closed = mesh.closed_triangles
         ctx.enable(moderngl.CULL_FACE)
-        self.vao.render(moderngl.TRIANGLES, vertices=3 * closed)
+        # from near the front, the backward-facing triangles would all be culled: skip them early
+        ahead = camera.eye() - np.asarray(camera.target)
+        ahead /= np.linalg.norm(ahead)
+        frontal = self.skip_hidden_back and ahead[2] > math.cos(math.radians(BACK_SKIP_DEGREES))
+        self.vao.render(moderngl.TRIANGLES, vertices=3 * (mesh.front_closed_triangles if frontal else closed))
         ctx.disable(moderngl.CULL_FACE)
         self.vao.render(moderngl.TRIANGLES, vertices=3 * (self._triangle_count - closed), first=3 * closed)
 
