@@ -60,7 +60,11 @@ want="$(cat pyproject.toml setup.py | sha256sum | cut -c1-16) $extras"
 if [[ ! -f "$stamp" ]] || [[ "$(cat "$stamp")" != "$want" ]]; then
     log "installing Python packages into .venv ($extras)"
     .venv/bin/python -m pip install -q --upgrade pip >/dev/null 2>&1 || true
-    .venv/bin/python -m pip install -q -e ".[${extras}]" 2>&1 | grep -v '^WARNING: Location' >&2 || true
-    .venv/bin/python -c 'import lipsynch.common' || { log "pip install failed"; exit 1; }
+    if ! .venv/bin/python -m pip install -q -e ".[${extras}]" >.venv/pip.log 2>&1 \
+        || ! .venv/bin/python -c 'import lipsynch.common'; then
+        grep -v '^WARNING: Location' .venv/pip.log >&2 || true
+        log "pip install failed (the log above is in .venv/pip.log)"
+        exit 1
+    fi
     echo "$want" > "$stamp"
 fi
