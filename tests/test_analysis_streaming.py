@@ -58,6 +58,39 @@ def test_every_fu_is_final_after_finish(clip_events: list) -> None:
     assert all(e.end is not None for e in latest.values())
 
 
+def contiguous(events: list, duration: float) -> None:
+    """The latest revisions tile [0, duration) exactly: no overlap, no gap."""
+    latest = {}
+    for e in events:
+        latest[e.seq] = e
+    spans = sorted(latest.values(), key=lambda e: (e.start, e.seq))
+    assert spans[0].start == 0 and abs(spans[-1].end - duration) < 0.011
+    for a, b in zip(spans, spans[1:], strict=False):
+        assert abs(a.end - b.start) < 1e-6, (a, b)
+
+
+def test_final_fus_tile_the_clip(clip_events: list) -> None:
+    contiguous(clip_events, len(read_audio_file(CLIP)) / 16000)
+
+
+def test_long_silence_is_settled_without_decoding_or_hoarding_audio() -> None:
+    speech = read_audio_file(CLIP)
+    rng = np.random.default_rng(0)
+    quiet = rng.normal(0, 30, 16000 * 20).astype(np.int16)
+    samples = np.concatenate([speech, quiet, speech])
+    analyzer = StreamingAnalyzer()
+    events = []
+    most_held = 0
+    for block in blocks_of(samples, 320):
+        events += analyzer.feed(block)
+        most_held = max(most_held, sum(len(a) for a in analyzer._audio))
+    events += analyzer.finish()
+    assert most_held < 16000 * 12  # the silence is not kept for decoding
+    contiguous(events, len(samples) / 16000)
+    rests = [s for s in final_spans(events) if s.fu == "rest" and s.duration > 10]
+    assert rests and rests[0].start < len(speech) / 16000 + 0.5
+
+
 def test_offline_is_at_least_as_close(clip_events: list) -> None:
     samples = read_audio_file(CLIP)
     duration = len(samples) / 16000

@@ -77,6 +77,8 @@ class AnalyzerConfig:
     restart_after_s: float = 15.0  # restart the allphone utterance at the next pause after this long
     #: a final phone up to this long that no emitted FU can carry joins its neighbour (see FuTrack)
     absorb_s: float = 0.08
+    #: silence kept around an utterance's speech when it is decoded (the rest is not decoded)
+    silence_margin_s: float = 0.15
     #: the allphone hypothesis is read after every this many samples (a frame is 160)
     step_samples: int = 160
 
@@ -145,6 +147,7 @@ class StreamingAnalyzer:
         self._utt_start = 0  # sample where the current word utterance starts
         self._audio: list[np.ndarray] = []  # samples from `_utt_start` on
         self._pending_until = 0.0  # media time up to which jobs have been submitted
+        self._jobs_pending = 0  # submitted, their result not settled yet
 
     @property
     def now(self) -> float:
@@ -227,6 +230,8 @@ class StreamingAnalyzer:
             paused = bool(proposals) and proposals[-1].fu == REST and now - proposals[-1].start >= cfg.pause_s
             if speech and (paused or now - utt_start >= cfg.max_utterance_s):
                 self._submit(now, final=False)
+            elif not speech and now - utt_start >= cfg.max_utterance_s and self._jobs_pending == 0:
+                events += self._settle_silence(now - cfg.pause_s, now)
         else:
             until = now - cfg.allphone_settle_s
             settled = [p for p in proposals if p.end is not None and p.end <= until]
@@ -235,14 +240,38 @@ class StreamingAnalyzer:
         return events
 
     def _submit(self, until: float, final: bool) -> None:
+        """Hand the utterance to the settler, without the silence the allphone search heard around it."""
         assert self._settler is not None
         audio = np.concatenate(self._audio) if self._audio else np.zeros(0, dtype=np.int16)
-        self._settler.submit(UtteranceJob(self._utt_start / self.rate, audio, until, final))
+        start = self._utt_start / self.rate
+        speech = [p for p in self._fast_proposals(open_last=True) if p.fu != REST and p.start >= start - 1e-9]
+        if speech:
+            margin = self.config.silence_margin_s
+            lo = max(start, speech[0].start - margin)
+            last_end = speech[-1].end if speech[-1].end is not None else until
+            hi = min(until, last_end + margin)
+            a = int(round((lo - start) * self.rate))
+            b = max(a, int(round((hi - start) * self.rate)))
+            audio, start = audio[a:b], start + a / self.rate
+        self._settler.submit(UtteranceJob(start, audio, until, final))
+        self._jobs_pending += 1
         self._audio = []
         self._utt_start = self._next_sample
         self._pending_until = until
 
+    def _settle_silence(self, until: float, now: float) -> list[FuEvent]:
+        """A long silence needs no decoding: settle it as rest and forget its audio."""
+        cut = int(round(until * self.rate))
+        if cut <= self._utt_start:
+            return []
+        audio = np.concatenate(self._audio) if self._audio else np.zeros(0, dtype=np.int16)
+        self._audio = [audio[cut - self._utt_start:]]
+        self._utt_start = cut
+        self._pending_until = until
+        return self.track.settle([Proposal(REST, self.track.settled_until, until)], until, now)
+
     def _settle(self, result: UtteranceResult, now: float) -> list[FuEvent]:
+        self._jobs_pending -= 1
         job = result.job
         start = self.track.settled_until
         if result.words and not result.phones:  # could not align: keep the allphone view

@@ -144,6 +144,7 @@ class FuTrack:
                 and abs(last.end - clipped[0].start) < 1e-6 and clipped[0].end is not None:
             # the same FU goes on across the boundary (a pause, typically): one occurrence, longer
             last.end = clipped[0].end
+            last.start = last.shown_start  # its retired ones are settled in front of it
             self._occ.append(last)
             clipped = clipped[1:]
         tentative = [o for o in self._occ if not o.final and not o.retired and o.start < until]
@@ -287,7 +288,14 @@ class FuTrack:
     def _layout_retired(self) -> None:
         """Put every retired occurrence on its host's edge, shrinking what the host shows by 1 ms each."""
         groups: dict[int, tuple[list[_Occurrence], list[_Occurrence]]] = {}
+        live = sorted((o for o in self._occ if not o.retired), key=lambda o: o.start)
+        live_seqs = {o.seq for o in live}
         for o in self._occ:
+            if o.retired and o.host not in live_seqs and live:
+                # its host is settled and gone: move in front of the next span still here, so a
+                # retired one never sits inside another span
+                nxt = next((h for h in live if h.start >= o.shown_start - 1e-9), live[-1])
+                o.host, o.side = nxt.seq, -1
             if o.retired and o.host is not None:
                 before, after = groups.setdefault(o.host, ([], []))
                 (before if o.side < 0 else after).append(o)
