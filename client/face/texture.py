@@ -22,8 +22,11 @@ BROW = np.array([0.24, 0.16, 0.11], np.float32)
 HAIR = np.array([0.21, 0.135, 0.085], np.float32)
 
 
-def smooth_noise(shape: tuple[int, int], scale: float, rng: np.random.Generator) -> np.ndarray:
+def smooth_noise(shape: tuple[int, int], scale: float, rng: np.random.Generator,
+                 stretch: float = 1.0) -> np.ndarray:
     """Zero-mean, unit-variance noise with features about `scale` pixels across (FFT low-pass).
+
+    `stretch` > 1 draws the features out vertically into strands (hair).
 
     Mirror-symmetric left to right, like everything painted here: a symmetric
     pose must render a symmetric image.
@@ -31,7 +34,7 @@ def smooth_noise(shape: tuple[int, int], scale: float, rng: np.random.Generator)
     white = rng.standard_normal(shape)
     fy = np.fft.fftfreq(shape[0])[:, None]
     fx = np.fft.rfftfreq(shape[1])[None, :]
-    spectrum = np.fft.rfft2(white) * np.exp(-((fx**2 + fy**2) * (scale**2) * 4))
+    spectrum = np.fft.rfft2(white) * np.exp(-((fx**2 + (fy * stretch) ** 2) * (scale**2) * 4))
     out = np.fft.irfft2(spectrum, s=shape)
     out = out + out[:, ::-1]
     return ((out - out.mean()) / (out.std() + 1e-9)).astype(np.float32)
@@ -86,9 +89,13 @@ def _paint_head(h: int, w: int, rng: np.random.Generator) -> np.ndarray:
     brow = _soft(thickness - np.abs(Y - centre), 0.008) * ((ax > 0.07) & (ax < 0.52)) * strands
     img = _mix(img, BROW, brow * 0.92)
     # hair: above the hairline and over the sides, where the ears would be
-    hair_noise = smooth_noise((h, w), 2, rng)
-    hair = A.hair_amount(X, Y)
-    hair_colour = HAIR * (1 + 0.18 * hair_noise + 0.08 * big)[..., None]
+    strands = (0.6 * smooth_noise((h, w), 1.5, rng, stretch=12.0)
+               + 0.4 * smooth_noise((h, w), 4, rng, stretch=6.0))
+    wisps = smooth_noise((h, w), 14, rng)  # an uneven hairline
+    edge = A.hair_amount(X, Y + 0.015 * wisps)
+    hair = np.clip(edge * (0.85 + 0.15 * np.clip(1.5 + strands, 0.0, 1.0)), 0.0, 1.0)
+    sheen = np.exp(-((Y - 0.95) ** 2) / 0.02) * 0.25  # light catching the top of the head
+    hair_colour = HAIR * (1 + 0.22 * strands + 0.06 * big + sheen)[..., None]
     return _mix(img, hair_colour, np.clip(hair, 0.0, 1.0))
 
 
