@@ -39,7 +39,7 @@ def _profile(y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     e = np.clip((ys - 0.25) / 1.0, 0.0, 1.0)
     dome = np.sqrt(np.clip(1 - e**2, 0.0, 1.0))
     low_y = [-1.10, -1.06, -1.0, -0.92, -0.8, -0.6, -0.4, -0.2, 0.0, 0.25]
-    width_pts = [0.0, 0.24, 0.38, 0.49, 0.58, 0.67, 0.73, 0.77, 0.79, 0.80]
+    width_pts = [0.0, 0.26, 0.41, 0.52, 0.605, 0.69, 0.74, 0.772, 0.79, 0.80]
     front_pts = [0.0, 0.40, 0.62, 0.77, 0.85, 0.89, 0.91, 0.92, 0.93, 0.93]
     back_pts = [0.0, 0.2, 0.32, 0.42, 0.52, 0.63, 0.74, 0.86, 0.97, 1.02]
     width = np.where(ys >= 0.25, 0.80 * dome, np.interp(ys, low_y, width_pts))
@@ -167,6 +167,10 @@ def build_skin() -> SkinSurface:
     a = 1e-3 + 0.12 * lateral
     b = 1e-3 + 0.12 * lateral
     lower = A.smoothstep(-a, b, d)
+    # along the parting line the lips part like an ellipse: fully in the middle, not at all at the corners
+    open_share = np.clip(1 - (positions[originals, 0] / A.MOUTH_HALF_WIDTH) ** 2, 0.0, 1.0) ** 0.6
+    lower[copies] = 0.5 + 0.5 * open_share
+    lower[originals] = 0.5 - 0.5 * open_share
     behind = A.smoothstep(-0.15, 0.35, positions[:, 2])  # the back of the head stays put
     jaw = lower * behind
     part = MeshPart("skin", positions, uvs, triangles, jaw_weight=jaw, lower=lower, specular=0.12)

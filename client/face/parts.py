@@ -60,7 +60,7 @@ def teeth(front_z: float, upper: bool) -> MeshPart:
     depth = 0.2 if upper else 0.19
     psi = np.linspace(-1.35, 1.35, 40)
     if upper:
-        ys = np.linspace(A.MOUTH_Y + 0.10, A.MOUTH_Y - 0.018, 10)
+        ys = np.linspace(A.MOUTH_Y + 0.10, A.MOUTH_Y - 0.03, 10)
     else:
         ys = np.linspace(A.MOUTH_Y + 0.004, A.MOUTH_Y - 0.11, 10)
     z0 = front_z - (0.0 if upper else 0.012)
