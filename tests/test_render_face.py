@@ -134,3 +134,19 @@ def test_skipping_the_hidden_back_changes_no_pixel(renderer: FaceRenderer) -> No
     finally:
         renderer.scene.skip_hidden_back = True
     np.testing.assert_array_equal(skipped, full)
+
+
+def test_renders_from_another_thread(renderer: FaceRenderer) -> None:
+    """The call renders in a worker thread: the renderer makes its context current where it draws."""
+    import threading
+
+    here = renderer.render({JAW: 93.0})
+    there: dict[str, np.ndarray] = {}
+
+    def work() -> None:
+        there["frame"] = renderer.render({JAW: 93.0, "ZMJ": 0.0})
+
+    worker = threading.Thread(target=work)
+    worker.start()
+    worker.join(timeout=30)
+    np.testing.assert_array_equal(there["frame"], here)
