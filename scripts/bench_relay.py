@@ -44,7 +44,7 @@ SECRET = b"bench-relay-secret-0123456789abcdef"
 AUDIO_RATE = 50.0  # packets per second per party (20 ms Opus frames)
 EVENT_RATE = 15.0  # FU + expression messages per second per party
 OPUS_BYTES = 40  # 16 kbit/s Opus at 16 kHz, 20 ms frames (what the client sends)
-TICK = 0.005  # the pacing loop's period; parties are spread over the 20 ms packet interval
+TICK = 0.002  # the pacing loop's period; parties are spread over the 20 ms packet interval
 
 
 # --------------------------------------------------------------------------- servers (child processes)

@@ -12,7 +12,11 @@ secret file $XDG_CONFIG_HOME/lipsynch/secret (~/.config/lipsynch/secret),
 created with a random secret on first use. `lipsynch token` reads the same
 places, so on one machine both agree without any setup.
 
-SIGTERM or Ctrl-C closes every call with a reason (code 1001) and exits 0.
+Refusals close the websocket with a code and a one-line reason: 4001 bad
+token, 4002 unsupported protocol version, 4003 room full, 4008 no hello in
+time, 4009 receiver too slow, 4010 idle, 4029 rate limit, 4400 bad message,
+4503 server full, 1009 frame too big. SIGTERM or Ctrl-C closes every call
+with a reason (code 1001) and exits 0.
 """
 
 from __future__ import annotations
