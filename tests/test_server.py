@@ -304,3 +304,24 @@ async def test_stop_closes_every_call_with_the_reason():
     for ws in (a, b, lone):
         assert await closed(ws) == (1001, "maintenance")
     assert not server.healthy
+
+
+async def test_a_party_that_stops_answering_keepalive_pings_is_dropped():
+    async with running(ping_interval=0.1, ping_timeout=0.1) as server:
+        a, _ = await join(server, "room1", "alice")
+        # A bare TCP client: upgrades, sends its hello, then never reads or answers a ping again.
+        reader, writer = await asyncio.open_connection("127.0.0.1", server.port)
+        writer.write(
+            b"GET /ws HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+            b"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n"
+        )
+        head = await asyncio.wait_for(reader.readuntil(b"\r\n\r\n"), WAIT)
+        assert b" 101 " in head
+        hello = encode(Hello("room1", server.token_for("room1"), "mute"))
+        writer.write(bytes((0x82, 0x80 | len(hello))) + b"\0\0\0\0" + hello)
+        assert isinstance(await recv(a), PeerJoined)
+        left = await recv(a)
+        assert isinstance(left, PeerLeft) and "1011" in left.reason
+        metrics = (await http_get(server, "/metrics"))[1]
+        assert 'lipsynch_errors_total{kind="keepalive_timeout"} 1' in metrics
+        writer.close()
