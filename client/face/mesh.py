@@ -36,6 +36,7 @@ class MeshPart:
     closed: bool = True  # seen from outside only: drawn with back faces culled
     specular: float = 0.15
     eye_index: np.ndarray | None = None  # (V,) -1 or the eye a lid vertex turns about
+    blink_turn: np.ndarray | None = None  # (V,) degrees an upper-lid vertex turns down at BLINK = 1
 
 
 @dataclass
@@ -50,6 +51,7 @@ class FaceMesh:
     lower: np.ndarray  # (V,) float32, 1 below the lip parting line
     material: np.ndarray  # (V, 2) float32: occlusion, specular
     eye_index: np.ndarray  # (V,) int8
+    blink_turn: np.ndarray  # (V,) float32 degrees
     part_ranges: dict[str, tuple[int, int]] = field(default_factory=dict)
     #: triangles of closed parts come first (drawn with back-face culling), open parts after
     closed_triangles: int = 0
@@ -97,7 +99,7 @@ def grid_triangles(rows: int, cols: int, wrap: bool, mirror_from: int | None = N
 
 def assemble(parts: Sequence[MeshPart]) -> FaceMesh:
     """Concatenate parts into one `FaceMesh` (triangle indices rebased)."""
-    positions, uvs, closed, open_, part, jaw, lower, material, eye = [], [], [], [], [], [], [], [], []
+    positions, uvs, closed, open_, part, jaw, lower, material, eye, turn = ([] for _ in range(10))
     ranges: dict[str, tuple[int, int]] = {}
     base = 0
     for p in parts:
@@ -113,6 +115,7 @@ def assemble(parts: Sequence[MeshPart]) -> FaceMesh:
         lower.append(np.zeros(n, np.float32) if p.lower is None else p.lower.astype(np.float32))
         material.append(np.tile(np.array([[p.occlusion, p.specular]], np.float32), (n, 1)))
         eye.append(np.full(n, -1, np.int8) if p.eye_index is None else p.eye_index.astype(np.int8))
+        turn.append(np.zeros(n, np.float32) if p.blink_turn is None else p.blink_turn.astype(np.float32))
         ranges[p.name] = (base, base + n) if p.name not in ranges else (ranges[p.name][0], base + n)
         base += n
     closed_all = np.concatenate(closed)
@@ -128,6 +131,7 @@ def assemble(parts: Sequence[MeshPart]) -> FaceMesh:
         lower=np.concatenate(lower),
         material=np.concatenate(material),
         eye_index=np.concatenate(eye),
+        blink_turn=np.concatenate(turn),
         part_ranges=ranges,
         closed_triangles=int(closed_all.shape[0]),
         front_closed_triangles=int(np.count_nonzero(~facing_back)),

@@ -118,6 +118,7 @@ class FaceModel:
         self._jaw_w = mesh.jaw_weight[self._jaw_idx]
         self._lid_idx = np.nonzero(mesh.mask("upper_lid"))[0]
         self._lid_eye = mesh.eye_index[self._lid_idx]
+        self._lid_turn = np.radians(mesh.blink_turn[self._lid_idx])
         self._prepare_normals()
 
     def _prepare_normals(self) -> None:
@@ -172,10 +173,10 @@ class FaceModel:
             self._rotate_x(out, self._jaw_idx, A.JAW_PIVOT, angle * self._jaw_w)
         blink = p["BLINK"]
         if blink > 0.0:
-            turn = math.radians(parts.UPPER_LID_OPEN_DEG - parts.UPPER_LID_CLOSED_DEG) * blink
             for eye in (0, 1):
-                sel = self._lid_idx[self._lid_eye == eye]
-                self._rotate_x(out, sel, self.landmarks.eye_centres[eye], np.full(sel.size, turn))
+                mine = self._lid_eye == eye
+                self._rotate_x(out, self._lid_idx[mine], self.landmarks.eye_centres[eye],
+                               self._lid_turn[mine] * blink)
         return out
 
     def normals(self, positions: np.ndarray) -> np.ndarray:

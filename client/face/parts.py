@@ -7,9 +7,17 @@ import numpy as np
 from . import anatomy as A
 from .mesh import MeshPart, grid_triangles
 
-UPPER_LID_OPEN_DEG = 24.0  # elevation of the upper lid's edge, open
-LOWER_LID_EDGE_DEG = -24.0
-UPPER_LID_CLOSED_DEG = -26.0  # just past the lower lid: closed
+UPPER_LID_OPEN_DEG = 26.0  # elevation of the upper lid's edge over the pupil, open
+LOWER_LID_EDGE_DEG = -24.0  # and of the lower lid's
+LID_CORNER_DEG = -2.0  # where both edges meet at the eye's corners (an almond, not a slot)
+LID_SPAN_DEG = 70.0  # azimuth of the corners
+
+
+def lid_edge_deg(azimuth_deg: np.ndarray, upper: bool) -> np.ndarray:
+    """Elevation of a lid's edge across the eye: arched in the middle, meeting at the corners."""
+    s = np.clip(np.abs(azimuth_deg) / LID_SPAN_DEG, 0.0, 1.0)
+    middle = UPPER_LID_OPEN_DEG if upper else LOWER_LID_EDGE_DEG
+    return LID_CORNER_DEG + (middle - LID_CORNER_DEG) * (1 - s**2) ** 0.7
 
 
 def _shell(centre: np.ndarray, radius: float, elevations: np.ndarray, azimuths: np.ndarray) -> np.ndarray:
@@ -37,21 +45,31 @@ def eyeball(centre: np.ndarray) -> MeshPart:
 
 
 def eyelid(centre: np.ndarray, eye: int, upper: bool) -> MeshPart:
-    """A shell just outside the eyeball; the upper lid turns down about the eye to blink."""
-    az = np.radians(np.linspace(-82, 82, 30))
-    if upper:
-        el = np.radians(np.linspace(UPPER_LID_OPEN_DEG, 100, 18))
-        radius = A.EYE_RADIUS * 1.07
-    else:
-        el = np.radians(np.linspace(LOWER_LID_EDGE_DEG, -100, 14))
-        radius = A.EYE_RADIUS * 1.045
-    pos = _shell(centre, radius, el, az)
-    E, Z = np.meshgrid(np.arange(el.size) / (el.size - 1), (az - az[0]) / (az[-1] - az[0]), indexing="ij")
-    uv = A.tile_uv("lid", Z.reshape(-1), E.reshape(-1))
-    tris = grid_triangles(el.size, az.size, wrap=False)
+    """A shell just outside the eyeball, its edge arched; the upper lid turns down about the eye to blink.
+
+    To close, each column of the upper lid turns until its edge reaches the
+    lower lid's edge: the lids meet along the whole eye, not just the middle.
+    """
+    az_deg = np.linspace(-86, 86, 30)
+    rows = 18 if upper else 14
+    t = np.linspace(0.0, 1.0, rows)[:, None]
+    edge = lid_edge_deg(az_deg, upper)[None, :]
+    far = 100.0 if upper else -100.0
+    el_deg = edge + (far - edge) * t  # (rows, columns): edge row first
+    radius = A.EYE_RADIUS * (1.07 if upper else 1.045)
+    E, Z = np.radians(el_deg), np.radians(np.broadcast_to(az_deg, el_deg.shape))
+    d = np.stack([np.cos(E) * np.sin(Z), np.sin(E), np.cos(E) * np.cos(Z)], -1).reshape(-1, 3)
+    pos = centre + radius * d
+    S = np.broadcast_to((az_deg - az_deg[0]) / (az_deg[-1] - az_deg[0]), el_deg.shape)
+    uv = A.tile_uv("lid", S.reshape(-1), np.broadcast_to(t, el_deg.shape).reshape(-1))
+    tris = grid_triangles(rows, az_deg.size, wrap=False)
     name = "upper_lid" if upper else "lower_lid"
+    turn = None
+    if upper:
+        closing = lid_edge_deg(az_deg, True) - (lid_edge_deg(az_deg, False) - 2.0)
+        turn = np.broadcast_to(closing[None, :], el_deg.shape).reshape(-1)
     return MeshPart(name, pos, uv, tris, specular=0.2, eye_index=np.full(pos.shape[0], eye, np.int8),
-                    closed=False)
+                    closed=False, blink_turn=turn)
 
 
 def teeth(front_z: float, upper: bool) -> MeshPart:
