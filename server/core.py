@@ -54,7 +54,7 @@ _MEDIA = frozenset({Audio.TYPE, Fu.TYPE, FuBatch.TYPE, Expr.TYPE})
 
 @dataclass(frozen=True)
 class Wake:
-    """The connection's send queue has frames: its writer should drain it."""
+    """The connection's send queue has frames: the adapter should write them out."""
 
     conn_id: int
 
@@ -73,7 +73,7 @@ Action = Wake | Close
 
 @dataclass(eq=False)
 class Party:
-    """One connection: before its hello, a party only by hope."""
+    """One websocket connection; a party of a room once its hello is accepted."""
 
     conn_id: int
     connected_at: float
