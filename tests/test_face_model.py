@@ -101,12 +101,14 @@ def test_symmetric_pose_deforms_symmetrically(model: FaceModel, mirror: np.ndarr
 
 def test_blink_closes_the_upper_lids(model: FaceModel) -> None:
     lids = model.mesh.mask("upper_lid")
-    eye_y = model.landmarks.eye_centres[0, 1]
-    front = model.rest_positions[:, 2] > model.landmarks.eye_centres[0, 2]
-    open_lowest = model.deform({})[lids & front, 1].min()
-    closed_lowest = model.deform({"BLINK": 1.0})[lids & front, 1].min()
-    assert open_lowest > eye_y + 0.03
-    assert closed_lowest < eye_y - 0.03
+    eye = model.landmarks.eye_centres[0]
+    rest = model.rest_positions
+    over_pupil = lids & (rest[:, 2] > eye[2]) & (np.abs(rest[:, 0] - eye[0]) < 0.02)
+    assert np.count_nonzero(over_pupil) >= 5
+    open_lowest = model.deform({})[over_pupil, 1].min()
+    closed_lowest = model.deform({"BLINK": 1.0})[over_pupil, 1].min()
+    assert open_lowest > eye[1] + 0.03
+    assert closed_lowest < eye[1] - 0.03
 
 
 def test_contractions_saturate_and_bad_values_relax(model: FaceModel) -> None:
