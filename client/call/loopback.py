@@ -60,6 +60,8 @@ class LoopbackResult:
 
 
 Progress = Callable[[str], None]
+#: How long B may take to play out and leave once A has finished.
+DRAIN_TIMEOUT = 15.0
 
 
 async def run_loopback(options: LoopbackOptions, progress: Progress | None = None) -> LoopbackResult:
@@ -83,18 +85,13 @@ async def run_loopback(options: LoopbackOptions, progress: Progress | None = Non
         receiving = asyncio.create_task(receiver.run())
         sender = await _start_sender(options, server.url, token)
         ticker = asyncio.create_task(_report_progress(say, receiver, duration))
-        stderr = ""
         try:
-            stderr = await _wait_sender(sender, receiving)
-            await receiving
+            await _wait_sender(sender, receiving)
         finally:
             ticker.cancel()
             if sender.returncode is None:
                 sender.kill()
                 await sender.wait()
-        if sender.returncode != 0:
-            last = stderr.strip().splitlines()[-1] if stderr.strip() else f"exit {sender.returncode}"
-            raise CallError(f"party A failed: {last}")
     wall = time.monotonic() - began
     core = receiver.receiver
     seconds = (core.last_media or 0.0) - (core.first_media or 0.0)
@@ -138,7 +135,11 @@ async def _start_sender(options: LoopbackOptions, url: str, token: str) -> async
 
 
 async def _wait_sender(sender: asyncio.subprocess.Process, receiving: asyncio.Task[object]) -> str:
-    """Wait for party A to finish; if B fails first, stop A and raise B's error."""
+    """Wait for party A to finish; if B fails first, stop A and raise B's error.
+
+    A that fails ends the call at once (B would wait for a peer that never
+    speaks); A that finishes leaves B `DRAIN_TIMEOUT` seconds to play out.
+    """
     assert sender.stderr is not None
     reading = asyncio.create_task(sender.stderr.read())
     done, _ = await asyncio.wait([reading, receiving], return_when=asyncio.FIRST_COMPLETED)
@@ -147,9 +148,20 @@ async def _wait_sender(sender: asyncio.subprocess.Process, receiving: asyncio.Ta
         await sender.wait()
         reading.cancel()
         raise receiving.exception()  # type: ignore[misc]
-    data = await reading
+    data = (await reading).decode("utf-8", "replace")
     await sender.wait()
-    return data.decode("utf-8", "replace")
+    if sender.returncode != 0:
+        receiving.cancel()
+        await asyncio.gather(receiving, return_exceptions=True)
+        lines = [line for line in data.strip().splitlines() if line.strip()]
+        raise CallError(f"party A failed: {lines[-1] if lines else f'exit {sender.returncode}'}")
+    try:
+        await asyncio.wait_for(asyncio.shield(receiving), DRAIN_TIMEOUT)
+    except TimeoutError:
+        receiving.cancel()
+        await asyncio.gather(receiving, return_exceptions=True)
+        raise CallError(f"party B did not finish within {DRAIN_TIMEOUT:.0f} s of party A") from None
+    return data
 
 
 async def _report_progress(say: Progress, receiver: Participant, total: float) -> None:
