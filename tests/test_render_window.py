@@ -98,3 +98,12 @@ def test_glfw_backend_renders_what_headless_renders(display: str, model: FaceMod
         b = headless.render(pose)
     assert a.shape == b.shape
     assert np.abs(a.astype(int) - b.astype(int)).mean() < 2.0
+
+
+def test_no_display_is_a_device_error(monkeypatch: pytest.MonkeyPatch, model: FaceModel) -> None:
+    from lipsynch.common.errors import DeviceError
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(DeviceError, match="cannot open a window"):
+        FaceWindow(320, 240, model=model)
