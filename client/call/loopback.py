@@ -62,6 +62,8 @@ class LoopbackResult:
 Progress = Callable[[str], None]
 #: How long B may take to play out and leave once A has finished.
 DRAIN_TIMEOUT = 15.0
+#: A whole call may take this much longer than its audio (start-up, waiting, play-out).
+CALL_MARGIN = 60.0
 
 
 async def run_loopback(options: LoopbackOptions, progress: Progress | None = None) -> LoopbackResult:
@@ -86,7 +88,9 @@ async def run_loopback(options: LoopbackOptions, progress: Progress | None = Non
         sender = await _start_sender(options, server.url, token)
         ticker = asyncio.create_task(_report_progress(say, receiver, duration))
         try:
-            await _wait_sender(sender, receiving)
+            await asyncio.wait_for(_wait_sender(sender, receiving), duration + CALL_MARGIN)
+        except TimeoutError:
+            raise CallError(f"the loopback call did not end within {duration + CALL_MARGIN:.0f} s") from None
         finally:
             ticker.cancel()
             if sender.returncode is None:
