@@ -1,11 +1,15 @@
 """The 3-D muscle face: model, renderer, window and pixel measures.
 
-    from lipsynch.client.face import FaceModel, FaceRenderer
-    with FaceRenderer(640, 480) as renderer:
-        rgb = renderer.render({"jaw": 94.0, "ZMJ": 0.8})   # (480, 640, 3) uint8
+    from lipsynch.client.face import FaceRenderer, mouth_opening_px
+    with FaceRenderer(640, 480) as renderer:            # headless, EGL
+        rgb = renderer.render({"jaw": 94.0, "ZMJ": 0.8})   # (480, 640, 3) uint8, top row first
+    mouth_opening_px(rgb)                                 # lip gap in pixels, 0 when closed
 
-`FaceWindow` (GLFW) is imported on first use, so headless rendering never
-needs a display.
+Pose keys are `lipsynch.common.muscles.PARAMETERS` (jaw in the paper's
+degrees, 90 closed; contractions 0..1); missing keys are relaxed.
+`FaceWindow` (GLFW: orbit with the mouse, keys 1-6 queue expressions for
+the caller) is imported on first use, so headless rendering never needs a
+display.
 """
 
 from __future__ import annotations
