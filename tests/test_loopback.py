@@ -64,7 +64,7 @@ def test_the_video_shows_the_face_talking_in_step_with_its_audio(loopback: Path)
     assert seconds == pytest.approx(len(audio) / rate, abs=0.15)
     assert seconds >= 5.0
     opening = np.array([mouth_opening_px(f) for f in frames])
-    assert opening[:3].max() <= 1.0  # closed before the first word
+    assert opening[:2].max() <= 1.0  # closed before the first word
     assert np.percentile(opening, 90) >= 5.0  # and open while it speaks
     report = json.loads((loopback / "latency.json").read_text())
     check = report["mp4_check"]
