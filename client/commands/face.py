@@ -187,4 +187,5 @@ def _window(pose: Pose, width: int, height: int, texture: np.ndarray | None) -> 
                 print(f"expression: {name if shown else 'none'}", file=sys.stderr)
             overlays = [expression_pose(n, v) for n, v in shown.items() if n in EXPRESSIONS]
             window.show(combine(pose, overlays))
+            window.wait(1 / 30)
     return 0

@@ -153,6 +153,10 @@ class FaceWindow:
     def poll(self) -> None:
         glfw.poll_events()
 
+    def wait(self, timeout: float) -> None:
+        """Sleep until an input event or `timeout` seconds (an interactive loop's frame pacing)."""
+        glfw.wait_events_timeout(timeout)
+
     def close(self) -> None:
         if getattr(self, "_window", None) is None:
             return
