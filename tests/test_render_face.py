@@ -150,3 +150,13 @@ def test_renders_from_another_thread(renderer: FaceRenderer) -> None:
     worker.start()
     worker.join(timeout=30)
     np.testing.assert_array_equal(there["frame"], here)
+
+
+def test_mouth_measures_scale_with_the_frame_size(renderer: FaceRenderer) -> None:
+    pose = {JAW: 95.0}
+    with FaceRenderer(320, 240, model=renderer.model) as small:
+        half = mouth_opening_px(small.render(pose))
+        assert mouth_opening_px(small.render({})) == 0.0
+    full = mouth_opening_px(renderer.render(pose))
+    assert full >= 20
+    assert abs(half - full / 2) <= 2.0
