@@ -29,6 +29,15 @@ def _font() -> ImageFont.ImageFont | ImageFont.FreeTypeFont:
         return ImageFont.load_default()
 
 
+def _nice_step(raw: float) -> float:
+    """1, 2 or 5 times a power of ten, the nearest above `raw`: ticks a person reads at a glance."""
+    power = 10 ** math.floor(math.log10(max(raw, 1e-9)))
+    for m in (1, 2, 5, 10):
+        if m * power >= raw:
+            return m * power
+    return 10 * power
+
+
 def _histogram(draw: ImageDraw.ImageDraw, top: int, values: Sequence[float], title: str,
                lo: float, hi: float, marks: dict[str, float], bounds: Sequence[float] = ()) -> None:
     font = _font()
@@ -58,10 +67,12 @@ def _histogram(draw: ImageDraw.ImageDraw, top: int, values: Sequence[float], tit
         if math.isfinite(v):
             draw.line([(x_of(v), plot_top), (x_of(v), bottom)], fill=MARK, width=2)
             draw.text((x_of(v) + 4, plot_top + 14 * i), f"{name} {v:.1f} ms", fill=MARK, font=font)
-    for k in range(6):
-        v = lo + (hi - lo) * k / 5
+    step = _nice_step((hi - lo) / 6)
+    v = math.ceil(lo / step) * step
+    while v <= hi + 1e-9:
         draw.line([(x_of(v), bottom), (x_of(v), bottom + 4)], fill=INK)
         draw.text((x_of(v) - 12, bottom + 6), f"{v:.0f}", fill=INK, font=font)
+        v += step
     draw.text((right - 30, bottom + 20), "ms", fill=INK, font=font)
 
 
