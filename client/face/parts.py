@@ -122,7 +122,7 @@ def cavity(front_z: float) -> MeshPart:
     # the back wall stretches between the skull (top) and the jaw (bottom)
     jaw = A.smoothstep(0.12, -0.16, pos[:, 1] - centre[1]).astype(np.float32)
     tris = grid_triangles(el.size, az.size, wrap=False)
-    return MeshPart("cavity", pos, uv, tris, jaw_weight=jaw, occlusion=0.12, specular=0.0,
+    return MeshPart("cavity", pos, uv, tris, jaw_weight=jaw, occlusion=0.3, specular=0.0,
                     closed=False)
 
 

@@ -143,7 +143,7 @@ def _paint_teeth(S: np.ndarray, T: np.ndarray) -> np.ndarray:
 def _paint_tongue(S: np.ndarray, T: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     img = np.broadcast_to(np.array([0.72, 0.33, 0.34], np.float32), S.shape + (3,)).copy()
     img *= (1 + 0.05 * smooth_noise(S.shape, 3, rng))[..., None]
-    return _mix(img, np.array([0.30, 0.06, 0.07], np.float32), A.smoothstep(0.85, 0.92, T))
+    return _mix(img, np.array([0.40, 0.09, 0.10], np.float32), A.smoothstep(0.85, 0.92, T))
 
 
 def _paint_lid(S: np.ndarray, T: np.ndarray) -> np.ndarray:
