@@ -31,10 +31,10 @@ class FaceScene:
         self.ctx = ctx
         self.model = model
         mesh = model.mesh
-        self.program = ctx.program(vertex_shader=load_shader("face.vert"),
-                                   fragment_shader=load_shader("face.frag"))
-        self.background = ctx.program(vertex_shader=load_shader("background.vert"),
-                                      fragment_shader=load_shader("background.frag"))
+        self.program = ctx.program(vertex_shader=load_shader("face.vert.glsl"),
+                                   fragment_shader=load_shader("face.frag.glsl"))
+        self.background = ctx.program(vertex_shader=load_shader("background.vert.glsl"),
+                                      fragment_shader=load_shader("background.frag.glsl"))
         n = mesh.vertex_count
         self.positions = ctx.buffer(reserve=n * 12, dynamic=True)
         self.normals = ctx.buffer(reserve=n * 12, dynamic=True)

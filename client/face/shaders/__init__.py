@@ -1,0 +1,1 @@
+"""GLSL sources of the face renderer (package data)."""
