@@ -30,14 +30,16 @@ def _pick(*names: str) -> str:
 class Mp4Writer:
     """Write RGB frames and int16 mono audio to an MP4 file."""
 
-    def __init__(self, path: str | os.PathLike[str], fps: int = 30, width: int = 640, height: int = 480,
+    def __init__(self, path: str | os.PathLike[str], fps: float = 30, width: int = 640, height: int = 480,
                  audio_rate: int | None = 16000, crf: int = 20) -> None:
-        if fps <= 0 or width <= 0 or height <= 0:
+        if not fps > 0 or width <= 0 or height <= 0:
             raise InvalidInput(f"bad video format {width}x{height} at {fps} fps")
         if width % 2 or height % 2:
             raise InvalidInput(f"frame size {width}x{height} must be even for H.264")
         self.path = Path(path)
-        self.fps = int(fps)
+        #: the frame rate as an exact fraction (30 -> 30/1, 29.97 -> 30000/1001)
+        self.rate = Fraction(fps).limit_denominator(1001)
+        self.fps = float(self.rate)
         self.width, self.height = int(width), int(height)
         self.audio_rate = audio_rate
         try:
@@ -46,7 +48,7 @@ class Mp4Writer:
         except OSError as exc:
             raise InvalidInput(f"cannot write {self.path}: {exc.strerror or exc}") from exc
         codec = _pick("libx264", "mpeg4")
-        self._video = self._container.add_stream(codec, rate=self.fps)
+        self._video = self._container.add_stream(codec, rate=self.rate)
         self._video.width, self._video.height = self.width, self.height
         self._video.pix_fmt = "yuv420p"
         if codec == "libx264":
@@ -78,7 +80,7 @@ class Mp4Writer:
             raise InvalidInput(f"frame must be {want} uint8, got {img.shape} {img.dtype}")
         frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(img), format="rgb24")
         frame.pts = self._frames
-        frame.time_base = Fraction(1, self.fps)
+        frame.time_base = 1 / self.rate
         self._frames += 1
         for packet in self._video.encode(frame):
             self._container.mux(packet)
