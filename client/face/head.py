@@ -164,15 +164,14 @@ def build_skin() -> SkinSurface:
     d[originals] = -0.01
     d[copies] = 0.01
     lateral = A.smoothstep(0.55 * A.MOUTH_HALF_WIDTH, 1.6 * A.MOUTH_HALF_WIDTH, np.abs(positions[:, 0]))
-    a = 1e-3 + 0.12 * lateral
-    b = 1e-3 + 0.12 * lateral
-    lower = A.smoothstep(-a, b, d)
+    band = 1e-3 + 0.12 * lateral
+    lower = A.smoothstep(-band, band, d)
     # along the parting line the lips part like an ellipse: fully in the middle, not at all at the corners
     open_share = np.clip(1 - (positions[originals, 0] / A.MOUTH_HALF_WIDTH) ** 2, 0.0, 1.0) ** 0.6
     lower[copies] = 0.5 + 0.5 * open_share
     lower[originals] = 0.5 - 0.5 * open_share
-    behind = A.smoothstep(-0.15, 0.35, positions[:, 2])  # the back of the head stays put
-    jaw = lower * behind
+    ahead_of_joint = A.smoothstep(-0.15, 0.35, positions[:, 2])  # the back of the head stays put
+    jaw = lower * ahead_of_joint
     part = MeshPart("skin", positions, uvs, triangles, jaw_weight=jaw, lower=lower, specular=0.12)
     return SkinSurface(part, seam_row, seam_columns, copies)
 
