@@ -29,6 +29,7 @@ VARIANTS = {
     "stream words absorb=0": AnalyzerConfig(absorb_s=0.0),
     "stream words wip=0.65": AnalyzerConfig(settings=SearchSettings(allphone_wip=0.65)),
     "stream words wip=1000": AnalyzerConfig(settings=SearchSettings(allphone_wip=1000)),
+    "stream words wip=1e5": AnalyzerConfig(settings=SearchSettings(allphone_wip=1e5)),
     "stream words pause=0.15": AnalyzerConfig(pause_s=0.15),
     "stream words maxhmmpf=30000": AnalyzerConfig(settings=SearchSettings(word_maxhmmpf=30000)),
 }

@@ -61,7 +61,7 @@ class SearchSettings:
     allphone_lw: float = 2.0
     #: phone insertion: above PocketSphinx's 0.65 the allphone search proposes more, shorter phones,
     #: so more of the aligned phones find an occurrence that was emitted early
-    allphone_wip: float = 1e5
+    allphone_wip: float = 3e4
     word_beam: float = 1e-48
     word_wbeam: float = 7e-29
     word_pbeam: float = 1e-48
