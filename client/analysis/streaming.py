@@ -22,21 +22,25 @@ speech, 29 closures of 30 ms or more; RTF = CPU seconds per audio second on
 one core of a shared 2-core machine; ev/s = events sent, revisions included):
 
     variant                      jaw deg  lip    recall  prec   emit p50/p95  RTF   ev/s
-    offline words + alignment     0.50    0.14   27/29   26/30     -           0.24   10
-    streaming allphone alone      1.61    0.48   19/29   21/26   80/140 ms     0.07   70
-    streaming, the default        0.69    0.15   27/29   26/30   79/140 ms     0.25   85
-      allphone wip 0.65 (PS's)    0.88    0.22   27/29   26/30   80/363 ms     0.22   51
-      word maxhmmpf 30000 (PS's)  0.77    0.16   27/29   27/30   79/140 ms     0.32   85
+    offline words + alignment     0.50    0.14   27/29   26/30     -           0.23   10
+    streaming allphone alone      1.60    0.47   18/29   19/24   80/140 ms     0.08   66
+    streaming, the default        0.69    0.17   27/29   26/29   78/150 ms     0.22   80
+      allphone wip 0.65 (PS's)    0.94    0.24   27/29   26/29   80/265 ms     0.21   51
+      allphone wip 1e5            0.69    0.16   27/29   26/30   79/140 ms     0.23   85
+      no absorption               0.68    0.15   27/29   26/29   78/180 ms     0.21   80
+      word maxhmmpf 30000 (PS's)  0.77    0.17   27/29   27/30   78/150 ms     0.30   80
 
 Why these settings: the allphone search with a high word (phone) insertion
-weight over-segments, so nearly every aligned phone finds an occurrence that
-was emitted within a few frames of its start (the p95); the surplus is
-retired. The price is more revisions on the wire and a rougher live view
-before settling (allphone alone: jaw 1.61 against 1.47 with PocketSphinx's
-insertion weight). A narrower word search (maxhmmpf 1500) is both faster
-and, here, closer to the reference. An aligned phone of 80 ms or less that
-no emitted occurrence can carry is given to its neighbour instead of going
-out late (closures excepted).
+weight (3e4) over-segments, so nearly every aligned phone finds an
+occurrence that was emitted within a few frames of its start (the p95); the
+surplus is retired. The price is more revisions on the wire and a rougher
+live view before settling (allphone alone: jaw 1.60 against 1.47 with
+PocketSphinx's weight). 1e5 gains 10 ms of p95 but hears phones in the
+silence before speech, which the receiver shows before they settle (the
+loopback video opened the mouth before the first word). A narrower word
+search (maxhmmpf 1500) is both faster and, here, closer to the reference.
+An aligned phone of 80 ms or less that no emitted occurrence can carry is
+given to its neighbour instead of going out late (closures excepted).
 
 The variants tried before, word decoding in streaming mode with short
 stretches aligned as soon as their words were stable, scored jaw 0.93 and
