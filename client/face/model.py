@@ -68,7 +68,24 @@ def _build() -> tuple[FaceMesh, Landmarks]:
                parts.tongue(front_teeth_z), parts.cavity(front_teeth_z), parts.neck(), parts.torso(),
                parts.ear(1), parts.ear(-1)]
     mesh = assemble(pieces)
+    _bake_cavity_shading(mesh)
     return mesh, Landmarks(upper_mid, lower_mid, left_corner, right_corner, lip_z, eyes)
+
+
+def _bake_cavity_shading(mesh: FaceMesh, strength: float = 9.0, floor: float = 0.62) -> None:
+    """Darken the skin where the rest surface is hollow (eye sockets, beside the nose, lip folds).
+
+    A cheap stand-in for ambient occlusion: how far a vertex lies below the
+    average of its neighbours (several rings of them), along its normal.
+    """
+    skin = mesh.mask("skin")
+    smoother = SurfaceSmoother(mesh.triangles, skin)
+    p = mesh.positions.astype(np.float64)
+    mean = smoother.smooth(p, passes=12)
+    normals = vertex_normals(mesh.positions, mesh.triangles)
+    depth = ((mean - p) * normals).sum(axis=1)  # > 0 in a hollow
+    shade = np.clip(1.0 - strength * np.maximum(depth, 0.0), floor, 1.0)
+    mesh.material[skin, 0] *= shade[skin].astype(np.float32)
 
 
 @lru_cache(maxsize=1)

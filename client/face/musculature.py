@@ -24,7 +24,7 @@ def left_side(lip_z: float) -> list[Muscle]:
     corner = (W, Y, lip_z - 0.13)
     return [
         # zygomatic major: from the cheekbone to the lip corner, pulls it up and out
-        LinearMuscle("ZMJ", (0.50, -0.04, lip_z - 0.30), corner, omega_deg=28, rs=0.8, rf=1.3,
+        LinearMuscle("ZMJ", (0.50, -0.04, lip_z - 0.30), corner, omega_deg=24, rs=0.8, rf=1.15,
                      strength=0.17, bulge=0.3),
         # incisivi labii: from the front of the dental arch near the midline to the corner;
         # they draw the lips inward and forward (the pucker)
