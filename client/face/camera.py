@@ -17,8 +17,8 @@ import numpy as np
 class Camera:
     yaw_deg: float = 0.0  # orbit about the vertical axis (positive: camera moves to the face's left)
     pitch_deg: float = 0.0  # orbit up (positive: camera above)
-    distance: float = 5.9
-    target: tuple[float, float, float] = (0.0, -0.2, 0.25)
+    distance: float = 6.2
+    target: tuple[float, float, float] = (0.0, -0.16, 0.25)
     fov_deg: float = 27.0  # vertical field of view
     near: float = 1.0
     far: float = 20.0
