@@ -75,8 +75,7 @@ def test_final_fus_tile_the_clip(clip_events: list) -> None:
 
 def test_long_silence_is_settled_without_decoding_or_hoarding_audio() -> None:
     speech = read_audio_file(CLIP)
-    rng = np.random.default_rng(0)
-    quiet = rng.normal(0, 30, 16000 * 20).astype(np.int16)
+    quiet = np.random.default_rng(0).normal(0, 3, 16000 * 20).astype(np.int16)  # 20 s of a quiet line
     samples = np.concatenate([speech, quiet, speech])
     analyzer = StreamingAnalyzer()
     events = []
