@@ -129,7 +129,6 @@ def run(args: argparse.Namespace) -> int:
 def _source(args: argparse.Namespace) -> tuple[object | None, object | None]:
     if not (args.audio or args.mic):
         return None, None
-    from lipsynch.client.analysis.streaming import StreamingAnalyzer
     from lipsynch.client.analysis.worker import AnalysisWorker
     from lipsynch.client.audio.files import read_audio_file
     from lipsynch.client.audio.sources import FileAudioSource, MicrophoneSource
@@ -139,7 +138,7 @@ def _source(args: argparse.Namespace) -> tuple[object | None, object | None]:
         source: object = FileAudioSource(args.audio, realtime=True)
     else:
         source = MicrophoneSource()
-    return source, (lambda: AnalysisWorker(StreamingAnalyzer()))
+    return source, AnalysisWorker  # utterances are settled in a second thread
 
 
 def _sink(args: argparse.Namespace, width: int, height: int, key: Callable[[str], None],
