@@ -354,8 +354,7 @@ async def _run_load(
         while True:
             due = start + tick * TICK
             now = clock()
-            if due > now:
-                await asyncio.sleep(due - now)
+            await asyncio.sleep(max(0.0, due - now))  # yields to incoming frames even when behind
             if due >= end:
                 break
             if not measuring and due >= t_measure:
