@@ -156,6 +156,7 @@ class Participant:
     async def _send_loop(self) -> None:
         assert self.source is not None and self.sender is not None
         sender = self.sender
+        worker = await asyncio.to_thread(self._start_analysis)  # models load before audio flows
         if not self._peer_present.is_set():
             self.on_state("waiting for the peer")
             try:
@@ -164,7 +165,6 @@ class Participant:
                 raise CallError(f"no peer joined room {self.options.room!r} "
                                 f"within {self.options.wait_peer:.0f} s") from None
         self.on_state("in call")
-        worker = self._start_analysis()
         fu_task = asyncio.create_task(self._fu_loop(worker)) if worker is not None else None
         try:
             async for block in self.source:

@@ -129,7 +129,6 @@ def run(args: argparse.Namespace) -> int:
 def _source(args: argparse.Namespace) -> tuple[object | None, object | None]:
     if not (args.audio or args.mic):
         return None, None
-    from lipsynch.client.analysis.worker import AnalysisWorker
     from lipsynch.client.audio.files import read_audio_file
     from lipsynch.client.audio.sources import FileAudioSource, MicrophoneSource
 
@@ -138,7 +137,22 @@ def _source(args: argparse.Namespace) -> tuple[object | None, object | None]:
         source: object = FileAudioSource(args.audio, realtime=True)
     else:
         source = MicrophoneSource()
-    return source, AnalysisWorker  # utterances are settled in a second thread
+    return source, ready_analysis
+
+
+def ready_analysis() -> object:
+    """An analysis worker whose models are already loaded (call it off the event loop).
+
+    Loading PocketSphinx's models takes a few hundred ms; done lazily on the
+    first block it would hold up the first packets and send them in a burst.
+    Utterances are settled in a second thread, so the FUs never wait on them.
+    """
+    from lipsynch.client.analysis.streaming import AnalyzerConfig, StreamingAnalyzer
+    from lipsynch.client.analysis.utterances import ThreadedSettler
+    from lipsynch.client.analysis.worker import AnalysisWorker
+
+    config = AnalyzerConfig()
+    return AnalysisWorker(StreamingAnalyzer(config=config, settler=ThreadedSettler(settings=config.settings)))
 
 
 def _sink(args: argparse.Namespace, width: int, height: int, key: Callable[[str], None],
