@@ -147,13 +147,14 @@ def _benchmark(args: argparse.Namespace, width: int, height: int) -> int:
         ("renderer", result.renderer),
         ("frames", f"{result.frames}"),
         ("fps", f"{result.fps:.1f}"),
+        ("fps from median frame", f"{result.fps_median:.1f}"),
         ("deform ms/frame", f"{result.deform_ms:.2f}"),
         ("normals ms/frame", f"{result.normals_ms:.2f}"),
         ("draw + read ms/frame", f"{result.draw_read_ms:.2f}"),
         ("frame ms p50 / p95", f"{result.p50_ms:.2f} / {result.p95_ms:.2f}"),
     ]
     for name, value in rows:
-        print(f"{name:<22} {value}")
+        print(f"{name:<24} {value}")
     if args.json:
         print(json.dumps(result.as_dict()))
     return 0

@@ -28,7 +28,8 @@ class RenderBenchmark:
     height: int
     frames: int
     seconds: float
-    fps: float
+    fps: float  # frames / wall seconds over the whole run
+    fps_median: float  # 1000 / median frame time: less sensitive to other processes on the machine
     deform_ms: float  # mean per frame: muscles, jaw, lids
     normals_ms: float
     draw_read_ms: float  # upload, draw, and read the pixels back
@@ -82,6 +83,7 @@ def run_benchmark(width: int = 640, height: int = 480, frames: int = 300, warmup
         name = renderer.gl_renderer
     ms = np.array(per_frame) * 1000
     return RenderBenchmark(
-        width, height, frames, seconds, frames / seconds, deform / frames * 1000, normals / frames * 1000,
+        width, height, frames, seconds, frames / seconds, 1000.0 / float(np.percentile(ms, 50)),
+        deform / frames * 1000, normals / frames * 1000,
         draw / frames * 1000, float(np.percentile(ms, 50)), float(np.percentile(ms, 95)), name,
     )
