@@ -73,11 +73,8 @@ class FaceScene:
         framebuffer.use()
         framebuffer.clear(depth=1.0)
         ctx.viewport = (0, 0, width, height)
-        ctx.disable(moderngl.CULL_FACE)
-        ctx.disable(moderngl.DEPTH_TEST)
-        ctx.depth_mask = False
-        self.background_vao.render(moderngl.TRIANGLES, vertices=3)
         ctx.depth_mask = True
+        ctx.depth_func = "<"
         ctx.enable(moderngl.DEPTH_TEST)
         self.positions.write(np.ascontiguousarray(positions, dtype="f4").tobytes())
         self.normals.write(np.ascontiguousarray(normals, dtype="f4").tobytes())
@@ -98,6 +95,12 @@ class FaceScene:
         self.vao.render(moderngl.TRIANGLES, vertices=3 * (mesh.front_closed_triangles if frontal else closed))
         ctx.disable(moderngl.CULL_FACE)
         self.vao.render(moderngl.TRIANGLES, vertices=3 * (self._triangle_count - closed), first=3 * closed)
+        # the background last, on the far plane: only the pixels the face left empty are shaded
+        ctx.depth_func = "<="
+        ctx.depth_mask = False
+        self.background_vao.render(moderngl.TRIANGLES, vertices=3)
+        ctx.depth_mask = True
+        ctx.depth_func = "<"
 
     def release(self) -> None:
         for obj in (self.vao, self.background_vao, self.positions, self.normals, self.static, self.indices,

@@ -1,5 +1,5 @@
 #version 330
-// A full-screen triangle behind the face.
+// A full-screen triangle on the far plane, drawn after the face (depth test <=).
 out vec2 v_uv;
 void main() {
     vec2 p = vec2((gl_VertexID == 1) ? 3.0 : -1.0, (gl_VertexID == 2) ? 3.0 : -1.0);
