@@ -33,8 +33,9 @@ import msgpack  # type: ignore[import-untyped]
 
 from .errors import InvalidField, InvalidInput, MalformedMessage, UnsupportedVersion
 from .events import ExpressionEvent, FuEvent
-from .expressions import check_expression_name
+from .expressions import EXPRESSIONS, check_expression_name
 from .fu import FU_NAMES
+from .muscles import PARAMETERS
 
 PROTOCOL_VERSION: Final = 1
 SUPPORTED_VERSIONS: Final = frozenset({1})
@@ -59,6 +60,7 @@ INTENSITY_LEVELS: Final = 255
 #: A compact frame is a msgpack array led by ``version * 16 + code``; its codes:
 COMPACT_AUDIO: Final = 1
 COMPACT_FUS: Final = 2
+COMPACT_EXPR: Final = 3
 MAX_FU_RECORDS: Final = 512
 FU_RECORD_LIMIT: Final = 2**40
 
@@ -69,6 +71,9 @@ _ROOM_RE = re.compile(r"[A-Za-z0-9._-]{1,64}")
 _TOKEN_RE = re.compile(r"[A-Za-z0-9_-]{1,128}")
 _WORD_RE = re.compile(r"[A-Za-z0-9._:+-]{1,64}")
 _FU_SET: Final = frozenset(FU_NAMES)
+#: Expression and muscle names by their index in compact expr frames (append only).
+EXPR_NAMES: Final = tuple(EXPRESSIONS) + tuple(PARAMETERS)
+_EXPR_INDEX: Final = {name: i for i, name in enumerate(EXPR_NAMES)}
 
 
 # --------------------------------------------------------------------------- field checks
@@ -488,9 +493,11 @@ def _compact(msg: Message) -> list[Any] | None:
 
     Audio whose media time is its sequence number in frames (``seq * samples
     / rate``, as a lipsynch sender numbers its packets) is ``[vt, seq,
-    payload]``; an FU batch is ``[vt, *records]``. Three bytes of envelope
-    instead of fifteen: at fifty audio packets and a dozen FU batches a
-    second, that is the difference between meeting the bit budgets and not.
+    payload]``; an FU batch is ``[vt, *records]``; an expression is ``[vt,
+    seq, name index, start ms, step ms, level, ...]`` (the map form's
+    values, without its keys). Three bytes of envelope instead of fifteen:
+    at fifty audio packets and a dozen FU batches a second, that is the
+    difference between meeting the bit budgets and not.
     """
     if isinstance(msg, Audio):
         if (msg.codec == "opus" and msg.rate == 16000 and msg.samples == 320
@@ -499,6 +506,11 @@ def _compact(msg: Message) -> list[Any] | None:
         return None
     if isinstance(msg, FuBatch):
         return [PROTOCOL_VERSION * 16 + COMPACT_FUS, *msg.records]
+    if isinstance(msg, Expr):
+        # The map form's fields in order: seq, name (as an index), start ms, then (step ms, level) pairs.
+        body = _body(msg)
+        flat: list[int] = [step for pair in body["p"] for step in pair]
+        return [PROTOCOL_VERSION * 16 + COMPACT_EXPR, msg.seq, _EXPR_INDEX[msg.name], body["s"], *flat]
     return None
 
 
@@ -716,4 +728,10 @@ def _parse_compact(frame: list[Any]) -> Message:
         return Audio(seq, seq * 320 / 16000, frame[2])
     if code == COMPACT_FUS:
         return FuBatch(tuple(frame[1:]))
+    if code == COMPACT_EXPR:
+        if len(frame) < 6 or len(frame) % 2:
+            raise InvalidField("compact expr needs seq, name, start and (step, level) pairs")
+        index = _int("expr name index", frame[2], 0, len(EXPR_NAMES) - 1)
+        steps = [[frame[i], frame[i + 1]] for i in range(4, len(frame), 2)]
+        return _parse_expr({"i": frame[1], "n": EXPR_NAMES[index], "s": frame[3], "p": steps})
     raise InvalidField(f"unknown compact message code {code}")

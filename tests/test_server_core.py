@@ -182,6 +182,15 @@ def test_hello_and_idle_timeouts():
     assert any(isinstance(m, PeerLeft) for m in drain(core, a))
 
 
+def test_a_keepalive_pong_keeps_a_quiet_party():
+    core, _ = make_core(idle_timeout=1.0)
+    a, b = call(core, now=0.0)
+    core.touch(b, 0.9)  # b only answers the server's pings
+    core.receive(a, encode(Fu(1, 0, "AA", 0.0)), 0.9)
+    assert closes(core.expire(1.5)) == []
+    assert [c.conn_id for c in closes(core.expire(2.0))] == [a, b]
+
+
 def test_a_flood_is_dropped_then_closed():
     core, _ = make_core(rate_messages=100.0, rate_burst_messages=20.0)
     a, b = call(core)

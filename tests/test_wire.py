@@ -12,6 +12,7 @@ from lipsynch.common.events import ExpressionEvent, FuEvent
 from lipsynch.common.fu import FU_NAMES
 from lipsynch.common.wire import (
     COMPACT_AUDIO,
+    COMPACT_EXPR,
     COMPACT_FUS,
     MAX_AUDIO_PAYLOAD,
     MAX_MESSAGE_BYTES,
@@ -73,9 +74,10 @@ def test_every_message_type_has_a_round_trip_case():
 def test_frames_are_msgpack_maps_with_version_and_type():
     for msg in MESSAGES:
         frame = msgpack.unpackb(encode(msg), raw=False)
-        if isinstance(frame, list):  # the compact form of frequent audio and FU batches
+        if isinstance(frame, list):  # the compact form of audio, FU batches and expressions
             assert frame[0] // 16 == PROTOCOL_VERSION
-            assert frame[0] % 16 == {"audio": COMPACT_AUDIO, "fus": COMPACT_FUS}[msg.TYPE]
+            codes = {"audio": COMPACT_AUDIO, "fus": COMPACT_FUS, "expr": COMPACT_EXPR}
+            assert frame[0] % 16 == codes[msg.TYPE]
             continue
         assert frame["v"] == PROTOCOL_VERSION
         assert frame["t"] == msg.TYPE
@@ -85,6 +87,9 @@ def test_compact_frames_are_small():
     audio = Audio(250, 5.0, bytes(40))
     assert len(encode(audio)) == 40 + 6  # array, code, seq, bin header
     assert len(encode(FuBatch((3, 12, 9)))) == 5
+    blink = Expr(3, "blink", ((61.0, 0.0), (61.07, 1.0), (61.11, 1.0), (61.25, 0.0)))
+    assert len(encode(blink)) <= 20
+    assert parse(encode(blink)) == blink
     assert isinstance(msgpack.unpackb(encode(Audio(250, 5.01, bytes(40)))), dict)  # off the frame grid
 
 

@@ -35,6 +35,8 @@ from .sender import SenderCore
 log = logging.getLogger("lipsynch.call")
 
 CAPABILITIES = ("audio:opus", "fu", "expr", "probe")
+#: The shortest time between two FU batches (two analysis steps).
+FU_BATCH_GAP = 0.04
 
 
 @dataclass
@@ -211,10 +213,15 @@ class Participant:
                 wake.set()
 
         reader = asyncio.create_task(read())
+        loop = asyncio.get_running_loop()
+        last_sent = -1.0
         while True:
             await wake.wait()
             wake.clear()
-            await asyncio.sleep(0)  # the rest of this step's events are already queued
+            # At most one batch per FU_BATCH_GAP: the events of steps in between ride along,
+            # which saves a message envelope each at no cost to the first FU of a pause.
+            await asyncio.sleep(max(0.0, last_sent + FU_BATCH_GAP - loop.time()))
+            last_sent = loop.time()
             batch = pending[:]
             pending.clear()
             for msg in self.sender.fus(batch):

@@ -54,8 +54,8 @@ class RevisionFilter:
     this keeps the FU stream under a kilobit per second with the same picture.
     """
 
-    def __init__(self, horizon: float = 0.35, min_shift: float = 0.03, min_jaw: float = 0.6,
-                 min_contraction: float = 0.15) -> None:
+    def __init__(self, horizon: float = 0.35, min_shift: float = 0.04, min_jaw: float = 1.0,
+                 min_contraction: float = 0.25) -> None:
         self.horizon = horizon
         self.min_shift = min_shift
         self.min_jaw = min_jaw
@@ -122,6 +122,7 @@ class SenderCore:
         self.revisions = RevisionFilter()
         self.fu_stream = FuStreamEncoder()
         self._probe = 0
+        self._expr_seq: dict[int, int] = {}
         self.media_time = 0.0  # end of the newest captured block
         self.stats = SenderStats()
 
@@ -198,6 +199,10 @@ class SenderCore:
         return self._expressions([event] if event else [])
 
     def _expressions(self, events: Iterable[ExpressionEvent]) -> list[wire.Message]:
-        out: list[wire.Message] = [wire.Expr.from_event(e) for e in events]
+        """Expr messages, renumbered from 0 (each source numbers its own; small numbers are cheap)."""
+        out: list[wire.Message] = []
+        for event in events:
+            seq = self._expr_seq.setdefault(event.seq, len(self._expr_seq))
+            out.append(wire.Expr(seq, event.name, tuple((float(t), float(v)) for t, v in event.points)))
         self.stats.expressions += len(out)
         return out
