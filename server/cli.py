@@ -55,7 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=30.0,
         metavar="S",
-        help="close parties that send nothing for S seconds (default 30)",
+        help="close parties that send nothing, not even a keepalive pong, for S seconds (default 30)",
     )
     parser.add_argument("--quiet", action="store_true", help="log only warnings")
 

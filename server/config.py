@@ -28,6 +28,7 @@ class ServerConfig:
     secret: bytes = field(default_factory=generate_secret, repr=False)
     max_message_bytes: int = MAX_MESSAGE_BYTES
     hello_timeout: float = 5.0
+    #: Close a party from which nothing arrives, not even a keepalive pong, for this long.
     idle_timeout: float = 30.0
     #: websockets keepalive: ping every interval, close when no pong within the timeout.
     ping_interval: float | None = 10.0

@@ -22,11 +22,14 @@ FrameSink = Callable[["RelayConnection", bytes | str | None], None]
 
 
 class RelayConnection(ServerConnection):
-    """`ServerConnection` whose data frames go to `frame_sink` instead of `recv()`."""
+    """`ServerConnection` whose data frames go to `frame_sink`, not `recv()`; pings and pongs `touch`."""
 
-    def __init__(self, *args: Any, frame_sink: FrameSink, **kwargs: Any) -> None:
+    def __init__(
+        self, *args: Any, frame_sink: FrameSink, touch: Callable[[RelayConnection], None], **kwargs: Any
+    ) -> None:
         super().__init__(*args, **kwargs)
         self.frame_sink = frame_sink
+        self.touch = touch
         #: The relay's id for this connection, once it has one.
         self.relay_id: int | None = None
 
@@ -43,4 +46,6 @@ class RelayConnection(ServerConnection):
         elif opcode is Opcode.BINARY or opcode is Opcode.TEXT or opcode is Opcode.CONT:
             self.frame_sink(self, None)
         else:
-            super().process_event(event)  # ping, pong, close
+            if opcode is Opcode.PONG or opcode is Opcode.PING:
+                self.touch(self)  # a keepalive answer shows the party is there, if quiet
+            super().process_event(event)

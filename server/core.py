@@ -212,6 +212,12 @@ class RelayCore:
             return []
         return self._deliver(party.peer, kind, data, now)
 
+    def touch(self, conn_id: int, now: float) -> None:
+        """A sign of life that is not a message (a keepalive pong): the idle clock restarts."""
+        party = self.parties.get(conn_id)
+        if party is not None and party.hello is not None:
+            party.last_rx = now
+
     def refuse(self, conn_id: int, code: int, reason: str, kind: str) -> list[Action]:
         """Close `conn_id` for a fault the adapter found (counted under `kind`)."""
         party = self.parties.get(conn_id)

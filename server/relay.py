@@ -95,7 +95,9 @@ class RelayServer:
             process_request=self._http, max_size=cfg.max_message_bytes, compression=None,
             ping_interval=cfg.ping_interval, ping_timeout=cfg.ping_timeout, close_timeout=cfg.close_timeout,
             logger=_ws_log, server_header="lipsynch",
-            create_connection=functools.partial(RelayConnection, frame_sink=self._frame),  # type: ignore[arg-type]
+            create_connection=functools.partial(  # type: ignore[arg-type]
+                RelayConnection, frame_sink=self._frame, touch=self._touch
+            ),
         )  # fmt: skip
         self._sweeper = asyncio.create_task(self._sweep())
         log.info("relay listening on %s", self.url)
@@ -201,6 +203,10 @@ class RelayServer:
         except Exception:  # a bug here must cost one connection, not the server
             log.exception("conn %d: internal error on a frame", conn_id)
             self._apply(self.core.refuse(conn_id, 1011, "internal server error", "internal_error"))
+
+    def _touch(self, ws: RelayConnection) -> None:
+        if ws.relay_id is not None:
+            self.core.touch(ws.relay_id, self._clock())
 
     async def _handle(self, ws: ServerConnection) -> None:
         assert isinstance(ws, RelayConnection)
