@@ -39,7 +39,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--expression", action="append", default=[], metavar="NAME[:INTENSITY]",
                         help="add an expression or muscle, e.g. smile:0.6 (repeatable)")
     parser.add_argument("--pose", metavar="K=V,...", help="set parameters directly, e.g. jaw=94,ZMJ=0.5")
-    parser.add_argument("--size", default="640x480", metavar="WxH", help="frame size (default 640x480)")
+    parser.add_argument("--size", default="640x480", metavar="WxH",
+                        help="frame size (default 640x480; the sheet has 200x200 cells)")
     parser.add_argument("--yaw", type=float, default=0.0, help="turn the camera about the head, degrees")
     parser.add_argument("--pitch", type=float, default=0.0, help="raise the camera, degrees")
     parser.add_argument("--out", metavar="PNG", help="where to write the image (pose or sheet)")
