@@ -5,7 +5,8 @@
 #
 # Each participant mints its own token from the shared secret (`lipsynch token`
 # reads LIPSYNCH_SECRET) and records what it receives to /out/<name>.mp4
-# (./out/compose/ on the host).
+# (out/compose/ at the repository root on the host, which must be writable by
+# the images' user, uid 10001: mkdir -p out/compose && chown 10001 out/compose).
 name: lipsynch
 
 x-participant: &participant
