@@ -122,3 +122,22 @@ def test_no_sound_card_is_a_device_error_naming_devices() -> None:
         pytest.skip("this machine has an audio output")
     with pytest.raises(DeviceError, match="lipsynch devices|no audio output"):
         DeviceAudioOut()
+
+
+def test_a_new_fu_that_looks_like_the_one_before_is_held_back_until_it_differs() -> None:
+    keep = RevisionFilter()
+    assert [e.fu for e in keep.keep([FuEvent("t", 1.0, None, 1)], now=1.05)] == ["t"]
+    assert keep.keep([FuEvent("d", 1.06, None, 2)], now=1.1) == []  # d looks like t
+    assert keep.held_back == 1
+    became = FuEvent("AA", 1.06, None, 2, 1)
+    assert keep.keep([became], now=1.15) == [became]  # now it differs: sent, as new to the receiver
+    after = FuEvent("n", 1.2, None, 3)
+    assert keep.keep([after], now=1.25) == [after]  # n does not look like AA
+
+
+def test_a_revised_predecessor_releases_a_held_fu() -> None:
+    keep = RevisionFilter()
+    keep.keep([FuEvent("m", 1.0, None, 1)], now=1.05)
+    assert keep.keep([FuEvent("b", 1.1, None, 2)], now=1.15) == []  # b looks like m
+    out = keep.keep([FuEvent("AA", 1.0, None, 1, 1)], now=1.2)  # m was really AA: b now differs
+    assert [(e.fu, e.seq) for e in out] == [("AA", 1), ("b", 2)]

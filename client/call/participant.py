@@ -35,8 +35,8 @@ from .sender import SenderCore
 log = logging.getLogger("lipsynch.call")
 
 CAPABILITIES = ("audio:opus", "fu", "expr", "probe")
-#: The shortest time between two FU batches (two analysis steps).
-FU_BATCH_GAP = 0.04
+#: The shortest time between two FU batches (two or three analysis steps).
+FU_BATCH_GAP = 0.05
 
 
 @dataclass

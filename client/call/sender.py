@@ -40,28 +40,35 @@ def _mouth(fu: str) -> tuple[Pose, ...] | None:
 
 
 class RevisionFilter:
-    """Which analysis events are worth sending live.
+    """Which analysis events are worth sending live: only what changes what the face shows.
 
-    Every first emission goes. A revision goes only if it changes what the
-    face shows: an FU whose mouth positions differ from the one sent (by
-    `min_jaw` degrees or `min_contraction`; t for d changes nothing a viewer
-    sees, as the paper says of homophones), or a start moved by at least
-    `min_shift`; and only while the FU's start is within `horizon` of the
-    newest captured audio: older than that, the receiver (whose playout runs
-    a few hundred ms behind) has shown it already, and the scheduler never
-    goes back. An end goes only for the last FU of a stream (FUs are
-    contiguous otherwise). The analysis revises about thirty times a second;
-    this keeps the FU stream under a kilobit per second with the same picture.
+    - A new FU that looks like the FU before it (as the receiver knows it) is
+      held back: the receiver shows the one before a little longer, which is
+      the same picture (t after d changes nothing a viewer sees, as the paper
+      says of homophones). Looks differ by `min_jaw` degrees or
+      `min_contraction`. If a revision later makes it look different, from
+      itself or from a revised predecessor, it is sent then, as new.
+    - A revision goes only if it changes the look or moves the start by at
+      least `min_shift`, and only while the FU's start is within `horizon` of
+      the newest captured audio: older than that, the receiver (whose
+      playout runs about 0.18 s behind, and an FU lasts about 0.07 s) has
+      shown it already, and the scheduler never goes back.
+    - An end goes only for the last FU of a stream (FUs are contiguous).
+
+    The analysis proposes about thirty changes a second; this keeps the FU
+    stream near a kilobit per second with the same picture.
     """
 
-    def __init__(self, horizon: float = 0.35, min_shift: float = 0.04, min_jaw: float = 1.0,
+    def __init__(self, horizon: float = 0.25, min_shift: float = 0.04, min_jaw: float = 1.0,
                  min_contraction: float = 0.25) -> None:
         self.horizon = horizon
         self.min_shift = min_shift
         self.min_jaw = min_jaw
         self.min_contraction = min_contraction
         self._sent: dict[int, FuEvent] = {}
+        self._held: dict[int, FuEvent] = {}
         self.dropped = 0
+        self.held_back = 0
 
     def _looks_different(self, a: str, b: str) -> bool:
         if a == b:
@@ -76,11 +83,25 @@ class RevisionFilter:
                 return True
         return False
 
+    def _known_before(self, start: float) -> FuEvent | None:
+        """The FU the receiver shows just before `start`."""
+        before = [e for e in self._sent.values() if e.start < start]
+        return max(before, key=lambda e: e.start) if before else None
+
+    def _lookalike(self, event: FuEvent) -> bool:
+        before = self._known_before(event.start)
+        return before is not None and not self._looks_different(event.fu, before.fu)
+
     def keep(self, events: Iterable[FuEvent], now: float, final: bool = False) -> list[FuEvent]:
-        out = []
+        out: list[FuEvent] = []
         for event in events:
             sent = self._sent.get(event.seq)
             if sent is None:
+                if not final and self._lookalike(event):
+                    self.held_back += event.seq not in self._held
+                    self._held[event.seq] = event
+                    continue
+                self._held.pop(event.seq, None)
                 out.append(event)
             elif final and event.end is not None:
                 out.append(event)
@@ -92,9 +113,17 @@ class RevisionFilter:
                 self.dropped += 1
                 continue
             self._sent[event.seq] = event
+        # A revised predecessor may make a held FU look different now.
+        for seq, held in list(self._held.items()):
+            if held.start > now - self.horizon and not self._lookalike(held):
+                del self._held[seq]
+                self._sent[seq] = held
+                out.append(held)
         if len(self._sent) > 512:  # FUs this old are past revising
             for seq in sorted(self._sent)[:256]:
                 del self._sent[seq]
+            for seq in [s for s, e in self._held.items() if e.start < now - self.horizon]:
+                del self._held[seq]
         return out
 
 
@@ -186,6 +215,7 @@ class SenderCore:
         last = self.latest[max(self.latest, key=lambda s: self.latest[s].start)]
         if last.end is None:
             return []
+        # The last FU goes with its end, even one held back (the receiver must know where it stops).
         records = self.fu_stream.encode(self.revisions.keep([last], self.media_time, final=True), final=True)
         return [wire.FuBatch(tuple(records))] if records else []
 
