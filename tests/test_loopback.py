@@ -70,3 +70,26 @@ def test_the_video_shows_the_face_talking_in_step_with_its_audio(loopback: Path)
     check = report["mp4_check"]
     assert check["frames"] == len(frames)
     assert check["model_correlation"] > 0.3
+    # From the file alone, the lips follow the sound, and agree with what latency.json claims.
+    assert abs(check["model_lag_ms"]) <= 45
+    assert abs(check["model_lag_ms"] - report["av_sync_signed_ms"]["p50"]) <= 1000 / 30
+
+
+@pytest.mark.slow
+def test_targets_of_a_loopback_call(loopback: Path) -> None:
+    report = json.loads((loopback / "latency.json").read_text())
+    bitrate = json.loads((loopback / "bitrate.json").read_text())
+    assert report["mouth_to_ear_ms"]["p50"] <= 250
+    assert report["av_sync_ms"]["p95"] <= 45
+    assert report["playout"]["underruns"] == 0
+    assert bitrate["audio_bps"] <= 24_000
+    assert bitrate["fu_expr_bps"] <= 1_500
+
+
+def test_demo_clip_is_bundled_and_readable() -> None:
+    from lipsynch.client.audio.files import read_audio_file
+    from lipsynch.client.commands.demo import demo_clip
+
+    clip = demo_clip()
+    assert clip.exists() and (clip.parent / "LICENSE.pocketsphinx").exists()
+    assert len(read_audio_file(clip)) / 16000 == pytest.approx(6.05, abs=0.05)
