@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import socket
 from pathlib import Path
 
 import pytest
@@ -20,3 +21,10 @@ def librivox_dir() -> Path:
 def librivox_clips() -> list[Path]:
     """The WAV files of the bundled LibriVox clips, sorted."""
     return sorted(LIBRIVOX.glob("*.wav"))
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 nobody listens on (for a relay that is down or restarts)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])

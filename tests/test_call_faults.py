@@ -9,7 +9,6 @@ from __future__ import annotations
 import asyncio
 import os
 import signal
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -19,15 +18,10 @@ import pytest
 from lipsynch.client.call.participant import Participant, ParticipantOptions
 from lipsynch.server.config import ServerConfig
 from lipsynch.server.relay import RelayServer
+from tests.conftest import free_port
 
 SECRET = b"fault-tests-secret-0123456789abcdef"
 CLIP = Path(__file__).parent / "data" / "librivox" / "sense_and_sensibility_01_austen_64kb-0880.wav"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 async def start_party(url: str, token: str, *extra: str) -> asyncio.subprocess.Process:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import socket
 
 import pytest
 
@@ -12,14 +11,9 @@ from lipsynch.common import wire
 from lipsynch.common.errors import ConnectFailed, Refused
 from lipsynch.server.config import ServerConfig
 from lipsynch.server.relay import RelayServer
+from tests.conftest import free_port
 
 SECRET = b"0123456789abcdef0123456789abcdef"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def hello(server: RelayServer, room: str = "r1", party: str = "A", token: str | None = None) -> wire.Hello:

@@ -21,9 +21,10 @@ media time was due to play an FU's first revision arrived.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+
+from lipsynch.client.analysis.measures import percentile
 
 AUDIO_STAGES: tuple[str, ...] = ("capture", "send", "server", "receive", "playout")
 #: The stage intervals reported, named by what takes the time.
@@ -34,17 +35,6 @@ STAGE_INTERVALS: tuple[tuple[str, str, str], ...] = (
     ("network", "send", "receive"),
     ("jitter_buffer", "receive", "playout"),
 )
-
-
-def percentile(values: Sequence[float], q: float) -> float:
-    """Linear-interpolated percentile (q in 0..100); NaN for no values."""
-    if not values:
-        return math.nan
-    ordered = sorted(values)
-    pos = (len(ordered) - 1) * q / 100.0
-    lo = math.floor(pos)
-    hi = min(lo + 1, len(ordered) - 1)
-    return ordered[lo] + (ordered[hi] - ordered[lo]) * (pos - lo)
 
 
 def summarise(values: Sequence[float], qs: Iterable[int] = (50, 95, 99)) -> dict[str, float | int | None]:
