@@ -16,17 +16,19 @@ dozen FUs a second:
 
 Records (the first integer says which):
 
-    0..63   NEW       FU index, start delta, emit delay   (emitted_at = start + delay)
-    64..95  REVISE    the FU (code - 64) places before the newest: FU index, start shift
-    96      SYNC      absolute sequence number, start (cs) of the FU before the next NEW
-    97      END       the FU `back` places before the newest ends at start + duration (cs)
+    0..63    NEW          FU index, start delta, emit delay   (emitted_at = start + delay)
+    64..79   REVISE FU    the FU (code - 64) places before the newest is now: FU index
+    80..95   REVISE START the FU (code - 80) places back now starts: start shift
+    96       SYNC         absolute sequence number, start (cs) of the FU before the next NEW
+    97       END          the FU `back` places before the newest ends at start + duration (cs)
+    98..113  REVISE BOTH  the FU (code - 98) places back: FU index, start shift
 
 A stream starts with SYNC (the encoder sends one at the start of every
 connection and whenever the peer (re)joins), so a receiver that joins late
 or after a reconnect resynchronises on the next SYNC; records before the
 first SYNC are refused, and FUs from before a SYNC can no longer be
 revised. Small integers cost one msgpack byte (-32..127), so a typical NEW
-is 3 bytes and a REVISE 3 bytes.
+is 3 bytes and a revision 2 (3 when it changes both the FU and its start).
 """
 
 from __future__ import annotations
@@ -40,8 +42,10 @@ from .events import FuEvent
 from .fu import FU_NAMES
 
 NEW_MAX = 63
-REVISE_BASE = 64
-REVISE_MAX_BACK = 31
+REVISE_FU = 64
+REVISE_START = 80
+REVISE_BOTH = 98
+REVISE_MAX_BACK = 15
 SYNC = 96
 END = 97
 #: The largest start delta, shift or delay a record carries (cs); beyond it the encoder syncs.
@@ -132,9 +136,14 @@ class FuStreamEncoder:
             return []
         out: list[int] = []
         start = to_cs(event.start)
-        if event.fu != known.fu or start != known.start_cs:
-            out += [REVISE_BASE + back, _FU_INDEX[event.fu], start - known.start_cs]
-            known.fu, known.start_cs = event.fu, start
+        shift = start - known.start_cs
+        if event.fu != known.fu and shift:
+            out += [REVISE_BOTH + back, _FU_INDEX[event.fu], shift]
+        elif event.fu != known.fu:
+            out += [REVISE_FU + back, _FU_INDEX[event.fu]]
+        elif shift:
+            out += [REVISE_START + back, shift]
+        known.fu, known.start_cs = event.fu, start
         if final and event.end is not None and seq == newest and to_cs(event.end) != known.end_cs:
             out += self._end(known, to_cs(event.end))
         return out
@@ -182,12 +191,24 @@ class FuStreamDecoder:
                     self.refused_before_sync += 1
                     continue
                 out.append(self._new(code, delta, delay))
-            elif REVISE_BASE <= code <= REVISE_BASE + REVISE_MAX_BACK:
+            elif REVISE_FU <= code <= REVISE_FU + REVISE_MAX_BACK:
+                (index,) = take(1)
+                if self._next_seq is None:
+                    self.refused_before_sync += 1
+                    continue
+                out.append(self._revise(code - REVISE_FU, index, 0))
+            elif REVISE_START <= code <= REVISE_START + REVISE_MAX_BACK:
+                (shift,) = take(1)
+                if self._next_seq is None:
+                    self.refused_before_sync += 1
+                    continue
+                out.append(self._revise(code - REVISE_START, None, shift))
+            elif REVISE_BOTH <= code <= REVISE_BOTH + REVISE_MAX_BACK:
                 index, shift = take(2)
                 if self._next_seq is None:
                     self.refused_before_sync += 1
                     continue
-                out.append(self._revise(code - REVISE_BASE, index, shift))
+                out.append(self._revise(code - REVISE_BOTH, index, shift))
             elif code == END:
                 back, duration = take(2)
                 if self._next_seq is None:
@@ -227,11 +248,12 @@ class FuStreamDecoder:
             raise InvalidField(f"FU batch revises an FU {back} places back, {len(self._known)} are known")
         return self._known[-1 - back]
 
-    def _revise(self, back: int, index: int, shift: int) -> FuEvent:
+    def _revise(self, back: int, index: int | None, shift: int) -> FuEvent:
         if not -MAX_DELTA_CS <= shift <= MAX_DELTA_CS:
             raise InvalidField("FU batch REVISE record out of range")
         known = self._find(back)
-        known.fu = self._fu(index)
+        if index is not None:
+            known.fu = self._fu(index)
         known.start_cs += shift
         known.revision += 1
         return self._event(known)

@@ -88,10 +88,10 @@ def test_probes_are_answered_and_logged() -> None:
 
 def test_a_batch_out_of_step_is_refused_and_the_stream_resynchronises() -> None:
     receiver = ReceiverCore(LatencyLog(), now=ManualClock(0.0), wall_offset=0.0)
-    receiver.on_message(wire.FuBatch((64 + 5, 1, 0)), 0.0)  # revises an FU it never had
+    receiver.on_message(wire.FuBatch((64 + 5, 1)), 0.0)  # revises an FU it never had
     assert receiver.stats.fu_batches_refused == 0  # before any SYNC: ignored, not an error
     receiver.on_message(wire.FuBatch((96, 0, 0, 3, 10, 2)), 0.1)
-    receiver.on_message(wire.FuBatch((64 + 5, 1, 0)), 0.2)
+    receiver.on_message(wire.FuBatch((64 + 5, 1)), 0.2)
     assert receiver.stats.fu_batches_refused == 1
     receiver.on_message(wire.FuBatch((96, 5, 100, 3, 10, 2)), 0.3)
     assert 5 in receiver.fu_latest
@@ -141,3 +141,14 @@ def test_a_revised_predecessor_releases_a_held_fu() -> None:
     assert keep.keep([FuEvent("b", 1.1, None, 2)], now=1.15) == []  # b looks like m
     out = keep.keep([FuEvent("AA", 1.0, None, 1, 1)], now=1.2)  # m was really AA: b now differs
     assert [(e.fu, e.seq) for e in out] == [("AA", 1), ("b", 2)]
+
+
+def test_an_fu_revised_within_a_batch_travels_once_as_it_is_now() -> None:
+    sender = SenderCore(auto_expressions=False)
+    sender.audio(tone_block(0))
+    (msg,) = sender.fus([FuEvent("AA", 0.0, None, 1, 0, 0.06), FuEvent("UW", 0.01, None, 1, 1)])
+    assert isinstance(msg, wire.FuBatch)
+    receiver = ReceiverCore(LatencyLog(), now=ManualClock(0.0), wall_offset=0.0)
+    receiver.on_message(msg, 0.1)
+    assert [(e.fu, e.start, e.revision) for e in receiver.fu_latest.values()] == [("UW", 0.01, 0)]
+    assert len(msg.records) == 3 + 3  # SYNC and one NEW, no revision

@@ -105,8 +105,9 @@ def test_reset_resynchronises_and_forgets_older_fus() -> None:
     ("records", "message"),
     [
         ([SYNC, 0], "middle of a record"),
-        ([SYNC, 0, 0, 99], "unknown record code"),
-        ([SYNC, 0, 0, 5, 10, 2, 64 + 3, 1, 0], "3 places back"),
+        ([SYNC, 0, 0, 120], "unknown record code"),
+        ([SYNC, 0, 0, 5, 10, 2, 64 + 3, 1], "3 places back"),
+        ([SYNC, 0, 0, 5, 10, 2, 80 + 1, 4], "1 places back"),
         ([SYNC, 0, 0, 50, 0, 0], "index"),
         ([SYNC, -1, 0], "out of range"),
     ],

@@ -83,7 +83,7 @@ def test_targets_of_a_loopback_call(loopback: Path) -> None:
     assert report["av_sync_ms"]["p95"] <= 45
     assert report["playout"]["underruns"] == 0
     assert bitrate["audio_bps"] <= 24_000
-    assert bitrate["fu_expr_bps"] <= 1_500
+    assert bitrate["fu_expr_bps"] <= 1_000
 
 
 def test_demo_clip_is_bundled_and_readable() -> None:

@@ -189,9 +189,13 @@ class SenderCore:
         """The messages for one analysis step's events (filtered by `RevisionFilter`)."""
         out: list[wire.Message] = []
         final: list[FuEvent] = []
-        events = list(events)
+        # Only the newest version of each FU in a batch travels: an FU revised before it was
+        # sent goes once, as it is now.
+        newest: dict[int, FuEvent] = {}
         for event in events:
             self.latest[event.seq] = event
+            newest[event.seq] = event  # first arrival's place, newest content
+        events = list(newest.values())
         kept = self.revisions.keep(events, self.media_time)
         records = self.fu_stream.encode(kept)
         if records:
