@@ -50,6 +50,9 @@ TICK = 0.002  # the pacing loop's period; parties are spread over the 20 ms pack
 # --------------------------------------------------------------------------- servers (child processes)
 
 
+#: Which event loop the spawned processes run (set from --loop).
+LOOP_ENV = "LIPSYNCH_BENCH_LOOP"
+
 def _cpu_seconds() -> float:
     t = os.times()
     return t.user + t.system
@@ -74,9 +77,9 @@ def _serve_lipsynch(conn, unlimited: bool) -> None:
     if profile_to:
         import cProfile
 
-        cProfile.runctx("asyncio.run(main())", globals(), {"main": main, "asyncio": asyncio}, profile_to)
+        cProfile.runctx("run_loop(main())", globals(), {"main": main, "run_loop": run_loop}, profile_to)
     else:
-        asyncio.run(main())
+        run_loop(main())
 
 
 def _serve_bare(conn, unlimited: bool) -> None:
@@ -103,7 +106,7 @@ def _serve_bare(conn, unlimited: bool) -> None:
             port = server.sockets[0].getsockname()[1]
             await _serve_control(conn, port, lambda: "")
 
-    asyncio.run(main())
+    run_loop(main())
 
 
 async def _serve_control(conn, port: int, metrics: Callable[[], str]) -> None:
@@ -392,8 +395,20 @@ def _quantiles(values: list[float]) -> dict[str, float]:
     return {"p50": q(0.50), "p99": q(0.99), "max": values[-1] * 1000.0}
 
 
+def run_loop(coro):
+    """Run `coro` on the event loop every process of this benchmark uses (--loop)."""
+    if os.environ.get(LOOP_ENV, "uvloop") == "uvloop":
+        try:
+            import uvloop
+        except ImportError:
+            pass
+        else:
+            return uvloop.run(coro)
+    return asyncio.run(coro)
+
+
 def _load_process(conn, index, kind, port, calls, duration, warmup, saturate, window) -> None:
-    result = asyncio.run(_run_load(kind, port, calls, duration, warmup, saturate, window,
+    result = run_loop(_run_load(kind, port, calls, duration, warmup, saturate, window,
                                    lambda tag: conn.send((tag, None)), conn.recv, str(index)))  # fmt: skip
     conn.send(("result", result))
 
@@ -542,8 +557,12 @@ def main(argv: list[str] | None = None) -> int:
         "--load-procs", type=int, default=2, help="load-generator processes sharing the calls (default 2)"
     )
     parser.add_argument("--repeat", type=int, default=1, help="rounds per relay, alternating (default 1)")
+    parser.add_argument("--loop", choices=("uvloop", "asyncio"), default="uvloop",
+                        help="event loop of the relays and the load processes (default uvloop, as "
+                             "'lipsynch server' runs when uvloop is installed)")
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     args = parser.parse_args(argv)
+    os.environ[LOOP_ENV] = args.loop  # the spawned relay and load processes read it
     results: list[PhaseResult] = []
     phases = [p for p in args.phases.split(",") if p]
     relays = [r for r in args.relays.split(",") if r]
