@@ -1,8 +1,12 @@
-"""Shared fixtures: where the repository's test data lives."""
+"""Shared fixtures: where the repository's test data lives, a free port, an X server."""
 
 from __future__ import annotations
 
+import os
+import select
 import socket
+import subprocess
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -28,3 +32,30 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+@pytest.fixture(scope="module")
+def xvfb() -> Iterator[str]:
+    """An Xvfb server on a display it picks itself; -displayfd reports it once it accepts clients."""
+    read_fd, write_fd = os.pipe()
+    proc = subprocess.Popen(
+        ["Xvfb", "-displayfd", str(write_fd), "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
+        pass_fds=(write_fd,), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    os.close(write_fd)
+    try:
+        ready, _, _ = select.select([read_fd], [], [], 20.0)
+        assert ready, "Xvfb did not report a display within 20 s"
+        number = os.read(read_fd, 64).decode().strip()
+        assert number.isdigit(), f"Xvfb reported {number!r}"
+        yield f":{number}"
+    finally:
+        os.close(read_fd)
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+@pytest.fixture
+def display(xvfb: str, monkeypatch: pytest.MonkeyPatch) -> str:
+    monkeypatch.setenv("DISPLAY", xvfb)
+    return xvfb

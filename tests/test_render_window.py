@@ -2,44 +2,12 @@
 
 from __future__ import annotations
 
-import os
-import select
-import subprocess
-from collections.abc import Iterator
-
 import glfw
 import numpy as np
 import pytest
 
 from lipsynch.client.face import FaceModel, FaceRenderer, FaceWindow, mouth_opening_px
 from lipsynch.client.face.window import EXPRESSION_KEYS
-
-
-@pytest.fixture(scope="module")
-def xvfb() -> Iterator[str]:
-    """An Xvfb server on a display it picks itself; -displayfd reports it once it accepts clients."""
-    read_fd, write_fd = os.pipe()
-    proc = subprocess.Popen(
-        ["Xvfb", "-displayfd", str(write_fd), "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
-        pass_fds=(write_fd,), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )
-    os.close(write_fd)
-    try:
-        ready, _, _ = select.select([read_fd], [], [], 20.0)
-        assert ready, "Xvfb did not report a display within 20 s"
-        number = os.read(read_fd, 64).decode().strip()
-        assert number.isdigit(), f"Xvfb reported {number!r}"
-        yield f":{number}"
-    finally:
-        os.close(read_fd)
-        proc.terminate()
-        proc.wait(timeout=10)
-
-
-@pytest.fixture
-def display(xvfb: str, monkeypatch: pytest.MonkeyPatch) -> str:
-    monkeypatch.setenv("DISPLAY", xvfb)
-    return xvfb
 
 
 @pytest.fixture(scope="module")

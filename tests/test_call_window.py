@@ -1,0 +1,48 @@
+"""A live call in a GLFW window (under Xvfb): real relay, real `lipsynch call` processes on both ends."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import re
+import sys
+from pathlib import Path
+
+import pytest
+
+from lipsynch.server.config import ServerConfig
+from lipsynch.server.relay import RelayServer
+
+CLIP = Path(__file__).parent / "data" / "librivox" / "sense_and_sensibility_01_austen_64kb-0880.wav"
+
+
+async def party(
+    url: str, token: str, name: str, *extra: str, env: dict[str, str]
+) -> asyncio.subprocess.Process:
+    return await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "lipsynch.client.cli", "call", "--server", url, "--room", "w", "--token", token,
+        "--party", name, *extra, stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.DEVNULL,
+        stderr=asyncio.subprocess.PIPE, env=env)
+
+
+@pytest.mark.slow
+async def test_the_window_shows_the_peer_for_the_length_of_its_speech(xvfb: str) -> None:
+    env = {**os.environ, "DISPLAY": xvfb}
+    async with RelayServer(ServerConfig(port=0)) as server:
+        token = server.token_for("w")
+        viewer = await party(server.url, token, "B", "--fps", "30", env=env)
+        speaker = await party(server.url, token, "A", "--headless", "--audio", str(CLIP), env=env)
+        _, speaker_err = await asyncio.wait_for(speaker.communicate(), 60)
+        _, viewer_err = await asyncio.wait_for(viewer.communicate(), 60)
+    assert speaker.returncode == 0, speaker_err.decode()
+    assert viewer.returncode == 0, viewer_err.decode()
+    text = viewer_err.decode()
+    shown = re.search(r"received (\d+) audio packets, showed (\d+) frames", text)
+    assert shown is not None, text
+    packets, frames = int(shown.group(1)), int(shown.group(2))
+    assert packets == 150  # the whole 3 s clip
+    assert frames >= 60  # at least 20 frames per second of speech on a CPU renderer
+    from lipsynch.client.audio.sources import list_devices
+
+    if not any(d.get("max_output_channels", 0) > 0 for d in list_devices()):
+        assert "its audio is not played" in text  # no sound card, and it says so
