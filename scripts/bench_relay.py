@@ -7,9 +7,11 @@ N two-party calls; each party sends 50 audio packets/s (realistic Opus size)
 plus about 15 FU/expression events/s, paced from an absolute schedule, for a
 bounded time. Two phases per relay, each relay in its own process:
 
-- **paced**: the realistic load above. Reports relay latency (client send ->
-  peer receive, measured in the load process, and the server's own receive ->
-  written histogram), delivered messages/s, server CPU, drops.
+- **paced**: the realistic load above. Reports the relay latency as DESIGN.md
+  defines it, server receive -> peer receive (from probes the relay stamps
+  on receipt, one per party a second), beside client send -> peer receive
+  (which adds the time a frame waits in front of a busy relay), the server's
+  own receive -> written histogram, delivered messages/s, server CPU, drops.
 - **saturated**: every sender keeps a window of messages in flight and sends
   as fast as the relay lets it: the relay's message throughput. The lipsynch
   relay runs with its per-connection rate limits lifted for this phase only
@@ -49,6 +51,12 @@ TICK = 0.002  # the pacing loop's period; parties are spread over the 20 ms pack
 
 # --------------------------------------------------------------------------- servers (child processes)
 
+
+#: Paced senders add a probe after every PROBE_EVERY-th frame (about one a second); the lipsynch
+#: relay stamps its receive time into probes, which gives the relay latency of DESIGN.md:
+#: server receive to peer receive.
+PROBE_EVERY = 65
+PROBE_MARK = b"\xa4ping"
 
 #: Which event loop the spawned processes run (set from --loop).
 LOOP_ENV = "LIPSYNCH_BENCH_LOOP"
@@ -276,12 +284,15 @@ async def _run_load(
     kind: str, port: int, calls: int, duration: float, warmup: float, saturate: bool, window: int,
     mark: Callable[[str], None], go: Callable[[], object], prefix: str,
 ) -> dict:  # fmt: skip
-    from lipsynch.common.wire import Hello, encode
+    import msgpack
+
+    from lipsynch.common.wire import SERVER_RX_PING, Hello, Ping, encode
     from lipsynch.server.tokens import mint_token
 
     loop = asyncio.get_running_loop()
     audio_t, fu_t, expr_t = _templates()
     latencies: list[float] = []
+    relay_latencies: list[float] = []  # server receive -> peer receive, from the relay's probe stamps
     measuring = False
     clock = time.perf_counter
     unpack_seq = struct.Struct("!I").unpack_from
@@ -291,6 +302,12 @@ async def _run_load(
         def on_message(data: bytes) -> None:
             if len(parties) <= (me | 1):
                 return  # a welcome before the call is seated
+            if PROBE_MARK in data[:24]:  # a probe: the relay stamped when it received it
+                if measuring:
+                    stamps = msgpack.unpackb(data)["st"]
+                    if SERVER_RX_PING in stamps:
+                        relay_latencies.append(time.time() - stamps[SERVER_RX_PING])
+                return
             peer = parties[me ^ 1]
             mine = parties[me]
             at = _seq_offset(data) if len(data) >= 8 else 0  # (welcome and peer-joined are not ours)
@@ -367,6 +384,8 @@ async def _run_load(
                 party = parties[i]
                 party.client.send(frame_for(party, 0))
                 party.sent_at.append(clock())
+                if len(party.sent_at) % PROBE_EVERY == 0:  # not counted as load: one a second
+                    party.client.send(encode(Ping(len(party.sent_at), {"tx": time.time()})))
                 credit[i] += events_per_tick
                 while credit[i] >= 1.0:
                     credit[i] -= 1.0
@@ -382,7 +401,8 @@ async def _run_load(
     for party in parties:
         party.client.close()
     await asyncio.gather(*(p.client.closed for p in parties))
-    return {"received": received, "latencies": array("d", latencies).tobytes(), "load_cpu_s": cpu}
+    return {"received": received, "latencies": array("d", latencies).tobytes(), "load_cpu_s": cpu,
+            "relay_latencies": array("d", relay_latencies).tobytes()}
 
 
 def _quantiles(values: list[float]) -> dict[str, float]:
@@ -430,6 +450,8 @@ class PhaseResult:
     drops: int
     server_p50_ms: float | None = None
     server_p99_ms: float | None = None
+    relay_p50_ms: float | None = None  # server receive -> peer receive (probes; lipsynch relay only)
+    relay_p99_ms: float | None = None
 
     @property
     def per_cpu_second(self) -> float:
@@ -507,6 +529,8 @@ def run_phase(relay: str, phase: str, args: argparse.Namespace) -> PhaseResult:
         latencies.extend(array("d", result["latencies"]))
     latencies.sort()
     lat = _quantiles(latencies)
+    relayed: list[float] = sorted(v for r in results for v in array("d", r.get("relay_latencies", b"")))
+    rel = _quantiles(relayed) if relayed else {"p50": None, "p99": None}
     return PhaseResult(
         relay=relay, phase=phase, calls=args.calls,
         messages_per_s=sum(r["received"] for r in results) / args.duration,
@@ -515,6 +539,7 @@ def run_phase(relay: str, phase: str, args: argparse.Namespace) -> PhaseResult:
         load_cpu_pct=100.0 * sum(r["load_cpu_s"] for r in results) / args.duration,
         drops=int(drops), server_p50_ms=p50 if relay == "lipsynch" else None,
         server_p99_ms=p99 if relay == "lipsynch" else None,
+        relay_p50_ms=rel["p50"], relay_p99_ms=rel["p99"],
     )  # fmt: skip
 
 
@@ -526,7 +551,8 @@ def _fmt(value: float | None, digits: int = 2) -> str:
 
 def print_table(results: list[PhaseResult]) -> None:
     head = (f"{'relay':<9} {'phase':<10} {'calls':>5} {'msg/s':>9} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} "
-            f"{'srv p50':>7} {'srv p99':>7} {'srv CPU':>7} {'msg/CPU-s':>9} {'load CPU':>8} "
+            f"{'srv p50':>7} {'srv p99':>7} {'rly p50':>7} {'rly p99':>7} {'srv CPU':>7} {'msg/CPU-s':>9} "
+            f"{'load CPU':>8} "
             f"{'drops':>6}")  # fmt: skip
     print(head)
     print("-" * len(head))
@@ -534,7 +560,8 @@ def print_table(results: list[PhaseResult]) -> None:
         print(
             f"{r.relay:<9} {r.phase:<10} {r.calls:>5} {r.messages_per_s:>9.0f} {_fmt(r.latency_p50_ms):>7} "
             f"{_fmt(r.latency_p99_ms):>7} {_fmt(r.latency_max_ms, 1):>7} {_fmt(r.server_p50_ms):>7} "
-            f"{_fmt(r.server_p99_ms):>7} {r.server_cpu_pct:>6.0f}% {r.per_cpu_second:>9.0f} "
+            f"{_fmt(r.server_p99_ms):>7} {_fmt(r.relay_p50_ms):>7} {_fmt(r.relay_p99_ms):>7} "
+            f"{r.server_cpu_pct:>6.0f}% {r.per_cpu_second:>9.0f} "
             f"{r.load_cpu_pct:>7.0f}% {r.drops:>6}"
         )
 
@@ -600,9 +627,10 @@ def main(argv: list[str] | None = None) -> int:
         offered = args.calls * 2 * (AUDIO_RATE + EVENT_RATE)
         summary["paced"] = asdict(paced)
         print(
-            f"paced (best of {args.repeat}): {args.calls} calls, lipsynch relay "
-            f"p50 {paced.latency_p50_ms:.2f} ms "
-            f"p99 {paced.latency_p99_ms:.2f} ms (target <= 10 ms), server CPU {paced.server_cpu_pct:.0f} %, "
+            f"paced (best of {args.repeat}): {args.calls} calls, lipsynch relay: relay latency (server "
+            f"receive -> peer receive) p50 {_fmt(paced.relay_p50_ms)} ms p99 {_fmt(paced.relay_p99_ms)} ms "
+            f"(target <= 10 ms); client send -> peer receive p50 {paced.latency_p50_ms:.2f} ms "
+            f"p99 {paced.latency_p99_ms:.2f} ms; server CPU {paced.server_cpu_pct:.0f} %, "
             f"{paced.messages_per_s:.0f} of {offered:.0f} offered msg/s delivered, {paced.drops} drops"
         )
     if args.json:
