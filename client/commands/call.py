@@ -3,10 +3,6 @@
   lipsynch call --server ws://HOST:8765/ws --room R --token T --audio me.wav --headless --record peer.mp4
   lipsynch call --server ws://HOST:8765/ws --room R --token T --mic
 
-With a window, the peer's audio plays on the default output device (the
-face is posed the device's output latency later, so both stay in step); a
-machine without one shows the face and says so.
-
 The sender side streams the audio (Opus), the FUs its analysis recognises
 and expression events: keys 1-6 in the window (smile, surprise, frown,
 sadness, anger, blink), a scripted timeline (--expressions), and automatic
@@ -15,6 +11,10 @@ audio and shows the peer's face posed on the audio clock: in a GLFW window,
 or headless (--headless), recorded with --record. A dropped connection is
 re-established with backoff and the call goes on. Get the token for a room
 from the server's owner ('lipsynch token ROOM' on the server machine).
+
+With a window, the peer's audio plays on the default output device (the
+face is posed the device's output latency later, so both stay in step); a
+machine without one shows the face and says so.
 
 An expression script is a JSON list of
   {"name": "smile", "start": 1.0, "end": 2.5, "intensity": 0.6}
