@@ -151,8 +151,7 @@ class Participant:
             if isinstance(msg, wire.Error):
                 log.warning("server: %s (%s)", msg.reason, msg.code)
                 continue
-            size = len(wire.encode(msg)) if isinstance(msg, (wire.Fu, wire.Expr)) else 0
-            for reply in self.receiver.on_message(msg, arrival, size):
+            for reply in self.receiver.on_message(msg, arrival):
                 await self.link.send(reply)
 
     async def _send_loop(self) -> None:
@@ -303,5 +302,5 @@ class Participant:
         r.reconnects = self.link.reconnects
         r.bytes_sent = dict(self.link.bytes_sent)
         r.messages_sent = dict(self.link.messages_sent)
-        r.bytes_received = dict(self.receiver.stats.bytes_by_type)
+        r.bytes_received = dict(self.link.bytes_received)
 

@@ -25,7 +25,7 @@ import logging
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
@@ -59,7 +59,6 @@ class ReceiverStats:
     frames_late: int = 0
     frames_repeated: int = 0
     fu_batches_refused: int = 0
-    bytes_by_type: dict[str, int] = field(default_factory=dict)
 
 
 class ReceiverCore:
@@ -105,10 +104,8 @@ class ReceiverCore:
     def wall(self, pacing_time: float) -> float:
         return pacing_time + self._wall_offset
 
-    def on_message(self, msg: wire.Message, arrival: float, size: int = 0) -> list[wire.Message]:
+    def on_message(self, msg: wire.Message, arrival: float) -> list[wire.Message]:
         """Take one message that arrived at `arrival` (pacing clock); return the replies to send."""
-        kind = msg.TYPE
-        self.stats.bytes_by_type[kind] = self.stats.bytes_by_type.get(kind, 0) + size
         if isinstance(msg, wire.Audio):
             self.stats.audio += 1
             self.playout.on_audio_packet(AudioPacket(msg.seq, msg.media_time, msg.payload), arrival)

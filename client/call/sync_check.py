@@ -100,18 +100,18 @@ def read_mp4(path: str | Path) -> tuple[list[np.ndarray], float, np.ndarray, int
         container = av.open(str(path))
     except (OSError, av.error.FFmpegError) as exc:  # type: ignore[attr-defined]
         raise AudioFormatError(f"cannot read {path}: {exc}") from None
-    with container:
-        vstream = container.streams.video[0]
+    frames: list[np.ndarray] = []
+    chunks: list[np.ndarray] = []
+    with container:  # one pass over the file, both streams
+        vstream, astream = container.streams.video[0], container.streams.audio[0]
         fps = float(vstream.average_rate or 30)
-        frames = [f.to_ndarray(format="rgb24") for f in container.decode(vstream)]
-    with av.open(str(path)) as container:
         resampler = av.AudioResampler(format="s16", layout="mono", rate=16000)
-        chunks = []
-        for frame in container.decode(container.streams.audio[0]):
-            for out in resampler.resample(frame):
-                chunks.append(out.to_ndarray().reshape(-1))
-        for out in resampler.resample(None):
-            chunks.append(out.to_ndarray().reshape(-1))
+        for frame in container.decode(vstream, astream):
+            if isinstance(frame, av.VideoFrame):
+                frames.append(frame.to_ndarray(format="rgb24"))
+            else:
+                chunks.extend(out.to_ndarray().reshape(-1) for out in resampler.resample(frame))
+        chunks.extend(out.to_ndarray().reshape(-1) for out in resampler.resample(None))
     audio = np.concatenate(chunks).astype(np.int16) if chunks else np.zeros(0, np.int16)
     return frames, fps, audio, 16000
 
