@@ -37,7 +37,7 @@ import numpy as np
 from lipsynch.client.audio.blocks import AudioBlock
 from lipsynch.common.errors import AnalysisError
 
-from .streaming import AnalyzerConfig
+from .streaming import LIVE_CALL, AnalyzerConfig
 from .worker import END, EventOutbox, put_all
 
 #: How much lower the child's CPU priority is than its parent's (nice steps): none. On a machine
@@ -189,12 +189,13 @@ class AnalysisProcess(EventOutbox):
             self._process.join(2.0)
 
 
-def start_analysis() -> AnalysisProcess:
+def start_analysis(config: AnalyzerConfig = LIVE_CALL) -> AnalysisProcess:
     """The analysis a call sends from, its models loaded (call it off the event loop).
 
     Loading PocketSphinx's models takes a few hundred ms; done lazily on the
     first block it would hold up the first packets and send them in a burst.
+    A call runs `LIVE_CALL` (first guesses only: see there why).
     """
-    analysis = AnalysisProcess()
+    analysis = AnalysisProcess(config)
     analysis.wait_ready()
     return analysis

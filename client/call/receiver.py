@@ -18,12 +18,12 @@ A frame that misses its slot is shown late, and slots it overran are
 filled by repeating it, so a recording's frames stay on their time stamps.
 
 A machine too slow to draw every frame degrades the picture, never the
-sound: when frames take longer than a slot to draw and have been ready
-late (by half a frame on average over the last second), or late by two
-frames, the display draws every second slot only, and says so with the
-measured lateness (`on_warning`); it goes back to every slot once a frame
-takes less than 70 % of a slot to draw again. The audio clock is paced on
-its own, so the audio delay does not grow with the drawing's.
+sound: each frame is aimed at the first slot it can still make, at most
+half a slot late (`receiver.pacing.DisplayPace`), so the display draws as
+many frames as the machine allows; below 80 % of the rate it says so with
+the measured frame time and lateness (`on_warning`), and again once it keeps
+up. The audio clock is paced on its own, so the audio delay does not grow
+with the drawing's.
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ import numpy as np
 
 from lipsynch.client.media.clock import PlayedFrame, VirtualAudioClock
 from lipsynch.client.media.jitter import AudioPacket, JitterBuffer
+from lipsynch.client.receiver.pacing import DisplayPace
 from lipsynch.client.receiver.playout import ReceiverPlayout
 from lipsynch.client.receiver.scheduler import LookAheadScheduler
 from lipsynch.common import wire
@@ -249,7 +250,6 @@ class Playout:
         self._started = asyncio.Event()
         self._gl = ThreadPoolExecutor(1, thread_name_prefix="lipsynch-gl")
         self._writer = ThreadPoolExecutor(1, thread_name_prefix="lipsynch-writer")
-        self._render_estimate = 0.02
         self._prepared = False
         self._last_image: object | None = None
         self._frames_out = 0
@@ -257,9 +257,12 @@ class Playout:
         self._first_drawn: float | None = None  # pacing time the first and the last fresh frame were ready
         self._last_drawn: float | None = None
         self.on_warning = on_warning or (lambda text: log.warning("%s", text))
-        self.stride = 1  # draw every `stride`-th slot: 2 while the machine cannot keep up
-        self._lateness = 0.0  # seconds, averaged over about a second of frames
-        self.slowdowns = 0  # times the display fell back to every second slot
+        self.pace = DisplayPace(fps)  # which slot to draw next, and whether drawing keeps up
+
+    @property
+    def slowdowns(self) -> int:
+        """Times the display was found too slow to draw (nearly) every slot."""
+        return self.pace.slowdowns
 
     @property
     def display_fps(self) -> float:
@@ -295,7 +298,7 @@ class Playout:
         k = 0
         while not stop.is_set():
             slot = self.t0 + k / self.fps
-            wait = slot - self._render_estimate - self.now()
+            wait = self.pace.start_at(slot) - self.now()
             if wait > 0:
                 await asyncio.sleep(wait)
             now = self.now()
@@ -312,7 +315,6 @@ class Playout:
             if self._first_drawn is None:
                 self._first_drawn = ready
             self._last_drawn = ready
-            self._render_estimate = 0.8 * self._render_estimate + 0.2 * (ready - began)
             self.core.latency.render.append(ready - began)
             # A recording shows each frame at its slot (its time stamp); a window when it is drawn.
             shown = slot if getattr(sink, "shows_at_slot", False) else max(ready, slot)
@@ -322,36 +324,15 @@ class Playout:
             self.core.stats.frames_shown += 1
             late = ready > slot + 1e-3
             self.core.stats.frames_late += late
-            for _ in range(self.stride):  # the slots this frame stands for
+            nxt = self.pace.drawn(k, began, ready, self.t0)
+            for _ in range(nxt - k):  # the slots this frame stands for
                 self._writer.submit(sink.show, image)
+            self.core.stats.frames_repeated += nxt - k - 1
+            for text in self.pace.warnings():
+                self.on_warning(text)
             self._last_image = image
-            k += self.stride
+            k = nxt
             self._frames_out = k
-            self._adapt_stride(ready - slot)
-            # More than a few slots behind: repeat this frame over them rather than fall further back.
-            behind = int((self.now() - self.t0) * self.fps) - k
-            if behind > 3:
-                for _ in range(behind):
-                    self._writer.submit(sink.show, image)
-                self.core.stats.frames_repeated += behind
-                k += behind
-                self._frames_out = k
-
-    def _adapt_stride(self, lateness: float) -> None:
-        """Every second slot while frames are ready late on average; every slot once drawing is quick."""
-        weight = min(1.0, 1.0 / (self.fps / self.stride))  # about a second of frames
-        self._lateness += weight * (lateness - self._lateness)
-        period = 1.0 / self.fps
-        slow = self._render_estimate > period and self._lateness > period / 2
-        if self.stride == 1 and (slow or self._lateness > 2 * period):
-            self.stride = 2
-            self.slowdowns += 1
-            self.on_warning(f"this machine draws the face too slowly (frames ready "
-                            f"{1000 * self._lateness:.0f} ms late on average): showing {self.fps / 2:.0f} "
-                            "frames a second; the sound is unaffected")
-        elif self.stride == 2 and self._render_estimate < 0.7 * period and self._lateness < period / 4:
-            self.stride = 1
-            self.on_warning(f"drawing keeps up again: showing {self.fps:.0f} frames a second")
 
     async def prepare(self) -> None:
         """The GL context and a first draw, in the GL thread, before the call starts."""

@@ -41,7 +41,8 @@ KEEP_FRAMES = 8
 START_TIMEOUT = 60.0
 #: The drawing's CPU priority against the call's (nice steps). Measured in a duplex loopback on two
 #: cores, +3 cost a quarter of the frame rate for no gain in lip sync once the settling pass (the
-#: analysis's one heavy burst) ran at +10; a machine too slow for 30 fps shows every second frame.
+#: analysis's one heavy burst) ran at +10; a machine too slow for 30 fps shows
+#: fewer frames (`receiver.pacing`).
 NICE_STEPS = 0
 
 

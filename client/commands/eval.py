@@ -22,7 +22,9 @@ keyboard, babble made from the clips' own speech played backwards, or a
 recording FILE; --seed picks the noise). --words pocketsphinx scores the
 settling pass with PocketSphinx's own words instead of Whisper's, and
 --no-front-end without the voice-activity gate (both: the analysis as it
-was before either).
+was before either). --search call scores what a live call sends: no
+settling pass (its corrections would reach a viewer only after the face
+was shown), so its shown columns are what a call's peer sees.
 --json prints JSON instead of the table, --json PATH writes it to PATH too.
 """
 
@@ -38,7 +40,7 @@ from pathlib import Path
 from lipsynch.client.analysis.evaluation import ClipScore, NoiseSpec, evaluate, find_clips, speaker_totals
 from lipsynch.client.analysis.frontend import MEASURED, FrontEndConfig
 from lipsynch.client.analysis.noise import NOISE_KINDS
-from lipsynch.client.analysis.streaming import AnalyzerConfig
+from lipsynch.client.analysis.streaming import LIVE_CALL, AnalyzerConfig
 from lipsynch.client.audio.files import read_audio_file
 from lipsynch.common.errors import InvalidInput
 
@@ -48,12 +50,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="folders or files with *.phone.json beside them")
     parser.add_argument("--json", nargs="?", const="-", metavar="PATH",
                         help="JSON instead of the table (or, with PATH, written to PATH as well)")
-    parser.add_argument("--search", choices=("words", "allphone"), default="words",
-                        help="the analysis to score (default: words, the measured choice)")
+    parser.add_argument("--search", choices=("words", "allphone", "call"), default="words",
+                        help="the analysis to score: words (the default: first guesses settled by word "
+                             "decoding, as `analyze` runs), allphone (the allphone search alone), or "
+                             "call (what a live call sends: the allphone search alone, tuned for the face "
+                             "as shown; see LIVE_CALL in client/analysis/streaming.py)")
     parser.add_argument("--no-offline", action="store_true", help="skip the whole-file decoding comparison")
     parser.add_argument("--words", choices=("whisper", "pocketsphinx"), default="whisper",
                         help="where the settling pass gets its words (default whisper; a live call "
-                             "uses pocketsphinx)")
+                             "has no settling pass)")
     parser.add_argument("--no-front-end", action="store_true",
                         help="feed the recogniser the audio as it is (no voice-activity gate)")
     parser.add_argument("--snr", type=float, metavar="DB",
@@ -111,8 +116,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"[{i + 1}/{n}] {name}", file=sys.stderr, flush=True)
 
     noise = noise_spec(args)
-    config = AnalyzerConfig(search=args.search, frontend=MEASURED)
-    config = replace(config, settings=replace(config.settings, words=args.words))
+    if args.search == "call":
+        config = LIVE_CALL
+    else:
+        config = AnalyzerConfig(search=args.search, frontend=MEASURED)
+        config = replace(config, settings=replace(config.settings, words=args.words))
     if args.no_front_end:
         config = replace(config, frontend=FrontEndConfig(highpass_hz=0, vad_mode=-1))
     scores = evaluate(clips, config, offline=not args.no_offline, progress=progress, noise=noise)
