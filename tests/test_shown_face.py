@@ -50,3 +50,17 @@ def test_eval_reports_the_face_as_shown(tmp_path: Path) -> None:
     assert np.isfinite(total["shown_jaw_rmse"]) and total["shown_jaw_rmse"] > 0
     assert total["shown_jaw_rmse"] >= total["jaw_rmse"] * 0.8  # the viewer's face is not better than settled
     assert np.isfinite(total["shown_vs_settled_jaw_rmse"]) and np.isfinite(total["shown_lip_rmse"])
+
+
+def test_what_a_call_sends_shows_the_viewer_at_least_as_good_a_face_as_the_settled_analysis() -> None:
+    """A call's analysis has no settling pass: its corrections would land after the face was shown."""
+    from lipsynch.client.analysis.evaluation import evaluate, find_clips, total
+    from lipsynch.client.analysis.streaming import LIVE_CALL, AnalyzerConfig
+
+    clip = Path(__file__).parent / "data/librivox/sense_and_sensibility_01_austen_64kb-0870.phone.json"
+    clips = find_clips([clip])
+    words = total([s for s in evaluate(clips, AnalyzerConfig(), offline=False)])
+    call = total([s for s in evaluate(clips, LIVE_CALL, offline=False)])
+    assert call.shown_jaw_rmse <= words.shown_jaw_rmse + 0.05  # measured 1.64 against 1.68 here
+    assert call.rtf < 0.6 * words.rtf  # and it costs far less CPU
+    assert call.events < words.events
