@@ -13,6 +13,11 @@ Special FUs, as the paper's text gives them:
 - ``NG``: the previous position held (resolved by the timeline);
 - ``rest``: silence between speech: closed and relaxed.
 
+The paper's text adds the tongue and teeth for /f/ and /DH/: `ARTICULATION`
+gives TH and DH the tongue's tip between the teeth and f and v the lower lip
+under the upper incisors (`lipsynch.common.muscles.ARTICULATORS`), on top
+of the tables' values.
+
 **Factors above 1.** Table 1 gives ILI = 1.5 for SH and ZH, while the text
 normalises the largest contraction a muscle can take without displacing the
 surface absurdly to 1. We keep the tables verbatim here (so they can be
@@ -86,6 +91,18 @@ PAPER_DIPHTHONGS: Mapping[str, tuple[_Row, _Row]] = MappingProxyType(
         "EY": (_ro({JAW: 91.25}), _ro({"ZMJ": 0.9, JAW: 91.25})),
         "OW": (_ro({"ILI": 0.5, JAW: 93.0}), _ro({"ILI": 1.0, JAW: 96.0})),
         "OY": (_ro({"ILI": 0.5, JAW: 94.0}), _ro({"ILI": 0.25, JAW: 90.75})),
+    }
+)
+
+#: What the tables cannot say: "the tongue and teeth influence the way certain phonemes are
+#: pronounced as in /f/ and /DH/" (Section III A). The dentals put the tongue's tip between the
+#: teeth, the labiodentals the lower lip under the upper incisors; added to their key positions.
+ARTICULATION: Mapping[str, _Row] = MappingProxyType(
+    {
+        "TH": _ro({"TONGUE": 1.0}),
+        "DH": _ro({"TONGUE": 1.0}),
+        "f": _ro({"LIPTUCK": 1.0}),
+        "v": _ro({"LIPTUCK": 1.0}),
     }
 )
 
@@ -171,7 +188,7 @@ def key_positions(fu: str) -> FuPositions:
     """The saturated key positions of `fu` (contractions clamped to [0, 1])."""
     check_fu(fu)
     if fu in PAPER_PHONEMES:
-        return FuPositions(fu, (_saturate(PAPER_PHONEMES[fu]),))
+        return FuPositions(fu, (_saturate({**PAPER_PHONEMES[fu], **ARTICULATION.get(fu, {})}),))
     if fu in PAPER_DIPHTHONGS:
         first, final = PAPER_DIPHTHONGS[fu]
         return FuPositions(fu, (_saturate(first), _saturate(final)))

@@ -31,8 +31,15 @@ EXPRESSION_MUSCLES: tuple[str, ...] = (
 )
 
 MUSCLES: tuple[str, ...] = MOUTH_MUSCLES + EXPRESSION_MUSCLES
-#: Every pose parameter: the jaw first, then the muscle pairs.
-PARAMETERS: tuple[str, ...] = (JAW,) + MUSCLES
+#: The other articulators the paper names ("the tongue and teeth influence the way certain
+#: phonemes are pronounced as in /f/ and /DH/"), 0 at rest to 1: they follow from the FU at the
+#: receiver, like the muscles, and are not muscles of the key-frame codec's count.
+ARTICULATORS: tuple[str, ...] = (
+    "TONGUE",  # the tongue's tip forward between the teeth (TH, DH)
+    "LIPTUCK",  # the lower lip drawn up under the upper incisors' edge (f, v)
+)
+#: Every pose parameter: the jaw first, then the muscle pairs, then the articulators.
+PARAMETERS: tuple[str, ...] = (JAW,) + MUSCLES + ARTICULATORS
 #: The parameters `lipsynch keyframes` prints and the lip measures compare.
 MOUTH_PARAMETERS: tuple[str, ...] = (JAW,) + MOUTH_MUSCLES
 
@@ -50,6 +57,8 @@ MUSCLE_TITLES: Mapping[str, str] = MappingProxyType(
         "DAO": "Depressor anguli oris",
         "LLS": "Levator labii superioris",
         "BLINK": "Orbicularis oculi, palpebral part",
+        "TONGUE": "Tongue tip between the teeth",
+        "LIPTUCK": "Lower lip under the upper incisors",
     }
 )
 
@@ -60,7 +69,7 @@ Pose = dict[str, float]
 
 def rest_pose() -> Pose:
     """Mouth closed, every muscle relaxed."""
-    pose: Pose = {name: 0.0 for name in MUSCLES}
+    pose: Pose = {name: 0.0 for name in MUSCLES + ARTICULATORS}
     pose[JAW] = JAW_CLOSED
     return pose
 

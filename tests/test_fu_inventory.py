@@ -7,6 +7,7 @@ import pytest
 from lipsynch.common.errors import UnknownFu
 from lipsynch.common.fu import (
     ARPABET_TO_FU,
+    ARTICULATION,
     FU_NAMES,
     PAPER_DIPHTHONGS,
     PAPER_PHONEMES,
@@ -101,10 +102,18 @@ def test_table_2_is_reproduced_row_by_row() -> None:
 def test_phoneme_key_position_matches_table(fu: str) -> None:
     pose = key_positions(fu).positions
     assert pose is not None and len(pose) == 1
-    row = _table_1()[fu]
+    row = {**_table_1()[fu], **ARTICULATION.get(fu, {})}  # the table, plus the tongue and teeth
     for name in PARAMETERS:
         want = row.get(name, 90.0 if name == JAW else 0.0)
         assert pose[0][name] == pytest.approx(min(want, 1.0) if name != JAW else want)
+
+
+def test_the_tongue_and_teeth_of_f_v_th_dh_and_nothing_else() -> None:
+    """Section III A: "the tongue and teeth influence ... /f/ and /DH/"; the tables cannot say it."""
+    for fu in FU_NAMES:
+        for pose in key_positions(fu).positions or ():
+            assert pose["TONGUE"] == (1.0 if fu in ("TH", "DH") else 0.0), fu
+            assert pose["LIPTUCK"] == (1.0 if fu in ("f", "v") else 0.0), fu
 
 
 @pytest.mark.parametrize("fu", sorted(_table_2()))

@@ -34,7 +34,7 @@ from . import anatomy as A
 from . import landmarks as L
 from .camera import Camera
 from .shape import PARTING_POINTS, generic_landmarks, warp_points
-from .texture import HAIR, SIZE, SKIN, face_texture
+from .texture import HAIR, SIZE, SKIN, face_texture, head_layers
 
 #: The atlas's head region and the part of it a fit replaces (atlas pixels, x0, y0, x1, y1).
 HEAD_WIDTH = int(A.HEAD_U_SPAN * SIZE)
@@ -65,25 +65,51 @@ class FaceFit:
 def compose_atlas(tone: tuple[float, float, float], hair_tone: tuple[float, float, float],
                   box: tuple[int, int, int, int], crop: np.ndarray) -> np.ndarray:
     atlas = face_texture().astype(np.float32) / 255.0
-    head = atlas[:, :HEAD_WIDTH]
-    X, Y = _head_grid(1)
-    hair = A.hair_amount(X, Y)[..., None]
+    skin, hair_colour, hair = head_layers()
     gain = np.asarray(tone, np.float32) / SKIN
     gain *= min(1.0, 1.6 / float(gain.max()))
     hair_gain = np.asarray(hair_tone, np.float32) / HAIR
     hair_gain *= min(1.0, 3.0 / float(hair_gain.max()))  # the painted hair is dark: brighten it, keep its hue
-    # switch to the hair's gain only where the painting is mostly hair: no bright rim at the hairline
-    hair = A.smoothstep(0.45, 0.95, hair)
-    head[:] = head * (hair * hair_gain + (1 - hair) * gain)
-    for tile in ("lid", "neck"):  # the lids, neck and ears are skin too
-        u0, v0, u1, v1 = A.TILES[tile]
-        atlas[int(v0 * SIZE):int(v1 * SIZE), int(u0 * SIZE):int(u1 * SIZE)] *= gain
     x0, y0, x1, y1 = box
     layer = np.asarray(Image.fromarray(crop, "RGBA").resize((x1 - x0, y1 - y0), Image.Resampling.BILINEAR),
                        np.float32) / 255.0
     alpha = layer[..., 3:4]
+    placed = np.zeros(hair.shape, np.float32)
+    placed[y0:y1, x0:x1] = alpha[..., 0]
+    cover = np.maximum(hair, _hair_above(placed, tone, hair_tone))
+    head = skin * gain * (1 - cover[..., None]) + hair_colour * hair_gain * cover[..., None]
     head[y0:y1, x0:x1] = head[y0:y1, x0:x1] * (1 - alpha) + layer[..., :3] * alpha
+    atlas[:, :HEAD_WIDTH] = head
+    for tile in ("lid", "neck"):  # the lids, neck and ears are skin too
+        u0, v0, u1, v1 = A.TILES[tile]
+        atlas[int(v0 * SIZE):int(v1 * SIZE), int(u0 * SIZE):int(u1 * SIZE)] *= gain
     return (np.clip(atlas, 0.0, 1.0) * 255 + 0.5).astype(np.uint8)
+
+
+#: Rows (atlas pixels) over which the hair above the photo's forehead fades in.
+HAIR_FADE_ROWS = 40
+
+
+def _hair_above(alpha: np.ndarray, tone: tuple[float, float, float],
+                hair_tone: tuple[float, float, float]) -> np.ndarray:
+    """Hair over the painted forehead above the photo's face, where the photo has hair there.
+
+    The photo's face ends near its hairline; above it the painted head would
+    show a band of bare forehead between the photo's fringe and the painted
+    hairline. Where the colour above the photo's forehead is not skin, that
+    band is hair, fading in over `HAIR_FADE_ROWS` above the photo's top.
+    """
+    difference = float(np.abs(np.asarray(hair_tone) - np.asarray(tone)).max())
+    strength = float(A.smoothstep(0.06, 0.16, np.array(difference)))
+    if strength <= 0.0:
+        return np.zeros_like(alpha)
+    covered = alpha > 0.5
+    has = covered.any(axis=0)
+    top = np.where(has, np.argmax(covered, axis=0), alpha.shape[0]).astype(np.float32)
+    rows = np.arange(alpha.shape[0], dtype=np.float32)[:, None]
+    above = A.smoothstep(top + 0.5 * HAIR_FADE_ROWS, top - 0.5 * HAIR_FADE_ROWS, rows)
+    columns = A.smoothstep(0.5, 0.9, alpha.max(axis=0))[None, :]  # no hard edge where the photo ends
+    return (strength * above * columns).astype(np.float32)
 
 
 def _head_grid(step: int) -> tuple[np.ndarray, np.ndarray]:
@@ -304,6 +330,7 @@ def fit_landmarks(img: np.ndarray, pts: np.ndarray) -> FaceFit:
     alpha = _bilinear(mask_img[..., None], sx, closed_y)[..., 0]
     inside = (sx >= 0) & (sx <= img.shape[1] - 1) & (sy >= 0) & (sy <= img.shape[0] - 1)
     alpha *= inside
+    colour = delight(colour, alpha, tone)
     rows = np.nonzero(alpha.max(axis=1) > 1e-3)[0]
     cols = np.nonzero(alpha.max(axis=0) > 1e-3)[0]
     if rows.size == 0 or cols.size == 0:
@@ -315,6 +342,49 @@ def fit_landmarks(img: np.ndarray, pts: np.ndarray) -> FaceFit:
     small = (max(1, round((x1 - x0) * CROP_SCALE)), max(1, round((y1 - y0) * CROP_SCALE)))
     crop = np.asarray(Image.fromarray(rgba8, "RGBA").resize(small, Image.Resampling.LANCZOS))
     return FaceFit(shape, tone, hair, (x0, y0, x1, y1), crop)
+
+
+#: The photo's light is taken out over this scale (atlas pixels; the eyes are about 290 apart).
+DELIGHT_SIGMA = 36.0
+#: And by at most this factor either way: broad highlights and shadows, not the features.
+DELIGHT_LIMIT = 1.3
+
+
+def delight(colour: np.ndarray, alpha: np.ndarray, tone: tuple[float, float, float]) -> np.ndarray:
+    """The photo's skin with its own broad lighting evened out: the renderer lights the face again.
+
+    A photo's highlight on a cheek, lit once more by the renderer's key and
+    fill lights, burns out into a pale patch. The brightness of the skin
+    (pixels whose hue is the skin tone's) is smoothed over `DELIGHT_SIGMA`
+    and every pixel scaled so that smooth brightness becomes the tone's:
+    features (brows, lips, eyes, hair) keep their contrast to the skin
+    around them.
+    """
+    rgb = np.asarray(colour, np.float32)
+    luminance = rgb.mean(axis=-1)
+    target = float(np.mean(tone))
+    chroma = rgb / np.maximum(rgb.sum(axis=-1, keepdims=True), 1e-6)
+    tone_chroma = np.asarray(tone, np.float32) / max(float(np.sum(tone)), 1e-6)
+    skin_like = np.exp(-(((chroma - tone_chroma) ** 2).sum(axis=-1)) / (2 * 0.02**2))
+    skin_like *= A.smoothstep(0.5 * target, 0.8 * target, luminance)  # not the brows, eyes, nostrils
+    weight = alpha * skin_like
+    step = 8
+    shade = _blur(luminance[::step, ::step] * weight[::step, ::step], DELIGHT_SIGMA / step)
+    norm = _blur(weight[::step, ::step], DELIGHT_SIGMA / step)
+    smooth = np.where(norm > 1e-3, shade / np.maximum(norm, 1e-3), target)
+    gain = np.clip(target / np.maximum(smooth, 1e-3), 1 / DELIGHT_LIMIT, DELIGHT_LIMIT)
+    gain = _upsample(gain, luminance.shape)
+    return rgb * gain[..., None].astype(np.float32)
+
+
+def _blur(values: np.ndarray, sigma: float) -> np.ndarray:
+    """A separable Gaussian blur, edges padded by reflection."""
+    radius = max(1, int(3 * sigma))
+    kernel = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
+    kernel /= kernel.sum()
+    out = np.pad(values, radius, mode="reflect")
+    out = np.apply_along_axis(lambda r: np.convolve(r, kernel, mode="valid"), 1, out)
+    return np.apply_along_axis(lambda c: np.convolve(c, kernel, mode="valid"), 0, out)
 
 
 def _face_mask(closed: np.ndarray, width: int, height: int) -> np.ndarray:

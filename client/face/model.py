@@ -3,7 +3,8 @@
 Posing happens in three steps on the rest surface, all vectorised numpy:
 
 1. the muscles displace the skin (Waters fields, combined by the paper's
-   rule, see `muscles`);
+   rule, see `muscles`), and the tongue and the lower lip's tuck add
+   theirs (`articulators`: TH, DH, f and v);
 2. the jaw turns everything weighted to it (lower lip, chin, lower teeth,
    tongue, the floor of the mouth) about the joint's axis, by
    ``JAW_GAIN * (jaw - 90)`` degrees (see `anatomy.model_jaw_degrees`),
@@ -24,10 +25,11 @@ from functools import lru_cache
 import numpy as np
 
 from lipsynch.common.errors import InvalidInput
-from lipsynch.common.muscles import CONTRACTION_MAX, JAW, JAW_CLOSED, JAW_MAX, MUSCLES, PARAMETERS
+from lipsynch.common.muscles import ARTICULATORS, CONTRACTION_MAX, JAW, JAW_CLOSED, JAW_MAX, MUSCLES, PARAMETERS
 
 from . import anatomy as A
 from . import parts
+from .articulators import add_articulators, articulator_fields
 from .head import COLUMNS, build_skin, surface_z
 from .mesh import FaceMesh, assemble, vertex_normals
 from .muscles import Muscle, MuscleField, SurfaceSmoother, build_fields, combine
@@ -105,6 +107,11 @@ def _fields(mesh: FaceMesh, muscles: list[Muscle]) -> list[MuscleField]:
     return fields
 
 
+@lru_cache(maxsize=4)
+def _articulators(scale: float) -> list[MuscleField]:
+    return articulator_fields(_default()[0], scale)
+
+
 @lru_cache(maxsize=1)
 def _default_fields() -> list[MuscleField]:
     """The muscles' fields on the default mesh (read-only once built; shared by every model)."""
@@ -117,7 +124,7 @@ def _clean(pose: Mapping[str, float]) -> dict[str, float]:
     if unknown:
         raise InvalidInput(f"unknown pose parameter(s): {', '.join(sorted(unknown))}")
     out: dict[str, float] = {}
-    for name in MUSCLES:
+    for name in MUSCLES + ARTICULATORS:
         v = float(pose.get(name, 0.0))
         out[name] = min(max(v, 0.0), CONTRACTION_MAX) if math.isfinite(v) else 0.0
     jaw = float(pose.get(JAW, JAW_CLOSED))
@@ -140,6 +147,7 @@ class FaceModel:
         self.jaw_pivot = A.JAW_PIVOT
         if shape is None:
             fields = _default_fields()
+            self.articulators = _articulators(1.0)
         else:
             from .shape import build_warp, warp_mesh, warp_muscles, warp_point
 
@@ -150,6 +158,7 @@ class FaceModel:
             fields = _fields(mesh, muscles)
             pivot = warp_point(warp, (float(A.JAW_PIVOT[0]), float(A.JAW_PIVOT[1]), float(A.JAW_PIVOT[2])))
             self.jaw_pivot = np.array(pivot, np.float32)
+            self.articulators = _articulators(round(warp.scale(), 4))
         self.shape = None if shape is None else np.asarray(shape, np.float32)
         self.mesh = mesh
         self.landmarks = landmarks
@@ -168,7 +177,7 @@ class FaceModel:
         mesh = self.mesh
         n = mesh.vertex_count
         moving = np.zeros(n, bool)
-        for f in self.fields:
+        for f in self.fields + self.articulators:
             moving[f.indices] = True
         moving[self._jaw_idx] = True
         moving[self._lid_idx] = True
@@ -210,6 +219,7 @@ class FaceModel:
         """(V, 3) float32 vertex positions for `pose` (keys from `PARAMETERS`; missing = relaxed)."""
         p = _clean(pose)
         out = self._rest + combine(self.fields, p, self._rest.shape[0])
+        add_articulators(out, self.articulators, p)
         angle = math.radians(A.model_jaw_degrees(p[JAW]))
         if angle > 0.0:
             self._rotate_x(out, self._jaw_idx, self.jaw_pivot, angle * self._jaw_w)

@@ -79,9 +79,9 @@ def teeth(front_z: float, upper: bool) -> MeshPart:
     psi = np.linspace(-1.35, 1.35, 40)
     if upper:
         ys = np.linspace(A.MOUTH_Y + 0.10, A.MOUTH_Y - 0.03, 10)
-    else:
-        ys = np.linspace(A.MOUTH_Y + 0.004, A.MOUTH_Y - 0.11, 10)
-    z0 = front_z - (0.0 if upper else 0.012)
+    else:  # their edges rise behind the upper ones (the overbite): they show over the lower lip
+        ys = np.linspace(A.MOUTH_Y + 0.02, A.MOUTH_Y - 0.11, 10)
+    z0 = front_z - (0.0 if upper else 0.03)
     Y, PSI = np.meshgrid(ys, psi, indexing="ij")
     X = half_width * np.sin(PSI)
     Z = z0 - depth * (1 - np.cos(PSI))
@@ -89,7 +89,8 @@ def teeth(front_z: float, upper: bool) -> MeshPart:
     s = (PSI.reshape(-1) - psi[0]) / (psi[-1] - psi[0])
     t = np.linspace(0.0, 1.0, ys.size)
     T = np.broadcast_to(t[:, None], Y.shape).reshape(-1)
-    uv = A.tile_uv("teeth", s, 0.5 * T if upper else 0.5 + 0.5 * (1 - T))
+    # the tile: upper gum, upper edge | lower edge, lower gum; rows run from the top down
+    uv = A.tile_uv("teeth", s, 0.5 * T if upper else 0.5 + 0.5 * T)
     tris = grid_triangles(ys.size, psi.size, wrap=False)
     jaw = None if upper else np.ones(pos.shape[0], np.float32)
     name = "upper_teeth" if upper else "lower_teeth"
@@ -98,7 +99,7 @@ def teeth(front_z: float, upper: bool) -> MeshPart:
 
 
 def tongue(front_z: float) -> MeshPart:
-    centre = np.array([0.0, A.MOUTH_Y - 0.085, front_z - 0.23])
+    centre = np.array([0.0, A.MOUTH_Y - 0.085, front_z - 0.25])
     el = np.linspace(0.0, np.pi / 2, 12)
     az = np.linspace(-np.pi / 2, np.pi / 2, 28)
     E, Z = np.meshgrid(el, az, indexing="ij")

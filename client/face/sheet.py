@@ -9,7 +9,7 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from lipsynch.common.fu import FOLLOWING_FU, FU_NAMES, HELD_FU, is_diphthong, key_positions
-from lipsynch.common.muscles import JAW, MOUTH_MUSCLES, Pose, rest_pose
+from lipsynch.common.muscles import ARTICULATORS, JAW, MOUTH_MUSCLES, Pose, rest_pose
 
 from .camera import Camera
 from .model import FaceModel
@@ -29,7 +29,7 @@ class SheetCell:
 
 def describe(pose: Pose) -> str:
     parts = [f"jaw {pose[JAW]:g}"] if pose[JAW] != 90.0 else []
-    parts += [f"{m} {pose[m]:g}" for m in MOUTH_MUSCLES if pose[m] > 0]
+    parts += [f"{m} {pose[m]:g}" for m in MOUTH_MUSCLES + ARTICULATORS if pose.get(m, 0.0) > 0]
     return ", ".join(parts) or "closed, relaxed"
 
 

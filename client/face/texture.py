@@ -49,7 +49,13 @@ def _mix(base: np.ndarray, colour: np.ndarray, amount: np.ndarray) -> np.ndarray
     return base * (1 - amount[..., None]) + colour * amount[..., None]
 
 
-def _paint_head(h: int, w: int, rng: np.random.Generator) -> np.ndarray:
+def _paint_head(h: int, w: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The head region as layers: the skin (lips, brows), the hair's colour, and how much hair covers it.
+
+    Kept apart so a fitted face can tint skin and hair each to the photo's
+    own colours and mix them after (tinting the mixed painting whitens the
+    hairline, where skin and hair share a pixel).
+    """
     xs = A.HEAD_X_RANGE[0] + (np.arange(w) + 0.5) / w * (A.HEAD_X_RANGE[1] - A.HEAD_X_RANGE[0])
     ys = A.HEAD_Y_RANGE[1] - (np.arange(h) + 0.5) / h * (A.HEAD_Y_RANGE[1] - A.HEAD_Y_RANGE[0])
     X, Y = np.meshgrid(xs.astype(np.float32), ys.astype(np.float32))
@@ -92,11 +98,31 @@ def _paint_head(h: int, w: int, rng: np.random.Generator) -> np.ndarray:
     strands = (0.6 * smooth_noise((h, w), 1.5, rng, stretch=12.0)
                + 0.4 * smooth_noise((h, w), 4, rng, stretch=6.0))
     wisps = smooth_noise((h, w), 14, rng)  # an uneven hairline
-    edge = A.hair_amount(X, Y + 0.015 * wisps)
-    hair = np.clip(edge * (0.85 + 0.15 * np.clip(1.5 + strands, 0.0, 1.0)), 0.0, 1.0)
     sheen = np.exp(-((Y - 0.95) ** 2) / 0.02) * 0.25  # light catching the top of the head
     hair_colour = HAIR * (1 + 0.22 * strands + 0.06 * big + sheen)[..., None]
-    return _mix(img, hair_colour, np.clip(hair, 0.0, 1.0))
+    return img, hair_colour, hair_cover(X, Y + 0.015 * wisps, strands)
+
+
+def hair_cover(x: np.ndarray, y: np.ndarray, strands: np.ndarray) -> np.ndarray:
+    """How opaque the painted hair is: full over the scalp, thinning out strand by strand at its edge.
+
+    The edge is a band about 3 cm wide rather than a line: near it only the
+    darker strands stay, so the hairline and the sideburns fade into the skin.
+    """
+    ax = np.abs(x)
+    inside = np.maximum(y - A.hairline(x), ax - (0.67 - 0.25 * np.clip(y, 0.0, 0.5)))
+    inside = np.minimum(inside, y + 0.07)  # the sideburns end above the ears' middle
+    return A.smoothstep(-0.045, 0.05, inside + 0.03 * np.clip(strands, -1.5, 1.5)).astype(np.float32)
+
+
+@lru_cache(maxsize=1)
+def head_layers(seed: int = 7) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The painted head's skin, hair colour and hair cover (float32, the atlas's head region)."""
+    rng = np.random.default_rng(seed)
+    layers = _paint_head(SIZE, int(A.HEAD_U_SPAN * SIZE), rng)
+    for layer in layers:
+        layer.setflags(write=False)
+    return layers
 
 
 def _tile_grid(tile: str) -> tuple[slice, slice, np.ndarray, np.ndarray]:
@@ -162,10 +188,11 @@ def _paint_cloth(S: np.ndarray, T: np.ndarray, rng: np.random.Generator) -> np.n
 @lru_cache(maxsize=1)
 def face_texture(seed: int = 7) -> np.ndarray:
     """The atlas as (SIZE, SIZE, 3) uint8 RGB, row 0 at v = 0."""
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(seed + 1000)  # the tiles' own stream (the head has `seed`'s)
     atlas = np.zeros((SIZE, SIZE, 3), np.float32)
     head_w = int(A.HEAD_U_SPAN * SIZE)
-    atlas[:, :head_w] = _paint_head(SIZE, head_w, rng)
+    skin, hair_colour, hair = head_layers(seed)
+    atlas[:, :head_w] = _mix(skin, hair_colour, hair)
     for tile in ("eye", "teeth", "tongue", "lid", "cloth", "neck"):
         rows, cols, S, T = _tile_grid(tile)
         if tile == "eye":

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from lipsynch.common.muscles import CONTRACTION_MAX, JAW, JAW_CLOSED, JAW_MAX, MUSCLES, PARAMETERS
+from lipsynch.common.muscles import ARTICULATORS, CONTRACTION_MAX, JAW, JAW_CLOSED, JAW_MAX, MUSCLES, PARAMETERS
 
 from . import anatomy as A
 from .camera import Camera
@@ -93,7 +93,8 @@ def build(model: FaceModel | None = None, texture: np.ndarray | None = None) -> 
     mesh = model.mesh
     rest = model.rest_positions
     lids = np.nonzero(mesh.mask("upper_lid"))[0]
-    fields = model.fields
+    # the muscles' fields, combined by the paper's rule, then the articulators', added after them
+    fields = list(model.fields) + list(model.articulators)
     arrays: list[tuple[str, np.ndarray, str]] = [
         ("positions", rest.astype("<f4"), "planes"),
         ("normals", model.normals(rest).astype("<f4"), "planes"),
@@ -133,7 +134,7 @@ def build(model: FaceModel | None = None, texture: np.ndarray | None = None) -> 
         },
         "pose": {
             "parameters": list(PARAMETERS),
-            "muscles": list(MUSCLES),
+            "muscles": list(MUSCLES + ARTICULATORS),
             "jaw": JAW,
             "jaw_closed": JAW_CLOSED,
             "jaw_max": JAW_MAX,
@@ -146,7 +147,8 @@ def build(model: FaceModel | None = None, texture: np.ndarray | None = None) -> 
             "curve_step": JAW_CURVE_STEP,
             "curve_degrees": _jaw_curve(),
         },
-        "fields": [{"name": f.name, "count": int(f.indices.size)} for f in fields],
+        "fields": [{"name": f.name, "count": int(f.indices.size), "additive": f.name in ARTICULATORS}
+                   for f in fields],
         "eye_centres": [[float(v) for v in c] for c in model.landmarks.eye_centres],
         "camera": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(camera).items()},
         "light": {"key_dir": list(KEY_LIGHT_DIR)},

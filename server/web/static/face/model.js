@@ -2,7 +2,8 @@
 // `lipsynch face --export-web`) and turns a pose into vertex positions and normals exactly as
 // FaceModel.deform and FaceModel.normals do:
 //   1. the muscles' fields (per unit contraction), combined per vertex by the paper's rule:
-//      |d| = min{sum |m_i|, max |m_i|} in the direction of sum m_i;
+//      |d| = min{sum |m_i|, max |m_i|} in the direction of sum m_i; then the articulators'
+//      fields (tongue, lip tuck: marked "additive") added on top;
 //   2. the jaw turns its vertices about the joint's x axis, each by its own weight;
 //   3. BLINK turns the upper lids down about the eyes' centres.
 // Contractions are clamped to [0, max], the jaw to [closed, max]; a missing or non-finite
@@ -85,9 +86,12 @@ export class FaceModel {
         indices: arrays.field_indices.subarray(start, start + f.count),
         vectors: arrays.field_vectors.subarray(3 * start, 3 * (start + f.count)),
         magnitudes: arrays.field_magnitudes.subarray(start, start + f.count),
+        additive: Boolean(f.additive),
       });
       start += f.count;
     }
+    this.articulators = this.fields.filter((f) => f.additive);
+    this.fields = this.fields.filter((f) => !f.additive);
     const jaw = description.jaw;
     const weights = arrays.jaw_weights;
     const jawIdx = [];
@@ -119,6 +123,7 @@ export class FaceModel {
     const moving = new Uint8Array(n);
     const touched = new Uint8Array(n);
     for (const f of this.fields) for (const v of f.indices) { moving[v] = 1; touched[v] = 1; }
+    for (const f of this.articulators) for (const v of f.indices) moving[v] = 1;
     this.fieldVertices = Int32Array.from(touched.reduce((acc, t, v) => (t && acc.push(v), acc), []));
     for (const v of this.jawIdx) moving[v] = 1;
     for (const v of this.lidIdx) moving[v] = 1;
@@ -197,6 +202,15 @@ export class FaceModel {
       if (!(length > 1e-12)) continue;
       const scale = Math.min(totalMag[v], largest[v]) / length;
       out[3 * v] += x * scale; out[3 * v + 1] += y * scale; out[3 * v + 2] += z * scale;
+    }
+    for (const f of this.articulators) {
+      const c = p[f.name] ?? 0;
+      if (!(c > 0)) continue;
+      const { indices, vectors } = f;
+      for (let k = 0; k < indices.length; k++) {
+        const i = 3 * indices[k];
+        out[i] += c * vectors[3 * k]; out[i + 1] += c * vectors[3 * k + 1]; out[i + 2] += c * vectors[3 * k + 2];
+      }
     }
     const angle = this.jawDegrees(p[this.jawName]) * DEG;
     if (angle > 0) rotateX(out, this.jawIdx, this.description.jaw.pivot, (k) => angle * this.jawW[k]);
