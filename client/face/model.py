@@ -25,7 +25,15 @@ from functools import lru_cache
 import numpy as np
 
 from lipsynch.common.errors import InvalidInput
-from lipsynch.common.muscles import ARTICULATORS, CONTRACTION_MAX, JAW, JAW_CLOSED, JAW_MAX, MUSCLES, PARAMETERS
+from lipsynch.common.muscles import (
+    ARTICULATORS,
+    CONTRACTION_MAX,
+    JAW,
+    JAW_CLOSED,
+    JAW_MAX,
+    MUSCLES,
+    PARAMETERS,
+)
 
 from . import anatomy as A
 from . import parts

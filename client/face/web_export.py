@@ -32,7 +32,15 @@ from typing import Any
 
 import numpy as np
 
-from lipsynch.common.muscles import ARTICULATORS, CONTRACTION_MAX, JAW, JAW_CLOSED, JAW_MAX, MUSCLES, PARAMETERS
+from lipsynch.common.muscles import (
+    ARTICULATORS,
+    CONTRACTION_MAX,
+    JAW,
+    JAW_CLOSED,
+    JAW_MAX,
+    MUSCLES,
+    PARAMETERS,
+)
 
 from . import anatomy as A
 from .camera import Camera
