@@ -69,8 +69,8 @@ def tuck_field(mesh: FaceMesh) -> MuscleField:
     lateral = _lateral(p[:, 0], 1.05 * A.MOUTH_HALF_WIDTH) * skin
     below = (A.MOUTH_Y - p[:, 1]) / A.LOWER_LIP_HEIGHT  # 0 at the parting line, 1 at the outline
     lower = mesh.lower * A.smoothstep(2.4, 0.4, below) * lateral
-    d[:, 1] -= 0.050 * lower
-    d[:, 2] -= 0.088 * lower * A.smoothstep(1.6, 0.2, below)
+    d[:, 1] -= 0.034 * lower
+    d[:, 2] -= 0.080 * lower * A.smoothstep(1.6, 0.2, below)
     above = (p[:, 1] - A.MOUTH_Y) / A.UPPER_LIP_HEIGHT
     upper = (1 - mesh.lower) * A.smoothstep(2.2, 0.0, above) * lateral
     d[:, 1] += 0.014 * upper
@@ -78,11 +78,12 @@ def tuck_field(mesh: FaceMesh) -> MuscleField:
 
 
 def articulator_fields(mesh: FaceMesh, scale: float = 1.0) -> list[MuscleField]:
-    """The TONGUE and LIPTUCK fields of the default `mesh`; `scale` sizes them for a fitted face."""
+    """The TONGUE and LIPTUCK fields of the default `mesh`; `scale` sizes them across for a fitted face
+    (the fit is a warp of the face's plane: depths stay the default head's)."""
     fields = [tongue_field(mesh), tuck_field(mesh)]
     for f in fields:
-        f.vectors *= np.float32(scale)
-        f.magnitudes *= np.float32(scale)
+        f.vectors[:, :2] *= np.float32(scale)
+        f.magnitudes[:] = np.linalg.norm(f.vectors, axis=1)
         for array in (f.indices, f.vectors, f.magnitudes):
             array.setflags(write=False)
     return fields

@@ -80,7 +80,7 @@ def teeth(front_z: float, upper: bool) -> MeshPart:
     if upper:
         ys = np.linspace(A.MOUTH_Y + 0.10, A.MOUTH_Y - 0.03, 10)
     else:  # their edges rise behind the upper ones (the overbite): they show over the lower lip
-        ys = np.linspace(A.MOUTH_Y + 0.02, A.MOUTH_Y - 0.11, 10)
+        ys = np.linspace(A.MOUTH_Y + 0.008, A.MOUTH_Y - 0.11, 10)
     z0 = front_z - (0.0 if upper else 0.03)
     Y, PSI = np.meshgrid(ys, psi, indexing="ij")
     X = half_width * np.sin(PSI)
