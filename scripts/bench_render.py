@@ -1,6 +1,7 @@
 """Render rate of the face, headless: deformation + normals + draw + read-back per frame.
 
     .venv/bin/python scripts/bench_render.py [--frames 300] [--sizes 640x480,320x240] [--json out.json]
+        [--model me.face]     (a fitted face instead of the default head)
 
 Prints one row per frame size; `lipsynch face --benchmark` measures the
 default size alone.
@@ -22,12 +23,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=300)
     parser.add_argument("--sizes", default="640x480,320x240,1280x720")
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
+    parser.add_argument("--model", metavar="FILE.face", help="a fitted face from 'lipsynch model'")
     args = parser.parse_args(argv)
+    model = texture = None
+    if args.model:
+        from lipsynch.client.face.photo import face_from_model
+
+        face = face_from_model(args.model)
+        model, texture = face.model(), face.texture()
     results = []
     print(f"{'size':>10} {'fps':>7} {'deform':>8} {'normals':>8} {'draw+read':>10} {'p95 ms':>7}")
     for spec in args.sizes.split(","):
         width, height = parse_size(spec)
-        r = run_benchmark(width, height, args.frames)
+        r = run_benchmark(width, height, args.frames, model=model, texture=texture)
         results.append(r.as_dict())
         print(f"{spec:>10} {r.fps:7.1f} {r.deform_ms:8.2f} {r.normals_ms:8.2f} {r.draw_read_ms:10.2f} "
               f"{r.p95_ms:7.2f}", flush=True)
