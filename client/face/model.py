@@ -79,6 +79,7 @@ def _build() -> tuple[FaceMesh, Landmarks]:
                parts.ear(1), parts.ear(-1)]
     mesh = assemble(pieces)
     _bake_cavity_shading(mesh)
+    _bake_ear_shading(mesh)
     return mesh, Landmarks(upper_mid, lower_mid, left_corner, right_corner, lip_z, eyes)
 
 
@@ -96,6 +97,21 @@ def _bake_cavity_shading(mesh: FaceMesh, strength: float = 9.0, floor: float = 0
     depth = ((mean - p) * normals).sum(axis=1)  # > 0 in a hollow
     shade = np.clip(1.0 - strength * np.maximum(depth, 0.0), floor, 1.0)
     mesh.material[skin, 0] *= shade[skin].astype(np.float32)
+
+
+def _bake_ear_shading(mesh: FaceMesh, strength: float = 14.0, floor: float = 0.5) -> None:
+    """Shade the ears' hollows (the concha, the groove inside the rim) as the skin's are shaded.
+
+    An ear is an open surface, so "below its neighbours" is measured along
+    the side of the head it faces, not along a normal.
+    """
+    ear = mesh.mask("ear")
+    smoother = SurfaceSmoother(mesh.triangles, ear)
+    p = mesh.positions.astype(np.float64)
+    mean = smoother.smooth(p, passes=8)
+    depth = (mean[:, 0] - p[:, 0]) * np.sign(p[:, 0])
+    shade = np.clip(1.0 - strength * np.maximum(depth, 0.0), floor, 1.0)
+    mesh.material[ear, 0] *= shade[ear].astype(np.float32)
 
 
 @lru_cache(maxsize=1)

@@ -157,18 +157,37 @@ def torso() -> MeshPart:
     return MeshPart("torso", pos, uv, tris, specular=0.05)
 
 
+def ear_relief(u: np.ndarray, v: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """How far the ear's surface stands out at local (u forward, v up; r = 1 on its outline).
+
+    The rolled rim of the helix, the groove inside it, the antihelix's ridge
+    and the bowl of the concha in front of it; no rim round the lobe.
+    """
+    lobe = A.smoothstep(-0.10, -0.18, v)  # the lobe: soft, no rim
+    back = 0.5 - 0.5 * u / 0.15  # the ear stands off the head more at its back
+    h = 0.012 + 0.045 * back * np.clip(r, 0.0, 1.0)
+    h += 0.026 * np.exp(-(((r - 0.86) / 0.07) ** 2)) * (1 - lobe)  # helix
+    h -= 0.012 * np.exp(-(((r - 0.70) / 0.05) ** 2)) * (1 - lobe)  # scapha
+    h += 0.014 * np.exp(-(((r - 0.52) / 0.07) ** 2)) * A.smoothstep(-0.1, 0.05, v)  # antihelix
+    h -= 0.032 * np.exp(-(((u - 0.03) / 0.055) ** 2) - ((v + 0.02) / 0.075) ** 2)  # concha
+    return h
+
+
 def ear(side: int) -> MeshPart:
-    """A flattened, slightly cupped oval on the side of the head (side = +1 left, -1 right)."""
-    el = np.linspace(-np.pi / 2, np.pi / 2, 12)
-    az = np.linspace(-np.pi, np.pi, 20)
-    E, Z = np.meshgrid(el, az, indexing="ij")
-    d = np.stack([np.cos(E) * np.sin(Z), np.sin(E), np.cos(E) * np.cos(Z)], -1).reshape(-1, 3)
-    local = d * np.array([0.03, 0.28, 0.15])
-    local[:, 0] += 0.03 * (1 - (d[:, 1] ** 2 + d[:, 2] ** 2))  # the bowl stands out from the head
+    """An ear on the side of the head (side = +1 left, -1 right): rim, ridges and bowl in relief."""
+    rings = np.linspace(0.0, 1.0, 14)
+    angles = np.linspace(-np.pi, np.pi, 36, endpoint=False)
+    R, T = np.meshgrid(rings, angles, indexing="ij")
+    u = 0.15 * R * np.cos(T)
+    v = 0.28 * R * np.sin(T)
+    u = np.where(v < 0, u * (1 - 0.25 * (-v / 0.28)), u)  # the lobe is narrower
+    out = ear_relief(u, v, R)
+    local = np.stack([out.reshape(-1), v.reshape(-1), u.reshape(-1)], -1)
     tilt = np.radians(12.0)  # ears lean back a little
     y = local[:, 1] * np.cos(tilt) - local[:, 2] * np.sin(tilt)
     z = local[:, 1] * np.sin(tilt) + local[:, 2] * np.cos(tilt)
-    pos = np.stack([side * (0.775 + local[:, 0]), -0.06 + y, -0.07 + z], -1)
-    uv = A.tile_uv("neck", 0.5 + 0.4 * d[:, 2], 0.55 + 0.35 * (0.5 - 0.5 * d[:, 1]))
-    tris = grid_triangles(el.size, az.size, wrap=False)
-    return MeshPart("ear", pos, uv, tris, specular=0.1)
+    pos = np.stack([side * (0.825 + local[:, 0]), -0.06 + y, -0.07 + z], -1)
+    s, t = 0.5 + 0.4 * u.reshape(-1) / 0.15, 0.55 + 0.35 * (0.5 - 0.5 * v.reshape(-1) / 0.28)
+    uv = A.tile_uv("neck", s, t)
+    tris = grid_triangles(rings.size, angles.size, wrap=True)
+    return MeshPart("ear", pos, uv, tris, specular=0.1, closed=False)
