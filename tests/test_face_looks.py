@@ -124,7 +124,10 @@ def cheek_patches(rgb: np.ndarray, model: FaceModel, size: tuple[int, int]) -> l
 
 
 def test_no_pale_patches_on_the_fitted_cheeks(fitted_face: OwnFace, photo_path) -> None:
-    """Each cheek patch's brightness stays near the others' and near the photo's skin, not burnt out."""
+    """Each cheek patch's brightness stays near the others' and near the photo's skin, not burnt out.
+
+    Measured before the photo's light was evened out: the brightest patch 1.165 times the photo's skin,
+    0.156 of it between patches, saturation down to 0.20; after: 1.027, 0.110, 0.256."""
     from lipsynch.client.face import landmarks as L
 
     photo = load_photo(photo_path)
@@ -136,11 +139,11 @@ def test_no_pale_patches_on_the_fitted_cheeks(fitted_face: OwnFace, photo_path) 
     with FaceRenderer(640, 480, model=model, texture=texture) as r:
         rgb = r.render({})
     lumas = [float(np.median(p.mean(axis=1))) for p in cheek_patches(rgb, model, (640, 480))]
-    assert max(lumas) - min(lumas) < 0.18 * photo_luma, (lumas, photo_luma)
-    assert max(lumas) < 1.12 * photo_luma, (lumas, photo_luma)
+    assert max(lumas) - min(lumas) < 0.14 * photo_luma, (lumas, photo_luma)
+    assert max(lumas) < 1.10 * photo_luma, (lumas, photo_luma)
     for patch in cheek_patches(rgb, model, (640, 480)):
         saturation = (patch.max(axis=1) - patch.min(axis=1)) / np.maximum(patch.max(axis=1), 1)
-        assert float(np.median(saturation)) > 0.12  # skin, not a white or grey patch
+        assert float(np.median(saturation)) > 0.23  # skin, not a whitish or grey patch
 
 
 def test_no_bare_band_between_the_fitted_fringe_and_the_hair(fitted_face: OwnFace) -> None:

@@ -348,6 +348,8 @@ def fit_landmarks(img: np.ndarray, pts: np.ndarray) -> FaceFit:
 DELIGHT_SIGMA = 36.0
 #: And by at most this factor either way: broad highlights and shadows, not the features.
 DELIGHT_LIMIT = 1.3
+#: The share of the skin's broad colour cast moved to the tone's.
+CAST_REMOVED = 0.8
 
 
 def delight(colour: np.ndarray, alpha: np.ndarray, tone: tuple[float, float, float]) -> np.ndarray:
@@ -374,7 +376,17 @@ def delight(colour: np.ndarray, alpha: np.ndarray, tone: tuple[float, float, flo
     smooth = np.where(norm > 1e-3, shade / np.maximum(norm, 1e-3), target)
     gain = np.clip(target / np.maximum(smooth, 1e-3), 1 / DELIGHT_LIMIT, DELIGHT_LIMIT)
     gain = _upsample(gain, luminance.shape)
-    return rgb * gain[..., None].astype(np.float32)
+    # the broad colour cast too (a highlight's white, a shadow's blue): the local mean hue of the
+    # skin is moved to the tone's, the hue's finer variations (lips, cheeks' blush) kept
+    loose = alpha * np.exp(-(((chroma - tone_chroma) ** 2).sum(axis=-1)) / (2 * 0.06**2))
+    loose = loose * A.smoothstep(0.5 * target, 0.8 * target, luminance)
+    w = _blur(loose[::step, ::step], DELIGHT_SIGMA / step)
+    cast = np.stack([_blur((chroma[..., k] * loose)[::step, ::step], DELIGHT_SIGMA / step) for k in range(3)],
+                    axis=-1) / np.maximum(w, 1e-3)[..., None]
+    cast = np.where((w > 1e-3)[..., None], cast, tone_chroma)
+    shift = np.stack([_upsample(tone_chroma[k] - cast[..., k], luminance.shape) for k in range(3)], axis=-1)
+    rgb = rgb + (CAST_REMOVED * shift * alpha[..., None]) * rgb.sum(axis=-1, keepdims=True)
+    return np.maximum(rgb, 0.0) * gain[..., None].astype(np.float32)
 
 
 def _blur(values: np.ndarray, sigma: float) -> np.ndarray:
