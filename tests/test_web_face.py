@@ -51,6 +51,8 @@ POSES: dict[str, Pose] = {
     "rest": rest_pose(),
     "AA": fu_pose("AA"),
     "UW": fu_pose("UW"),  # rounded lips (the W-like pucker)
+    "TH": fu_pose("TH"),  # the tongue's tip between the teeth
+    "f": fu_pose("f"),  # the lower lip under the upper incisors
     "smile": combine(rest_pose(), [expression_pose("smile", 1.0)]),
     "blink": combine(rest_pose(), [expression_pose("blink", 1.0)]),
     "AW+smile": combine(fu_pose("AW"), [expression_pose("smile", 0.6)]),
@@ -129,7 +131,10 @@ def test_export_decodes_to_the_model() -> None:
     assert np.array_equal(web_export.array(face, "positions"), model.rest_positions)
     assert np.array_equal(web_export.array(face, "triangles"), model.triangles)
     indices = web_export.array(face, "field_indices")
-    assert np.array_equal(indices, np.concatenate([f.indices for f in model.fields]))
+    # the muscles' fields, then the articulators' (added after the muscles' combination)
+    assert np.array_equal(indices, np.concatenate([f.indices for f in model.fields + model.articulators]))
+    additive = [f["name"] for f in face.description["fields"] if f["additive"]]
+    assert additive == [f.name for f in model.articulators] == ["TONGUE", "LIPTUCK"]
     curve = face.description["jaw"]["curve_degrees"]
     assert curve[0] == 0.0 and curve[-1] > curve[1] > 0.0
 
