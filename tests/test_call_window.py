@@ -27,12 +27,16 @@ async def party(
 
 
 @pytest.mark.slow
-async def test_the_window_shows_the_peer_for_the_length_of_its_speech(xvfb: str) -> None:
+@pytest.mark.parametrize("face", ["default", "fitted"])
+async def test_the_window_shows_the_peer_for_the_length_of_its_speech(xvfb: str, face: str,
+                                                                      request: pytest.FixtureRequest) -> None:
+    """With the default head, and with the speaker's own fitted face sent once and drawn by the viewer."""
     env = {**os.environ, "DISPLAY": xvfb}
+    own = [] if face == "default" else ["--model", str(request.getfixturevalue("face_file"))]
     async with RelayServer(ServerConfig(port=0)) as server:
         token = server.token_for("w")
         viewer = await party(server.url, token, "B", "--fps", "30", env=env)
-        speaker = await party(server.url, token, "A", "--headless", "--audio", str(CLIP), env=env)
+        speaker = await party(server.url, token, "A", "--headless", "--audio", str(CLIP), *own, env=env)
         _, speaker_err = await asyncio.wait_for(speaker.communicate(), 60)
         _, viewer_err = await asyncio.wait_for(viewer.communicate(), 60)
     assert speaker.returncode == 0, speaker_err.decode()
