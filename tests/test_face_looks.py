@@ -37,18 +37,20 @@ def identifying(texture: np.ndarray) -> np.ndarray:
     u0, v0, u1, v1 = A.TILES["teeth"]
     cols = slice(int(u0 * SIZE), int(u1 * SIZE))
     middle = int((v0 + v1) / 2 * SIZE)
-    out[int(v0 * SIZE):middle, cols] = (255, 0, 0)
-    out[middle:int(v1 * SIZE), cols] = (0, 0, 255)
+    out[int(v0 * SIZE) : middle, cols] = (255, 0, 0)
+    out[middle : int(v1 * SIZE), cols] = (0, 0, 255)
     u0, v0, u1, v1 = A.TILES["tongue"]  # the tongue's own rows (the cavity uses the tile's bottom)
-    out[int(v0 * SIZE):int((v0 + 0.6 * (v1 - v0)) * SIZE), int(u0 * SIZE):int(u1 * SIZE)] = (0, 255, 0)
+    out[int(v0 * SIZE) : int((v0 + 0.6 * (v1 - v0)) * SIZE), int(u0 * SIZE) : int(u1 * SIZE)] = (0, 255, 0)
     return out
 
 
 def counts(rgb: np.ndarray) -> dict[str, int]:
     r, g, b = (rgb[..., k].astype(int) for k in range(3))
-    return {"upper": int(((r > 40) & (r > 4 * g) & (r > 4 * b)).sum()),
-            "lower": int(((b > 40) & (b > 4 * r) & (b > 4 * g)).sum()),
-            "tongue": int(((g > 40) & (g > 4 * r) & (g > 4 * b)).sum())}
+    return {
+        "upper": int(((r > 40) & (r > 4 * g) & (r > 4 * b)).sum()),
+        "lower": int(((b > 40) & (b > 4 * r) & (b > 4 * g)).sum()),
+        "tongue": int(((g > 40) & (g > 4 * r) & (g > 4 * b)).sum()),
+    }
 
 
 @pytest.fixture(scope="module")
@@ -73,8 +75,9 @@ def test_two_rows_of_teeth_show_for_aa(name: str, parts_seen: dict) -> None:
 
 @pytest.mark.parametrize("name", HEADS)
 @pytest.mark.parametrize("fu", ["TH", "DH"])
-def test_the_tongue_tip_shows_between_the_teeth_for_th_and_dh(name: str, fu: str, parts_seen: dict,
-                                                              fitted_face: OwnFace) -> None:
+def test_the_tongue_tip_shows_between_the_teeth_for_th_and_dh(
+    name: str, fu: str, parts_seen: dict, fitted_face: OwnFace
+) -> None:
     """From pixels: the tongue shows, where d (the same jaw, Table 1) shows none; from geometry: its tip
     is in front of both rows of teeth and under the upper incisors' edge."""
     assert parts_seen[(name, fu)]["tongue"] > 120, parts_seen[(name, fu)]
@@ -90,8 +93,9 @@ def test_the_tongue_tip_shows_between_the_teeth_for_th_and_dh(name: str, fu: str
 
 @pytest.mark.parametrize("name", HEADS)
 @pytest.mark.parametrize("fu", ["f", "v"])
-def test_f_and_v_put_the_lower_lip_under_the_upper_incisors(name: str, fu: str, parts_seen: dict,
-                                                             fitted_face: OwnFace) -> None:
+def test_f_and_v_put_the_lower_lip_under_the_upper_incisors(
+    name: str, fu: str, parts_seen: dict, fitted_face: OwnFace
+) -> None:
     """The lower lip's top lies behind the upper incisors' front and under their edge, in front of the
     lower teeth; in the pixels the upper incisors show resting on the lip, the lower teeth do not."""
     model, _ = head(name, fitted_face)
@@ -118,8 +122,8 @@ def cheek_patches(rgb: np.ndarray, model: FaceModel, size: tuple[int, int]) -> l
     for x in (-0.34, 0.34):
         for y in (-0.12, -0.26):
             near = skin & (np.hypot(rest[:, 0] - x, rest[:, 1] - y) < 0.05)
-            (px, py), = Camera().project(rest[near].mean(axis=0, keepdims=True), *size)
-            out.append(rgb[int(py) - 6:int(py) + 7, int(px) - 6:int(px) + 7].reshape(-1, 3).astype(float))
+            ((px, py),) = Camera().project(rest[near].mean(axis=0, keepdims=True), *size)
+            out.append(rgb[int(py) - 6 : int(py) + 7, int(px) - 6 : int(px) + 7].reshape(-1, 3).astype(float))
     return out
 
 
@@ -132,8 +136,12 @@ def test_no_pale_patches_on_the_fitted_cheeks(fitted_face: OwnFace, photo_path) 
 
     photo = load_photo(photo_path)
     pts = L.detect(photo)
-    skin = np.concatenate([photo[int(y) - 3:int(y) + 4, int(x) - 3:int(x) + 4].reshape(-1, 3)
-                           for x, y in pts[[50, 280, 205, 425]]]).astype(float)
+    skin = np.concatenate(
+        [
+            photo[int(y) - 3 : int(y) + 4, int(x) - 3 : int(x) + 4].reshape(-1, 3)
+            for x, y in pts[[50, 280, 205, 425]]
+        ]
+    ).astype(float)
     photo_luma = float(np.median(skin.mean(axis=1)))
     model, texture = fitted_face.model(), fitted_face.texture()
     with FaceRenderer(640, 480, model=model, texture=texture) as r:
@@ -155,10 +163,10 @@ def test_no_bare_band_between_the_fitted_fringe_and_the_hair(fitted_face: OwnFac
     from lipsynch.client.face import Camera
 
     cam = Camera()
-    (cx, top), = cam.project(np.array([[0.0, 1.2, 0.3]]), 640, 480)
-    (_, brows), = cam.project(np.array([[0.0, A.BROW_Y, 0.9]]), 640, 480)
-    rows = rgb[int(top) + 4:int(brows), int(cx) - 25:int(cx) + 26].mean(axis=1)
-    hair_like = (np.abs(rows / 255 - fit.hair).sum(axis=1) < np.abs(rows / 255 - fit.tone).sum(axis=1))
+    ((cx, top),) = cam.project(np.array([[0.0, 1.2, 0.3]]), 640, 480)
+    ((_, brows),) = cam.project(np.array([[0.0, A.BROW_Y, 0.9]]), 640, 480)
+    rows = rgb[int(top) + 4 : int(brows), int(cx) - 25 : int(cx) + 26].mean(axis=1)
+    hair_like = np.abs(rows / 255 - fit.hair).sum(axis=1) < np.abs(rows / 255 - fit.tone).sum(axis=1)
     changes = int(np.count_nonzero(np.diff(hair_like.astype(int))))
     assert hair_like[0] and changes <= 1, hair_like.astype(int)
     assert rows.max() < 250  # no white rim at the hairline
