@@ -471,6 +471,12 @@ class PhaseResult:
     nodes: int = 1
     #: Cluster: frames (and joins, leaves) per PUBLISH, over the whole phase.
     records_per_publish: float | None = None
+    #: Cluster: sender's node receiving a frame -> receiver's node reading it from Redis (bucket bounds).
+    transit_p50_ms: float | None = None
+    transit_p99_ms: float | None = None
+    #: Cluster: a PUBLISH written -> Redis's reply read (bucket bounds).
+    publish_p50_ms: float | None = None
+    publish_p99_ms: float | None = None
 
     @property
     def per_cpu_second(self) -> float:
@@ -486,11 +492,11 @@ def _metric_sum(text: str, name: str) -> float:
     return total
 
 
-def _histogram_quantiles(text: str) -> tuple[float | None, float | None]:
-    """p50 and p99 of the relay-latency histogram (the texts of several nodes are summed)."""
+def _histogram_quantiles(text: str, name: str = "relay_latency_seconds") -> tuple[float | None, float | None]:
+    """p50 and p99 (ms, bucket bounds) of histogram `name` (the texts of several nodes are summed)."""
     by_bound: dict[float, float] = {}
     for line in text.splitlines():
-        if line.startswith("lipsynch_relay_latency_seconds_bucket"):
+        if line.startswith(f"lipsynch_{name}_bucket"):
             le = line.split('le="', 1)[1].split('"', 1)[0]
             bound = math.inf if le == "+Inf" else float(le)
             by_bound[bound] = by_bound.get(bound, 0.0) + float(line.rsplit(" ", 1)[1])
@@ -625,6 +631,10 @@ def run_phase(relay: str, phase: str, args: argparse.Namespace) -> PhaseResult:
     records = _metric_sum(after, 'lipsynch_cross_node_messages_total{direction="out"}') - _metric_sum(
         before, 'lipsynch_cross_node_messages_total{direction="out"}')
     p50, p99 = _histogram_quantiles(after)
+    # Where a cross-node frame's time goes (the nodes' own histograms, since start; bucket bounds):
+    # the sender's node taking it to the receiver's node reading it, and a PUBLISH's reply.
+    transit = _histogram_quantiles(after, "cross_node_transit_seconds")
+    publish = _histogram_quantiles(after, "redis_publish_seconds")
     latencies: list[float] = []
     for result in results:
         latencies.extend(array("d", result["latencies"]))
@@ -644,6 +654,8 @@ def run_phase(relay: str, phase: str, args: argparse.Namespace) -> PhaseResult:
         redis_cpu_pct=100.0 * redis_cpu / max(elapsed, 1e-9) if relay == "cluster" else None,
         nodes=len(server.ports),
         records_per_publish=records / publishes if publishes else None,
+        transit_p50_ms=transit[0], transit_p99_ms=transit[1],
+        publish_p50_ms=publish[0], publish_p99_ms=publish[1],
     )  # fmt: skip
 
 
@@ -751,13 +763,21 @@ def main(argv: list[str] | None = None) -> int:
         summary["cluster_paced"] = {"nodes": many.nodes, "relay_p99_ms": many.relay_p99_ms,
                                     "one_node_relay_p99_ms": one.relay_p99_ms, "added_p99_ms": added,
                                     "drops": many.drops, "messages_per_s": many.messages_per_s,
-                                    "one_node_messages_per_s": one.messages_per_s}  # fmt: skip
+                                    "one_node_messages_per_s": one.messages_per_s,
+                                    "transit_p50_ms": many.transit_p50_ms,
+                                    "transit_p99_ms": many.transit_p99_ms,
+                                    "server_cpu_pct": many.server_cpu_pct,
+                                    "one_node_server_cpu_pct": one.server_cpu_pct}  # fmt: skip
         print(
             f"cluster, paced: {args.calls} calls split across {many.nodes} relays: relay latency p50 "
             f"{_fmt(many.relay_p50_ms)} ms p99 {_fmt(many.relay_p99_ms)} ms vs one node p99 "
             f"{_fmt(one.relay_p99_ms)} ms: {_fmt(added)} ms added (target <= 5 ms), {many.drops} drops; "
             f"{many.messages_per_s:.0f} msg/s delivered (one node {one.messages_per_s:.0f}); Redis CPU "
-            f"{_fmt(many.redis_cpu_pct, 0)} %, {_fmt(many.records_per_publish, 1)} frames per PUBLISH"
+            f"{_fmt(many.redis_cpu_pct, 0)} %, {_fmt(many.records_per_publish, 1)} frames per PUBLISH; "
+            f"node to node through Redis p50 <= {_fmt(many.transit_p50_ms)} ms "
+            f"p99 <= {_fmt(many.transit_p99_ms)} ms, "
+            f"PUBLISH reply p50 <= {_fmt(many.publish_p50_ms)} ms p99 <= {_fmt(many.publish_p99_ms)} ms; "
+            f"server CPU {many.server_cpu_pct:.0f} % (one node {one.server_cpu_pct:.0f} %)"
         )
     if ("cluster", "saturated") in best and ("lipsynch", "saturated") in best:
         one, many = best[("lipsynch", "saturated")], best[("cluster", "saturated")]

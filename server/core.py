@@ -160,6 +160,9 @@ class Party:
     remote: RemotePeer | None = None
     #: A hello waiting for its cluster-wide seat (`Claim`).
     claiming: Hello | None = None
+    #: A peer's join from another node that came while this party's claim was still out
+    #: (the peer's node had its seat first): (node, record), taken up once this party is seated.
+    early_join: tuple[str, Record] | None = None
     #: For a party that wants one: its analyst. For an analyst: the party it serves.
     analyst: Party | None = None
     serves: Party | None = None
@@ -452,8 +455,12 @@ class RelayCore:
         if party is None or hello is None or party.closing:  # it went away meanwhile
             return [Release(claim.room, claim.member.party_id)] if isinstance(outcome, Granted) else []
         party.claiming = None
+        early, party.early_join = party.early_join, None
         if isinstance(outcome, Granted):
-            return self._seat(party, hello, outcome.peer)
+            actions = self._seat(party, hello, outcome.peer)
+            if early is not None and party.remote is None and party.peer is None:
+                actions += self.remote_record(early[0], early[1], 0.0)
+            return actions
         self.by_party_id.pop(party.party_id, None)
         if isinstance(outcome, RoomFull):
             return self._refuse(
@@ -554,6 +561,10 @@ class RelayCore:
         """A record from node `node`. Only the sender's peer, in the sender's room, ever gets it."""
         code, room, to, sender, payload = record
         party = self.by_party_id.get(to)
+        claiming = party.claiming if party is not None else None
+        if code == JOINED and claiming is not None and claiming.room == room:
+            party.early_join = (node, record)  # type: ignore[union-attr]  # the peer's claim was answered first
+            return []
         if party is None or party.closing or party.room is None or party.room.name != room:
             self.metrics.cluster.misaddressed += 1
             return []

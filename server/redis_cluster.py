@@ -10,12 +10,17 @@ Four tasks, each with one job:
   peers are on still beat, and tells those parties when one does not;
 - **membership**: carries out `Claim`s (one Lua script: drop members whose
   node is gone, refuse a full room, take the seat) and `Release`s in order;
-- **publish**: what the core forwards to other nodes goes out as one PUBLISH
-  per node, pipelined, one batch in flight at a time (so records stay in
-  order), at most one batch every `FLUSH_INTERVAL` (2 ms) under load; while Redis is away, frames are dropped
-  and counted (``drops{reason="redis_down"}``), never queued without bound;
-- **subscribe**: this node's channel, re-subscribed after any failure;
-  each record goes to `RelayCore.remote_record`.
+- **channels**: keeps two raw RESP connections (`redis_pubsub`) open, one
+  that publishes and one subscribed to this node's channel, and opens them
+  again after any failure.
+
+What the core forwards to other nodes within one event-loop turn goes out
+at the end of that turn as one PUBLISH per node, written at once without
+waiting for Redis (one connection keeps them in order); while Redis is away,
+or while more than `BACKLOG_BYTES` wait in front of it, frames are dropped
+and counted (``drops{reason="redis_down"}``, ``"cluster_backlog"``), never
+queued without bound. Each record pushed to this node's channel goes to
+`RelayCore.remote_record` in the socket's callback.
 
 The core stays synchronous; this module only moves bytes and outcomes.
 """
@@ -50,6 +55,9 @@ from .cluster import (
 )
 from .core import Action, Claim, Forward, RelayCore, Release
 from .metrics import ClusterMetrics
+from .redis_pubsub import RespConnection
+from .redis_pubsub import connect as resp_connect
+from .resp import Reply, RespError, command
 
 log = logging.getLogger("lipsynch.server.cluster")
 
@@ -84,12 +92,14 @@ if #others == 2 then return {'ok', others[1], others[2]} end
 return {'ok'}
 """
 
-#: The shortest time between two publishes of a node: a PUBLISH costs this process about 50 us of
-#: CPU and its receipt 20 us, whatever it carries, so under load the frames of 2 ms share one (at
-#: most 500 a second per peer node); a frame after a quiet spell goes out at once.
-FLUSH_INTERVAL = 0.002
-#: The most records waiting for Redis before more frames are dropped (a few seconds of 100 calls).
-BACKLOG_LIMIT = 20_000
+#: The most bytes of publishes waiting in front of Redis (written, not yet taken by the socket)
+#: before more frames are dropped: a few seconds of 100 calls.
+BACKLOG_BYTES = 4 * 1024 * 1024
+#: The longest a record waits for the end of its event-loop turn: a turn that is long (many
+#: sockets ready at once after the process had no CPU for a while) flushes part-way through.
+MAX_HOLD = 0.0005
+#: How soon a lost publish or subscribe connection is opened again.
+RECONNECT_INTERVAL = 0.1
 _FAILURES = (RedisError, OSError, asyncio.TimeoutError)
 
 
@@ -127,8 +137,10 @@ class RedisCluster:
         self._ops: asyncio.Queue[Claim | Release] = asyncio.Queue()
         self._out: dict[str, list[Record]] = {}
         self._out_count = 0
-        self._out_wall = 0.0
-        self._wake = asyncio.Event()
+        self._out_wall = self._out_since = 0.0
+        self._flush_due = False
+        self._publisher: RespConnection | None = None
+        self._subscriber: RespConnection | None = None
         self._failed_releases: set[tuple[str, str]] = set()
         self._reconcile_due = False
         self._tasks: list[asyncio.Task[None]] = []
@@ -158,7 +170,7 @@ class RedisCluster:
             raise ClusterUnavailable(f"cannot reach Redis at {self.url}: {why}") from None
         self.link.mark_up(self.clock())
         self._claim_script = self._client.register_script(CLAIM_LUA)
-        for job in (self._heartbeat_loop, self._membership_loop, self._publish_loop, self._subscribe_loop):
+        for job in (self._heartbeat_loop, self._membership_loop, self._channels_loop):
             self._tasks.append(asyncio.create_task(job(), name=f"cluster-{job.__name__}"))
         try:
             async with asyncio.timeout(connect_timeout):
@@ -172,10 +184,12 @@ class RedisCluster:
         """Carry out the last releases and leaves (bounded by `timeout`), drop the node's key, close."""
         with contextlib.suppress(TimeoutError):
             async with asyncio.timeout(timeout):
-                while (not self._ops.empty() or self._out) and self.link.up:
+                while (not self._ops.empty() or self._out or self._unanswered()) and self.link.up:
                     await asyncio.sleep(0.01)
         self._stopping = True
-        self._wake.set()
+        for conn in (self._publisher, self._subscriber):
+            if conn is not None:
+                conn.close()
         pending = set(self._tasks)
         for _ in range(5):
             for task in pending:
@@ -199,19 +213,54 @@ class RedisCluster:
 
     def forward(self, action: Forward) -> None:
         record = action.record
-        if not self.link.up or self._out_count >= BACKLOG_LIMIT:
+        publisher = self._publisher
+        up = self.link.up and publisher is not None and publisher.connected
+        if not up or publisher.buffered() >= BACKLOG_BYTES:  # type: ignore[union-attr]
             if record[0] == FRAME:
                 kind = record[4][0]  # type: ignore[index]
-                self.core.metrics.drop(kind, "redis_down" if not self.link.up else "cluster_backlog")
+                self.core.metrics.drop(kind, "redis_down" if not up else "cluster_backlog")
             return
         batch = self._out.get(action.node)
         if batch is None:
             if not self._out:
-                self._out_wall = self.wall()
+                self._out_wall, self._out_since = self.wall(), self.clock()
             batch = self._out[action.node] = []
         batch.append(record)
         self._out_count += 1
-        self._wake.set()
+        if self.clock() - self._out_since >= MAX_HOLD:
+            self._flush()
+        elif not self._flush_due:
+            self._flush_due = True
+            asyncio.get_running_loop().call_soon(self._flush)
+
+    def _flush(self) -> None:
+        """The records of this event-loop turn: one PUBLISH per node, written now, in order."""
+        self._flush_due = False  # (a flush part-way through a turn leaves the scheduled one idle)
+        out, self._out, count, self._out_count = self._out, {}, self._out_count, 0
+        publisher = self._publisher
+        if not out:
+            return
+        if publisher is None or not publisher.connected:
+            for records in out.values():
+                for record in records:
+                    if record[0] == FRAME:
+                        self.core.metrics.drop(record[4][0], "redis_down")  # type: ignore[index]
+            return
+        size = 0
+        commands = []
+        for node, records in out.items():
+            data = encode_batch(self.node, self._out_wall, records)
+            size += len(data)
+            commands.append(command("PUBLISH", self.keys.channel(node), data))
+        publisher.send_raw(b"".join(commands), len(commands))
+        metrics = self.metrics
+        metrics.publishes += len(out)
+        metrics.messages["out"] += count
+        metrics.bytes["out"] += size
+
+    def _unanswered(self) -> int:
+        publisher = self._publisher
+        return len(publisher.pending) if publisher is not None and publisher.connected else 0
 
     def submit(self, op: Claim | Release) -> None:
         self._ops.put_nowait(op)
@@ -324,67 +373,54 @@ class RedisCluster:
             else:
                 self.apply(self.core.claimed(op, RoomFull()))
 
-    async def _publish_loop(self) -> None:
-        metrics = self.metrics
-        last = -1.0
-        while not self._stopping:
-            await self._wake.wait()
-            wait = last + FLUSH_INTERVAL - self.clock()
-            if wait > 0:
-                await asyncio.sleep(wait)  # the frames of the next 2 ms ride along
-            self._wake.clear()
-            last = self.clock()
-            out, self._out, count, self._out_count = self._out, {}, self._out_count, 0
-            if not out:
-                continue
-            pipe = self._client.pipeline(transaction=False)
-            size = 0
-            for node, records in out.items():
-                data = encode_batch(self.node, self._out_wall, records)
-                size += len(data)
-                pipe.publish(self.keys.channel(node), data)
-            started = self.clock()
-            try:
-                await pipe.execute()
-            except _FAILURES as exc:
-                self._down(exc)
-                for records in out.values():
-                    for record in records:
-                        if record[0] == FRAME:
-                            self.core.metrics.drop(record[4][0], "redis_down")  # type: ignore[index]
-                continue
-            metrics.publish.observe(self.clock() - started)
-            metrics.publishes += len(out)
-            metrics.messages["out"] += count
-            metrics.bytes["out"] += size
-
-    async def _subscribe_loop(self) -> None:
+    async def _channels_loop(self) -> None:
+        """Keep the publishing and the subscribed connection open, opening a lost one again."""
         channel = self.keys.channel(self.node)
-        metrics = self.metrics
         while not self._stopping:
-            pubsub = self._client.pubsub(ignore_subscribe_messages=True)
             try:
-                await pubsub.subscribe(channel)
-                self._subscribed.set()
-                while not self._stopping:
-                    message = await pubsub.get_message(timeout=None)
-                    if message is None or message.get("type") != "message":
-                        continue
-                    data = message["data"]
-                    try:
-                        sender, sent_wall, records = decode_batch(data)
-                    except MalformedMessage as exc:
-                        log.warning("node %s: ignored a bad batch on its channel: %s", self.node, exc)
-                        continue
-                    now = self.clock()
-                    metrics.transit.observe(max(0.0, self.wall() - sent_wall))
-                    metrics.messages["in"] += len(records)
-                    metrics.bytes["in"] += len(data)
-                    for record in records:
-                        self.apply(self.core.remote_record(sender, record, now))
-            except _FAILURES as exc:
+                if self._subscriber is None or not self._subscriber.connected:
+                    self._subscribed.clear()
+                    self._subscriber = await resp_connect(self.url, self._subscription_reply, self._pushed)
+                    self._subscriber.send("SUBSCRIBE", channel)
+                if self._publisher is None or not self._publisher.connected:
+                    self._publisher = await resp_connect(self.url, self._publish_reply)
+            except (*_FAILURES, RespError) as exc:
                 self._down(exc)
-            finally:
-                with contextlib.suppress(*_FAILURES):
-                    await pubsub.aclose()
-            await asyncio.sleep(min(0.25, self.heartbeat))
+                await asyncio.sleep(RECONNECT_INTERVAL)
+                continue
+            lost = [c.lost for c in (self._subscriber, self._publisher)]
+            await asyncio.wait(lost, return_when=asyncio.FIRST_COMPLETED)
+            if not self._stopping:
+                await asyncio.sleep(RECONNECT_INTERVAL)
+
+    def _publish_reply(self, reply: Reply, sent: float) -> None:
+        if isinstance(reply, RespError):
+            log.warning("node %s: Redis refused a PUBLISH: %s", self.node, reply)
+            return
+        self.metrics.publish.observe(self.clock() - sent)
+
+    def _subscription_reply(self, reply: Reply, sent: float) -> None:
+        if type(reply) is list and reply[:1] == [b"subscribe"]:
+            self._subscribed.set()
+        elif isinstance(reply, RespError):
+            log.warning("node %s: Redis refused the subscription: %s", self.node, reply)
+            if self._subscriber is not None:
+                self._subscriber.close()
+
+    def _pushed(self, channel: bytes, data: bytes) -> None:
+        """A batch on this node's channel: each record to the core, in this socket callback."""
+        metrics = self.metrics
+        try:
+            sender, sent_wall, records = decode_batch(data)
+        except MalformedMessage as exc:
+            log.warning("node %s: ignored a bad batch on its channel: %s", self.node, exc)
+            return
+        now = self.clock()
+        metrics.transit.observe(max(0.0, self.wall() - sent_wall))
+        metrics.messages["in"] += len(records)
+        metrics.bytes["in"] += len(data)
+        for record in records:
+            try:
+                self.apply(self.core.remote_record(sender, record, now))
+            except Exception:  # a bug here must cost one record, not the node's link
+                log.exception("node %s: internal error on a record from node %s", self.node, sender)

@@ -106,6 +106,25 @@ def test_a_hello_claims_a_seat_and_frames_before_the_answer_are_dropped():
     assert drain(core, conn) == [Welcome(claim.member.party_id, "r1", False)]
 
 
+def test_a_peers_join_that_overtakes_the_answer_to_the_own_claim_is_kept_until_seated():
+    # alice's seat is taken in Redis first, but its answer reaches n1 after bob's node, told of
+    # alice by its own answer, has introduced bob through Redis.
+    nodes = {"n1": node("n1"), "n2": node("n2")}
+    a, _ = nodes["n1"].connect(0.0)
+    (claim_a,) = nodes["n1"].receive(a, hello("r1", "alice"), 0.0)
+    b, claim_b, actions = join(nodes["n2"], "r1", "bob", claim_a.member)
+    assert carry(actions, nodes, "n2") == []  # held: alice is still claiming
+    assert nodes["n1"].metrics.cluster.misaddressed == 0
+    nodes["n1"].claimed(claim_a, Granted(None))
+    assert drain(nodes["n1"], a) == [Welcome(claim_a.member.party_id, "r1", False),
+                                     PeerJoined("bob", claim_b.member.party_id)]  # fmt: skip
+    audio = encode(Audio(1, 0.02, b"opus"))
+    carry(nodes["n1"].receive(a, audio, 1.0), nodes, "n1")
+    drain(nodes["n2"], b)  # (its welcome and alice's introduction)
+    carry(nodes["n2"].receive(b, audio, 1.0), nodes, "n2")
+    assert nodes["n1"].parties[a].queue.pop().data == audio
+
+
 def test_frames_cross_nodes_byte_for_byte_and_probes_carry_the_senders_stamp(call):
     nodes, a, b, claim_a, claim_b = call
     audio = encode(Audio(7, 0.14, b"opus"))
