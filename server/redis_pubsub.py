@@ -140,7 +140,12 @@ async def _login(conn: RespConnection, user: str | None, password: str | None) -
     if password is None:
         return
     answered: asyncio.Future[Reply] = asyncio.get_running_loop().create_future()
-    on_reply, conn.on_reply = conn.on_reply, lambda reply, _: answered.done() or answered.set_result(reply)
+
+    def answer(reply: Reply, _: float) -> None:
+        if not answered.done():
+            answered.set_result(reply)
+
+    on_reply, conn.on_reply = conn.on_reply, answer
     conn.send(*(("AUTH", user, password) if user else ("AUTH", password)))
     reply = await answered
     conn.on_reply = on_reply

@@ -30,3 +30,45 @@ def test_bytes_that_are_not_resp_are_refused():
     reader.feed(b"HTTP/1.1 400\r\n")
     with pytest.raises(MalformedMessage):
         list(reader.replies())
+
+
+async def test_a_publish_reaches_a_subscriber_through_a_real_redis_that_wants_a_password():
+    import asyncio
+
+    import redis.asyncio as redis
+
+    from lipsynch.server.redis_pubsub import connect
+
+    from .processes import RedisProcess
+
+    server = RedisProcess()
+    try:
+        admin = redis.Redis(host="127.0.0.1", port=server.port)
+        await admin.config_set("requirepass", "s3cret")
+        await admin.aclose()
+        url = f"redis://:s3cret@127.0.0.1:{server.port}/0"
+        with pytest.raises(RespError, match="WRONGPASS|invalid"):
+            await connect(f"redis://:wrong@127.0.0.1:{server.port}/0", lambda reply, sent: None)
+        replies: list = []
+        pushed: asyncio.Queue[tuple[bytes, bytes]] = asyncio.Queue()
+        sub = await connect(
+            url, lambda reply, sent: replies.append(reply), lambda ch, data: pushed.put_nowait((ch, data))
+        )
+        sub.send("SUBSCRIBE", "lipsynch:to:n2")
+        counts: list = []
+        pub = await connect(url, lambda reply, sent: counts.append(reply))
+        while replies != [[b"subscribe", b"lipsynch:to:n2", 1]]:
+            await asyncio.sleep(0.005)
+        pub.send_raw(
+            command("PUBLISH", "lipsynch:to:n2", b"a") + command("PUBLISH", "lipsynch:to:n2", b"b"), 2
+        )
+        got = [await asyncio.wait_for(pushed.get(), 2.0) for _ in range(2)]
+        assert got == [(b"lipsynch:to:n2", b"a"), (b"lipsynch:to:n2", b"b")]  # in the order published
+        while len(counts) < 2:
+            await asyncio.sleep(0.005)
+        assert counts == [1, 1] and not pub.pending  # each reached one subscriber
+        pub.close()
+        sub.close()
+        assert await asyncio.wait_for(pub.lost, 2.0) is None
+    finally:
+        server.stop()
