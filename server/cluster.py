@@ -15,8 +15,9 @@ part that needs no socket:
   the receiving core checks them against its own state (see
   `RelayCore.remote_record`), so a frame can only reach the party that is
   the sender's peer in the sender's room.
-- **Batches.** What a node sends another within 2 ms (one event-loop turn
-  when it is quiet) travels as one PUBLISH: ``[from_node, sent_wall, [record, ...]]`` in msgpack. A record is
+- **Batches.** What a node sends another within one event-loop turn (at
+  most 0.5 ms of a long one) travels as one PUBLISH:
+  ``[from_node, sent_wall, [record, ...]]`` in msgpack. A record is
   ``[code, room, to_party, from_party, payload]``: a relayed frame (payload:
   the frame's bytes as the sender's node validated them, and its message
   type), a join (the joiner's `PeerJoined`), or a leave (the reason).
