@@ -1,6 +1,6 @@
-"""The asyncio adapter between a relay node and the Redis its cluster shares (redis-py's asyncio client).
+"""A relay node's asyncio adapter to its cluster's Redis (redis-py; the frames: `redis_pubsub`).
 
-Four tasks, each with one job:
+Three tasks, each with one job:
 
 - **heartbeat**: every `heartbeat` seconds sets this node's key with a time to
   live (`node_ttl`) and PINGs (the round trip is a metric); it notices Redis
@@ -14,7 +14,7 @@ Four tasks, each with one job:
   that publishes and one subscribed to this node's channel, and opens them
   again after any failure.
 
-What the core forwards to other nodes within one event-loop turn goes out
+What the core forwards to other nodes within one event-loop turn (or 0.5 ms of a long one) goes out
 at the end of that turn as one PUBLISH per node, written at once without
 waiting for Redis (one connection keeps them in order); while Redis is away,
 or while more than `BACKLOG_BYTES` wait in front of it, frames are dropped
