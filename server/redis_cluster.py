@@ -14,13 +14,14 @@ Three tasks, each with one job:
   that publishes and one subscribed to this node's channel, and opens them
   again after any failure.
 
-What the core forwards to other nodes within one event-loop turn (or 0.5 ms of a long one) goes out
-at the end of that turn as one PUBLISH per node, written at once without
-waiting for Redis (one connection keeps them in order); while Redis is away,
-or while more than `BACKLOG_BYTES` wait in front of it, frames are dropped
-and counted (``drops{reason="redis_down"}``, ``"cluster_backlog"``), never
-queued without bound. Each record pushed to this node's channel goes to
-`RelayCore.remote_record` in the socket's callback.
+What the core forwards to other nodes within one event-loop turn (or 0.5 ms
+of a long one) goes out at the end of that turn as one PUBLISH per node,
+written at once without waiting for Redis (one connection keeps them in
+order); while Redis is away, or while more than `BACKLOG_BYTES` wait in
+front of it, frames are dropped and counted (``drops{reason="redis_down"}``,
+``"cluster_backlog"``), never queued without bound. Each record pushed to
+this node's channel goes to `RelayCore.remote_record` in the socket's
+callback.
 
 The core stays synchronous; this module only moves bytes and outcomes.
 """
