@@ -14,9 +14,6 @@ draw 30 or nearly. Aiming each frame at the next slot it can make draws as
 many frames as the machine allows, at most one per slot: 30 at 25 ms, 30
 at 40 ms with frames up to half a slot late, 14 at 70 ms.
 
-A frame is started a little earlier than the draw estimate says (`lead`,
-a share of a slot), so one slow frame does not cost its slot.
-
 Pure: the caller passes its clock's readings and how long drawing took.
 """
 
@@ -39,10 +36,10 @@ class DisplayPace:
     slack: float | None = None
     draw_estimate: float = 0.02  # seconds a frame takes to draw, smoothed
     #: how much of a slot earlier than the estimate says the drawing starts: room for a slow frame.
-    #: Measured in the duplex loopback on two cores (three runs each): 0 gave 22-27 fps, 0.3 gave
-    #: 26-28 fps with the AV sync error's p95 at 11-12 ms (the pose is that of the media time the
-    #: clock will reach at the slot, extrapolated), 0.5 gave 26-29 fps at 18-19 ms.
-    lead: float = 0.3
+    #: Measured in the duplex loopback on two cores: 0.3 gave 1-2 fps more than 0 but put the picture
+    #: 33-60 ms behind the sound in the MP4s (against 10-37 ms), because a pose posed early is that of
+    #: a media time extrapolated, and the clock may skip ahead meanwhile to shed a stall's delay.
+    lead: float = 0.0
     #: slots each drawn frame stood for, smoothed over about a second (1.0: every slot drawn)
     slots_per_frame: float = 1.0
     lateness: float = 0.0  # seconds frames were ready after their slot, smoothed
