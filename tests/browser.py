@@ -2,8 +2,13 @@
 
 Playwright's own browser download cannot run here (nor on CI), so the tests
 launch Debian's Chromium with the flags that make it work without a GPU,
-a display or a network: WebGL through ANGLE on SwiftShader (the CPU), no
-background services, no first-run dialogs, and a fresh profile each time.
+a display or a network: no background services, no first-run dialogs, and a
+fresh profile each time. WebGL runs on the CPU, by default through ANGLE's
+OpenGL ES backend on the system's Mesa llvmpipe (the renderer the Python side
+draws with; Chromium lists llvmpipe as a software GL, hence
+`--ignore-gpu-blocklist`), which costs about half the CPU a frame of ANGLE's
+Vulkan backend on Chromium's own SwiftShader (scripts/bench_web_face.py
+--webgl compares them). `LIPSYNCH_WEBGL=swiftshader` picks SwiftShader.
 With `fake_audio` (a WAV file) the page's microphone is that file (Chromium
 loops it) and permission prompts are answered yes. `launch_chromium` is for
 Playwright's sync API, `launch_chromium_async` for its asyncio API.
@@ -11,6 +16,7 @@ Playwright's sync API, `launch_chromium_async` for its asyncio API.
 
 from __future__ import annotations
 
+import os
 import shutil
 import tempfile
 from pathlib import Path
@@ -20,28 +26,44 @@ import pytest
 
 CHROMIUM = "/usr/bin/chromium"
 
-ARGS = (
+COMMON_ARGS = (
     "--headless=new",
     "--no-sandbox",
-    "--disable-gpu",
     "--disable-quic",
     "--no-first-run",
     "--disable-background-networking",
     "--disable-component-update",
     "--disable-sync",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
 )
+
+#: How WebGL is drawn without a GPU: the flags of each backend.
+WEBGL_ARGS = {
+    "mesa": ("--use-angle=gl-egl", "--ignore-gpu-blocklist"),
+    "swiftshader": ("--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"),
+}
+
+
+def webgl_backend() -> str:
+    """The WebGL backend the tests use: `LIPSYNCH_WEBGL` (mesa or swiftshader), mesa by default."""
+    name = os.environ.get("LIPSYNCH_WEBGL", "mesa")
+    if name not in WEBGL_ARGS:
+        raise ValueError(f"LIPSYNCH_WEBGL={name!r}: expected one of {', '.join(WEBGL_ARGS)}")
+    return name
+
+
+def chromium_args(webgl: str | None = None) -> list[str]:
+    """The command-line flags for headless Chromium with WebGL on `webgl` (default: `webgl_backend()`)."""
+    return [*COMMON_ARGS, *WEBGL_ARGS[webgl or webgl_backend()]]
 
 
 def launch_chromium(playwright: Any, *, fake_audio: Path | None = None,
-                    extra_args: tuple[str, ...] = ()) -> Any:
+                    extra_args: tuple[str, ...] = (), webgl: str | None = None) -> Any:
     """A persistent Chromium context on a fresh user-data-dir (removed when the context closes).
 
     With `fake_audio` (a WAV file), the page's microphone is that file and
     permission prompts are answered yes.
     """
-    args = list(ARGS) + list(extra_args)
+    args = chromium_args(webgl) + list(extra_args)
     if fake_audio is not None:
         args += ["--use-fake-ui-for-media-stream", "--use-fake-device-for-media-stream",
                  f"--use-file-for-fake-audio-capture={fake_audio}"]
@@ -65,9 +87,10 @@ def chromium_or_skip() -> str:
     return str(found)
 
 
-async def launch_chromium_async(playwright: Any, *, fake_audio: Path | None = None) -> Any:
+async def launch_chromium_async(playwright: Any, *, fake_audio: Path | None = None,
+                                webgl: str | None = None) -> Any:
     """A persistent headless Chromium context on a fresh profile (close it when done)."""
-    args = [*ARGS, "--autoplay-policy=no-user-gesture-required"]
+    args = [*chromium_args(webgl), "--autoplay-policy=no-user-gesture-required"]
     if fake_audio is not None:
         args += ["--use-fake-ui-for-media-stream", "--use-fake-device-for-media-stream",
                  f"--use-file-for-fake-audio-capture={fake_audio}"]

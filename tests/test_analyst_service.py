@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import sys
+from pathlib import Path
 
 import numpy as np
 import websockets
@@ -13,6 +14,7 @@ from lipsynch.client.analysis.reference import load_reference
 from lipsynch.client.audio.files import read_audio_file
 from lipsynch.client.media.opus import OpusEncoder
 from lipsynch.common import wire
+from lipsynch.common.events import FuEvent
 from lipsynch.common.fu_stream import FuStreamDecoder
 from lipsynch.server import RelayServer, ServerConfig
 from lipsynch.server.core import WANTS_ANALYST
@@ -83,3 +85,67 @@ async def test_the_analyst_speaks_for_a_party_in_its_media_time() -> None:
     assert sum(speech[0].start - 0.1 <= t <= end + 0.1 for t in starts) >= 0.9 * len(starts), starts
     assert starts[-1] >= end - 1.0, (starts[-1], end)
     assert all(e.emitted_at is None or e.emitted_at >= e.start for e in events)
+
+
+def opus_packets(clip: Path) -> list[bytes]:
+    """A recording as the 20 ms Opus packets a browser party sends."""
+    samples = read_audio_file(clip)  # 16 kHz mono
+    encoder = OpusEncoder(bitrate=16000)
+    return [encoder.encode(np.pad(samples[i:i + 320], (0, max(0, i + 320 - len(samples)))))
+            for i in range(0, len(samples), 320)]
+
+
+async def test_two_parties_that_want_analysts_each_get_one_and_the_service_stays() -> None:
+    """Two browser parties in one room: each one's FUs reach the other, and the analyst keeps running
+    (it used to ask the relay for a third analyst seat once both were served, was refused, and quit)."""
+    clips = [CLIP, CLIP.with_name("sense_and_sensibility_01_austen_64kb-0880.wav")]
+    streams = [opus_packets(clip) for clip in clips]
+    async with RelayServer(ServerConfig(port=0)) as relay:
+        token = relay.token_for("r1")
+        analyst = await asyncio.create_subprocess_exec(
+            *LIPSYNCH, "analyst", "--server", relay.url, "--room", "r1", "--token", token,
+            stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT)
+        try:
+            async with websockets.connect(relay.url) as a, websockets.connect(relay.url) as b:
+                parties = [a, b]
+                for ws, name in zip(parties, ("tab0", "tab1"), strict=True):
+                    await ws.send(wire.encode(wire.Hello("r1", token, name, capabilities=(WANTS_ANALYST,))))
+                    await ws.recv()
+                room = relay.core.rooms["r1"]
+                for _ in range(600):  # both are paired once the analyst has joined twice (models loaded)
+                    if all(p.analyst is not None for p in room.parties):
+                        break
+                    await asyncio.sleep(0.1)
+                received: list[list[FuEvent]] = [[], []]
+
+                async def receive(k: int) -> None:
+                    decoder = FuStreamDecoder()
+                    async for data in parties[k]:
+                        msg = wire.parse(data)
+                        if isinstance(msg, wire.FuBatch):
+                            received[k].extend(decoder.decode(msg.records))
+
+                receivers = [asyncio.create_task(receive(k)) for k in range(2)]
+                loop = asyncio.get_running_loop()
+                start = loop.time()
+                for seq in range(max(len(s) for s in streams)):  # both talk at once, in real time
+                    await asyncio.sleep(max(0.0, start + seq * 0.02 - loop.time()))
+                    for ws, packets in zip(parties, streams, strict=True):
+                        if seq < len(packets):
+                            await ws.send(wire.encode(wire.Audio(seq, seq * 0.02, packets[seq])))
+                await asyncio.sleep(3.0)
+                for task in receivers:
+                    task.cancel()
+                still_running = analyst.returncode is None
+        finally:
+            if analyst.returncode is None:
+                analyst.terminate()
+            log = (await analyst.communicate())[0].decode(errors="replace")
+    log = "\n".join(line for line in log.splitlines() if not line.startswith("INFO: "))
+    counts = [len({e.seq for e in events}) for events in received]
+    print("FU events each party received:", counts)
+
+    assert still_running, log
+    assert "refused" not in log, log
+    # tab0 hears tab1's clip and tab1 tab0's: each gets its peer's FUs (about 60 for these clips)
+    assert min(counts) >= 30, (counts, log)

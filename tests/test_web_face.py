@@ -1,7 +1,7 @@
 """The face in the browser (server/web/static/face/) against the Python model and renderer.
 
 Real parts throughout: the committed export against a fresh one, the page
-in the system's headless Chromium (WebGL2 on SwiftShader) served over HTTP
+in the system's headless Chromium (WebGL2 on the CPU, tests/browser.py) served over HTTP
 from 127.0.0.1, and the Python `FaceRenderer` on Mesa through EGL.
 
 Image tolerance, per pose at 640x480: the mean over pixels of the largest
@@ -29,7 +29,7 @@ from lipsynch.common.expressions import combine, expression_pose
 from lipsynch.common.fu import key_positions
 from lipsynch.common.muscles import Pose, full_pose, rest_pose
 
-from .browser import launch_chromium
+from .browser import launch_chromium, webgl_backend
 from .static_server import serve_static
 
 WIDTH, HEIGHT = 640, 480
@@ -160,7 +160,8 @@ def test_renderer_string_and_counts(face_page: tuple[Any, dict[str, Any]]) -> No
     model = FaceModel()
     assert info["vertices"] == model.mesh.vertex_count
     assert info["triangles"] == model.triangles.shape[0]
-    assert "SwiftShader" in info["renderer"]  # the flags ask ANGLE for its CPU renderer
+    # the flags ask ANGLE for a renderer on the CPU: Mesa's llvmpipe, or SwiftShader
+    assert ("SwiftShader" if webgl_backend() == "swiftshader" else "llvmpipe") in info["renderer"], info
 
 
 @pytest.mark.parametrize("pose", [

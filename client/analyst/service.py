@@ -1,17 +1,24 @@
 """`lipsynch analyst`: the asyncio side of the analysis service.
 
-`AnalystSession` is one connection: it joins the room as an analyst, waits
-for the relay to pair it with a party (`PeerJoined`), then decodes that
-party's Opus, feeds the streaming analysis (`AnalysisWorker`, in its own
-thread) and sends the resulting FU batches and expressions through the
-relay, which delivers them to the party's peer. The FU stream, revision
-filter, blinks and brow raises are the Python sender's (`SenderCore`), so
-a browser party's face moves as a Python party's does. A session ends when
-its party leaves or the connection drops.
+`AnalystSession` is one connection: it loads its analysis (`AnalysisWorker`,
+in a process of its own) first, then joins the room as an analyst, so the
+relay pairs it with a party (`PeerJoined`) only once it can analyse; then it
+decodes that party's Opus, feeds the streaming analysis and sends the
+resulting FU batches and expressions through the relay, which delivers them
+to the party's peer. The FU stream, revision filter, blinks and brow raises
+are the Python sender's (`SenderCore`), so a browser party's face moves as a
+Python party's does. A session ends when its party leaves or the connection
+drops.
 
-`AnalystService` keeps one session waiting in the room at all times (up to
-`max_parties` paired ones), so each party that wants an analyst gets one
-as soon as it joins, and reconnects sessions after a relay restart.
+`AnalystService` keeps `max_parties` sessions in the room (the relay seats
+at most two analysts a room, one per party: a third connection would be
+refused), each loaded before it joins, so both parties of a room that want
+an analyst get one ready as soon as they join, whichever joins first; a
+session that ends is replaced, which also reconnects after a relay restart.
+Loading first matters: the models take one to several seconds to load on
+a busy machine, and a session paired before it was ready missed the start
+of its party's speech (or, with its next session not yet started, left the
+room's second party without an analyst for that long).
 """
 
 from __future__ import annotations
@@ -21,7 +28,7 @@ import contextlib
 import logging
 from collections.abc import Callable
 
-from lipsynch.client.call.link import Backoff, CallLink, LinkClosed
+from lipsynch.client.call.link import ROOM_FULL, Backoff, CallLink, LinkClosed
 from lipsynch.client.call.sender import SenderCore
 from lipsynch.common import wire
 from lipsynch.common.errors import CallError, ConnectFailed, Refused
@@ -59,13 +66,14 @@ class AnalystSession:
         """Until the served party leaves or the link closes; `Refused`/`ConnectFailed` if it never opens."""
         from lipsynch.client.media.opus import OpusDecoder
 
-        await self.link.connect()
-        if self.on_connected is not None:
-            self.on_connected()
         decoder = OpusDecoder()
         self.blocks = PacketsToBlocks(decoder.decode)
         fu_task: asyncio.Task[None] | None = None
         try:
+            self._worker = await self._load()  # ready before it is paired
+            await self.link.connect()
+            if self.on_connected is not None:
+                self.on_connected()
             while True:
                 try:
                     msg = await self.link.recv()
@@ -75,7 +83,6 @@ class AnalystSession:
                     if self.served is None:
                         self.served = msg.party
                         log.info("analysing %r (%s)", msg.party, msg.party_id)
-                        self._worker = await asyncio.to_thread(self.analysis_factory)
                         fu_task = asyncio.create_task(self._fu_loop())
                         if self.on_paired is not None:
                             self.on_paired(self)
@@ -84,7 +91,7 @@ class AnalystSession:
                     if self.served is not None:
                         log.info("%r left: %s", self.served, msg.reason)
                         return
-                elif isinstance(msg, wire.Audio) and self._worker is not None:
+                elif isinstance(msg, wire.Audio) and self.served is not None:
                     await self._audio(msg)
         finally:
             if self._worker is not None:
@@ -98,6 +105,19 @@ class AnalystSession:
                 fu_task.cancel()
                 await asyncio.gather(fu_task, return_exceptions=True)
             await self.link.close("analyst done")
+
+    async def _load(self) -> object:
+        """The analysis, loaded in a thread; if the session is cancelled meanwhile, ended once loaded."""
+        load = asyncio.ensure_future(asyncio.to_thread(self.analysis_factory))
+        try:
+            return await asyncio.shield(load)
+        except asyncio.CancelledError:
+            def end(done: asyncio.Future[object]) -> None:
+                if not done.cancelled() and done.exception() is None and hasattr(done.result(), "terminate"):
+                    done.result().terminate()  # type: ignore[attr-defined]
+
+            load.add_done_callback(end)
+            raise
 
     async def _audio(self, msg: wire.Audio) -> None:
         assert self.blocks is not None and self._worker is not None
@@ -141,7 +161,7 @@ class AnalystSession:
 
 
 class AnalystService:
-    """Keeps one analyst session waiting in the room, and up to `max_parties` serving."""
+    """Keeps `max_parties` analyst sessions in the room, each ready before it joins."""
 
     def __init__(self, server: str, room: str, token: str, *, analysis: Callable[[], object],
                  max_parties: int = 2, on_state: Callable[[str], None] | None = None) -> None:
@@ -150,29 +170,20 @@ class AnalystService:
         self.max_parties = max_parties
         self.on_state = on_state or (lambda s: None)
         self.sessions: set[asyncio.Task[None]] = set()
-        self.waiting = 0
         self._changed = asyncio.Event()
         self.served_total = 0
         self.connected = False  # a session got in once: the relay, room and token are right
 
     async def _session(self) -> None:
-        paired = False
-
         def mark(session: AnalystSession) -> None:
-            nonlocal paired
-            paired = True
-            self.waiting -= 1
             self.served_total += 1
             self.on_state(f"serving {session.served!r}")
-            self._changed.set()
 
         session = AnalystSession(self.server, self.room, self.token, analysis=self.analysis, on_paired=mark,
                                  on_connected=self._connected)
         try:
             await session.run()
         finally:
-            if not paired:
-                self.waiting -= 1
             self._changed.set()
 
     def _connected(self) -> None:
@@ -186,22 +197,27 @@ class AnalystService:
         delays = Backoff(maximum=3.0).delays()
         try:
             while not stop.is_set():
+                self._changed.clear()  # before the scan: a session ending from here on wakes the wait
                 for task in [t for t in self.sessions if t.done()]:
                     self.sessions.discard(task)
                     exc = task.exception()
-                    if isinstance(exc, Refused):
+                    seats_taken = getattr(exc, "close_code", None) == ROOM_FULL
+                    if isinstance(exc, Refused) and self.connected and seats_taken:
+                        # the room's analyst seats are taken (an old connection not yet gone, or
+                        # another service): not this service's fault, so wait and try again
+                        log.warning("analyst: %s; trying again", exc)
+                        await asyncio.sleep(next(delays))
+                    elif isinstance(exc, Refused):
                         raise exc
-                    if isinstance(exc, ConnectFailed | OSError) and not self.connected:
+                    elif isinstance(exc, ConnectFailed | OSError) and not self.connected:
                         raise ConnectFailed(str(exc)) from None  # never got in: say so and stop
-                    if isinstance(exc, ConnectFailed | OSError):
+                    elif isinstance(exc, ConnectFailed | OSError):
                         log.warning("analyst: %s; trying again", exc)
                         await asyncio.sleep(next(delays))
                     elif exc is not None:
                         raise exc
-                if self.waiting == 0 and len(self.sessions) < self.max_parties + 1:
-                    self.waiting += 1
+                while len(self.sessions) < self.max_parties and not stop.is_set():
                     self.sessions.add(asyncio.create_task(self._session()))
-                self._changed.clear()
                 waiter = asyncio.create_task(self._changed.wait())
                 stopper = asyncio.create_task(stop.wait())
                 await asyncio.wait([waiter, stopper], return_when=asyncio.FIRST_COMPLETED)

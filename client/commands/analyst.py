@@ -8,8 +8,9 @@ analyst (it does not take one of the room's two places), and for each
 party the relay pairs it with (up to --max-parties at once) decodes that
 party's Opus audio, runs the same streaming analysis a Python participant
 runs on its own voice, and sends the party's FU and expression events,
-stamped in the party's media time, to the party's peer. It keeps one
-connection waiting for the next party and runs until Ctrl-C.
+stamped in the party's media time, to the party's peer. Its connections
+load their analysis before they join, so a party is served from its first
+word, and one that ends is replaced; it runs until Ctrl-C.
 """
 
 from __future__ import annotations
