@@ -32,10 +32,15 @@ pytestmark = pytest.mark.slow
 playwright_api = pytest.importorskip("playwright.async_api")
 
 CLIP_SECONDS = 7.1
-#: What the tests require of mouth-to-ear at p95 (ms): a live call, not seconds of buffering. The
-#: 250 ms target is measured by scripts/bench_web.py; on a machine shared with other heavy jobs
-#: the real-time analysis and the relayed packets fall behind and a test cannot hold it.
-MOUTH_TO_EAR_BOUND = 1000
+#: Mouth-to-ear at p95 (ms), the issue's target, asserted in both directions of a call with a Python
+#: party (measured 194-200 ms at the page, 173 ms at the Python party, WebGL on llvmpipe).
+MOUTH_TO_EAR_BOUND = 250
+#: Two tabs in one room on two cores: two faces, two encoders and two analyses. Measured p95 218-330 ms.
+TWO_TABS_MOUTH_TO_EAR_BOUND = 400
+#: The page's display rate beside a Python party (target 25 fps; measured 26.5-30 at 640x480).
+DISPLAY_FPS_BOUND = 25
+#: Two tabs: measured 13-27 fps each (the machine's two cores are full); catches a page that stalls.
+TWO_TABS_FPS_BOUND = 8
 
 
 def expected_opening(timeline: Timeline, media: float) -> float:
@@ -56,7 +61,8 @@ async def test_a_python_party_talks_to_a_browser_party(tmp_path: Path) -> None:
             messages = await page.locator("#messages").inner_text()
             assert "No microphone" in messages and "still see and hear the peer" in messages
             party = await start("call", "--server", relay.url, "--room", "r1", "--token", token,
-                                "--audio", str(CLIP), "--headless", "--party", "py", "--no-auto-expressions")
+                                "--audio", str(CLIP), "--headless", "--party", "py", "--no-auto-expressions",
+                                "--probe-every", "5")
             try:
                 await wait_for(page, "s.audio_packets > 0", timeout=60)
             except AssertionError:
@@ -83,13 +89,10 @@ async def test_a_python_party_talks_to_a_browser_party(tmp_path: Path) -> None:
     assert "ended" in log, log
     print("page stats:", json.dumps(s))
     assert s["audio_packets"] >= 340 and s["fu_events"] >= 60, s
-    # The target is 250 ms at p95 (scripts/bench_web.py measures it); a loaded test machine gets slack.
     print("before the captures:", json.dumps(calm))
-    assert calm["mouth_to_ear_ms"]["count"] >= 4, calm
+    assert calm["mouth_to_ear_ms"]["count"] >= 20, calm
     assert calm["mouth_to_ear_ms"]["p95"] <= MOUTH_TO_EAR_BOUND, calm
-    # The target is 25 fps; the real face drawn on the CPU (SwiftShader) beside a Python party and a relay
-    # on two cores gives 19-30 (README, Known limits): the test asserts the face is drawn, not the target.
-    assert calm["display_fps"] >= 12, calm
+    assert calm["display_fps"] >= DISPLAY_FPS_BOUND, calm
     assert seen == 0
     # Captures of the face mid-word, from pixels: open during vowels, closed in silence.
     expected = np.array([expected_opening(reference, media) for media, _ in shots])
@@ -147,23 +150,33 @@ async def test_a_browser_party_talks_to_a_python_party_that_records(tmp_path: Pa
         assert abs(check.model_lag_ms) <= 45, check
 
 
+async def two_windows(browser: object) -> list[object]:
+    """Two pages, each in a window of its own: both are visible, as two people's tabs are (a second
+    tab in the same window is hidden, and Chromium draws a hidden page a few times a second)."""
+    first = await browser.new_page()  # type: ignore[attr-defined]
+    cdp = await browser.new_cdp_session(first)  # type: ignore[attr-defined]
+    async with browser.expect_page() as opened:  # type: ignore[attr-defined]
+        await cdp.send("Target.createTarget", {"url": "about:blank", "newWindow": True})
+    return [first, await opened.value]
+
+
 async def test_two_browser_tabs_in_one_room(tmp_path: Path) -> None:
     async with RelayProcess(tmp_path) as relay, playwright_api.async_playwright() as pw:
         token = relay.token_for("r3")
         analyst = await start("analyst", "--server", relay.url, "--room", "r3", "--token", token)
         browser = await launch_chromium(pw, fake_audio=CLIP)
         try:
-            pages = [await browser.new_page() for _ in range(2)]
+            pages = await two_windows(browser)
             for k, page in enumerate(pages):
                 await page.goto(f"{relay.http}/?room=r3&token={token}&name=tab{k}")
+            assert [await page.evaluate("document.visibilityState") for page in pages] == ["visible"] * 2
             for page in pages:
                 await wait_for(page, "s.state === 'in call' && s.audio_packets > 100", 60)
-            # Known defect: often only one of the two analysts' FUs reach their tab (see the README).
-            loop = asyncio.get_running_loop()
-            deadline = loop.time() + 60
-            while sum([(await stats(page))["fu_events"] for page in pages]) == 0:
-                assert loop.time() < deadline, "no FU reached either tab"
-                await asyncio.sleep(0.5)
+            # Each tab gets its peer's FUs (from the analyst serving the peer).
+            for page in pages:
+                await wait_for(page, "s.fu_events >= 20", 60)
+            await asyncio.sleep(2.0)
+            calm = [await stats(page) for page in pages]
             openings = []
             for _ in range(20):
                 for page in pages:
@@ -172,11 +185,12 @@ async def test_two_browser_tabs_in_one_room(tmp_path: Path) -> None:
         finally:
             await browser.close()
             await stop(analyst)
-    for s in final:
-        # Two faces drawn on the CPU, two encoders and an analyst on two cores: the tabs are starved, so
-        # their mouth-to-ear (measured, in the stats) is over a second at times (README, Known limits).
-        # What is asserted: both hear the other and draw a face.
-        assert s["mouth_to_ear_ms"]["count"] > 0 and s["audio_packets"] > 100, s
-        assert s["display_fps"] > 1, s
-    assert min(openings) == 0, openings
+    print("two tabs:", json.dumps(calm))
     print("two tabs:", [s["fu_events"] for s in final], "FU events; mouth openings", openings)
+    for s in calm:
+        assert s["mouth_to_ear_ms"]["count"] >= 5 and s["audio_packets"] > 100, s
+        assert s["mouth_to_ear_ms"]["p95"] <= TWO_TABS_MOUTH_TO_EAR_BOUND, s
+        assert s["display_fps"] >= TWO_TABS_FPS_BOUND, s
+    for s in final:
+        assert s["fu_events"] >= 40, s  # both directions carry FUs all through the call
+    assert min(openings) == 0 and max(openings) >= 3, openings

@@ -12,6 +12,20 @@ import { RateMeter, Samples } from "./stats.js";
 import { configure } from "./wire.js";
 
 const MAX_FPS = 30;
+/** Renderers that draw on the CPU: there the face is drawn into a smaller buffer that the page scales up. */
+const SOFTWARE_GL = /llvmpipe|softpipe|SwiftShader|lavapipe/i;
+/**
+ * The drawing buffer's share of the face's on-screen size on such a renderer. Every pixel is shaded and
+ * then read back for the compositor on the CPU: at 640x480 on two cores a frame cost 31 ms of CPU on
+ * Mesa's llvmpipe and 50 ms on SwiftShader (scripts/bench_web_face.py), at 400x300 20 and 38 ms.
+ */
+const SOFTWARE_SCALE = 0.625;
+
+/** The face's drawing-buffer size: the element's CSS size times the device pixel ratio times `scale`. */
+export function drawingSize(cssWidth, cssHeight, ratio, scale) {
+  const k = Math.max(0.1, ratio * scale);
+  return [Math.max(1, Math.round(cssWidth * k)), Math.max(1, Math.round(cssHeight * k))];
+}
 
 function samePose(a, b) {
   if (!a || !b) return false;
@@ -119,6 +133,10 @@ class Call {
       const { createFace } = await import("../face/face.js");
       this.face = await createFace(canvas, { baseUrl: new URL("./face/", location.href).href });
       this.faceStatus = this.face.info().renderer ?? "";
+      const asked = Number(this.params.get("scale"));
+      this.faceScale = asked > 0 && asked <= 2 ? asked : SOFTWARE_GL.test(this.faceStatus) ? SOFTWARE_SCALE : 1;
+      const box = canvas.getBoundingClientRect();
+      this.face.resize(...drawingSize(box.width || 640, box.height || 480, devicePixelRatio || 1, this.faceScale));
     } catch (e) {
       this.face = null;
       this.faceStatus = `no face: ${e.message}`;
@@ -202,11 +220,19 @@ class Call {
     this.posed = { media, pose };
   }
 
-  /** The face as drawn for the newest pose, as a PNG data URL, with the media time it was posed for. */
+  /**
+   * The face as a viewer sees it for the newest pose (scaled to the element's size, as the page shows it),
+   * as a PNG data URL, with the media time it was posed for.
+   */
   snapshot() {
     if (!this.face || !this.posed) return null;
+    const canvas = $("face");
     this.face.render(this.posed.pose); // read back in the task that drew it (WebGL keeps no buffer)
-    return { png: $("face").toDataURL("image/png"), media: this.posed.media, heard: this.audio.mediaTime() };
+    const shown = document.createElement("canvas");
+    shown.width = canvas.clientWidth || canvas.width;
+    shown.height = canvas.clientHeight || canvas.height;
+    shown.getContext("2d").drawImage(canvas, 0, 0, shown.width, shown.height);
+    return { png: shown.toDataURL("image/png"), media: this.posed.media, heard: this.audio.mediaTime() };
   }
 
   stats() {
@@ -218,6 +244,7 @@ class Call {
       peer: this.peer,
       mic: this.mic,
       face: this.faceStatus,
+      face_buffer: this.face ? [$("face").width, $("face").height] : null,
       mouth_to_ear_ms: this.m2e.summary(),
       av_sync_ms: { ...this.avSync.summary(), p95_abs: this.avSync.count ? Math.round(10000 * Math.max(Math.abs(this.avSync.q(0.05)), Math.abs(this.avSync.q(0.95)))) / 10 : null },
       display_fps: Math.round(this.fps.rate * 10) / 10,
