@@ -29,16 +29,17 @@ from tests.browser import launch_chromium_async as launch_chromium  # noqa: E402
 from tests.web_support import CLIP, RelayProcess, finish, start, stats, stop, wait_for  # noqa: E402
 
 
-async def python_to_browser(folder: Path, clip: Path, pw: object) -> dict[str, object]:
+async def python_to_browser(folder: Path, clip: Path, pw: object, webgl: str | None,
+                            extra: str = "") -> dict[str, object]:
     async with RelayProcess(folder) as relay:
         token = relay.token_for("bench")
-        browser = await launch_chromium(pw)
+        browser = await launch_chromium(pw, webgl=webgl)
         try:
             page = await browser.new_page()
-            await page.goto(f"{relay.http}/?room=bench&token={token}&name=tab&mic=0")
+            await page.goto(f"{relay.http}/?room=bench&token={token}&name=tab&mic=0{extra}")
             await wait_for(page, "s.state === 'waiting for the peer'")
             party = await start("call", "--server", relay.url, "--room", "bench", "--token", token,
-                                "--audio", str(clip), "--headless", "--party", "py")
+                                "--audio", str(clip), "--headless", "--party", "py", "--probe-every", "5")
             await wait_for(page, "s.audio_packets > 0", 90)
             await asyncio.sleep(6.5)
             s = await stats(page)
@@ -47,10 +48,13 @@ async def python_to_browser(folder: Path, clip: Path, pw: object) -> dict[str, o
             await browser.close()
     return {"mouth_to_ear_ms": s["mouth_to_ear_ms"], "display_fps": s["display_fps"],
             "av_sync_ms": s["av_sync_ms"], "fu_events": s["fu_events"],
-            "output_latency_ms": s["output_latency_ms"], "face": s["face"]}
+            "output_latency_ms": s["output_latency_ms"], "face": s["face"],
+            "face_buffer": s.get("face_buffer"),
+            "underruns": s["jitter"]["underruns"] if s.get("jitter") else None}
 
 
-async def browser_to_python(folder: Path, clip: Path, pw: object) -> dict[str, object]:
+async def browser_to_python(folder: Path, clip: Path, pw: object, webgl: str | None,
+                            extra: str = "") -> dict[str, object]:
     from lipsynch.client.call.sync_check import check_recording
 
     mp4, figures = folder / "peer.mp4", folder / "peer.json"
@@ -60,10 +64,10 @@ async def browser_to_python(folder: Path, clip: Path, pw: object) -> dict[str, o
         analyst = await start("analyst", *common)
         party = await start("call", *common, "--headless", "--record", str(mp4), "--stats", str(figures),
                             "--party", "py")
-        browser = await launch_chromium(pw, fake_audio=clip)
+        browser = await launch_chromium(pw, fake_audio=clip, webgl=webgl)
         try:
             page = await browser.new_page()
-            await page.goto(f"{relay.http}/?room=bench2&token={token}&name=tab")
+            await page.goto(f"{relay.http}/?room=bench2&token={token}&name=tab{extra}")
             try:
                 await wait_for(page, "s.state === 'in call' && s.sent_packets > 0", 90)
             except AssertionError as exc:
@@ -88,14 +92,15 @@ def first_load_bytes() -> int:
     return sum(p.stat().st_size for p in root.rglob("*") if p.is_file()) + len(static_files.inventory())
 
 
-async def run(clip: Path) -> dict[str, object]:
+async def run(clip: Path, webgl: str | None = None, scale: float | None = None) -> dict[str, object]:
     from playwright.async_api import async_playwright
 
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         async with async_playwright() as pw:
-            down = await python_to_browser(folder, clip, pw)
-            up = await browser_to_python(folder, clip, pw)
+            extra = f"&scale={scale}" if scale else ""
+            down = await python_to_browser(folder, clip, pw, webgl, extra)
+            up = await browser_to_python(folder, clip, pw, webgl, extra)
     return {"python_to_browser": down, "browser_to_python": up, "first_load_bytes": first_load_bytes()}
 
 
@@ -103,9 +108,13 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--clip", type=Path, default=CLIP, help="the recording both parties send")
+    parser.add_argument("--webgl", choices=("mesa", "swiftshader"), default=None,
+                        help="WebGL backend (default: tests/browser.py's, mesa unless LIPSYNCH_WEBGL says)")
+    parser.add_argument("--scale", type=float, default=None,
+                        help="the face's drawing buffer over its on-screen size (default: the page's choice)")
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     args = parser.parse_args(argv)
-    results = asyncio.run(run(args.clip))
+    results = asyncio.run(run(args.clip, args.webgl, args.scale))
     down, up = results["python_to_browser"], results["browser_to_python"]
     print(f"{'direction':<18} {'m2e p50':>8} {'m2e p95':>8} {'fps':>6} {'AV sync p95':>12} {'MP4 lag':>8}")
     for name, r in (("Python -> browser", down), ("browser -> Python", up)):
@@ -113,6 +122,7 @@ def main(argv: list[str] | None = None) -> int:
         lag = r.get("recording_lag_ms", "-")  # type: ignore[attr-defined]
         print(f"{name:<18} {m2e['p50']!s:>8} {m2e['p95']!s:>8} {r['display_fps']!s:>6} "  # type: ignore[index]
               f"{sync.get('p95_abs', sync.get('p95'))!s:>12} {lag!s:>8}")
+    print(f"face drawn by {down['face']} into {down.get('face_buffer')}")
     print(f"first load: {results['first_load_bytes'] / 1024:.0f} KiB (every static file)")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2))

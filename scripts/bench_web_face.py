@@ -26,7 +26,7 @@ sys.path.insert(0, str(REPO))
 
 from lipsynch.client.commands.face import parse_size  # noqa: E402
 from lipsynch.client.face.benchmark import benchmark_poses  # noqa: E402
-from tests.browser import launch_chromium  # noqa: E402
+from tests.browser import WEBGL_ARGS, launch_chromium  # noqa: E402
 from tests.static_server import serve_static  # noqa: E402
 
 #: What the page's first load fetches for the face (test.html itself excluded).
@@ -65,12 +65,12 @@ def descendants_cpu_seconds() -> float:
     return sum(times.get(pid, 0.0) for pid in mine - {os.getpid()})
 
 
-def measure(seconds: float, width: int, height: int) -> dict[str, Any]:
+def measure(seconds: float, width: int, height: int, webgl: str | None = None) -> dict[str, Any]:
     from playwright.sync_api import sync_playwright
 
     poses = benchmark_poses(300)
     with serve_static() as url, sync_playwright() as playwright:
-        context = launch_chromium(playwright)
+        context = launch_chromium(playwright, webgl=webgl)
         try:
             page = context.new_page()
             page.set_viewport_size({"width": width + 40, "height": height + 80})
@@ -113,13 +113,15 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=5.0, help="length of the measured loop (default 5)")
     parser.add_argument("--size", default="640x480", help="canvas size (default 640x480)")
+    parser.add_argument("--webgl", choices=sorted(WEBGL_ARGS), default=None,
+                        help="WebGL backend (default: tests/browser.py's, mesa unless LIPSYNCH_WEBGL says)")
     parser.add_argument("--json", metavar="PATH", help="also write the result as JSON")
     args = parser.parse_args(argv)
     if not 0.5 <= args.seconds <= 600:
         print("bench_web_face: --seconds must be between 0.5 and 600", file=sys.stderr)
         return 2
     width, height = parse_size(args.size)
-    r = measure(args.seconds, width, height)
+    r = measure(args.seconds, width, height, args.webgl)
     rows = [
         ("renderer", r["renderer"]),
         ("mesh", f"{r['vertices']} vertices, {r['triangles']} triangles"),
