@@ -147,5 +147,6 @@ async def test_two_parties_that_want_analysts_each_get_one_and_the_service_stays
 
     assert still_running, log
     assert "refused" not in log, log
-    # tab0 hears tab1's clip and tab1 tab0's: each gets its peer's FUs (about 60 for these clips)
-    assert min(counts) >= 30, (counts, log)
+    # tab0 hears tab1's clip and tab1 tab0's: each gets its peer's FUs, about one per reference FU
+    spoken = [sum(s.fu != "rest" for s in load_reference(clip.with_suffix(".phone.json"))) for clip in clips]
+    assert counts[0] >= 0.6 * spoken[1] and counts[1] >= 0.6 * spoken[0], (counts, spoken, log)
