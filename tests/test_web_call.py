@@ -93,6 +93,7 @@ async def test_a_python_party_talks_to_a_browser_party(tmp_path: Path) -> None:
     assert calm["mouth_to_ear_ms"]["count"] >= 20, calm
     assert calm["mouth_to_ear_ms"]["p95"] <= MOUTH_TO_EAR_BOUND, calm
     assert calm["display_fps"] >= DISPLAY_FPS_BOUND, calm
+    assert calm["face_buffer"] == [400, 300], calm  # a CPU renderer draws 0.625 of the 640x480 face
     assert seen == 0
     # Captures of the face mid-word, from pixels: open during vowels, closed in silence.
     expected = np.array([expected_opening(reference, media) for media, _ in shots])
