@@ -42,6 +42,7 @@ import json
 import math
 import multiprocessing as mp
 import os
+import random
 import struct
 import sys
 import time
@@ -378,7 +379,12 @@ async def _run_load(
                     sent += 1
             await asyncio.sleep(0)
     else:
-        credit = [0.0] * len(parties)
+        # Parties of real calls are not in step: each starts its event credit and its probe count at its
+        # own (seeded) phase, so their FU/expression frames and probes do not all leave in the same
+        # tick of every second (in step, every probe measured the relay in the middle of a burst).
+        phases = random.Random(len(parties))
+        credit = [phases.random() for _ in parties]
+        probe_phase = [phases.randrange(PROBE_EVERY) for _ in parties]
         slots = max(1, round(1.0 / AUDIO_RATE / TICK))
         tick = 0
         while True:
@@ -394,7 +400,7 @@ async def _run_load(
                 party = parties[i]
                 party.client.send(frame_for(party, 0))
                 party.sent_at.append(clock())
-                if len(party.sent_at) % PROBE_EVERY == 0:  # not counted as load: one a second
+                if (len(party.sent_at) + probe_phase[i]) % PROBE_EVERY == 0:  # not load: one a second
                     party.client.send(encode(Ping(len(party.sent_at), {"tx": time.time()})))
                 credit[i] += events_per_tick
                 while credit[i] >= 1.0:
