@@ -36,10 +36,7 @@ async def test_a_wrong_token_is_refused_in_one_line() -> None:
 
 
 async def test_the_analyst_speaks_for_a_party_in_its_media_time() -> None:
-    samples = read_audio_file(CLIP)  # 16 kHz mono
-    encoder = OpusEncoder(bitrate=16000)
-    packets = [encoder.encode(np.pad(samples[i:i + 320], (0, max(0, i + 320 - len(samples)))))
-               for i in range(0, len(samples), 320)]
+    packets = opus_packets(CLIP)
     async with RelayServer(ServerConfig(port=0)) as relay:
         token = relay.token_for("r1")
         analyst = await asyncio.create_subprocess_exec(
