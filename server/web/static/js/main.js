@@ -199,7 +199,9 @@ class Call {
 
   frame(stamp) {
     requestAnimationFrame((t) => this.frame(t));
-    if (!this.receiver) return;
+    // A hidden tab (behind another in its window) is not seen: drawing it only takes the CPU from the
+    // tab that is (measured: a hidden tab still drew about 4 frames a second). The sound goes on.
+    if (!this.receiver || document.hidden) return;
     const now = this.audio.now();
     if (this.posed !== null && this.audio.history.frames.length) {
       // The frame posed last time is on screen now: compare with what is heard now.
