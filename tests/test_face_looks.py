@@ -107,9 +107,9 @@ def test_f_and_v_put_the_lower_lip_under_the_upper_incisors(
     assert lip_top[1] < p[upper & middle, 1].min(), "the lower lip is not under the incisors' edge"
     assert lip_top[2] > p[lower & middle, 2].max(), "the lower lip went into the lower teeth"
     seen = parts_seen[(name, fu)]
-    # v's jaw (90.75) lowers the lip and the lower teeth with it: a strip of them shows (measured: about
-    # a third of the incisors' pixels), f's closed jaw hides them
-    assert seen["upper"] > 300 and seen["lower"] < (0.1 if fu == "f" else 0.75) * seen["upper"], seen
+    # v's jaw (90.75) opens a little, but the tuck holds the lip up against the incisors (measured on the
+    # default head: 72 lower-teeth pixels against 494 upper; before the hold 312)
+    assert seen["upper"] > 300 and seen["lower"] < (0.1 if fu == "f" else 0.25) * seen["upper"], seen
 
 
 def cheek_patches(rgb: np.ndarray, model: FaceModel, size: tuple[int, int]) -> list[np.ndarray]:

@@ -53,6 +53,7 @@ POSES: dict[str, Pose] = {
     "UW": fu_pose("UW"),  # rounded lips (the W-like pucker)
     "TH": fu_pose("TH"),  # the tongue's tip between the teeth
     "f": fu_pose("f"),  # the lower lip under the upper incisors
+    "v": fu_pose("v"),  # the same, the jaw a little open and the tucked lip held against the incisors
     "smile": combine(rest_pose(), [expression_pose("smile", 1.0)]),
     "blink": combine(rest_pose(), [expression_pose("blink", 1.0)]),
     "AW+smile": combine(fu_pose("AW"), [expression_pose("smile", 0.6)]),

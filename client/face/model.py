@@ -131,6 +131,19 @@ def _fields(mesh: FaceMesh, muscles: list[Muscle]) -> list[MuscleField]:
     return fields
 
 
+def _tuck_hold(articulators: list[MuscleField], vertices: int) -> np.ndarray:
+    """Per vertex, how much of the jaw's turn the lip tuck holds back (1 where it moves the lip most).
+
+    With f and v the lower lip rests against the upper incisors: the jaw's opening (v's table value is
+    90.75) must not pull it down off them, or the lower teeth show under it.
+    """
+    hold = np.zeros(vertices, np.float32)
+    for f in articulators:
+        if f.name == "LIPTUCK" and f.magnitudes.size:
+            hold[f.indices] = f.magnitudes / f.magnitudes.max()
+    return hold
+
+
 @lru_cache(maxsize=4)
 def _articulators(scale: float) -> list[MuscleField]:
     return articulator_fields(_default()[0], scale)
@@ -191,6 +204,7 @@ class FaceModel:
         self._rest = mesh.positions
         self._jaw_idx = np.nonzero(mesh.jaw_weight > 1e-4)[0]
         self._jaw_w = mesh.jaw_weight[self._jaw_idx]
+        self._jaw_hold = _tuck_hold(self.articulators, mesh.positions.shape[0])[self._jaw_idx]
         self._lid_idx = np.nonzero(mesh.mask("upper_lid"))[0]
         self._lid_eye = mesh.eye_index[self._lid_idx]
         self._lid_turn = np.radians(mesh.blink_turn[self._lid_idx])
@@ -246,7 +260,10 @@ class FaceModel:
         add_articulators(out, self.articulators, p)
         angle = math.radians(A.model_jaw_degrees(p[JAW]))
         if angle > 0.0:
-            self._rotate_x(out, self._jaw_idx, self.jaw_pivot, angle * self._jaw_w)
+            weights = self._jaw_w
+            if p["LIPTUCK"] > 0.0:  # the tucked lip stays against the upper incisors (v opens the jaw)
+                weights = weights * (1.0 - p["LIPTUCK"] * self._jaw_hold)
+            self._rotate_x(out, self._jaw_idx, self.jaw_pivot, angle * weights)
         blink = p["BLINK"]
         if blink > 0.0:
             for eye in (0, 1):

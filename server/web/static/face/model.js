@@ -98,6 +98,15 @@ export class FaceModel {
     for (let v = 0; v < this.vertexCount; v++) if (weights[v] > jaw.min_weight) jawIdx.push(v);
     this.jawIdx = Int32Array.from(jawIdx);
     this.jawW = Float32Array.from(jawIdx, (v) => weights[v]);
+    // how much of the jaw's turn the lip tuck holds back, per jaw vertex (the model's _tuck_hold)
+    const hold = new Float32Array(this.vertexCount);
+    for (const f of this.articulators) {
+      if (f.name !== "LIPTUCK" || !f.magnitudes.length) continue;
+      let largest = 0;
+      for (const m of f.magnitudes) largest = Math.max(largest, m);
+      for (let k = 0; k < f.indices.length; k++) hold[f.indices[k]] = Math.fround(f.magnitudes[k] / largest);
+    }
+    this.jawHold = Float32Array.from(jawIdx, (v) => hold[v]);
     this.lidIdx = arrays.lid_indices;
     // per eye: its upper lid's vertices and how far each turns at BLINK = 1 (radians)
     this.lids = description.eye_centres.map((centre, eye) => {
@@ -213,7 +222,11 @@ export class FaceModel {
       }
     }
     const angle = this.jawDegrees(p[this.jawName]) * DEG;
-    if (angle > 0) rotateX(out, this.jawIdx, this.description.jaw.pivot, (k) => angle * this.jawW[k]);
+    const tuck = p.LIPTUCK ?? 0; // the tucked lip stays against the upper incisors (v opens the jaw)
+    if (angle > 0) {
+      rotateX(out, this.jawIdx, this.description.jaw.pivot,
+        tuck > 0 ? (k) => angle * (this.jawW[k] * Math.fround(1 - tuck * this.jawHold[k])) : (k) => angle * this.jawW[k]);
+    }
     const blink = p.BLINK ?? 0;
     if (blink > 0) {
       for (const lid of this.lids) rotateX(out, lid.idx, lid.centre, (k) => lid.turn[k] * blink);
