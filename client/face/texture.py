@@ -155,10 +155,15 @@ def _paint_eye(S: np.ndarray, T: np.ndarray, rng: np.random.Generator) -> np.nda
 
 def _paint_teeth(S: np.ndarray, T: np.ndarray) -> np.ndarray:
     img = np.broadcast_to(np.array([0.93, 0.90, 0.82], np.float32), S.shape + (3,)).copy()
-    edges = 0.5 + np.array([0.0, 0.05, 0.09, 0.125, 0.16, 0.2, 0.25, 0.31, 0.38, 0.45])
+    # Tooth widths along the arch from the middle out, as shares of the band (the band runs molar to
+    # molar): central incisors widest, then laterals, canines and premolars, as in a real dentition
+    # (about 8.5, 6.5, 7.5 and 7 mm). Narrower teeth read as a comb.
+    edges = 0.5 + np.array([0.0, 0.12, 0.215, 0.325, 0.425])
     edges = np.concatenate([edges, 1 - edges[1:]])
     gap = np.min(np.abs(S[..., None] - edges), axis=-1)
-    img *= (0.62 + 0.38 * A.smoothstep(0.0, 0.006, gap))[..., None]
+    width = np.interp(np.abs(S - 0.5), [0.0, 0.12, 0.215, 0.325, 0.5], [0.12, 0.095, 0.11, 0.1, 0.1])
+    rounded = 0.9 + 0.1 * A.smoothstep(0.0, 0.35, gap / width)  # each tooth's face curves away at its sides
+    img *= (rounded * (0.7 + 0.3 * A.smoothstep(0.0, 0.008, gap)))[..., None]
     gum_up = A.smoothstep(0.12, 0.08, T)
     gum_low = A.smoothstep(0.88, 0.92, T)
     img = _mix(img, np.array([0.74, 0.40, 0.42], np.float32), np.maximum(gum_up, gum_low))
