@@ -68,7 +68,20 @@ def contact_sheet(cell_width: int = 200, cell_height: int = 200, columns: int = 
             y = (i // columns) * (cell_height + LABEL_HEIGHT)
             sheet.paste(img, (x, y))
             draw.text((x + 6, y + cell_height + 3), cell.label, fill=(240, 240, 240), font=font)
-            draw.text((x + 6, y + cell_height + 17), cell.detail[:34], fill=(170, 175, 185), font=font)
+            detail = _fitted(draw, font, cell.detail, cell_width - 10)
+            draw.text((x + 6, y + cell_height + 17), detail, fill=(170, 175, 185), font=font)
             if progress is not None:
                 progress(i + 1, len(cells))
     return np.asarray(sheet)
+
+
+def _fitted(draw: ImageDraw.ImageDraw, font: ImageFont.ImageFont | ImageFont.FreeTypeFont, text: str,
+            width: int) -> str:
+    """`text` as it fits in `width` pixels: commas closed up first (v: "jaw 90.75,ILI 1,MENT 1,LIPTUCK 1"),
+    then cut with an ellipsis."""
+    if draw.textlength(text, font=font) <= width:
+        return text
+    text = text.replace(", ", ",")
+    while len(text) > 1 and draw.textlength(text, font=font) > width:
+        text = text[:-2] + "~"
+    return text
