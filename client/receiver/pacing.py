@@ -14,6 +14,13 @@ draw 30 or nearly. Aiming each frame at the next slot it can make draws as
 many frames as the machine allows, at most one per slot: 30 at 25 ms, 30
 at 40 ms with frames up to half a slot late, 14 at 70 ms.
 
+Starting each frame earlier than the estimate says, so that one slow frame
+keeps its slot, was measured and not kept: in the duplex loopback on two
+cores a third of a slot gained 1-2 fps but put the picture 33-60 ms behind
+the sound in the MP4s (against 10-37 ms), because a pose posed early is that
+of a media time extrapolated, and the clock may skip ahead meanwhile to shed
+a stall's delay.
+
 Pure: the caller passes its clock's readings and how long drawing took.
 """
 
@@ -35,11 +42,6 @@ class DisplayPace:
     #: how long after its slot a frame may be ready (seconds); None: half a slot
     slack: float | None = None
     draw_estimate: float = 0.02  # seconds a frame takes to draw, smoothed
-    #: how much of a slot earlier than the estimate says the drawing starts: room for a slow frame.
-    #: Measured in the duplex loopback on two cores: 0.3 gave 1-2 fps more than 0 but put the picture
-    #: 33-60 ms behind the sound in the MP4s (against 10-37 ms), because a pose posed early is that of
-    #: a media time extrapolated, and the clock may skip ahead meanwhile to shed a stall's delay.
-    lead: float = 0.0
     #: slots each drawn frame stood for, smoothed over about a second (1.0: every slot drawn)
     slots_per_frame: float = 1.0
     lateness: float = 0.0  # seconds frames were ready after their slot, smoothed
@@ -58,7 +60,7 @@ class DisplayPace:
 
     def start_at(self, slot_time: float) -> float:
         """When to start drawing for a slot at `slot_time`: in time for it, by the estimate."""
-        return slot_time - self.draw_estimate - self.lead * self.period
+        return slot_time - self.draw_estimate
 
     def drawn(self, slot: int, began: float, ready: float, t0: float) -> int:
         """A frame for `slot` took [began, ready]: the next slot to draw (the ones between repeat it)."""
