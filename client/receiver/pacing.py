@@ -3,16 +3,17 @@
 The display has a slot every 1/fps s. A frame drawn for slot k is posed for
 the media time heard at that slot and, in a recording, written at its time
 stamp whatever the moment it was ready. So a frame may be ready a little
-after its slot (up to `slack`, half a slot by default) without any cost to
-lip sync, and the drawing should start again as soon as the last frame is
-ready, aimed at the first slot it can still make.
+after its slot (up to `slack`, half a slot by default): a recording loses
+nothing by it, a window shows that frame at most half a slot late. The
+drawing starts again as soon as the last frame is ready, aimed at the first
+slot it can still make.
 
 The rule before this one halved the rate (every second slot) once frames were
 ready late on average: a renderer at 25-32 ms a frame, as two parties
 drawing on two CPU cores are, fell to 15 frames a second although it could
 draw 30 or nearly. Aiming each frame at the next slot it can make draws as
-many frames as the machine allows, at most one per slot: 30 at 25 ms, 30
-at 40 ms with frames up to half a slot late, 14 at 70 ms.
+many frames as the machine allows, at most one per slot: 30 a second at
+25 ms a frame, about 24 at 40 ms, 14 at 70 ms (tests/test_display_pace.py).
 
 Starting each frame earlier than the estimate says, so that one slow frame
 keeps its slot, was measured and not kept: in the duplex loopback on two
