@@ -61,6 +61,6 @@ def test_what_a_call_sends_shows_the_viewer_at_least_as_good_a_face_as_the_settl
     clips = find_clips([clip])
     words = total([s for s in evaluate(clips, AnalyzerConfig(), offline=False)])
     call = total([s for s in evaluate(clips, LIVE_CALL, offline=False)])
-    assert call.shown_jaw_rmse <= words.shown_jaw_rmse + 0.05  # measured 1.64 against 1.68 here
+    assert call.shown_jaw_rmse <= words.shown_jaw_rmse + 0.05  # measured 1.68 against 1.68 here
     assert call.rtf < 0.6 * words.rtf  # and it costs far less CPU
     assert call.events < words.events

@@ -95,22 +95,23 @@ class AnalyzerConfig:
     frontend: FrontEndConfig = field(default_factory=FrontEndConfig)
 
 
-#: What a live call analyses with: the allphone search alone, its phone insertion weight chosen for
-#: the face a viewer sees. A call's receiver shows media time about 165 ms after it was spoken, and the
-#: settling pass answers only once an utterance has ended (a pause of `pause_s` = 0.25 s at the
-#: least, then the decoding): none of its corrections arrives before its stretch has been shown.
-#: Measured over tests/data/librivox with `lipsynch eval`'s face as shown (the events replayed
-#: through a receiver's scheduler), against the reference alignment:
+#: What a live call analyses with: the allphone search alone. A call's receiver shows media time about
+#: 165 ms after it was spoken, and the settling pass answers only once an utterance has ended (a pause
+#: of `pause_s` = 0.25 s at the least, then the decoding): none of its corrections arrives before its
+#: stretch has been shown. Measured over tests/data/librivox with `lipsynch eval`'s face as shown (the
+#: events replayed through a receiver's scheduler), against the reference alignment:
 #:
 #:     analysis                          shown jaw  shown lip  emit p95  RTF    events
 #:     words (settling pass), wip 3e4     1.605      0.467     150 ms   0.229  (more)
-#:     allphone alone, wip 3e4            1.592      0.468     140 ms   0.072  3258
-#:     allphone alone, wip 30 (adopted)   1.486      0.418     150 ms   0.069  2252
+#:     allphone alone, wip 3e4 (adopted)  1.592      0.468     140 ms   0.072  3258
+#:     allphone alone, wip 30             1.486      0.418     150 ms   0.069  2252
 #:
 #: The viewer loses nothing and each sender saves about 0.16 of a core, which a duplex call on two
-#: cores spends on drawing instead. The high weight (3e4) served the settling pass (an aligned
-#: phone finds an occurrence emitted early); alone, fewer and longer phones show better.
-LIVE_CALL = AnalyzerConfig(search="allphone", settings=SearchSettings(allphone_wip=30.0))
+#: cores spends on drawing instead. The lower insertion weight (30) scores better as shown but emits
+#: its phones later for the look-ahead: in the duplex loopback 79-88 % of its FUs came too late for
+#: it (74-80 % with 3e4) and the MP4s' picture lagged the sound by 12-37 ms (9-24 ms), once 88 ms in
+#: a test run; so a call keeps the search's over-segmenting weight (3e4).
+LIVE_CALL = AnalyzerConfig(search="allphone")
 
 
 def proposals_from_phones(phones: list[Phone], open_last: bool) -> list[Proposal]:

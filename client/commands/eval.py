@@ -53,8 +53,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--search", choices=("words", "allphone", "call"), default="words",
                         help="the analysis to score: words (the default: first guesses settled by word "
                              "decoding, as `analyze` runs), allphone (the allphone search alone), or "
-                             "call (what a live call sends: the allphone search alone, tuned for the face "
-                             "as shown; see LIVE_CALL in client/analysis/streaming.py)")
+                             "call (what a live call sends: the allphone search alone, no settling pass; "
+                             "see LIVE_CALL in client/analysis/streaming.py)")
     parser.add_argument("--no-offline", action="store_true", help="skip the whole-file decoding comparison")
     parser.add_argument("--words", choices=("whisper", "pocketsphinx"), default="whisper",
                         help="where the settling pass gets its words (default whisper; a live call "
