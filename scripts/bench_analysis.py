@@ -21,8 +21,11 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
+
+import numpy as np
 
 from lipsynch.client.analysis.evaluation import NoiseSpec, find_clips, score, stream_events, total
 from lipsynch.client.analysis.frontend import FrontEndConfig
@@ -82,9 +85,17 @@ def frontend_table(args: argparse.Namespace) -> int:
     clips = find_clips(args.paths)
     audio = {c.name: read_audio_file(c.audio) for c in clips}
     babble = list(audio.values())
-    conditions: list[tuple[str, NoiseSpec | None]] = [("clean", None)]
-    conditions += [(f"{kind} {snr:g} dB", NoiseSpec(snr, kind)) for snr in args.snr for kind in args.noise]
-    damage = list(DAMAGE) if args.damage else []
+    def noisy(spec: NoiseSpec | None) -> Callable[[str, np.ndarray], np.ndarray]:
+        return lambda name, x: x if spec is None else spec.apply(name, x, babble)
+
+    def damaged(kind: str) -> Callable[[str, np.ndarray], np.ndarray]:
+        return lambda name, x: DAMAGE[kind](x)
+
+    # each condition: its name and what it does to a clip's audio
+    conditions: list[tuple[str, Callable[[str, np.ndarray], np.ndarray]]] = [("clean", noisy(None))]
+    conditions += [(f"{kind} {snr:g} dB", noisy(NoiseSpec(snr, kind)))
+                   for snr in args.snr for kind in args.noise]
+    conditions += [(kind, damaged(kind)) for kind in (DAMAGE if args.damage else ())]
     names = [n for n in FRONTENDS if not args.only or n in args.only]
     results: dict[str, dict[str, object]] = {}
     head = (f"{'front end':<20} {'condition':<14} {'jaw°':>6} {'recall':>8} {'prec':>8} {'p95ms':>6} "
@@ -96,22 +107,10 @@ def frontend_table(args: argparse.Namespace) -> int:
             settings = replace(settings, allphone_wip=args.allphone_wip)
         config = AnalyzerConfig(frontend=FRONTENDS[name], settings=settings)
         results[name] = {}
-        for cond, noise in conditions:
+        for cond, transform in conditions:
             scores = []
             for c in clips:
-                x = audio[c.name] if noise is None else noise.apply(c.name, audio[c.name], babble)
-                ev, cpu = stream_events(x, config)
-                scores.append(score(c.name, "streaming", ev, c.reference, len(x) / 16000, cpu))
-            t = total(scores)
-            results[name][cond] = t.as_json()
-            lines.append(f"{name:<20} {cond:<14} {t.jaw_rmse:6.3f} {t.closures_found:>4}/{t.closures:<3} "
-                         f"{t.closures_confirmed:>4}/{t.closures_analysed:<3} {1000 * t.latency_p95:6.0f} "
-                         f"{t.rtf:6.3f}")
-            print(lines[-1], file=sys.stderr, flush=True)
-        for cond in damage:
-            scores = []
-            for c in clips:
-                x = DAMAGE[cond](audio[c.name])
+                x = transform(c.name, audio[c.name])
                 ev, cpu = stream_events(x, config)
                 scores.append(score(c.name, "streaming", ev, c.reference, len(x) / 16000, cpu))
             t = total(scores)
