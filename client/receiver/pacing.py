@@ -74,7 +74,7 @@ class DisplayPace:
         return nxt
 
     def _track(self, slots: int) -> None:
-        weight = min(1.0, 1.0 / (self.fps / max(self.slots_per_frame, 1.0)))  # about a second of frames
+        weight = min(1.0, max(self.slots_per_frame, 1.0) / self.fps)  # about a second of frames
         self.slots_per_frame += weight * (slots - self.slots_per_frame)
         shown_fps = self.fps / self.slots_per_frame
         self._slots_seen += slots
