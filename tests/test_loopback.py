@@ -163,7 +163,13 @@ def test_duplex_both_parties_send_and_both_record(duplex: Path) -> None:
         m2e = report["mouth_to_ear_ms"]
         assert m2e["count"] >= 150, view  # every packet of the other party's clip was probed and played
         assert m2e["p95"] <= 250, view
-        assert report["display_fps"] >= 14, view  # two renderers on two cores: every second slot at worst
+        # Two renderers on two cores draw the face smaller when they cannot keep 30 fps at full size:
+        # measured 28.6-29.4 fps that way, 22.8-25.2 without (README).
+        assert report["display_fps"] >= 20, view
+        sizes = report["playout"]["render_scale"]
+        assert sum(sizes["frames_at"].values()) == pytest.approx(1.0, abs=1e-3), view
+        if report["display_fps"] < 27:
+            assert sizes["smallest"] < 1.0, view  # it fell behind and did not draw smaller
         check = report["mp4_check"]
         # The target is 45 ms; with two renderers on two cores this test's MP4s measured 2.5-88 ms in
         # eight runs (README): the bound catches a picture that falls behind, not the target.

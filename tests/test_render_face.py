@@ -187,3 +187,25 @@ def test_mouth_measures_scale_with_the_frame_size(renderer: FaceRenderer) -> Non
     full = mouth_opening_px(renderer.render(pose))
     assert full >= 20
     assert abs(half - full / 2) <= 2.0
+
+
+@pytest.mark.parametrize("scale", [0.8, 0.64])
+def test_a_face_drawn_smaller_and_stretched_looks_like_the_full_size_one(renderer: FaceRenderer,
+                                                                        scale: float) -> None:
+    full = {fu: fu_frame(renderer, fu) for fu in ("AA", "m")}
+    renderer.set_scale(scale)
+    try:
+        for fu, image in full.items():
+            stretched = fu_frame(renderer, fu)
+            assert stretched.shape == image.shape
+            assert np.abs(stretched.astype(int) - image.astype(int)).mean() < 3.0, fu
+            opening = mouth_opening_px(image)  # the stretch blurs the lips' edges by a pixel or so
+            assert abs(mouth_opening_px(stretched) - opening) <= max(2.0, 0.15 * opening), fu
+        positions = key_positions("AA").positions
+        assert positions is not None
+        drawn = renderer.render(positions[0], stretch=False)  # for a writer that scales as it encodes
+        assert drawn.shape == (round(480 * scale), round(640 * scale), 3)
+        assert mouth_opening_px(drawn) == pytest.approx(scale * mouth_opening_px(full["AA"]), abs=2.0)
+    finally:
+        renderer.set_scale(1.0)
+    assert np.array_equal(fu_frame(renderer, "AA"), full["AA"])  # full size again: the same pixels

@@ -68,6 +68,20 @@ def test_glfw_backend_renders_what_headless_renders(display: str, model: FaceMod
     assert np.abs(a.astype(int) - b.astype(int)).mean() < 2.0
 
 
+def test_a_window_draws_smaller_and_stretches_as_headless_does(display: str, model: FaceModel) -> None:
+    pose = {"jaw": 95.0}
+    with FaceRenderer(320, 240, backend="glfw", model=model) as windowed:
+        sharp = windowed.render(pose)
+        windowed.set_scale(0.64)
+        soft = windowed.render(pose)
+    with FaceRenderer(320, 240, model=model) as headless:
+        headless.set_scale(0.64)
+        b = headless.render(pose)
+    assert soft.shape == b.shape == sharp.shape
+    assert np.abs(soft.astype(int) - b.astype(int)).mean() < 2.0
+    assert not np.array_equal(soft, sharp)  # it did draw smaller
+
+
 def test_no_display_is_a_device_error(monkeypatch: pytest.MonkeyPatch, model: FaceModel) -> None:
     from lipsynch.common.errors import DeviceError
 

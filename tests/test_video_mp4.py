@@ -106,3 +106,25 @@ def test_mouth_measure_survives_h264(tmp_path: Path) -> None:
     assert len(decoded) == len(raw)
     assert decoded[0] == 0.0 and decoded[-1] == 0.0
     assert np.abs(np.array(decoded) - np.array(raw)).max() <= 2.0
+
+
+def test_smaller_frames_are_scaled_up_as_they_are_encoded(tmp_path: Path) -> None:
+    """A face drawn at reduced size (a slow machine) is written at the video's size."""
+    from lipsynch.client.face import FaceRenderer, mouth_opening_px
+
+    path = tmp_path / "small.mp4"
+    with FaceRenderer() as renderer, Mp4Writer(path, audio_rate=None) as writer:
+        full = renderer.render({"jaw": 95.0})
+        renderer.set_scale(0.8)
+        small = renderer.render({"jaw": 95.0}, stretch=False)
+        assert small.shape == (384, 512, 3)
+        writer.write_frame(full)
+        writer.write_frame(small)
+    with av.open(str(path)) as container:
+        decoded = [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
+    assert [d.shape for d in decoded] == [(480, 640, 3)] * 2
+    assert np.abs(decoded[0].astype(int) - decoded[1].astype(int)).mean() < 3.0
+    assert abs(mouth_opening_px(decoded[1]) - mouth_opening_px(decoded[0])) <= 2.0
+    with Mp4Writer(tmp_path / "big.mp4", fps=FPS, width=W, height=H, audio_rate=None) as writer:
+        with pytest.raises(InvalidInput, match="or smaller"):
+            writer.write_frame(np.zeros((H + 2, W, 3), np.uint8))

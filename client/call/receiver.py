@@ -42,6 +42,7 @@ from lipsynch.client.media.clock import PlayedFrame, VirtualAudioClock
 from lipsynch.client.media.jitter import AudioPacket, JitterBuffer
 from lipsynch.client.receiver.pacing import DisplayPace
 from lipsynch.client.receiver.playout import ReceiverPlayout
+from lipsynch.client.receiver.render_scale import RenderScale
 from lipsynch.client.receiver.scheduler import LookAheadScheduler
 from lipsynch.common import wire
 from lipsynch.common.errors import ProtocolError
@@ -258,6 +259,9 @@ class Playout:
         self._last_drawn: float | None = None
         self.on_warning = on_warning or (lambda text: log.warning("%s", text))
         self.pace = DisplayPace(fps)  # which slot to draw next, and whether drawing keeps up
+        #: how large the face is drawn, so that drawing keeps up (only for sinks that can draw smaller)
+        self.render_scale = RenderScale(fps)
+        self._scalable = sink is not None and hasattr(sink, "set_render_scale")
 
     @property
     def slowdowns(self) -> int:
@@ -330,6 +334,12 @@ class Playout:
             self.core.stats.frames_repeated += nxt - k - 1
             for text in self.pace.warnings():
                 self.on_warning(text)
+            if self._scalable:
+                scale = self.render_scale.drawn(ready - began)
+                if scale is not None:
+                    await loop.run_in_executor(self._gl, sink.set_render_scale, scale)  # type: ignore[attr-defined]
+                for text in self.render_scale.warnings():
+                    self.on_warning(text)
             self._last_image = image
             k = nxt
             self._frames_out = k

@@ -12,7 +12,8 @@ or a GLFW `WindowSink`) and obeys commands in order: ``prepare``,
 ``render`` (answered with ``rendered`` once drawn, so the parent still
 measures when a frame was ready), ``show`` (write or present a frame drawn
 earlier), ``audio`` (heard PCM, for the recording), ``face`` (the peer's
-own face model, once it has arrived), ``close``. A window's
+own face model, once it has arrived), ``scale`` (the drawing's size),
+``close``. A window's
 keys and its close button travel back as messages. The parent's
 `ProcessSink` has the `FrameSink` interface, so the playout is unchanged.
 """
@@ -117,6 +118,8 @@ def _child(conn: Connection, spec: SinkSpec) -> None:
                 writes.put((sink.show, frames[arg]))
             elif op == "audio":
                 writes.put((sink.audio, np.frombuffer(arg, dtype=np.int16)))
+            elif op == "scale":  # draw at this share of each side from the next frame
+                sink.set_render_scale(arg)
             elif op == "face":  # the peer's own face (or None: the default head), from the next frame
                 sink.set_face(arg)
                 last = None
@@ -218,6 +221,10 @@ class ProcessSink:
     def show(self, frame: object) -> None:
         self._send("show", frame)
         self.frames += 1
+
+    def set_render_scale(self, scale: float) -> None:
+        """Draw at `scale` of each side from the next frame (`face.reduced`)."""
+        self._send("scale", float(scale))
 
     def set_face(self, face: object | None) -> None:
         """Show the peer's own face (a `PeerFace`, pickled across) or the default head, from the next

@@ -2,9 +2,9 @@
 
 The latency log's report (mouth-to-ear, its timeline and growth, AV sync,
 stages, FU timing) with the receiver's playout state beside it: the delays
-the jitter buffer and the scheduler ended on, underruns, frames, and the
+the jitter buffer and the scheduler ended on, underruns, frames, the
 display rate (frames drawn with a fresh pose per second, not frames
-written to a file).
+written to a file) and the sizes the face was drawn at to keep that rate.
 """
 
 from __future__ import annotations
@@ -31,5 +31,6 @@ def call_report(participant: Participant) -> dict[str, Any]:
         "late_fu_share": round(core.scheduler.stats.late_share, 4),
         "easing_frame_share": round(core.scheduler.stats.easing_share, 4),
         "display_slowdowns": playout.slowdowns if playout is not None else 0,
+        "render_scale": playout.render_scale.summary() if playout is not None else {},
     }
     return report

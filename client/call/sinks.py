@@ -33,6 +33,7 @@ class RecordingSink:
         self._writer = Mp4Writer(self.path, fps=fps, width=width, height=height, audio_rate=audio_rate)
         self._renderer: object | None = None
         self._pending_face: list[object | None] = []
+        self._scale = 1.0
         self.frames = 0
 
     def set_face(self, face: object | None) -> None:
@@ -44,6 +45,7 @@ class RecordingSink:
             from lipsynch.client.face.renderer import FaceRenderer
 
             self._renderer = FaceRenderer(self.width, self.height, backend="headless")
+            self._renderer.set_scale(self._scale)
         if self._pending_face:
             face = self._pending_face.pop()
             self._pending_face.clear()
@@ -53,8 +55,14 @@ class RecordingSink:
     def prepare(self) -> None:
         self._face().render({})  # type: ignore[attr-defined]
 
+    def set_render_scale(self, scale: float) -> None:
+        """Draw at `scale` of each side from the next frame; the writer scales frames up as it encodes."""
+        self._scale = scale
+        if self._renderer is not None:
+            self._renderer.set_scale(scale)  # type: ignore[attr-defined]
+
     def render(self, pose: Pose) -> object:
-        return self._face().render(pose)  # type: ignore[attr-defined]
+        return self._face().render(pose, stretch=False)  # type: ignore[attr-defined]
 
     def show(self, frame: object) -> None:
         assert isinstance(frame, np.ndarray)
@@ -93,6 +101,11 @@ class WindowSink:
         self.on_close = on_close or (lambda: None)
         self._window: object | None = None
         self._pending_face: list[object | None] = []
+        self._scale = 1.0
+
+    def set_render_scale(self, scale: float) -> None:
+        """Draw at `scale` of each side from the next frame, stretched over the window."""
+        self._scale = scale
 
     def set_face(self, face: object | None) -> None:
         """Show the peer's own face (a `PeerFace`), or None for the default head, from the next frame."""
@@ -114,6 +127,7 @@ class WindowSink:
 
     def render(self, pose: Pose) -> object:
         window = self._open()
+        window.scale = self._scale  # type: ignore[attr-defined]
         window.show(pose)  # type: ignore[attr-defined]
         for name in window.poll_expression_keys():  # type: ignore[attr-defined]
             self.on_key(name)

@@ -18,6 +18,7 @@ from lipsynch.common.errors import DeviceError, InvalidInput
 
 from .camera import Camera
 from .model import FaceModel
+from .reduced import MIN_SCALE, ReducedDraw
 from .scene import FaceScene
 
 Backend = Literal["headless", "glfw"]
@@ -29,6 +30,11 @@ def create_headless_context() -> moderngl.Context:
         return moderngl.create_standalone_context(backend="egl", require=330)
     except Exception as exc:  # moderngl raises plain Exception for a missing EGL/driver
         raise DeviceError(f"cannot create a headless OpenGL context through EGL: {exc}") from exc
+
+
+def _rgb(data: bytes, size: tuple[int, int]) -> np.ndarray:
+    """Pixels read from a framebuffer (bottom row first) as (H, W, 3) RGB, top row first."""
+    return np.frombuffer(data, np.uint8).reshape(size[1], size[0], 3)[::-1].copy()
 
 
 class FaceRenderer:
@@ -46,6 +52,9 @@ class FaceRenderer:
         self.window = None
         self._last_key: tuple[tuple[str, float], ...] | None = None
         self._last_mesh: tuple[np.ndarray, np.ndarray] | None = None
+        #: the share of each side the face is drawn at before it is stretched over the frame
+        self.scale = 1.0
+        self._reduced: ReducedDraw | None = None
         if backend == "headless":
             self.ctx = create_headless_context()
             self._fbo = self.ctx.simple_framebuffer((self.width, self.height), components=3)
@@ -68,31 +77,50 @@ class FaceRenderer:
         #: the OpenGL renderer's name, e.g. "llvmpipe (LLVM 15.0.6, 256 bits)"
         self.gl_renderer = str(self.ctx.info.get("GL_RENDERER", "unknown"))
 
-    def render(self, pose: Mapping[str, float]) -> np.ndarray:
-        """The face in `pose` as (H, W, 3) uint8 RGB, top row first."""
+    def render(self, pose: Mapping[str, float], *, stretch: bool = True) -> np.ndarray:
+        """The face in `pose` as (H, W, 3) uint8 RGB, top row first.
+
+        Drawn at a reduced `scale`, the frame is stretched to the full size,
+        or with ``stretch=False`` returned as drawn (smaller), for a caller
+        that scales while it encodes.
+        """
         key = tuple(sorted(pose.items()))
         if key != self._last_key:  # a held pose (silence, a long vowel) is deformed once
             positions = self.model.deform(pose)
             self._last_mesh = (positions, self.model.normals(positions))
             self._last_key = key
         assert self._last_mesh is not None
-        return self.draw_and_read(*self._last_mesh)
+        return self.draw_and_read(*self._last_mesh, stretch=stretch)
 
     def render_positions(self, positions: np.ndarray) -> np.ndarray:
         """Render vertex positions from `FaceModel.deform` (or a deformation of your own)."""
         return self.draw_and_read(positions, self.model.normals(positions))
 
-    def draw_and_read(self, positions: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    def set_scale(self, scale: float) -> None:
+        """Draw the face at `scale` of each side (0.5-1), from the next frame (`reduced`: why)."""
+        self.scale = max(MIN_SCALE, min(1.0, float(scale)))
+        if self.window is not None:
+            self.window.scale = self.scale
+
+    def draw_and_read(self, positions: np.ndarray, normals: np.ndarray, *,
+                      stretch: bool = True) -> np.ndarray:
         if self.window is not None:
             return self.window.draw_positions(positions, normals, read=True)
-        target = self._msaa or self._fbo
         assert self._fbo is not None
         with self.ctx:  # make our context current: another renderer may have taken over
-            self.scene.draw(target, positions, normals, self.camera)
-            if self._msaa is not None:
-                self.ctx.copy_framebuffer(self._fbo, self._msaa)
-            data = self._fbo.read(components=3, alignment=1)
-        return np.frombuffer(data, np.uint8).reshape(self.height, self.width, 3)[::-1].copy()
+            if self.scale < 1.0:
+                if self._reduced is None:
+                    self._reduced = ReducedDraw(self.ctx)
+                small = self._reduced.framebuffer((self.width, self.height), self.scale)
+                self.scene.draw(small, positions, normals, self.camera)
+                if not stretch:
+                    return _rgb(small.read(components=3, alignment=1), small.size)
+                self._reduced.stretch(self._fbo, (self.width, self.height))
+            else:
+                self.scene.draw(self._msaa or self._fbo, positions, normals, self.camera)
+                if self._msaa is not None:
+                    self.ctx.copy_framebuffer(self._fbo, self._msaa)
+            return _rgb(self._fbo.read(components=3, alignment=1), self._fbo.size)
 
     def set_face(self, model: FaceModel | None, texture: np.ndarray | None = None) -> None:
         """Draw another face from the next frame (None: the default head); the context stays."""
@@ -121,6 +149,8 @@ class FaceRenderer:
         if getattr(self, "ctx", None) is not None:
             with self.ctx:
                 self.scene.release()
+                if self._reduced is not None:
+                    self._reduced.release()
                 for fbo in (self._fbo, self._msaa):
                     if fbo is not None:
                         fbo.release()

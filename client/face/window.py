@@ -23,6 +23,7 @@ from lipsynch.common.errors import DeviceError
 
 from .camera import Camera
 from .model import FaceModel
+from .reduced import ReducedDraw
 from .scene import FaceScene
 
 #: Keys 1..6 in order.
@@ -65,6 +66,9 @@ class FaceWindow:
         self.model = model or FaceModel()
         self.scene = FaceScene(self.ctx, self.model, texture)
         self.camera: Camera = Camera()
+        #: the share of each side the face is drawn at before it is stretched over the window
+        self.scale = 1.0
+        self._reduced: ReducedDraw | None = None
         self.on_expression = on_expression
         self._keys: deque[str] = deque()
         self._dragging = False
@@ -146,7 +150,13 @@ class FaceWindow:
         """Draw posed vertices; with `read` return the frame as (H, W, 3) RGB (else an empty array)."""
         glfw.make_context_current(self._window)
         size = self.framebuffer_size
-        self.scene.draw(self.ctx.screen, positions, normals, self.camera, size=size)
+        if self.scale < 1.0:
+            if self._reduced is None:
+                self._reduced = ReducedDraw(self.ctx)
+            self._reduced.draw(self.ctx.screen, size, self.scale,
+                               lambda fbo: self.scene.draw(fbo, positions, normals, self.camera))
+        else:
+            self.scene.draw(self.ctx.screen, positions, normals, self.camera, size=size)
         pixels = self.read_pixels() if read else np.empty((0, 0, 3), np.uint8)
         glfw.swap_buffers(self._window)
         glfw.poll_events()
@@ -168,6 +178,8 @@ class FaceWindow:
         if getattr(self, "_window", None) is None:
             return
         self.scene.release()
+        if self._reduced is not None:
+            self._reduced.release()
         self.ctx.release()
         glfw.destroy_window(self._window)
         self._window = None

@@ -73,12 +73,22 @@ class Mp4Writer:
         return self._samples
 
     def write_frame(self, rgb: np.ndarray) -> None:
-        """Append the next video frame ((H, W, 3) uint8 RGB, top row first)."""
+        """Append the next video frame ((H, W, 3) uint8 RGB, top row first).
+
+        A smaller frame (one drawn at reduced size) is scaled up to the
+        video's size as it is converted for the encoder, which costs less
+        than converting a full-size frame.
+        """
         img = np.asarray(rgb)
-        if img.shape != (self.height, self.width, 3) or img.dtype != np.uint8:
+        smaller = (img.ndim == 3 and img.shape[2] == 3 and 16 <= img.shape[0] <= self.height
+                   and 16 <= img.shape[1] <= self.width)
+        if not smaller or img.dtype != np.uint8:
             want = (self.height, self.width, 3)
-            raise InvalidInput(f"frame must be {want} uint8, got {img.shape} {img.dtype}")
+            raise InvalidInput(f"frame must be {want} uint8 (or smaller), got {img.shape} {img.dtype}")
         frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(img), format="rgb24")
+        if img.shape[:2] != (self.height, self.width):
+            frame = frame.reformat(width=self.width, height=self.height, format="yuv420p",
+                                   interpolation="BILINEAR")
         frame.pts = self._frames
         frame.time_base = 1 / self.rate
         self._frames += 1
