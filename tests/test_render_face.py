@@ -189,7 +189,7 @@ def test_mouth_measures_scale_with_the_frame_size(renderer: FaceRenderer) -> Non
     assert abs(half - full / 2) <= 2.0
 
 
-@pytest.mark.parametrize("scale", [0.8, 0.64])
+@pytest.mark.parametrize("scale", [0.8, 0.64, 0.5])
 def test_a_face_drawn_smaller_and_stretched_looks_like_the_full_size_one(renderer: FaceRenderer,
                                                                         scale: float) -> None:
     full = {fu: fu_frame(renderer, fu) for fu in ("AA", "m")}
@@ -199,8 +199,8 @@ def test_a_face_drawn_smaller_and_stretched_looks_like_the_full_size_one(rendere
             stretched = fu_frame(renderer, fu)
             assert stretched.shape == image.shape
             assert np.abs(stretched.astype(int) - image.astype(int)).mean() < 3.0, fu
-            opening = mouth_opening_px(image)  # the stretch blurs the lips' edges by a pixel or so
-            assert abs(mouth_opening_px(stretched) - opening) <= max(2.0, 0.15 * opening), fu
+            opening = mouth_opening_px(image)  # the stretch blurs the lips' edges by a pixel or two
+            assert abs(mouth_opening_px(stretched) - opening) <= max(2.0, 0.4 * (1 - scale) * opening), fu
         positions = key_positions("AA").positions
         assert positions is not None
         drawn = renderer.render(positions[0], stretch=False)  # for a writer that scales as it encodes

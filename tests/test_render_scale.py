@@ -6,6 +6,8 @@ import pytest
 
 from lipsynch.client.receiver.render_scale import HOLD_UP, SIZES, RenderScale
 
+assert SIZES == (1.0, 0.8, 0.64, 0.5)  # the figures below are worked out for these
+
 FPS = 30.0
 
 
@@ -44,11 +46,11 @@ def test_a_slow_renderer_draws_smaller_until_it_keeps_up_and_then_holds_that_siz
 def test_it_grows_back_to_full_size_once_the_load_is_gone_but_not_at_once() -> None:
     rule = RenderScale(FPS)
     busy = drive(rule, cost=0.034, fixed=0.006, seconds=2.5)  # a busy machine: 40 ms at full size
-    assert busy[-1] == SIZES[-1]
+    assert busy[-1] == 0.64
     last_step = max(i for i in range(1, len(busy)) if busy[i] != busy[i - 1]) - len(busy)
     rule.warnings()
     quiet = drive(rule, cost=0.012, fixed=0.003, seconds=3 * HOLD_UP)  # quiet again: 15 ms at full size
-    first_growth = next(i for i, s in enumerate(quiet) if s > SIZES[-1])
+    first_growth = next(i for i, s in enumerate(quiet) if s > 0.64)
     assert first_growth - last_step >= HOLD_UP * FPS - 1  # waits before growing after it shrank
     assert quiet[-1] == 1.0
     assert rule.warnings()[-1] == "drawing the face at full size again"
@@ -59,3 +61,19 @@ def test_one_slow_frame_does_not_change_the_size() -> None:
     for i in range(300):
         rule.drawn(0.060 if i % 50 == 49 else 0.015)  # a 60 ms hiccup every 1.7 s
     assert rule.changes == 0 and rule.scale == 1.0
+
+
+def test_at_the_edge_between_two_sizes_it_tries_the_larger_one_ever_more_rarely() -> None:
+    rule = RenderScale(FPS)
+    # contention makes the larger size far slower than its pixels predict: 12 ms at 0.64 predicts
+    # 19 ms at 0.8, which then takes 30 ms
+    took = {1.0: 0.040, 0.8: 0.030, 0.64: 0.012, 0.5: 0.010}
+    scales = []
+    for _ in range(int(90 * FPS)):
+        rule.drawn(took[rule.scale])
+        scales.append(rule.scale)
+    grew = [i / FPS for i in range(1, len(scales)) if scales[i] > scales[i - 1]]
+    assert 2 <= len(grew) <= 4  # at about 6, 15, 36 s: each try waits twice as long as the one before
+    gaps = [b - a for a, b in zip(grew, grew[1:], strict=False)]
+    assert all(later > 1.8 * earlier for earlier, later in zip(gaps, gaps[1:], strict=False))
+    assert scales.count(0.64) / len(scales) > 0.9

@@ -52,7 +52,9 @@ class Mp4Writer:
         self._video.width, self._video.height = self.width, self.height
         self._video.pix_fmt = "yuv420p"
         if codec == "libx264":
-            self._video.options = {"crf": str(crf), "preset": "veryfast"}
+            # one thread: 2.8 ms of CPU a 640x480 frame against 3.4 with x264's own threading, and a
+            # call's recording shares the machine with the drawing and the other party
+            self._video.options = {"crf": str(crf), "preset": "veryfast", "threads": "1"}
         else:
             self._video.bit_rate = 2_000_000
         self._audio = None
