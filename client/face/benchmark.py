@@ -37,6 +37,7 @@ class RenderBenchmark:
     p50_ms: float
     p95_ms: float
     renderer: str
+    scale: float = 1.0  # the share of each side drawn before the frame is stretched (receiver.render_scale)
 
     def as_dict(self) -> dict[str, object]:
         return asdict(self)
@@ -58,10 +59,12 @@ def benchmark_poses(count: int, fps: float = 30.0) -> list[Pose]:
 
 def run_benchmark(width: int = 640, height: int = 480, frames: int = 300, warmup: int = 10,
                   progress: Callable[[int, int], None] | None = None, model: FaceModel | None = None,
-                  texture: np.ndarray | None = None) -> RenderBenchmark:
-    """`model` and `texture`: a fitted face instead of the default head."""
+                  texture: np.ndarray | None = None, scale: float = 1.0) -> RenderBenchmark:
+    """`model` and `texture`: a fitted face instead of the default head; `scale`: drawn smaller and
+    stretched (the read-back is then of the stretched frame, as a window shows it)."""
     poses = benchmark_poses(frames + warmup)
     with FaceRenderer(width, height, model=model, texture=texture) as renderer:
+        renderer.set_scale(scale)
         model = renderer.model
         for pose in poses[:warmup]:
             renderer.render(pose)
@@ -89,4 +92,5 @@ def run_benchmark(width: int = 640, height: int = 480, frames: int = 300, warmup
         width, height, frames, seconds, frames / seconds, 1000.0 / float(np.percentile(ms, 50)),
         deform / frames * 1000, normals / frames * 1000,
         draw / frames * 1000, float(np.percentile(ms, 50)), float(np.percentile(ms, 95)), name,
+        renderer.scale,
     )
