@@ -35,7 +35,8 @@ def main(argv: list[str] | None = None) -> int:
         face = face_from_model(args.model)
         model, texture = face.model(), face.texture()
     results = []
-    print(f"{'size':>10} {'scale':>5} {'fps':>7} {'deform':>8} {'normals':>8} {'draw+read':>10} {'p95 ms':>7}")
+    print(f"{'size':>10} {'scale':>5} {'fps':>7} {'deform':>8} {'normals':>8} {'draw+read':>10} "
+          f"{'p95 ms':>7}")
     for spec in args.sizes.split(","):
         width, height = parse_size(spec)
         for scale in (float(s) for s in args.scales.split(",")):
