@@ -10,6 +10,7 @@ import pytest
 
 from lipsynch.client.cli import main
 from lipsynch.client.receiver import simulate as sim
+from lipsynch.common.errors import InvalidInput
 
 CLIP = Path(__file__).parent / "data" / "librivox" / "sense_and_sensibility_01_austen_64kb-0880.wav"
 
@@ -108,6 +109,21 @@ def test_the_real_streaming_analysis_drives_the_call() -> None:
     assert result.mouth_to_ear_p95_ms <= 250.0
     assert abs(result.visual_lag_ms) <= 33.0
     assert result.underruns == 0
+
+
+@pytest.mark.slow
+def test_it_analyses_as_a_call_does_unless_asked_for_the_settling_pass() -> None:
+    if not sim.AnalyzerFuSource.available():
+        pytest.skip("the streaming analysis is not installed")
+    samples = sim.read_audio(CLIP)
+    call = sim.simulate(samples, sim.AnalyzerFuSource(), sim.SimulationConfig())
+    words = sim.simulate(samples, sim.AnalyzerFuSource(search="words"), sim.SimulationConfig())
+    # the settling pass revises FUs a second or more behind the voice: more events, none of them in
+    # time to be seen, so the face shown is far from what that analysis ends on (measured 0.33 and 1.58)
+    assert words.fu_events > call.fu_events
+    assert words.pose_rmse_deg > call.pose_rmse_deg + 0.5
+    with pytest.raises(InvalidInput, match="call or words"):
+        sim.AnalyzerFuSource(search="wordz").emissions(samples, 16000)
 
 
 def test_link_model_jitter_loss_and_order() -> None:

@@ -2,8 +2,9 @@
 
   lipsynch simulate --audio tests/data/librivox/ID.wav --jitter-ms 60 --drift-ppm 1000 --json
 
-The recording is analysed into FU events (the real streaming analysis, or
-with --fu-source reference the clip's *.phone.json alignment emitted with a
+The recording is analysed into FU events (the real streaming analysis as a
+live call runs it, or with --search words with the settling pass, or with
+--fu-source reference the clip's *.phone.json alignment emitted with a
 modelled emit latency) and Opus-encoded in 20 ms packets; both cross a link
 with the given jitter (95th percentile of the delay above --base-delay-ms,
 exponentially distributed), loss and sender clock drift; the receiver's
@@ -12,9 +13,10 @@ jitter buffer, look-ahead scheduler and a virtual audio clock play it out.
 It reports the chosen playout delay, mouth-to-ear delay (capture to audio
 out, no device buffers), the visual lag (the shift that best aligns the jaw
 shown with the jaw shown when every event is known in advance; positive =
-picture late), the jaw RMSE against that ideal (the settled answer), the
-face as shown against the clip's reference alignment when it has one (jaw
-and lip RMSE: first guesses, late revisions and all), the share of FUs that
+picture late), the jaw RMSE against that ideal (the analysis's own final
+answer: with --search words the settled one), the face as shown against
+the clip's reference alignment when it has one (jaw and lip RMSE: first
+guesses, late revisions and all), the share of FUs that
 came too late for the look-ahead, and audio underruns once playout has
 started.
 """
@@ -37,7 +39,7 @@ FIELDS = [
     ("mouth_to_ear_p95_ms", "mouth-to-ear p95", "ms"),
     ("mouth_to_ear_p99_ms", "mouth-to-ear p99", "ms"),
     ("visual_lag_ms", "visual lag (+ = picture late)", "ms"),
-    ("pose_rmse_deg", "jaw RMSE vs ideal", "deg"),
+    ("pose_rmse_deg", "jaw RMSE vs its own final FUs", "deg"),
     ("shown_jaw_rmse_vs_reference", "shown jaw RMSE vs reference", "deg"),
     ("shown_lip_rmse_vs_reference", "shown lip RMSE vs reference", ""),
     ("late_fu_share", "FUs too late for look-ahead", ""),
@@ -58,6 +60,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="where FU events come from: the streaming analysis, or the clip's reference "
                              "alignment (FILE's .phone.json) with a modelled emit latency; auto = analysis "
                              "when installed, else reference")
+    parser.add_argument("--search", choices=("call", "words"), default="call",
+                        help="the analysis: call (what a live call sends: the allphone search's first "
+                             "guesses, no settling pass; default) or words (with the settling pass by word "
+                             "decoding, whose corrections come a second or more behind the voice)")
     parser.add_argument("--reference", metavar="PATH", help="alignment for --fu-source reference "
                         "(default: next to FILE, ID.phone.json)")
     parser.add_argument("--emit-lag-ms", type=float, default=60.0, metavar="MS",
@@ -101,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
     if choice == "analysis":
         if not sim.AnalyzerFuSource.available():
             raise InvalidInput("the streaming analysis is not installed here; use --fu-source reference")
-        source = sim.AnalyzerFuSource()
+        source = sim.AnalyzerFuSource(search=args.search)
     else:
         spans = sim.load_reference_spans(args.reference or sim.reference_for(args.audio))
         source = sim.ReferenceFuSource(spans, lag=args.emit_lag_ms / 1000)
@@ -128,10 +134,13 @@ def run(args: argparse.Namespace) -> int:
     if args.out_wav:
         sim.write_wav(args.out_wav, written)
     data = result.as_dict()
+    if data["fu_source"] == "analysis":
+        data["search"] = args.search
     if args.json:
         print(json.dumps(data))
         return 0
-    print(f"{args.audio}: {data['duration_s']:.1f} s, FUs from {data['fu_source']}, "
+    source = f"analysis ({args.search})" if data["fu_source"] == "analysis" else data["fu_source"]
+    print(f"{args.audio}: {data['duration_s']:.1f} s, FUs from {source}, "
           f"jitter {args.jitter_ms:g} ms, loss {args.loss:g}, drift {args.drift_ppm:+g} ppm")
     for key, title, unit in FIELDS:
         value = data[key]

@@ -172,9 +172,16 @@ class ReferenceFuSource:
 
 @dataclass
 class AnalyzerFuSource:
-    """FU events from the sender's streaming analysis, fed block by block."""
+    """FU events from the sender's streaming analysis, fed block by block.
+
+    `search`: "call" analyses as a live call does (the allphone search's
+    first guesses, no settling pass: `analysis.streaming.LIVE_CALL`);
+    "words" adds the settling pass by word decoding, as `lipsynch analyze`
+    runs.
+    """
 
     name: str = "analysis"
+    search: str = "call"
 
     @staticmethod
     def available() -> bool:
@@ -186,9 +193,12 @@ class AnalyzerFuSource:
 
     def emissions(self, samples: Int16Array, rate: int) -> list[EmittedFu]:
         from lipsynch.client.analysis import StreamingAnalyzer
+        from lipsynch.client.analysis.streaming import LIVE_CALL, AnalyzerConfig
         from lipsynch.client.audio import AudioBlock
 
-        analyzer = StreamingAnalyzer()
+        if self.search not in ("call", "words"):
+            raise InvalidInput(f"unknown analysis {self.search!r} (call or words)")
+        analyzer = StreamingAnalyzer(config=LIVE_CALL if self.search == "call" else AnalyzerConfig())
         out: list[EmittedFu] = []
         end = 0.0
         for i in range(0, len(samples), FRAME_SAMPLES):
