@@ -8,8 +8,11 @@ and expression events: keys 1-6 in the window (smile, surprise, frown,
 sadness, anger, blink), a scripted timeline (--expressions), and automatic
 blinks and brow raises from the voice. The receiver side plays the peer's
 audio and shows the peer's face posed on the audio clock: in a GLFW window,
-or headless (--headless), recorded with --record. A dropped connection is
-re-established with backoff and the call goes on; with several --server
+or headless (--headless), recorded with --record. When drawing cannot keep
+the frame rate, the face is drawn at a smaller size and stretched (down to
+half of each side), and only then are fewer frames shown; the call says
+which, and --stats gives the share of frames at each size. A dropped
+connection is re-established with backoff and the call goes on; with several --server
 URLs (relays sharing rooms through Redis) the next relay is tried when one
 fails, so a call survives the loss of its relay. The access token comes
 from the service that runs the server (its web backend, or 'lipsynch token
