@@ -12,12 +12,12 @@ or headless (--headless), recorded with --record. When drawing cannot keep
 the frame rate, the face is drawn at a smaller size and stretched (down to
 half of each side), and only then are fewer frames shown; the call says
 which, and --stats gives the share of frames at each size. A dropped
-connection is re-established with backoff and the call goes on; with several --server
-URLs (relays sharing rooms through Redis) the next relay is tried when one
-fails, so a call survives the loss of its relay. The access token comes
-from the service that runs the server (its web backend, or 'lipsynch token
-ROOM --party NAME' where the server's keys are); pass it as --token=TOKEN
-or in $LIPSYNCH_TOKEN. Without --party, the party name is the token's.
+connection is re-established with backoff and the call goes on; with
+several --server URLs (relays sharing rooms through Redis) the next relay
+is tried when one fails, so a call survives the loss of its relay. The
+access token comes from the service that runs the server (its web
+backend, or 'lipsynch token ROOM --party NAME' where the server's keys
+are); pass it as --token=TOKEN or in $LIPSYNCH_TOKEN. Without --party, the party name is the token's.
 
 With a window, the peer's audio plays on the default output device (the
 face is posed the device's output latency later, so both stay in step); a
