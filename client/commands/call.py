@@ -17,7 +17,8 @@ several --server URLs (relays sharing rooms through Redis) the next relay
 is tried when one fails, so a call survives the loss of its relay. The
 access token comes from the service that runs the server (its web
 backend, or 'lipsynch token ROOM --party NAME' where the server's keys
-are); pass it as --token=TOKEN or in $LIPSYNCH_TOKEN. Without --party, the party name is the token's.
+are); pass it as --token=TOKEN or in $LIPSYNCH_TOKEN. Without --party,
+the party name is the token's.
 
 With a window, the peer's audio plays on the default output device (the
 face is posed the device's output latency later, so both stay in step); a
