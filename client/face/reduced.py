@@ -1,7 +1,9 @@
 """`ReducedDraw`: the face drawn into a smaller buffer and stretched over the frame.
 
-Why: on a CPU rasteriser a frame's cost is mostly its pixels (640x480:
-16 ms of one core; at 0.8 of the size, 10 ms; the stretch, 0.4 ms). When
+Why: on a CPU rasteriser much of a frame's cost is its pixels (a 640x480
+frame drawn, stretched and read back on one llvmpipe thread: 13.5 ms at
+full size, 10.6 at 0.64 of each side, 9.1 at 0.5, the stretch about 1.5 ms
+of it; `scripts/bench_render.py --scales`). When
 drawing cannot keep up with the frame rate, as two parties drawing on two
 cores may not, a slightly softer face at every slot shows speech better
 than a sharp one at two slots of three: lips move ten times a second. The
