@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -26,11 +27,23 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from tests.browser import launch_chromium_async as launch_chromium  # noqa: E402
-from tests.web_support import CLIP, RelayProcess, finish, start, stats, stop, wait_for  # noqa: E402
+from tests.web_support import (  # noqa: E402
+    CLIP,
+    RelayProcess,
+    finish,
+    page_sync,
+    play_sync_pattern,
+    start,
+    start_recording,
+    stats,
+    stop,
+    stop_recording,
+    wait_for,
+)
 
 
 async def python_to_browser(folder: Path, clip: Path, pw: object, webgl: str | None,
-                            extra: str = "") -> dict[str, object]:
+                            extra: str = "", record: bool = True) -> dict[str, object]:
     async with RelayProcess(folder) as relay:
         token = relay.token_for("bench")
         browser = await launch_chromium(pw, webgl=webgl)
@@ -38,15 +51,29 @@ async def python_to_browser(folder: Path, clip: Path, pw: object, webgl: str | N
             page = await browser.new_page()
             await page.goto(f"{relay.http}/?room=bench&token={token}&name=tab&mic=0{extra}")
             await wait_for(page, "s.state === 'waiting for the peer'")
+            recorded_at = await start_recording(page) if record else 0.0
+            pattern = await play_sync_pattern(page) if record else None
             party = await start("call", "--server", relay.url, "--room", "bench", "--token", token,
                                 "--audio", str(clip), "--headless", "--party", "py", "--probe-every", "5")
             await wait_for(page, "s.audio_packets > 0", 90)
             await asyncio.sleep(6.5)
             s = await stats(page)
             await finish(party, 150)
+            if record:
+                await asyncio.sleep(1.0)  # the last words reach the speaker
+                webm = await stop_recording(page, folder / "page.webm")
         finally:
             await browser.close()
-    return {"mouth_to_ear_ms": s["mouth_to_ear_ms"], "display_fps": s["display_fps"],
+    recording: dict[str, object] = {}
+    if record:
+        known, call = await asyncio.to_thread(page_sync, webm, recorded_at, pattern)
+        recording = {"pattern_lag_ms": round(known.envelope_lag_ms, 1),
+                     "pattern_correlation": round(known.envelope_correlation, 2),
+                     "recording_lag_ms": round(call.model_lag_ms, 1),
+                     "recording_correlation": round(call.model_correlation, 2),
+                     "recording_envelope_lag_ms": round(call.envelope_lag_ms, 1),
+                     "recording_frames": call.frames}
+    return {**recording, "mouth_to_ear_ms": s["mouth_to_ear_ms"], "display_fps": s["display_fps"],
             "av_sync_ms": s["av_sync_ms"], "fu_events": s["fu_events"],
             "output_latency_ms": s["output_latency_ms"], "face": s["face"],
             "face_buffer": s.get("face_buffer"),
@@ -92,16 +119,25 @@ def first_load_bytes() -> int:
     return sum(p.stat().st_size for p in root.rglob("*") if p.is_file()) + len(static_files.inventory())
 
 
-async def run(clip: Path, webgl: str | None = None, scale: float | None = None) -> dict[str, object]:
+async def run(clip: Path, webgl: str | None = None, scale: float | None = None, record: bool = True,
+              directions: tuple[str, ...] = ("down", "up"), keep: Path | None = None) -> dict[str, object]:
     from playwright.async_api import async_playwright
 
+    results: dict[str, object] = {"first_load_bytes": first_load_bytes()}
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         async with async_playwright() as pw:
             extra = f"&scale={scale}" if scale else ""
-            down = await python_to_browser(folder, clip, pw, webgl, extra)
-            up = await browser_to_python(folder, clip, pw, webgl, extra)
-    return {"python_to_browser": down, "browser_to_python": up, "first_load_bytes": first_load_bytes()}
+            if "down" in directions:
+                results["python_to_browser"] = await python_to_browser(folder, clip, pw, webgl, extra, record)
+            if "up" in directions:
+                results["browser_to_python"] = await browser_to_python(folder, clip, pw, webgl, extra)
+        if keep is not None:
+            keep.mkdir(parents=True, exist_ok=True)
+            for name in ("page.webm", "peer.mp4"):
+                if (folder / name).exists():
+                    shutil.copy(folder / name, keep / name)
+    return results
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -112,20 +148,43 @@ def main(argv: list[str] | None = None) -> int:
                         help="WebGL backend (default: tests/browser.py's, mesa unless LIPSYNCH_WEBGL says)")
     parser.add_argument("--scale", type=float, default=None,
                         help="the face's drawing buffer over its on-screen size (default: the page's choice)")
+    parser.add_argument("--no-record", action="store_true",
+                        help="do not record the page (its recording takes some of the CPU)")
+    parser.add_argument("--direction", choices=("both", "down", "up"), default="both",
+                        help="down: Python -> browser only; up: browser -> Python only")
+    parser.add_argument("--keep", type=Path, metavar="DIR",
+                        help="keep the recordings (page.webm, peer.mp4) of the last run in DIR")
+    parser.add_argument("--runs", type=int, default=1, help="run the whole benchmark this many times")
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     args = parser.parse_args(argv)
-    results = asyncio.run(run(args.clip, args.webgl, args.scale))
-    down, up = results["python_to_browser"], results["browser_to_python"]
-    print(f"{'direction':<18} {'m2e p50':>8} {'m2e p95':>8} {'fps':>6} {'AV sync p95':>12} {'MP4 lag':>8}")
-    for name, r in (("Python -> browser", down), ("browser -> Python", up)):
-        m2e, sync = r["mouth_to_ear_ms"], r["av_sync_ms"]  # type: ignore[index]
-        lag = r.get("recording_lag_ms", "-")  # type: ignore[attr-defined]
-        print(f"{name:<18} {m2e['p50']!s:>8} {m2e['p95']!s:>8} {r['display_fps']!s:>6} "  # type: ignore[index]
-              f"{sync.get('p95_abs', sync.get('p95'))!s:>12} {lag!s:>8}")
-    print(f"face drawn by {down['face']} into {down.get('face_buffer')}")
-    print(f"first load: {results['first_load_bytes'] / 1024:.0f} KiB (every static file)")
+    directions = ("down", "up") if args.direction == "both" else (args.direction,)
+    runs = []
+    print(f"{'run':>3} {'direction':<18} {'m2e p50':>8} {'m2e p95':>8} {'n':>4} {'fps':>6} "
+          f"{'AV sync p95':>12} {'rec lag':>8} {'rec corr':>8} {'pattern':>8}")
+    for k in range(args.runs):
+        results = asyncio.run(run(args.clip, args.webgl, args.scale, not args.no_record, directions,
+                                  args.keep))
+        runs.append(results)
+        for name, key in (("Python -> browser", "python_to_browser"),
+                          ("browser -> Python", "browser_to_python")):
+            r = results.get(key)
+            if r is None:
+                continue
+            m2e, sync = r["mouth_to_ear_ms"], r["av_sync_ms"]  # type: ignore[index]
+            print(f"{k + 1:>3} {name:<18} {m2e['p50']!s:>8} {m2e['p95']!s:>8} {m2e['count']!s:>4} "
+                  f"{r['display_fps']!s:>6} {sync.get('p95_abs', sync.get('p95'))!s:>12} "  # type: ignore[index]
+                  f"{r.get('recording_lag_ms', '-')!s:>8} {r.get('recording_correlation', '-')!s:>8} "  # type: ignore[attr-defined]
+                  f"{r.get('pattern_lag_ms', '-')!s:>8}")  # type: ignore[attr-defined]
+    print("rec lag: the picture's lag behind the sound (ms, + late) from a recording of what was shown and")
+    print("played (Python -> browser: the page's WebM; browser -> Python: the Python party's MP4);")
+    print("pattern: the same measure of the page's known case (tones, the mouth open while each is heard),")
+    print("the method's own error")
+    down = runs[-1].get("python_to_browser")
+    if down:
+        print(f"face drawn by {down['face']} into {down.get('face_buffer')}")  # type: ignore[index,union-attr]
+    print(f"first load: {runs[-1]['first_load_bytes'] / 1024:.0f} KiB (every static file)")  # type: ignore[operator]
     if args.json:
-        Path(args.json).write_text(json.dumps(results, indent=2))
+        Path(args.json).write_text(json.dumps(runs if args.runs > 1 else runs[0], indent=2))
     return 0
 
 

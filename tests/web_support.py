@@ -141,3 +141,30 @@ class RelayProcess:
 
     async def __aexit__(self, *exc: object) -> None:
         await self.stop()
+
+
+async def start_recording(page: Any) -> float:
+    """Start recording what the page shows and plays; the audio context time it started at."""
+    return float(await page.evaluate("window.lipsynch.record()"))
+
+
+async def play_sync_pattern(page: Any) -> dict[str, Any]:
+    """The page's known case (tone bursts with the mouth open while each is heard), played to its end."""
+    return await page.evaluate("window.lipsynch.syncTest()")  # type: ignore[no-any-return]
+
+
+async def stop_recording(page: Any, path: Path) -> Path:
+    """Stop the page's recording and write it (WebM) to `path`."""
+    recording = await page.evaluate("window.lipsynch.stopRecording()")
+    path.write_bytes(base64.b64decode(recording["webm"]))
+    return path
+
+
+def page_sync(path: Path, recorded_at: float, pattern: dict[str, Any]) -> tuple[Any, Any]:
+    """(the known pattern's check, the call's check) from one recording of the page: the pattern's lag
+    (its tones against its mouth) shows the method's own error; the call's the picture's lag."""
+    from lipsynch.client.call.sync_check import check_page_recording
+
+    end = pattern["start"] + pattern["duration"] - recorded_at  # seconds into the recording's audio
+    known = check_page_recording(path, 0.0, end, model=False)
+    return known, check_page_recording(path, end + 0.2)

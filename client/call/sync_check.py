@@ -97,14 +97,16 @@ class SyncCheck:
         }
 
 
-def scan_mp4(
+def scan_timed(
     path: str | Path, measure: Callable[[np.ndarray], T]
-) -> tuple[list[T], float, np.ndarray, int]:
-    """(`measure` of every frame, fps, mono int16 audio at 16 kHz, 16000) of a recorded call.
+) -> tuple[list[T], np.ndarray, float, np.ndarray, int, float]:
+    """(`measure` of every frame, each frame's time (s), the video's nominal fps, mono int16 audio at
+    16 kHz, 16000, the time (s) of the audio's first sample) of a recording.
 
     One pass over the file, both streams. Each frame is decoded to an
     (H, W, 3) uint8 RGB array, measured and dropped, so what stays in memory
     is the measures and the audio (32 kB a second), however long the call.
+    The times are the container's, on one clock for both streams.
     """
     import av
 
@@ -113,7 +115,9 @@ def scan_mp4(
     except (OSError, av.error.FFmpegError) as exc:  # type: ignore[attr-defined]
         raise AudioFormatError(f"cannot read {path}: {exc}") from None
     measures: list[T] = []
+    times: list[float] = []
     chunks: list[np.ndarray] = []
+    audio_start: float | None = None
     with container:
         vstream, astream = container.streams.video[0], container.streams.audio[0]
         fps = float(vstream.average_rate or 30)
@@ -121,11 +125,23 @@ def scan_mp4(
         for frame in container.decode(vstream, astream):
             if isinstance(frame, av.VideoFrame):
                 measures.append(measure(frame.to_ndarray(format="rgb24")))
+                times.append(float(frame.time or 0.0))
             else:
+                if audio_start is None:
+                    audio_start = float(frame.time or 0.0)
                 chunks.extend(out.to_ndarray().reshape(-1) for out in resampler.resample(frame))
         chunks.extend(out.to_ndarray().reshape(-1) for out in resampler.resample(None))
     audio = np.concatenate(chunks).astype(np.int16) if chunks else np.zeros(0, np.int16)
-    return measures, fps, audio, 16000
+    return measures, np.array(times), fps, audio, 16000, audio_start or 0.0
+
+
+def scan_mp4(
+    path: str | Path, measure: Callable[[np.ndarray], T]
+) -> tuple[list[T], float, np.ndarray, int]:
+    """(`measure` of every frame, fps, mono int16 audio at 16 kHz, 16000) of a recorded call whose
+    frames come at a constant rate from the audio's start (the Python party's MP4)."""
+    measures, _, fps, audio, rate, _ = scan_timed(path, measure)
+    return measures, fps, audio, rate
 
 
 def read_mp4(path: str | Path) -> tuple[list[np.ndarray], float, np.ndarray, int]:
@@ -153,8 +169,11 @@ def quiet_cuts(samples: np.ndarray, rate: int, piece_s: float = PIECE_S, search_
     return cuts + [len(samples)]
 
 
-def model_opening(samples: np.ndarray, rate: int, fps: float, count: int) -> np.ndarray:
-    """The jaw opening the model predicts at each frame instant, from the audio alone."""
+def model_opening(
+    samples: np.ndarray, rate: int, fps: float, count: int, step_hz: float | None = None
+) -> np.ndarray:
+    """The jaw opening the model predicts at each frame instant, from the audio alone (key frames at
+    `fps`; sampled every 1 / `step_hz` s when given, else at each frame)."""
     from dataclasses import replace
 
     from lipsynch.client.analysis.measures import final_spans
@@ -169,7 +188,8 @@ def model_opening(samples: np.ndarray, rate: int, fps: float, count: int) -> np.
         spans += [replace(span, start=span.start + offset, end=span.end + offset)
                   for span in final_spans(analyze_offline(samples[start:end], rate))]
     timeline = Timeline(spans, fps)
-    return np.array([timeline.pose_at(k / fps)[JAW] - JAW_CLOSED for k in range(count)])
+    step = step_hz or fps
+    return np.array([timeline.pose_at(k / step)[JAW] - JAW_CLOSED for k in range(count)])
 
 
 def check_recording(path: str | Path, max_lag: float = 0.3) -> SyncCheck:
@@ -186,3 +206,58 @@ def check_recording(path: str | Path, max_lag: float = 0.3) -> SyncCheck:
     model = model_opening(audio, rate, fps, count)
     model_lag, model_corr = best_lag(opening, model, fps, max_lag)
     return SyncCheck(fps, count, env_lag * 1000, env_corr, model_lag * 1000, model_corr)
+
+
+#: The page's recordings have a frame whenever the face was drawn: their picture is read on this grid.
+GRID_HZ = 200.0
+
+
+def held(times: np.ndarray, values: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """The value on screen at each `grid` instant: the last frame's at or before it."""
+    index = np.searchsorted(times, grid, side="right") - 1
+    return np.asarray(values)[np.clip(index, 0, len(values) - 1)]
+
+
+def check_page_recording(
+    path: str | Path,
+    start: float = 0.0,
+    end: float | None = None,
+    *,
+    model: bool = True,
+    max_lag: float = 0.3,
+    fps: float = 30.0,
+    shown_after: float = 1 / 30,
+) -> SyncCheck:
+    """The picture's lag behind the sound in a recording of the web page (a variable frame rate: a
+    frame each time the face was drawn), over [`start`, `end`) seconds of its audio.
+
+    MediaRecorder stamps a canvas frame when it is drawn and the sound about when it is heard (checked
+    with the page's `SyncPattern`); a frame is seen `shown_after` later (the page poses each frame for
+    one display interval after it is drawn), so the frames are moved by that much. The picture is held
+    between frames and read on a `GRID_HZ` grid of the container's clock from the audio's first sample,
+    from the first frame on; the envelope and the model's opening are taken on the same grid (the
+    model's key frames at `fps`, the page's rate). `model=False` skips the model (a pattern of tones).
+    """
+    from lipsynch.client.face import mouth_opening_px
+
+    openings, times, _, audio, rate, audio_start = scan_timed(path, mouth_opening_px)
+    order = np.argsort(times, kind="stable")
+    times, openings = times[order] + shown_after, [openings[i] for i in order]
+    last = audio.size / rate
+    if len(times):
+        start = max(start, float(times[0]) - audio_start)
+    end = last if end is None else min(end, last)
+    count = int((end - start) * GRID_HZ)
+    inside = (times >= audio_start + start) & (times < audio_start + end)
+    if int(inside.sum()) < 10 or count < GRID_HZ // 2:
+        raise AudioFormatError(f"{path} is too short to check ({int(inside.sum())} frames, {start}-{end} s)")
+    grid = audio_start + start + np.arange(count) / GRID_HZ
+    opening = held(times, np.array(openings, dtype=np.float64), grid)
+    piece = audio[int(start * rate): int(start * rate) + int(count * rate / GRID_HZ)]
+    envelope = audio_envelope(piece, rate, GRID_HZ, count)
+    env_lag, env_corr = best_lag(opening, envelope, GRID_HZ, max_lag)
+    model_lag, model_corr = float("nan"), float("nan")
+    if model:
+        predicted = model_opening(piece, rate, fps, count, step_hz=GRID_HZ)
+        model_lag, model_corr = best_lag(opening, predicted, GRID_HZ, max_lag)
+    return SyncCheck(GRID_HZ, int(inside.sum()), env_lag * 1000, env_corr, model_lag * 1000, model_corr)

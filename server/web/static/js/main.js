@@ -7,6 +7,7 @@ import { Capture, MicrophoneError } from "./capture.js";
 import { Link } from "./link.js";
 import { loadModel } from "./model.js";
 import { ReceiverCore } from "./receiver.js";
+import { PageRecorder, SyncPattern, blobBase64 } from "./recorder.js";
 import { SenderCore } from "./sender.js";
 import { RateMeter, Samples } from "./stats.js";
 import { configure } from "./wire.js";
@@ -214,12 +215,48 @@ class Call {
     const interval = this.lastStamp ? Math.min(0.05, (stamp - this.lastStamp) / 1000) : 1 / MAX_FPS;
     this.lastStamp = stamp;
     const media = this.audio.mediaTime(now + interval); // posed for when it will be seen
-    const pose = this.receiver.poseFor(media);
+    const pose = this.pattern ? this.patternPose(now + interval) : this.receiver.poseFor(media);
     if (this.face) {
       if (!samePose(pose, this.posed && this.posed.pose)) this.face.render(pose); // a still face stays drawn
       this.fps.tick(stamp / 1000);
     }
     this.posed = { media, pose };
+  }
+
+  /** Start recording what the page shows and plays (`PageRecorder`); the context time it started. */
+  record() {
+    if (this.recorder) throw new Error("already recording");
+    this.recorder = new PageRecorder($("face"), this.ctx, [this.audio.node]);
+    this.recorder.start();
+    return this.ctx.currentTime;
+  }
+
+  /** Stop recording: {webm (base64), type}. */
+  async stopRecording() {
+    const recorder = this.recorder;
+    this.recorder = null;
+    const blob = await recorder.stop();
+    return { webm: await blobBase64(blob), type: blob.type, bytes: blob.size };
+  }
+
+  /**
+   * Play the known case (`SyncPattern`: tone bursts, the mouth open while each is heard) into the
+   * speaker and the recording; resolves with the context times of its bursts once it has played.
+   */
+  syncTest() {
+    const pattern = new SyncPattern(this.ctx);
+    if (this.recorder) this.recorder.add(pattern.source);
+    this.openPose = { ...this.model.restPose(), ...this.model.keyPositions("AA")[0] };
+    this.pattern = pattern;
+    return new Promise((resolve) => {
+      this.patternDone = () => resolve({ start: pattern.start, duration: pattern.duration, spans: pattern.spans });
+    });
+  }
+
+  patternPose(seen) {
+    const pattern = this.pattern;
+    if (pattern.done(seen)) { this.pattern = null; this.patternDone(); }
+    return pattern.on(seen) ? this.openPose : this.model.restPose();
   }
 
   /**
@@ -301,5 +338,8 @@ if (!params.get("room") || !params.get("token")) {
   api.stats = () => call.stats();
   api.key = (k) => call.key(k);
   api.snapshot = () => call.snapshot();
+  api.record = () => call.record();
+  api.stopRecording = () => call.stopRecording();
+  api.syncTest = () => call.syncTest();
   call.start().catch((e) => { call.setState("failed", e.message); call.message(`The call stopped: ${e.message}`, "error"); });
 }
