@@ -52,7 +52,7 @@ async def python_to_browser(folder: Path, clip: Path, pw: object, webgl: str | N
             await page.goto(f"{relay.http}/?room=bench&token={token}&name=tab&mic=0{extra}")
             await wait_for(page, "s.state === 'waiting for the peer'")
             recorded_at = await start_recording(page) if record else 0.0
-            pattern = await play_sync_pattern(page) if record else None
+            patterns = [await play_sync_pattern(page)] if record else []
             party = await start("call", "--server", relay.url, "--room", "bench", "--token", token,
                                 "--audio", str(clip), "--headless", "--party", "py", "--probe-every", "5")
             await wait_for(page, "s.audio_packets > 0", 90)
@@ -66,7 +66,7 @@ async def python_to_browser(folder: Path, clip: Path, pw: object, webgl: str | N
             await browser.close()
     recording: dict[str, object] = {}
     if record:
-        known, call = await asyncio.to_thread(page_sync, webm, recorded_at, pattern)
+        (known,), call = await asyncio.to_thread(page_sync, webm, recorded_at, patterns)
         recording = {"pattern_lag_ms": round(known.envelope_lag_ms, 1),
                      "pattern_correlation": round(known.envelope_correlation, 2),
                      "recording_lag_ms": round(call.model_lag_ms, 1),

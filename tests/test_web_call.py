@@ -21,10 +21,14 @@ from .web_support import (
     RelayProcess,
     face_opening,
     finish,
+    page_sync,
+    play_sync_pattern,
     screenshot_opening,
     start,
+    start_recording,
     stats,
     stop,
+    stop_recording,
     wait_for,
 )
 
@@ -35,6 +39,13 @@ CLIP_SECONDS = 7.1
 #: Mouth-to-ear at p95 (ms), the issue's target, asserted in both directions of a call with a Python
 #: party (measured 194-200 ms at the page, 173 ms at the Python party, WebGL on llvmpipe).
 MOUTH_TO_EAR_BOUND = 250
+#: The picture's lag behind the sound in a recording of the page (ms): the target is 45; measured 12-32 ms
+#: from the page's WebM. Two frames: a picture several frames behind fails.
+PAGE_PICTURE_LAG_BOUND = 67
+#: The page's known case measured from its recording (ms): in step within a frame; measured 7-14.
+PATTERN_LAG_BOUND = 33
+#: How late the page's second known case draws its mouth (s): the method must measure it.
+PATTERN_LATE = 0.1
 #: Two tabs in one room on two cores: two faces, two encoders and two analyses. Measured p95 218-330 ms.
 TWO_TABS_MOUTH_TO_EAR_BOUND = 400
 #: The page's display rate beside a Python party (target 25 fps; measured 26.5-30 at 640x480).
@@ -60,6 +71,10 @@ async def test_a_python_party_talks_to_a_browser_party(tmp_path: Path) -> None:
             await wait_for(page, "s.state === 'waiting for the peer' && s.mic.startsWith('off')")
             messages = await page.locator("#messages").inner_text()
             assert "No microphone" in messages and "still see and hear the peer" in messages
+            # A recording of what the page shows and plays, from two known cases (the mouth open while
+            # the tone is heard, then PATTERN_LATE after) through the call.
+            recorded_at = await start_recording(page)
+            patterns = [await play_sync_pattern(page), await play_sync_pattern(page, PATTERN_LATE)]
             party = await start("call", "--server", relay.url, "--room", "r1", "--token", token,
                                 "--audio", str(CLIP), "--headless", "--party", "py", "--no-auto-expressions",
                                 "--probe-every", "5")
@@ -82,6 +97,7 @@ async def test_a_python_party_talks_to_a_browser_party(tmp_path: Path) -> None:
             log = await finish(party, 120)
             await asyncio.sleep(1.0)
             silence = [(await face_opening(page))[1] for _ in range(3)]  # the peer has stopped talking
+            webm = await stop_recording(page, tmp_path / "page.webm")
         finally:
             await browser.close()
             if party is not None and party.returncode is None:
@@ -106,6 +122,14 @@ async def test_a_python_party_talks_to_a_browser_party(tmp_path: Path) -> None:
     if s["fu_events"] >= 100 and len(vowels) >= 3:  # FUs in time (an idle machine): in step with the words
         assert np.mean(vowels >= 2) >= 0.7, (vowels, closed)
         assert np.corrcoef(expected, measured)[0, 1] > 0.3, pairs
+    # The recording, from pixels and samples: the known cases measured as they were made, then the call.
+    (in_step, late), call = await asyncio.to_thread(page_sync, webm, recorded_at, patterns)
+    print("page's recording: known cases", in_step, late, "call", call)
+    assert in_step.envelope_correlation > 0.8 and late.envelope_correlation > 0.8, (in_step, late)
+    assert abs(in_step.envelope_lag_ms) <= PATTERN_LAG_BOUND, in_step
+    assert abs(late.envelope_lag_ms - 1000 * PATTERN_LATE) <= PATTERN_LAG_BOUND, late
+    assert call.model_correlation > 0.3, call  # the face moved with the voice
+    assert abs(call.model_lag_ms) <= PAGE_PICTURE_LAG_BOUND, call
 
 
 async def test_a_browser_party_talks_to_a_python_party_that_records(tmp_path: Path) -> None:

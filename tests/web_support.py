@@ -148,9 +148,10 @@ async def start_recording(page: Any) -> float:
     return float(await page.evaluate("window.lipsynch.record()"))
 
 
-async def play_sync_pattern(page: Any) -> dict[str, Any]:
-    """The page's known case (tone bursts with the mouth open while each is heard), played to its end."""
-    return await page.evaluate("window.lipsynch.syncTest()")  # type: ignore[no-any-return]
+async def play_sync_pattern(page: Any, late: float = 0.0) -> dict[str, Any]:
+    """The page's known case (tone bursts, the mouth open while each is heard or `late` seconds after),
+    played to its end: its context times."""
+    return await page.evaluate("(late) => window.lipsynch.syncTest(late)", late)  # type: ignore[no-any-return]
 
 
 async def stop_recording(page: Any, path: Path) -> Path:
@@ -160,11 +161,15 @@ async def stop_recording(page: Any, path: Path) -> Path:
     return path
 
 
-def page_sync(path: Path, recorded_at: float, pattern: dict[str, Any]) -> tuple[Any, Any]:
-    """(the known pattern's check, the call's check) from one recording of the page: the pattern's lag
-    (its tones against its mouth) shows the method's own error; the call's the picture's lag."""
+def page_sync(path: Path, recorded_at: float, patterns: list[dict[str, Any]]) -> tuple[list[Any], Any]:
+    """(each known pattern's check, the call's check) from one recording of the page that played the
+    patterns and then the call: a pattern's lag (its tones against its mouth) shows the method's own
+    error; the call's is the picture's lag behind the sound."""
     from lipsynch.client.call.sync_check import check_page_recording
 
-    end = pattern["start"] + pattern["duration"] - recorded_at  # seconds into the recording's audio
-    known = check_page_recording(path, 0.0, end, model=False)
+    known, end = [], 0.0
+    for pattern in patterns:
+        start = pattern["start"] - recorded_at  # seconds into the recording's audio
+        end = start + pattern["duration"] + pattern["late"]
+        known.append(check_page_recording(path, max(0.0, start - 0.1), end, model=False))
     return known, check_page_recording(path, end + 0.2)

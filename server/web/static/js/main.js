@@ -240,23 +240,24 @@ class Call {
   }
 
   /**
-   * Play the known case (`SyncPattern`: tone bursts, the mouth open while each is heard) into the
-   * speaker and the recording; resolves with the context times of its bursts once it has played.
+   * Play the known case (`SyncPattern`: tone bursts, the mouth open while each is heard, or `late`
+   * seconds after) into the speaker and the recording; resolves with its context times once played.
    */
-  syncTest() {
+  syncTest(late = 0) {
     const pattern = new SyncPattern(this.ctx);
     if (this.recorder) this.recorder.add(pattern.source);
     this.openPose = { ...this.model.restPose(), ...this.model.keyPositions("AA")[0] };
     this.pattern = pattern;
+    this.patternLate = late;
     return new Promise((resolve) => {
-      this.patternDone = () => resolve({ start: pattern.start, duration: pattern.duration, spans: pattern.spans });
+      this.patternDone = () => resolve({ start: pattern.start, duration: pattern.duration, late, spans: pattern.spans });
     });
   }
 
   patternPose(seen) {
     const pattern = this.pattern;
-    if (pattern.done(seen)) { this.pattern = null; this.patternDone(); }
-    return pattern.on(seen) ? this.openPose : this.model.restPose();
+    if (pattern.done(seen - this.patternLate)) { this.pattern = null; this.patternDone(); }
+    return pattern.on(seen - this.patternLate) ? this.openPose : this.model.restPose();
   }
 
   /**
@@ -340,6 +341,6 @@ if (!params.get("room") || !params.get("token")) {
   api.snapshot = () => call.snapshot();
   api.record = () => call.record();
   api.stopRecording = () => call.stopRecording();
-  api.syncTest = () => call.syncTest();
+  api.syncTest = (late) => call.syncTest(late);
   call.start().catch((e) => { call.setState("failed", e.message); call.message(`The call stopped: ${e.message}`, "error"); });
 }
