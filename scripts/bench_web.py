@@ -33,6 +33,7 @@ from tests.web_support import (  # noqa: E402
     finish,
     page_sync,
     play_sync_pattern,
+    probe_figures,
     start,
     start_recording,
     stats,
@@ -100,13 +101,15 @@ async def browser_to_python(folder: Path, clip: Path, pw: object, webgl: str | N
             except AssertionError as exc:
                 raise AssertionError(f"{exc}\nthe Python party:\n{await stop(party)}") from None
             await asyncio.sleep(8.0)
+            sent = await page.evaluate("window.lipsynch.probesSent()")
         finally:
             await browser.close()
         await finish(party, 150)
         await stop(analyst)
     report = json.loads(figures.read_text())
     check = check_recording(mp4)
-    return {"mouth_to_ear_ms": report["mouth_to_ear_ms"], "display_fps": report.get("display_fps"),
+    return {"probes": probe_figures(report, sent),
+            "mouth_to_ear_ms": report["mouth_to_ear_ms"], "display_fps": report.get("display_fps"),
             "av_sync_ms": report["av_sync_ms"], "fu": report["fu"]["emit_latency_ms"],
             "recording_lag_ms": round(check.model_lag_ms, 1),
             "recording_correlation": round(check.model_correlation, 2)}
@@ -175,6 +178,16 @@ def main(argv: list[str] | None = None) -> int:
                   f"{r['display_fps']!s:>6} {sync.get('p95_abs', sync.get('p95'))!s:>12} "  # type: ignore[index]
                   f"{r.get('recording_lag_ms', '-')!s:>8} {r.get('recording_correlation', '-')!s:>8} "  # type: ignore[attr-defined]
                   f"{r.get('pattern_lag_ms', '-')!s:>8}")  # type: ignore[attr-defined]
+        probes = results.get("browser_to_python", {}).get("probes")  # type: ignore[attr-defined]
+        if probes:
+            print(f"    the page's probes at the Python party: {probes['count']} (of {probes['sent']} sent, "
+                  f"{probes['distinct_captures']} capture stamps), mouth-to-ear p5 {probes['p5']} p50 "
+                  f"{probes['p50']} p95 {probes['p95']} max {probes['max']} ms, {probes['distinct']} "
+                  f"distinct values; capture stamps against the sample clock p5/p95 "
+                  f"{probes['capture_vs_samples_ms']} ms; sent after capture p50/p95 "
+                  f"{probes['send_after_capture_ms']} ms")
+            points = ", ".join(f"{m:.1f}: {v:.1f}" for m, v in probes["timeline"])
+            print(f"    timeline (media s: ms): {points}")
     print("rec lag: the picture's lag behind the sound (ms, + late) from a recording of what was shown and")
     print("played (Python -> browser: the page's WebM; browser -> Python: the Python party's MP4);")
     print("pattern: the same measure of the page's known case (tones, the mouth open while each is heard),")

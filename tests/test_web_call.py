@@ -23,6 +23,7 @@ from .web_support import (
     finish,
     page_sync,
     play_sync_pattern,
+    probe_figures,
     screenshot_opening,
     start,
     start_recording,
@@ -149,6 +150,7 @@ async def test_a_browser_party_talks_to_a_python_party_that_records(tmp_path: Pa
             assert (await page.evaluate("window.lipsynch.key('1')"))["name"] == "smile"
             await asyncio.sleep(CLIP_SECONDS - 1.5)
             s = await stats(page)
+            sent = await page.evaluate("window.lipsynch.probesSent()")
         finally:
             await browser.close()  # the peer leaves: the Python party ends and writes its MP4
             try:
@@ -165,6 +167,15 @@ async def test_a_browser_party_talks_to_a_python_party_that_records(tmp_path: Pa
     report = json.loads(figures.read_text())
     print("Python party:", json.dumps({k: report[k] for k in ("mouth_to_ear_ms", "av_sync_ms", "fu")}))
     assert report["mouth_to_ear_ms"]["p95"] <= MOUTH_TO_EAR_BOUND, report["mouth_to_ear_ms"]
+    # The page's probes: every 5th packet, each stamped when its block was captured, on the sample clock.
+    probes = probe_figures(report, sent)
+    print("the page's probes:", json.dumps({k: v for k, v in probes.items() if k != "timeline"}))
+    assert probes["sent"] >= s["sent_packets"] // 5 - 1 and probes["count"] >= 0.6 * probes["sent"], probes
+    assert probes["distinct_captures"] == probes["sent"], probes  # no capture stamp used twice
+    low, high = probes["capture_vs_samples_ms"]
+    assert -20 <= low and high <= 20, probes  # 20 ms of samples between stamps 20 ms apart (measured +-3)
+    assert 0 <= probes["send_after_capture_ms"][0] <= 50, probes
+    assert probes["distinct"] >= 3, probes  # the values move (measured 164-169 ms, 17 distinct in 80)
     assert report["fu"]["emit_latency_ms"]["count"] >= 10, report["fu"]  # about 100 on an idle machine
     from lipsynch.client.call.sync_check import check_recording
 

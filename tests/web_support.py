@@ -173,3 +173,29 @@ def page_sync(path: Path, recorded_at: float, patterns: list[dict[str, Any]]) ->
         end = start + pattern["duration"] + pattern["late"]
         known.append(check_page_recording(path, max(0.0, start - 0.1), end, model=False))
     return known, check_page_recording(path, end + 0.2)
+
+
+def probe_figures(report: dict[str, Any], sent: list[list[float]]) -> dict[str, Any]:
+    """What a browser sender's probes gave its Python peer (`--stats` report) and how the page stamped
+    them (`window.lipsynch.probesSent()`: [seq, capture, send]): mouth-to-ear's count, p5/p50/p95/max
+    and distinct values (0.1 ms); the capture stamps against the sample clock (each probe's capture
+    minus the first's, less its seq's media time since: about 0 for a microphone in real time)."""
+    m2e = np.array(report["timeline"]["mouth_to_ear_ms"], dtype=np.float64)
+    seq = np.array([s[0] for s in sent], dtype=np.float64)
+    capture = np.array([s[1] for s in sent], dtype=np.float64)
+    send = np.array([s[2] for s in sent], dtype=np.float64)
+    drift = 1000 * ((capture - capture[0]) - (seq - seq[0]) * 0.02) if len(sent) else np.zeros(0)
+
+    def q(a: np.ndarray, p: float) -> float | None:
+        return round(float(np.percentile(a, p)), 2) if a.size else None
+
+    return {
+        "count": int(m2e.size),
+        "p5": q(m2e, 5), "p50": q(m2e, 50), "p95": q(m2e, 95), "max": q(m2e, 100),
+        "distinct": len({round(v, 1) for v in m2e.tolist()}),
+        "timeline": list(zip(report["timeline"]["media_s"], m2e.tolist(), strict=True)),
+        "sent": len(sent),
+        "distinct_captures": len({round(c, 4) for c in capture.tolist()}),
+        "capture_vs_samples_ms": [q(drift, 5), q(drift, 95)],
+        "send_after_capture_ms": [q(1000 * (send - capture), 50), q(1000 * (send - capture), 95)],
+    }

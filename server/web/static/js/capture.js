@@ -6,6 +6,9 @@
 const RATE = 16000;
 const BLOCK = 320;
 
+/** Wall-clock seconds to the microsecond (Date.now() has only milliseconds: probes would be rounded). */
+export function wallNow() { return (performance.timeOrigin + performance.now()) / 1000; }
+
 export class MicrophoneError extends Error {}
 
 export class Capture {
@@ -13,7 +16,7 @@ export class Capture {
     this.bitrate = bitrate;
     this.onPacket = onPacket;
     this.captured = new Map(); // chunk timestamp (us) -> wall time of capture
-    this.stats = { blocks: 0, packets: 0, encode_errors: 0 };
+    this.stats = { blocks: 0, packets: 0, encode_errors: 0, unstamped: 0 };
   }
 
   async start() {
@@ -43,10 +46,15 @@ export class Capture {
     this.track = this.stream.getAudioTracks()[0];
   }
 
-  block({ samples, start }) {
+  /**
+   * A block from the worklet, `at` the context time just after its last sample. Its capture time is
+   * when the audio thread had it, not when this (busy) main thread got the message: now, less how far
+   * the context's clock has gone past `at`.
+   */
+  block({ samples, start, at }) {
     this.stats.blocks++;
     const timestamp = Math.round(start * 1e6 / RATE);
-    this.captured.set(timestamp, Date.now() / 1000);
+    this.captured.set(timestamp, wallNow() - Math.max(0, this.ctx.currentTime - at));
     if (this.captured.size > 64) this.captured.delete(this.captured.keys().next().value);
     this.encoder.encode(new AudioData({ format: "f32", sampleRate: RATE, numberOfFrames: samples.length, numberOfChannels: 1, timestamp, data: samples }));
   }
@@ -56,7 +64,8 @@ export class Capture {
     chunk.copyTo(payload);
     this.stats.packets++;
     const startSample = Math.round(chunk.timestamp * RATE / 1e6);
-    const wall = this.captured.get(chunk.timestamp) ?? Date.now() / 1000;
+    let wall = this.captured.get(chunk.timestamp);
+    if (wall === undefined) { this.stats.unstamped++; wall = wallNow(); }
     this.captured.delete(chunk.timestamp);
     this.onPacket(payload, startSample, wall);
   }

@@ -3,7 +3,7 @@
 // meaning lives in the pure modules; this file wires them to the browser.
 
 import { AudioOut } from "./audio_out.js";
-import { Capture, MicrophoneError } from "./capture.js";
+import { Capture, MicrophoneError, wallNow } from "./capture.js";
 import { Link } from "./link.js";
 import { loadModel } from "./model.js";
 import { ReceiverCore } from "./receiver.js";
@@ -67,6 +67,7 @@ class Call {
     this.avSync = new Samples();
     this.fps = new RateMeter();
     this.sender = new SenderCore();
+    this.probesSent = []; // [seq, capture, send] of every probe sent, for tools
     this.posed = null;
   }
 
@@ -174,7 +175,7 @@ class Call {
     if (msg.type === "peer_joined") { this.peer = msg.party; this.setState("in call", `with ${msg.party}`); }
     if (msg.type === "peer_left") { this.peer = null; this.setState("waiting for the peer", msg.reason); }
     if (msg.type === "error") { this.message(`server: ${msg.reason} (${msg.code})`, "error"); return; }
-    for (const reply of this.receiver.onMessage(msg, arrival, Date.now() / 1000)) this.link.send(reply);
+    for (const reply of this.receiver.onMessage(msg, arrival, wallNow())) this.link.send(reply);
   }
 
   heard(report, heardWall) {
@@ -186,8 +187,12 @@ class Call {
   packet(payload, startSample, capturedWall) {
     const msg = this.sender.audio(payload, startSample);
     this.link.send(msg);
-    const probe = this.sender.probe(msg.seq, capturedWall, Date.now() / 1000);
-    if (probe) this.link.send(probe);
+    const probe = this.sender.probe(msg.seq, capturedWall, wallNow());
+    if (probe) {
+      this.link.send(probe);
+      this.probesSent.push([probe.stamps.seq, probe.stamps.capture, probe.stamps.send]);
+      if (this.probesSent.length > 3000) this.probesSent.shift();
+    }
   }
 
   key(key) {
@@ -292,6 +297,7 @@ class Call {
       fu_events: r ? r.stats.fu_events : 0,
       expressions: r ? r.stats.expressions : 0,
       sent_packets: this.sender.packets,
+      capture: this.capture ? { ...this.capture.stats } : null,
       media_time: this.audio ? this.audio.mediaTime() : 0,
       playout_delay_ms: r ? Math.round(1000 * r.scheduler.playoutDelay) : null,
       output_latency_ms: this.audio ? Math.round(10000 * this.audio.outputLatency) / 10 : null,
@@ -339,6 +345,7 @@ if (!params.get("room") || !params.get("token")) {
   api.stats = () => call.stats();
   api.key = (k) => call.key(k);
   api.snapshot = () => call.snapshot();
+  api.probesSent = () => call.probesSent.slice();
   api.record = () => call.record();
   api.stopRecording = () => call.stopRecording();
   api.syncTest = (late) => call.syncTest(late);

@@ -13,7 +13,7 @@ function envelope(start, peak, attack, hold, release) {
 
 export class SenderCore {
   /** Expression seqs start at `keySeqBase`, clear of the analysis service's own (from 0). */
-  constructor({ probeEvery = 25, keySeqBase = 60000, intensity = 0.8 } = {}) {
+  constructor({ probeEvery = 5, keySeqBase = 60000, intensity = 0.8 } = {}) {
     this.probeEvery = probeEvery;
     this.keySeq = keySeqBase;
     this.intensity = intensity;
