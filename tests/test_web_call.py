@@ -30,6 +30,7 @@ from .web_support import (
     stats,
     stop,
     stop_recording,
+    two_windows,
     wait_for,
 )
 
@@ -184,16 +185,6 @@ async def test_a_browser_party_talks_to_a_python_party_that_records(tmp_path: Pa
     assert check.frames >= 150, check
     if check.model_correlation > 0.3:  # the face moved with the voice: then in step within 45 ms
         assert abs(check.model_lag_ms) <= 45, check
-
-
-async def two_windows(browser: object) -> list[object]:
-    """Two pages, each in a window of its own: both are visible, as two people's tabs are (a second
-    tab in the same window is hidden, and Chromium draws a hidden page a few times a second)."""
-    first = await browser.new_page()  # type: ignore[attr-defined]
-    cdp = await browser.new_cdp_session(first)  # type: ignore[attr-defined]
-    async with browser.expect_page() as opened:  # type: ignore[attr-defined]
-        await cdp.send("Target.createTarget", {"url": "about:blank", "newWindow": True})
-    return [first, await opened.value]
 
 
 async def test_two_browser_tabs_in_one_room(tmp_path: Path) -> None:

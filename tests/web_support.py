@@ -199,3 +199,13 @@ def probe_figures(report: dict[str, Any], sent: list[list[float]]) -> dict[str, 
         "capture_vs_samples_ms": [q(drift, 5), q(drift, 95)],
         "send_after_capture_ms": [q(1000 * (send - capture), 50), q(1000 * (send - capture), 95)],
     }
+
+
+async def two_windows(browser: object) -> list[object]:
+    """Two pages, each in a window of its own: both are visible, as two people's tabs are (a second
+    tab in the same window is hidden, and Chromium draws a hidden page a few times a second)."""
+    first = await browser.new_page()  # type: ignore[attr-defined]
+    cdp = await browser.new_cdp_session(first)  # type: ignore[attr-defined]
+    async with browser.expect_page() as opened:  # type: ignore[attr-defined]
+        await cdp.send("Target.createTarget", {"url": "about:blank", "newWindow": True})
+    return [first, await opened.value]

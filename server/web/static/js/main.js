@@ -7,6 +7,7 @@ import { Capture, MicrophoneError, wallNow } from "./capture.js";
 import { Link } from "./link.js";
 import { loadModel } from "./model.js";
 import { ReceiverCore } from "./receiver.js";
+import { FramePace } from "./pacing.js";
 import { PageRecorder, SyncPattern, blobBase64 } from "./recorder.js";
 import { SenderCore } from "./sender.js";
 import { RateMeter, Samples } from "./stats.js";
@@ -66,6 +67,8 @@ class Call {
     this.m2e = new Samples();
     this.avSync = new Samples();
     this.fps = new RateMeter();
+    this.rafs = new RateMeter(); // animation frames offered, drawn or not
+    this.pace = new FramePace(MAX_FPS);
     this.sender = new SenderCore();
     this.probesSent = []; // [seq, capture, send] of every probe sent, for tools
     this.posed = null;
@@ -205,6 +208,7 @@ class Call {
 
   frame(stamp) {
     requestAnimationFrame((t) => this.frame(t));
+    this.rafs.tick(stamp / 1000);
     // A hidden tab (behind another in its window) is not seen: drawing it only takes the CPU from the
     // tab that is (measured: a hidden tab still drew about 4 frames a second). The sound goes on.
     if (!this.receiver || document.hidden) return;
@@ -214,9 +218,9 @@ class Call {
       const last = this.audio.history.frames[this.audio.history.frames.length - 1];
       if (last && last.kind === "audio") this.avSync.add(this.posed.media - this.audio.mediaTime(now));
     }
-    // At most 30 frames a second, as the Python display: drawn on the CPU (SwiftShader) a frame
+    // At most 30 frames a second on their slots (FramePace), as the Python display: drawn on the CPU a frame
     // costs 35-45 ms, and drawing at every animation frame starved the page's network handling.
-    if (this.lastStamp && stamp - this.lastStamp < 1000 / MAX_FPS - 4) return;
+    if (!this.pace.due(stamp / 1000)) return;
     const interval = this.lastStamp ? Math.min(0.05, (stamp - this.lastStamp) / 1000) : 1 / MAX_FPS;
     this.lastStamp = stamp;
     const media = this.audio.mediaTime(now + interval); // posed for when it will be seen
@@ -293,6 +297,7 @@ class Call {
       mouth_to_ear_ms: this.m2e.summary(),
       av_sync_ms: { ...this.avSync.summary(), p95_abs: this.avSync.count ? Math.round(10000 * Math.max(Math.abs(this.avSync.q(0.05)), Math.abs(this.avSync.q(0.95)))) / 10 : null },
       display_fps: Math.round(this.fps.rate * 10) / 10,
+      animation_fps: Math.round(this.rafs.rate * 10) / 10,
       audio_packets: r ? r.stats.audio_packets : 0,
       fu_events: r ? r.stats.fu_events : 0,
       expressions: r ? r.stats.expressions : 0,
