@@ -48,12 +48,14 @@ PAGE_PICTURE_LAG_BOUND = 67
 PATTERN_LAG_BOUND = 33
 #: How late the page's second known case draws its mouth (s): the method must measure it.
 PATTERN_LATE = 0.1
-#: Two tabs in one room on two cores: two faces, two encoders and two analyses. Measured p95 218-330 ms.
-TWO_TABS_MOUTH_TO_EAR_BOUND = 400
+#: Two tabs in one room on two cores: two faces, two encoders and two analyses. Measured p95 179-233 ms
+#: (scripts/bench_web_tabs.py, load average 3-4 from other work); the target is 250.
+TWO_TABS_MOUTH_TO_EAR_BOUND = 300
 #: The page's display rate beside a Python party (target 25 fps; measured 26.5-30 at 640x480).
 DISPLAY_FPS_BOUND = 25
-#: Two tabs: measured 13-27 fps each (the machine's two cores are full); catches a page that stalls.
-TWO_TABS_FPS_BOUND = 8
+#: Two tabs: measured 22.7-30.3 fps each (the GPU process, drawing both faces, takes 75-80 % of a core);
+#: the target is 25. Catches a page whose drawing falls to half its rate.
+TWO_TABS_FPS_BOUND = 15
 
 
 def expected_opening(timeline: Timeline, media: float) -> float:
