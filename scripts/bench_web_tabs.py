@@ -29,14 +29,15 @@ from tests.browser import launch_chromium_async as launch_chromium  # noqa: E402
 from tests.web_support import CLIP, RelayProcess, start, stats, stop, two_windows, wait_for  # noqa: E402
 
 
-async def two_tabs(folder: Path, seconds: float, extra: str, webgl: str | None) -> dict[str, object]:
+async def two_tabs(folder: Path, seconds: float, extra: str, webgl: str | None,
+                   flags: tuple[str, ...] = ()) -> dict[str, object]:
     from playwright.async_api import async_playwright
 
     async with RelayProcess(folder) as relay, async_playwright() as pw:
         token = relay.token_for("tabs")
         analyst = await start("analyst", "--server", relay.url, "--room", "tabs", "--token", token)
         before = set(chromium_pids())
-        browser = await launch_chromium(pw, fake_audio=CLIP, webgl=webgl)
+        browser = await launch_chromium(pw, fake_audio=CLIP, webgl=webgl, extra_args=flags)
         try:
             pages = await two_windows(browser)
             for k, page in enumerate(pages):
@@ -90,13 +91,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scale", type=float, default=None, help="the face's drawing scale (?scale=)")
     parser.add_argument("--webgl", choices=("mesa", "swiftshader"), default=None)
     parser.add_argument("--runs", type=int, default=1)
+    parser.add_argument("--chromium-flag", action="append", default=[], metavar="FLAG",
+                        help="one more Chromium command-line flag (repeatable), to try another drawing path")
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     args = parser.parse_args(argv)
     extra = f"&scale={args.scale}" if args.scale else ""
     runs = []
     for k in range(args.runs):
         with tempfile.TemporaryDirectory() as tmp:
-            r = asyncio.run(two_tabs(Path(tmp), args.seconds, extra, args.webgl))
+            r = asyncio.run(two_tabs(Path(tmp), args.seconds, extra, args.webgl, tuple(args.chromium_flag)))
         runs.append(r)
         print(f"run {k + 1}: {r['seconds']} s measured, load average {r['load_average']}")
         print(f"  {'tab':<5} {'m2e p50':>8} {'m2e p95':>8} {'n':>4} {'fps':>6} {'rAF/s':>6} {'AV p95':>7} "

@@ -88,9 +88,9 @@ def chromium_or_skip() -> str:
 
 
 async def launch_chromium_async(playwright: Any, *, fake_audio: Path | None = None,
-                                webgl: str | None = None) -> Any:
+                                webgl: str | None = None, extra_args: tuple[str, ...] = ()) -> Any:
     """A persistent headless Chromium context on a fresh profile (close it when done)."""
-    args = [*chromium_args(webgl), "--autoplay-policy=no-user-gesture-required"]
+    args = [*chromium_args(webgl), "--autoplay-policy=no-user-gesture-required", *extra_args]
     if fake_audio is not None:
         args += ["--use-fake-ui-for-media-stream", "--use-fake-device-for-media-stream",
                  f"--use-file-for-fake-audio-capture={fake_audio}"]
