@@ -6,8 +6,8 @@ import { AudioOut } from "./audio_out.js";
 import { Capture, MicrophoneError, wallNow } from "./capture.js";
 import { Link } from "./link.js";
 import { loadModel } from "./model.js";
-import { ReceiverCore } from "./receiver.js";
 import { FramePace } from "./pacing.js";
+import { ReceiverCore } from "./receiver.js";
 import { PageRecorder, SyncPattern, blobBase64 } from "./recorder.js";
 import { SenderCore } from "./sender.js";
 import { RateMeter, Samples } from "./stats.js";
@@ -218,8 +218,8 @@ class Call {
       const last = this.audio.history.frames[this.audio.history.frames.length - 1];
       if (last && last.kind === "audio") this.avSync.add(this.posed.media - this.audio.mediaTime(now));
     }
-    // At most 30 frames a second on their slots (FramePace), as the Python display: drawn on the CPU a frame
-    // costs 35-45 ms, and drawing at every animation frame starved the page's network handling.
+    // At most 30 frames a second, each on its slot (FramePace), as the Python display: drawn on the CPU
+    // a frame costs 35-45 ms, and drawing at every animation frame starved the page's network handling.
     if (!this.pace.due(stamp / 1000)) return;
     const interval = this.lastStamp ? Math.min(0.05, (stamp - this.lastStamp) / 1000) : 1 / MAX_FPS;
     this.lastStamp = stamp;
