@@ -41,8 +41,8 @@ CLIP_SECONDS = 7.1
 #: Mouth-to-ear at p95 (ms), the issue's target, asserted in both directions of a call with a Python
 #: party (measured 194-200 ms at the page, 173 ms at the Python party, WebGL on llvmpipe).
 MOUTH_TO_EAR_BOUND = 250
-#: The picture's lag behind the sound in a recording of the page (ms): the target is 45; measured 12-34 ms
-#: from the page's WebM (26-33 in this test). Two frames: a picture several frames behind fails.
+#: The picture's lag behind the sound in a recording of the page (ms): the target is 45; measured 12-37 ms
+#: from the page's WebM (26-37 in this test). Two frames: a picture several frames behind fails.
 PAGE_PICTURE_LAG_BOUND = 67
 #: The page's known case measured from its recording (ms): in step within a frame; measured -2.5 to 18.
 PATTERN_LAG_BOUND = 33
