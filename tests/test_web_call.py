@@ -44,7 +44,7 @@ MOUTH_TO_EAR_BOUND = 250
 #: The picture's lag behind the sound in a recording of the page (ms): the target is 45; measured 12-37 ms
 #: from the page's WebM (26-37 in this test). Two frames: a picture several frames behind fails.
 PAGE_PICTURE_LAG_BOUND = 67
-#: The page's known case measured from its recording (ms): in step within a frame; measured -2.5 to 18.
+#: The page's known case measured from its recording (ms): in step within a frame; measured -3 to 18.
 PATTERN_LAG_BOUND = 33
 #: How late the page's second known case draws its mouth (s): the method must measure it.
 PATTERN_LATE = 0.1

@@ -258,8 +258,12 @@ class Call {
     this.openPose = { ...this.model.restPose(), ...this.model.keyPositions("AA")[0] };
     this.pattern = pattern;
     this.patternLate = late;
-    return new Promise((resolve) => {
-      this.patternDone = () => resolve({ start: pattern.start, duration: pattern.duration, late, spans: pattern.spans });
+    return new Promise((resolve, reject) => {
+      const info = { start: pattern.start, duration: pattern.duration, late, spans: pattern.spans };
+      // frames stop when the tab is hidden: then the pattern was not shown, and says so
+      const timer = setTimeout(() => { this.pattern = null; reject(new Error("the pattern was not drawn")); },
+        1000 * (pattern.start - this.ctx.currentTime + pattern.duration + late) + 2000);
+      this.patternDone = () => { clearTimeout(timer); resolve(info); };
     });
   }
 
