@@ -42,9 +42,9 @@ CLIP_SECONDS = 7.1
 #: party (measured 194-200 ms at the page, 173 ms at the Python party, WebGL on llvmpipe).
 MOUTH_TO_EAR_BOUND = 250
 #: The picture's lag behind the sound in a recording of the page (ms): the target is 45; measured 12-37 ms
-#: from the page's WebM (26-37 in this test). Two frames: a picture several frames behind fails.
+#: from the page's WebM (20-37 in this test). Two frames: a picture several frames behind fails.
 PAGE_PICTURE_LAG_BOUND = 67
-#: The page's known case measured from its recording (ms): in step within a frame; measured -3 to 18.
+#: The page's known case measured from its recording (ms): in step within a frame; measured -3 to 19.
 PATTERN_LAG_BOUND = 33
 #: How late the page's second known case draws its mouth (s): the method must measure it.
 PATTERN_LATE = 0.1
