@@ -3,7 +3,7 @@
 Video frame k has pts k in a 1/fps time base; audio sample n has pts n in a
 1/audio_rate time base. Both start at media time 0, so a reader aligns them
 by pts alone, whatever the order of the `write_frame` and `write_audio`
-calls. Video is libx264 (yuv420p, fast preset) when PyAV has it, otherwise
+calls. Video is libx264 (yuv420p, veryfast preset, one thread) when PyAV has it, otherwise
 MPEG-4 part 2; audio is AAC (Opus when AAC is missing), mono.
 """
 
