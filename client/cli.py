@@ -28,6 +28,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "token": ("lipsynch.server.token_cli", "mint the token for a room"),
     "analyze": ("lipsynch.client.commands.analyze", "stream a recording through the phoneme analysis"),
     "eval": ("lipsynch.client.commands.eval", "score the analysis against reference alignments"),
+    "label": ("lipsynch.client.commands.label", "label folders of speech with phone times (forced alignment)"),
+    "train": ("lipsynch.client.commands.train", "train the FU recogniser (development: needs the train extra)"),
     "devices": ("lipsynch.client.commands.devices", "list audio devices"),
     "simulate": ("lipsynch.client.commands.simulate", "sender, lossy link and receiver in one process"),
     "face": ("lipsynch.client.commands.face", "render the face: one pose, a contact sheet, a benchmark"),

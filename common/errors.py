@@ -20,7 +20,8 @@
     │   ├── ListenFailed                 the relay cannot listen on its address
     │   └── ClusterUnavailable           the Redis a relay shares rooms through does not answer
     ├── RenderError                      the renderer failed
-    └── AnalysisError                    the analysis (its own process) failed or died
+    ├── AnalysisError                    the analysis (its own process) failed or died
+    └── ModelError                       a recogniser weights file that is missing, corrupt or wrong
 
 The command line catches `LipsynchError` and prints one line, never a
 traceback. Subsystems add subclasses here, not elsewhere, so the tree stays
@@ -112,3 +113,7 @@ class AnalysisError(LipsynchError):
 
 class ClusterUnavailable(CallError):
     """The Redis that relay nodes share their rooms through does not answer."""
+
+
+class ModelError(LipsynchError):
+    """A recogniser weights file that is missing, unreadable, corrupt or of another architecture."""

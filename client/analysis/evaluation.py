@@ -30,7 +30,7 @@ from .measures import closure_counts, emit_latencies, final_spans, percentile, t
 from .noise import mix_at_snr, noise_signal, seed_for
 from .offline import analyze_offline
 from .reference import load_reference
-from .streaming import AnalyzerConfig, StreamingAnalyzer
+from .streaming import AnalyzerConfig, make_analyzer
 from .track import RETIRED_S
 
 REFERENCE_SUFFIX = ".phone.json"
@@ -106,9 +106,14 @@ class ClipScore:
         return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
 
 
-def find_clips(paths: Iterable[str | Path]) -> list[Clip]:
-    """Clips from files or folders: every audio file with a `*.phone.json` beside it."""
+def find_clips(paths: Iterable[str | Path], audio_dirs: Sequence[str | Path] = ()) -> list[Clip]:
+    """Clips from files or folders: every audio file with a `*.phone.json` beside it.
+
+    A reference whose recording is not beside it is looked for in `audio_dirs`
+    (and their `flac/` folders), e.g. labels `lipsynch label` wrote elsewhere.
+    """
     clips: list[Clip] = []
+    dirs = [Path(d) for d in audio_dirs]
     for raw in paths:
         path = Path(raw)
         if path.is_dir():
@@ -117,9 +122,9 @@ def find_clips(paths: Iterable[str | Path]) -> list[Clip]:
                 raise InvalidInput(f"{path}: no reference alignments (*{REFERENCE_SUFFIX} or *{LAB_SUFFIX}) "
                                    "in this folder")
             for ref in refs:
-                clips.append(_clip_for_reference(ref))
+                clips.append(_clip_for_reference(ref, dirs))
         elif path.name.endswith((REFERENCE_SUFFIX, LAB_SUFFIX)):
-            clips.append(_clip_for_reference(path))
+            clips.append(_clip_for_reference(path, dirs))
         elif path.exists():
             ref = path.with_name(path.stem + REFERENCE_SUFFIX)
             if not ref.exists():
@@ -155,19 +160,21 @@ def _with_speaker(clip: Clip) -> Clip:
     return Clip(clip.name, clip.audio, clip.reference, speaker, labels)
 
 
-def _clip_for_reference(ref: Path) -> Clip:
+def _clip_for_reference(ref: Path, audio_dirs: Sequence[Path] = ()) -> Clip:
     stem = ref.name[: -len(REFERENCE_SUFFIX if ref.name.endswith(REFERENCE_SUFFIX) else LAB_SUFFIX)]
-    for ext in (".wav", ".flac", ".mp3", ".ogg", ".opus", ".m4a"):
-        audio = ref.with_name(stem + ext)
-        if audio.exists():
-            return Clip(stem, audio, ref)
-    raise InvalidInput(f"{ref}: no audio file {stem}.wav (or .flac, .mp3, ...) beside it")
+    for folder in (ref.parent, *audio_dirs, *(d / "flac" for d in audio_dirs)):
+        for ext in (".wav", ".flac", ".mp3", ".ogg", ".opus", ".m4a"):
+            audio = folder / (stem + ext)
+            if audio.exists():
+                return Clip(stem, audio, ref)
+    where = " or in --audio folders" if audio_dirs else ""
+    raise InvalidInput(f"{ref}: no audio file {stem}.wav (or .flac, .mp3, ...) beside it{where}")
 
 
 def stream_events(samples: np.ndarray, config: AnalyzerConfig | None = None,
                   block_samples: int = 320) -> tuple[list[FuEvent], float]:
     """Every event a streaming analysis of `samples` emits, and its CPU seconds."""
-    analyzer = StreamingAnalyzer(RATE, config)
+    analyzer = make_analyzer(config)
     events: list[FuEvent] = []
     for block in blocks_of(samples, block_samples):
         events += analyzer.feed(block)
@@ -206,7 +213,7 @@ def evaluate_clip(clip: Clip, config: AnalyzerConfig | None = None, offline: boo
     duration = len(samples) / RATE
     events, cpu = stream_events(samples, config)
     out = [score(clip.name, "streaming", events, clip.reference, duration, cpu, fps)]
-    if offline:
+    if offline and config.search != "model":  # the recogniser has no whole-file mode: it is the stream
         t0 = time.process_time()
         front = FrontEnd(config.frontend)  # as the settling pass hears it
         gated = front.process(samples)

@@ -56,12 +56,12 @@ def _child(conn: Connection, config: AnalyzerConfig, nice: int) -> None:
         except OSError:
             pass
     try:
-        from .streaming import StreamingAnalyzer
+        from .streaming import make_analyzer
         from .utterances import ThreadedSettler
 
         settler = (ThreadedSettler(settings=config.settings, nice=SETTLE_NICE_STEPS)
                    if config.search == "words" else None)
-        analyzer = StreamingAnalyzer(config=config, settler=settler)
+        analyzer = make_analyzer(config, settler)
         conn.send(("ready", None))
         while True:
             item = conn.recv()

@@ -80,6 +80,19 @@ def lab_phones(text: str, source: str) -> list[tuple[str, float, float]]:
     return out
 
 
+def phones_of_doc(doc: Any, source: str) -> list[tuple[str, float, float]]:
+    """(ARPAbet phone, start, end) of a parsed *.phone.json document, in order."""
+    return _phones(doc, source)
+
+
+def spans_from_doc(doc: Any, source: str) -> list[FuSpan]:
+    """The FU spans of a parsed *.phone.json document."""
+    try:
+        return spans_from_phones(_phones(doc, source))
+    except UnknownFu as exc:
+        raise InvalidInput(f"{source}: {exc}") from None
+
+
 def load_reference(path: str | Path) -> list[FuSpan]:
     """The reference FU spans of one clip (a *.phone.json or a festival *.lab), in media seconds."""
     p = Path(path)

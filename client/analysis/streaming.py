@@ -58,7 +58,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
@@ -72,14 +72,16 @@ from .recognizer import SHORT_SILENCE_S, Phone, SearchSettings, allphone_decoder
 from .track import FuTrack, Proposal, merge_proposals
 from .utterances import InlineSettler, Settler, UtteranceJob, UtteranceResult
 
-Search = Literal["allphone", "words"]
+Search = Literal["allphone", "words", "model"]
 
 
 @dataclass(frozen=True)
 class AnalyzerConfig:
     """How the analysis searches; the defaults are the measured choice."""
 
-    search: Search = "words"  # "allphone": the phone search alone, never settled by words
+    #: "allphone": the phone search alone, never settled by words; "model": the trained recogniser
+    #: (`net_analyzer`), which nothing settles either
+    search: Search = "words"
     settings: SearchSettings = field(default_factory=SearchSettings)
     pause_s: float = 0.25  # silence at least this long after speech ends an utterance
     max_utterance_s: float = 8.0  # cut an utterance without a pause after this long
@@ -112,6 +114,31 @@ class AnalyzerConfig:
 #: it (74-80 % with 3e4) and the MP4s' picture lagged the sound by 12-37 ms (9-24 ms), once 88 ms in
 #: a test run; so a call keeps the search's over-segmenting weight (3e4).
 LIVE_CALL = AnalyzerConfig(search="allphone")
+
+
+class Analyzer(Protocol):
+    """What the worker, the analysis process and `eval` drive: `StreamingAnalyzer` or `NetAnalyzer`."""
+
+    cpu_seconds: float
+
+    @property
+    def now(self) -> float: ...
+
+    def feed(self, block: AudioBlock) -> list[FuEvent]: ...
+
+    def finish(self) -> list[FuEvent]: ...
+
+    def close(self) -> None: ...
+
+
+def make_analyzer(config: AnalyzerConfig | None = None, settler: Settler | None = None) -> Analyzer:
+    """The analysis `config.search` names: the trained recogniser, or PocketSphinx's searches."""
+    config = config or AnalyzerConfig()
+    if config.search == "model":
+        from .net_analyzer import NetAnalyzer
+
+        return NetAnalyzer()
+    return StreamingAnalyzer(config=config, settler=settler)
 
 
 def proposals_from_phones(phones: list[Phone], open_last: bool) -> list[Proposal]:

@@ -23,7 +23,7 @@ from lipsynch.client.audio.blocks import AudioBlock
 from lipsynch.common.errors import InvalidInput
 from lipsynch.common.events import FuEvent
 
-from .streaming import AnalyzerConfig, StreamingAnalyzer
+from .streaming import Analyzer, AnalyzerConfig, make_analyzer
 from .utterances import ThreadedSettler
 
 END = object()
@@ -95,7 +95,7 @@ class AnalysisWorker(EventOutbox):
     next block's FUs: the way to run the analysis in real time.
     """
 
-    def __init__(self, analyzer: StreamingAnalyzer | None = None,
+    def __init__(self, analyzer: Analyzer | None = None,
                  config: AnalyzerConfig | None = None) -> None:
         self._analyzer = analyzer
         self._config = config
@@ -107,7 +107,7 @@ class AnalysisWorker(EventOutbox):
         self.error: BaseException | None = None
 
     @property
-    def analyzer(self) -> StreamingAnalyzer | None:
+    def analyzer(self) -> Analyzer | None:
         return self._analyzer
 
     def _start(self) -> None:
@@ -131,7 +131,7 @@ class AnalysisWorker(EventOutbox):
                 if analyzer is None:  # utterances decode in a thread of their own: no stalls
                     config = self._config or AnalyzerConfig()
                     settler = ThreadedSettler(settings=config.settings) if config.search == "words" else None
-                    analyzer = StreamingAnalyzer(config=config, settler=settler)
+                    analyzer = make_analyzer(config, settler)
                     self._analyzer = analyzer
                 while True:
                     item = self._inbox.get()

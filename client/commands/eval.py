@@ -37,7 +37,7 @@ import sys
 from dataclasses import asdict, replace
 from pathlib import Path
 
-from lipsynch.client.analysis.evaluation import ClipScore, NoiseSpec, evaluate, find_clips, speaker_totals
+from lipsynch.client.analysis.evaluation import Clip, ClipScore, NoiseSpec, evaluate, find_clips, speaker_totals
 from lipsynch.client.analysis.frontend import MEASURED, FrontEndConfig
 from lipsynch.client.analysis.noise import NOISE_KINDS
 from lipsynch.client.analysis.streaming import LIVE_CALL, AnalyzerConfig
@@ -50,11 +50,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="folders or files with *.phone.json beside them")
     parser.add_argument("--json", nargs="?", const="-", metavar="PATH",
                         help="JSON instead of the table (or, with PATH, written to PATH as well)")
-    parser.add_argument("--search", choices=("words", "allphone", "call"), default="words",
+    parser.add_argument("--audio", action="append", default=[], metavar="DIR",
+                        help="where recordings are when they are not beside their references (repeatable)")
+    parser.add_argument("--speakers", metavar="SPLIT",
+                        help="score only the speakers of this split of the recogniser's committed list "
+                             "(train, dev or test)")
+    parser.add_argument("--search", choices=("words", "allphone", "call", "model"), default="words",
                         help="the analysis to score: words (the default: first guesses settled by word "
                              "decoding, as `analyze` runs), allphone (the allphone search alone), or "
-                             "call (what a live call sends: the allphone search alone, no settling pass; "
-                             "see LIVE_CALL in client/analysis/streaming.py)")
+                             "call (what a live call sends; see LIVE_CALL in client/analysis/streaming.py), "
+                             "or model (the trained recogniser)")
     parser.add_argument("--no-offline", action="store_true", help="skip the whole-file decoding comparison")
     parser.add_argument("--words", choices=("whisper", "pocketsphinx"), default="whisper",
                         help="where the settling pass gets its words (default whisper; a live call "
@@ -74,6 +79,16 @@ def _ms(x: float) -> str:
 
 def _deg(x: float, width: int) -> str:
     return f"{x:{width}.3f}" if math.isfinite(x) else f"{'-':>{width}}"
+
+
+def clips_of_split(clips: list[Clip], split: str) -> list[Clip]:
+    """The clips whose speaker the committed split list puts in `split`."""
+    from lipsynch.client.analysis.training.data import read_splits
+
+    if split not in ("train", "dev", "test"):
+        raise InvalidInput(f"--speakers {split}: one of train, dev, test")
+    wanted = {f"{corpus}:{speaker}" for (corpus, speaker), s in read_splits().items() if s == split}
+    return [c for c in clips if c.speaker in wanted]
 
 
 def noise_spec(args: argparse.Namespace) -> NoiseSpec | None:
@@ -108,7 +123,9 @@ def table(scores: list[ClipScore]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    clips = find_clips(args.paths)
+    clips = find_clips(args.paths, args.audio)
+    if args.speakers:
+        clips = clips_of_split(clips, args.speakers)
     if not clips:
         raise InvalidInput("no clips to score")
 
@@ -118,6 +135,8 @@ def run(args: argparse.Namespace) -> int:
     noise = noise_spec(args)
     if args.search == "call":
         config = LIVE_CALL
+    elif args.search == "model":
+        config = AnalyzerConfig(search="model")
     else:
         config = AnalyzerConfig(search=args.search, frontend=MEASURED)
         config = replace(config, settings=replace(config.settings, words=args.words))
