@@ -30,9 +30,10 @@ from .recognizer import FRAME_S, Phone, SearchSettings, decode_whole, drop_short
 
 #: an aligned speech phone longer than this is a misalignment (a word stretched over a pause or noise)
 MAX_PHONE_S = 0.9
-#: the alignment's acoustic score per speech frame below which the clip is set aside (PocketSphinx's
-#: log units; aligned read speech scores about -2000 to -5000 a frame, a wrong transcript far lower)
-MIN_FRAME_SCORE = -9000.0
+#: the alignment's mean acoustic score per speech frame (PocketSphinx's, in its log units) below which
+#: the clip is set aside: over the 1849 clips labelled, the 1st percentile was -40 (transcripts) and -49
+#: (Whisper's words); a LibriVox clip aligned with a wrong sentence scored -62
+MIN_FRAME_SCORE = -45.0
 _WORD = re.compile(r"[a-z']+")
 
 

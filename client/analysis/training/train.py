@@ -182,8 +182,13 @@ def frame_accuracy(net: PhoneNet, data: Sequence[tuple[np.ndarray, np.ndarray]])
 
 def train(train_clips: Sequence[LabelledClip], dev_clips: Sequence[LabelledClip], out: Path,
           config: TrainConfig, resume: bool = False,
-          log: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True)) -> dict[str, object]:
-    """Train, checkpointing into `out` after every epoch; returns the history."""
+          log: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
+          stop_after: int | None = None) -> dict[str, object]:
+    """Train, checkpointing into `out` after every epoch; returns the history.
+
+    `stop_after` ends the run after that many epochs of the schedule (as an
+    interruption would); `resume` then goes on from the checkpoint.
+    """
     _require_torch()
     import torch
 
@@ -229,6 +234,8 @@ def train(train_clips: Sequence[LabelledClip], dev_clips: Sequence[LabelledClip]
         if start_epoch < config.epochs:
             pending = pool.submit(epoch_data, list(train_clips), config.seed, start_epoch, config.augment)
         for epoch in range(start_epoch, config.epochs):
+            if stop_after is not None and epoch >= stop_after:
+                break
             t0 = time.monotonic()
             assert pending is not None
             data = pending.result()
