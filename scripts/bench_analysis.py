@@ -7,6 +7,17 @@ Rows: offline allphone, offline words + alignment, and streaming variants
 with other pause, utterance-length and search-width settings). The default of `AnalyzerConfig` was chosen
 from this table.
 
+  .venv/bin/python scripts/bench_analysis.py --recogniser [--labels DIR --audio DIR ...] \
+      [--analyses model allphone ...] [--conditions clean "babble 10" ...] [--json PATH]
+
+The recogniser table: the trained recogniser beside the allphone search a
+call used before (its first guesses), the best allphone settings found
+(phone insertion weight 30) and the settled pass (Whisper's words aligned,
+VAD gate), each on the LibriVox clips and, with --labels, on the test
+speakers of the committed split, clean and in seeded noise. Every figure
+is of the face as shown (`eval`'s shown columns): jaw RMSE, closures found
+and their precision, vowels shown closed, emit p95, RTF.
+
   .venv/bin/python scripts/bench_analysis.py --frontend [--snr 20 10] [--noise pink babble]
 
 The front-end table instead: streaming, the default search, with each
@@ -41,7 +52,7 @@ from lipsynch.client.analysis.noise import (
 )
 from lipsynch.client.analysis.offline import analyze_offline
 from lipsynch.client.analysis.recognizer import SearchSettings
-from lipsynch.client.analysis.streaming import AnalyzerConfig
+from lipsynch.client.analysis.streaming import LIVE_CALL, PHONE_SEARCH_CALL, AnalyzerConfig
 from lipsynch.client.audio.files import read_audio_file
 
 VARIANTS = {
@@ -132,6 +143,52 @@ def frontend_table(args: argparse.Namespace) -> int:
     return 0
 
 
+RECOGNISER_ANALYSES = {
+    "model": LIVE_CALL,
+    "allphone (call before)": PHONE_SEARCH_CALL,
+    "allphone wip=30": AnalyzerConfig(search="allphone", settings=SearchSettings(allphone_wip=30.0)),
+    "settled (whisper+align)": AnalyzerConfig(frontend=FrontEndConfig(vad_mode=3),
+                                              settings=SearchSettings(words="whisper")),
+}
+RECOGNISER_CONDITIONS = ["clean", "pink 20", "babble 20", "pink 10", "babble 10"]
+
+
+def recogniser_table(args: argparse.Namespace) -> int:
+    from lipsynch.client.analysis.training.data import read_splits
+
+    sets = {"librivox": find_clips(args.paths)}
+    if args.labels:
+        wanted = {f"{c}:{s}" for (c, s), split in read_splits().items() if split == "test"}
+        sets["test speakers"] = [c for c in find_clips([args.labels], args.audio) if c.speaker in wanted]
+    analyses = {k: v for k, v in RECOGNISER_ANALYSES.items()
+                if not args.analyses or k.split()[0] in args.analyses}
+    conditions = args.conditions or RECOGNISER_CONDITIONS
+    head = (f"{'set':<14} {'analysis':<24} {'condition':<10} {'shown jaw':>9} {'closures':>9} {'prec':>5} "
+            f"{'v.closed':>8} {'p95 ms':>6} {'RTF':>6}")
+    lines, results = [head], []
+    for set_name, clips in sets.items():
+        audio = {c.name: read_audio_file(c.audio) for c in clips}
+        babble = list(audio.values())
+        for name, config in analyses.items():
+            for cond in conditions:
+                spec = None if cond == "clean" else NoiseSpec(float(cond.split()[1]), cond.split()[0])
+                scores = []
+                for c in clips:
+                    x = audio[c.name] if spec is None else spec.apply(c.name, audio[c.name], babble)
+                    ev, cpu = stream_events(x, config)
+                    scores.append(score(c.name, "streaming", ev, c.reference, len(x) / 16000, cpu))
+                t = total(scores)
+                results.append({"set": set_name, "analysis": name, "condition": cond, **t.as_json()})
+                lines.append(f"{set_name:<14} {name:<24} {cond:<10} {t.shown_jaw_rmse:9.3f} "
+                             f"{t.closures_found:>4}/{t.closures:<4} {t.closure_precision:5.2f} "
+                             f"{100 * t.vowels_closed_share:7.1f}% {1000 * t.latency_p95:6.0f} {t.rtf:6.3f}")
+                print(lines[-1], file=sys.stderr, flush=True)
+    print("\n".join(lines))
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -139,6 +196,14 @@ def main() -> int:
     parser.add_argument("--json", metavar="PATH")
     parser.add_argument("--frontend", action="store_true",
                         help="the front-end table (noise suppression, VAD)")
+    parser.add_argument("--recogniser", action="store_true",
+                        help="the recogniser table (the trained model beside the allphone search)")
+    parser.add_argument("--labels", metavar="DIR", help="recogniser table: labels of the speech sets")
+    parser.add_argument("--audio", action="append", default=[], metavar="DIR",
+                        help="recogniser table: where the labelled recordings are")
+    parser.add_argument("--analyses", nargs="+", help="recogniser table: model, allphone, settled")
+    parser.add_argument("--conditions", nargs="+",
+                        help="recogniser table: clean, 'pink 20', 'babble 10', ...")
     parser.add_argument("--snr", type=float, nargs="*", default=[20.0, 10.0])
     parser.add_argument("--noise", nargs="+", default=["pink", "babble"])
     parser.add_argument("--only", nargs="+", help="front-end variants to run (names as in the table)")
@@ -152,6 +217,8 @@ def main() -> int:
     args = parser.parse_args()
     if args.frontend:
         return frontend_table(args)
+    if args.recogniser:
+        return recogniser_table(args)
     clips = find_clips(args.paths)
     audio = {c.name: read_audio_file(c.audio) for c in clips}
     rows = []

@@ -21,7 +21,8 @@ def random_net(seed: int = 0, lookahead: int = 2) -> PhoneNet:
     meta = NetMeta(PHONES, 8, (1, 2, 4), lookahead, BANDS)
     from lipsynch.client.analysis.phone_net import _expected_shapes
 
-    w = {k: rng.standard_normal(shape).astype(np.float32) * 0.3 for k, shape in _expected_shapes(meta).items()}
+    shapes = _expected_shapes(meta)
+    w = {k: rng.standard_normal(shape).astype(np.float32) * 0.3 for k, shape in shapes.items()}
     w["std"] = np.abs(w["std"]) + 1.0
     w["prior"] = np.full(len(PHONES), 1 / len(PHONES), dtype=np.float32)
     return PhoneNet(meta, w)

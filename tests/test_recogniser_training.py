@@ -121,11 +121,9 @@ def test_a_short_training_run_lowers_its_loss_and_is_reproduced_by_its_seed_and_
     second = train(clips[:4], clips[4:], tmp_path / "b", config, log=quiet)
     a, b = load(tmp_path / "a" / "last.npz"), load(tmp_path / "b" / "last.npz")
     assert all(np.array_equal(a.w[k], b.w[k]) for k in a.w)
-    assert first["epochs"] == second["epochs"] or all(  # same figures, times aside
+    assert all(  # the same figures, times aside
         {k: v for k, v in x.items() if k != "seconds"} == {k: v for k, v in y.items() if k != "seconds"}
         for x, y in zip(first["epochs"], second["epochs"], strict=True))  # type: ignore[arg-type]
-    from dataclasses import replace
-
     train(clips[:4], clips[4:], tmp_path / "c", config, log=quiet, stop_after=3)
     train(clips[:4], clips[4:], tmp_path / "c", config, resume=True, log=quiet)
     c = load(tmp_path / "c" / "last.npz")

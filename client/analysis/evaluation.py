@@ -26,7 +26,15 @@ from lipsynch.common.events import FuEvent
 from lipsynch.common.fu import FOLLOWING_FU
 
 from .frontend import FrontEnd
-from .measures import closure_counts, emit_latencies, final_spans, percentile, trajectory, trajectory_error
+from .measures import (
+    closure_counts,
+    emit_latencies,
+    final_spans,
+    percentile,
+    trajectory,
+    trajectory_error,
+    vowels_closed,
+)
 from .noise import mix_at_snr, noise_signal, seed_for
 from .offline import analyze_offline
 from .reference import load_reference
@@ -89,6 +97,13 @@ class ClipScore:
     shown_vs_settled_jaw_rmse: float = math.nan
     speaker: str = ""
     labels: str = ""  # where the reference came from (see `Clip.labels`)
+    #: reference vowel samples (open mouth) and how many of them the face showed closed (`measures`)
+    vowel_samples: int = 0
+    vowels_shown_closed: int = 0
+
+    @property
+    def vowels_closed_share(self) -> float:
+        return self.vowels_shown_closed / self.vowel_samples if self.vowel_samples else math.nan
 
     @property
     def closure_recall(self) -> float:
@@ -103,6 +118,7 @@ class ClipScore:
         d.pop("latencies")
         d["closure_recall"] = self.closure_recall
         d["closure_precision"] = self.closure_precision
+        d["vowels_closed_share"] = self.vowels_closed_share
         return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
 
 
@@ -135,7 +151,8 @@ def find_clips(paths: Iterable[str | Path], audio_dirs: Sequence[str | Path] = (
             clips.append(Clip(path.stem, path, ref))
         else:
             raise InvalidInput(f"{path}: no such file or folder")
-    return [_with_speaker(c) for c in clips]
+    speakers: dict[Path, dict[str, tuple[str, str]]] = {}
+    return [_with_speaker(c, speakers) for c in clips]
 
 
 def read_speakers(folder: Path) -> dict[str, tuple[str, str]]:
@@ -155,8 +172,11 @@ def read_speakers(folder: Path) -> dict[str, tuple[str, str]]:
     return out
 
 
-def _with_speaker(clip: Clip) -> Clip:
-    speaker, labels = read_speakers(clip.reference.parent).get(clip.name, (clip.reference.parent.name, ""))
+def _with_speaker(clip: Clip, cache: dict[Path, dict[str, tuple[str, str]]]) -> Clip:
+    folder = clip.reference.parent
+    if folder not in cache:
+        cache[folder] = read_speakers(folder)
+    speaker, labels = cache[folder].get(clip.name, (folder.name, ""))
     return Clip(clip.name, clip.audio, clip.reference, speaker, labels)
 
 
@@ -197,7 +217,9 @@ def score(name: str, mode: str, events: Sequence[FuEvent], reference_path: Path,
         from lipsynch.client.receiver.shown import mouth_error, shown_trajectory
 
         shown = shown_trajectory(events, duration, fps=fps)
-        vs_reference = mouth_error(shown, trajectory(reference, duration, fps))
+        ref_traj = trajectory(reference, duration, fps)
+        vs_reference = mouth_error(shown, ref_traj)
+        result.vowels_shown_closed, result.vowel_samples = vowels_closed(shown, ref_traj, reference)
         result.shown_jaw_rmse, result.shown_lip_rmse = vs_reference.jaw_rmse, vs_reference.lip_rmse
         result.shown_vs_settled_jaw_rmse = mouth_error(shown, trajectory(spans, duration, fps)).jaw_rmse
     return result
@@ -244,6 +266,8 @@ def total(scores: Sequence[ClipScore], name: str = "total") -> ClipScore:
                        cpu / duration, sum(s.fus for s in scores), sum(s.events for s in scores), cpu, n, lat)
     for attr in ("shown_jaw_rmse", "shown_lip_rmse", "shown_vs_settled_jaw_rmse"):
         setattr(pooled, attr, math.sqrt(sum(getattr(s, attr) ** 2 * s.samples for s in scores) / n))
+    pooled.vowel_samples = sum(s.vowel_samples for s in scores)
+    pooled.vowels_shown_closed = sum(s.vowels_shown_closed for s in scores)
     return pooled
 
 

@@ -58,7 +58,7 @@ def transcript_words(text: str) -> list[str]:
 
 
 def read_lexicon(text: str) -> dict[str, list[str]]:
-    """word -> ARPAbet phones (stress digits dropped), first pronunciation wins, from `WORD PH PH ...` lines."""
+    """word -> ARPAbet phones (stress digits dropped) from `WORD PH PH ...` lines; the first one wins."""
     out: dict[str, list[str]] = {}
     for line in text.splitlines():
         parts = line.split()

@@ -19,6 +19,11 @@ would give, not how many phone labels differ.
   shown during reference silence keeps the mouth shut, as it should).
 - **emit latency**: per final FU, the media time when its occurrence (`seq`)
   was first emitted minus its final start.
+- **vowels shown closed**: of the 100 Hz samples inside a reference vowel
+  where the reference mouth is open (jaw more than 0.5 deg or a lip muscle
+  above 0.3), the share where the face shows a closed, relaxed mouth (jaw
+  within 0.2 deg of closed, every lip muscle under 0.1): the price of
+  closures shown where there are none.
 """
 
 from __future__ import annotations
@@ -50,6 +55,24 @@ def trajectory(spans: Sequence[FuSpan], duration: float, fps: float = 30.0) -> n
         out[i, 0] = pose[JAW]
         out[i, 1:] = [pose[m] for m in MOUTH_MUSCLES]
     return out
+
+
+VOWEL_FUS = frozenset("AA AE AH AO AX AW AY EH ER EY IH IY OW OY UH UW".split())
+
+
+def vowels_closed(shown: np.ndarray, reference: np.ndarray,
+                  reference_spans: Sequence[FuSpan]) -> tuple[int, int]:
+    """(vowel samples shown closed, open vowel samples) between a shown and a reference trajectory."""
+    n = min(len(shown), len(reference))
+    t = np.arange(n) / SAMPLE_RATE_HZ
+    vowel = np.zeros(n, dtype=bool)
+    for span in reference_spans:
+        if span.fu in VOWEL_FUS:
+            vowel |= (t >= span.start) & (t < span.end)
+    ref_open = (reference[:n, 0] - JAW_CLOSED > 0.5) | np.any(reference[:n, 1:] > 0.3, axis=1)
+    shown_closed = (shown[:n, 0] - JAW_CLOSED < 0.2) & np.all(shown[:n, 1:] < 0.1, axis=1)
+    wanted = vowel & ref_open
+    return int(np.sum(wanted & shown_closed)), int(np.sum(wanted))
 
 
 def closed_key_intervals(spans: Sequence[FuSpan], fps: float = 30.0) -> list[tuple[float, float]]:

@@ -63,7 +63,8 @@ def _expected_shapes(m: NetMeta) -> dict[str, tuple[int, ...]]:
     return shapes
 
 
-def _causal_conv(x: np.ndarray, w: np.ndarray, b: np.ndarray, dilation: int, history: np.ndarray) -> np.ndarray:
+def _causal_conv(x: np.ndarray, w: np.ndarray, b: np.ndarray, dilation: int,
+                 history: np.ndarray) -> np.ndarray:
     """y[t] = b + sum_j x[t - j*d] @ w[j], with `history` the (K-1)*d inputs before x."""
     full = np.concatenate([history, x]) if len(history) else x
     n = len(x)
@@ -177,7 +178,8 @@ def load(path: str | Path) -> PhoneNet:
     missing = sorted(set(expected) - set(arrays))
     extra = sorted(set(arrays) - set(expected))
     if missing or extra:
-        raise ModelError(f"{p}: weights do not match the architecture (missing {missing}, unexpected {extra})")
+        raise ModelError(f"{p}: weights do not match the architecture "
+                         f"(missing {missing}, unexpected {extra})")
     for name, shape in expected.items():
         a = arrays[name]
         if a.shape != shape:

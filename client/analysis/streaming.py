@@ -97,23 +97,24 @@ class AnalyzerConfig:
     frontend: FrontEndConfig = field(default_factory=FrontEndConfig)
 
 
-#: What a live call analyses with: the allphone search alone. A call's receiver shows media time about
-#: 165 ms after it was spoken, and the settling pass answers only once an utterance has ended (a pause
-#: of `pause_s` = 0.25 s at the least, then the decoding): none of its corrections arrives before its
-#: stretch has been shown. Measured over tests/data/librivox with `lipsynch eval`'s face as shown (the
-#: events replayed through a receiver's scheduler), against the reference alignment:
+#: What a live call analysed with before the trained recogniser: PocketSphinx's allphone search alone,
+#: its first guesses (the settling pass answers only after an utterance has ended, when its stretch has
+#: already been shown). Kept for comparison (`scripts/bench_analysis.py --recogniser`). Measured then
+#: over tests/data/librivox with `lipsynch eval`'s face as shown:
 #:
 #:     analysis                          shown jaw  shown lip  emit p95  RTF    events
 #:     words (settling pass), wip 3e4     1.605      0.467     150 ms   0.229  (more)
 #:     allphone alone, wip 3e4 (adopted)  1.592      0.468     140 ms   0.072  3258
 #:     allphone alone, wip 30             1.486      0.418     150 ms   0.069  2252
 #:
-#: The viewer loses nothing and each sender saves about 0.16 of a core, which a duplex call on two
-#: cores spends on drawing instead. The lower insertion weight (30) scores better as shown but emits
-#: its phones later for the look-ahead: in the duplex loopback 79-88 % of its FUs came too late for
-#: it (74-80 % with 3e4) and the MP4s' picture lagged the sound by 12-37 ms (9-24 ms), once 88 ms in
-#: a test run; so a call keeps the search's over-segmenting weight (3e4).
-LIVE_CALL = AnalyzerConfig(search="allphone")
+#: The lower insertion weight (30) scored better as shown but emitted its phones later for the
+#: look-ahead (in the duplex loopback 79-88 % of its FUs came too late for it, 74-80 % with 3e4).
+PHONE_SEARCH_CALL = AnalyzerConfig(search="allphone")
+
+#: What a live call analyses with: the trained recogniser (`net_analyzer`), every FU emitted 100 ms
+#: after it starts and never revised. The figures against the allphone search are in the README
+#: ("The recogniser").
+LIVE_CALL = AnalyzerConfig(search="model")
 
 
 class Analyzer(Protocol):

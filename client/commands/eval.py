@@ -3,6 +3,7 @@
   lipsynch eval tests/data/librivox
   lipsynch eval clips/ other.wav --json scores.json
   lipsynch eval tests/data/librivox --snr 10 --noise babble
+  lipsynch eval labels/ --audio SPEECH/speechocean762 --audio SPEECH/librispeech --speakers test --search call
 
 PATHS are folders of `ID.wav` + `ID.phone.json` pairs, or single files. Per
 clip, and pooled over all of them, for streaming and for whole-file
@@ -13,7 +14,8 @@ and the real-time factor (analysis CPU seconds per second of audio).
 Streaming rows also score the face *as shown*: the events replayed in the
 order and at the times they were emitted through a receiver's scheduler
 (first guesses, late revisions and all), against the reference (shown jaw,
-lip) and its jaw against the settled answer (vs settled).
+lip), its jaw against the settled answer (vs settled), and the share of
+the reference's open vowels that it showed closed (v.closed).
 Pooled per speaker as well (a folder's speakers.tsv, columns clip, speaker,
 labels, names them; without one, each folder is one speaker), and per source
 of the references when there are several (labels: e.g. pocketsphinx, human).
@@ -37,7 +39,14 @@ import sys
 from dataclasses import asdict, replace
 from pathlib import Path
 
-from lipsynch.client.analysis.evaluation import Clip, ClipScore, NoiseSpec, evaluate, find_clips, speaker_totals
+from lipsynch.client.analysis.evaluation import (
+    Clip,
+    ClipScore,
+    NoiseSpec,
+    evaluate,
+    find_clips,
+    speaker_totals,
+)
 from lipsynch.client.analysis.frontend import MEASURED, FrontEndConfig
 from lipsynch.client.analysis.noise import NOISE_KINDS
 from lipsynch.client.analysis.streaming import LIVE_CALL, AnalyzerConfig
@@ -77,6 +86,10 @@ def _ms(x: float) -> str:
     return f"{1000 * x:7.0f}" if math.isfinite(x) else f"{'-':>7}"
 
 
+def _share(x: float) -> str:
+    return f"{100 * x:7.1f}%" if math.isfinite(x) else f"{'-':>8}"
+
+
 def _deg(x: float, width: int) -> str:
     return f"{x:{width}.3f}" if math.isfinite(x) else f"{'-':>{width}}"
 
@@ -108,7 +121,7 @@ def noise_spec(args: argparse.Namespace) -> NoiseSpec | None:
 def table(scores: list[ClipScore]) -> str:
     head = (f"{'clip':<44} {'mode':<9} {'jaw°':>6} {'lip':>6} {'closures':>9} {'recall':>7} "
             f"{'prec':>6} {'p50 ms':>7} {'p95 ms':>7} {'RTF':>6} {'shown jaw°':>10} {'lip':>6} "
-            f"{'vs settled':>10}")
+            f"{'vs settled':>10} {'v.closed':>8}")
     lines = [head, "-" * len(head)]
     for s in scores:
         if s.name == "total" and s.mode == "streaming":
@@ -118,7 +131,8 @@ def table(scores: list[ClipScore]) -> str:
         lines.append(f"{s.name[-44:]:<44} {s.mode:<9} {s.jaw_rmse:6.3f} {s.lip_rmse:6.3f} "
                      f"{s.closures_found:>4}/{s.closures:<4} {rec} {prec} {_ms(s.latency_p50)} "
                      f"{_ms(s.latency_p95)} {s.rtf:6.3f} {_deg(s.shown_jaw_rmse, 10)} "
-                     f"{_deg(s.shown_lip_rmse, 6)} {_deg(s.shown_vs_settled_jaw_rmse, 10)}")
+                     f"{_deg(s.shown_lip_rmse, 6)} {_deg(s.shown_vs_settled_jaw_rmse, 10)} "
+                     f"{_share(s.vowels_closed_share)}")
     return "\n".join(lines)
 
 
@@ -167,6 +181,10 @@ def run(args: argparse.Namespace) -> int:
         if len(speakers) > modes:
             print("\nper speaker")
             print(table(speakers))
+            streaming = [s for s in speakers if s.mode == "streaming"]
+            worst = max(streaming, key=lambda s: s.shown_jaw_rmse if math.isfinite(s.shown_jaw_rmse) else -1)
+            print(f"worst speaker (shown jaw): {worst.name} {worst.shown_jaw_rmse:.3f} deg, closures "
+                  f"{worst.closures_found}/{worst.closures}")
         if len(sources) > modes:
             print("\nper source of the reference labels (PocketSphinx's own aligner favours PocketSphinx)")
             print(table(sources))

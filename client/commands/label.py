@@ -85,8 +85,8 @@ def items_of(folder: Path, whisper: bool = False, limit: int = 0) -> list[Item]:
                 raise InvalidInput(f"{listing}: clip {clip} has no recording (flac/{clip}.flac)")
             text = None if whisper else ((row.get("text") or "").strip() or None)
             speaker = (row.get("speaker") or "").strip()
-            out.append(Item(clip, str(audio), f"{folder.name}:{speaker}" if speaker else folder.name, text, lex,
-                            _reference_beside(audio)))
+            who = f"{folder.name}:{speaker}" if speaker else folder.name
+            out.append(Item(clip, str(audio), who, text, lex, _reference_beside(audio)))
     else:
         for audio in sorted(p for p in folder.iterdir() if p.suffix.lower() in AUDIO_EXTENSIONS):
             txt = audio.with_suffix(".txt")
@@ -162,7 +162,7 @@ def run(args: argparse.Namespace) -> int:
             done += 1
             if "doc" in res:
                 (out / f"{item.clip}.phone.json").write_text(json.dumps(res["doc"]) + "\n", encoding="utf-8")
-                labels = "transcript+pocketsphinx" if res["source"] == "transcript" else "whisper+pocketsphinx"
+                labels = f"{res['source']}+pocketsphinx"
                 speakers[item.clip] = {"clip": item.clip, "speaker": item.speaker, "labels": labels}
             else:
                 aside[item.clip] = {"clip": item.clip, "speaker": item.speaker, "reason": str(res["status"])}

@@ -61,9 +61,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "alignment (FILE's .phone.json) with a modelled emit latency; auto = analysis "
                              "when installed, else reference")
     parser.add_argument("--search", choices=("call", "words"), default="call",
-                        help="the analysis: call (what a live call sends: the allphone search's first "
-                             "guesses, no settling pass; default) or words (with the settling pass by word "
-                             "decoding, whose corrections come a second or more behind the voice)")
+                        help="the analysis: call (what a live call sends: the trained recogniser; default) "
+                             "or words (PocketSphinx's first guesses settled by word decoding, whose "
+                             "corrections come a second or more behind the voice)")
     parser.add_argument("--reference", metavar="PATH", help="alignment for --fu-source reference "
                         "(default: next to FILE, ID.phone.json)")
     parser.add_argument("--emit-lag-ms", type=float, default=60.0, metavar="MS",

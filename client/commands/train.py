@@ -30,7 +30,8 @@ from lipsynch.common.errors import InvalidInput
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("speech", nargs="+", metavar="FOLDER", help="speech sets (each with a clips.tsv)")
     parser.add_argument("--labels", required=True, metavar="DIR", help="the labels `lipsynch label` wrote")
-    parser.add_argument("--out", default="out/train", metavar="DIR", help="checkpoints and weights (out/train)")
+    parser.add_argument("--out", default="out/train", metavar="DIR",
+                        help="checkpoints and weights (out/train)")
     parser.add_argument("--epochs", type=int, default=20, help="passes over the training speech (20)")
     parser.add_argument("--seed", type=int, default=0, help="the seed of everything random (0)")
     parser.add_argument("--threads", type=int, default=2, help="PyTorch's threads (2)")

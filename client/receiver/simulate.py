@@ -174,10 +174,9 @@ class ReferenceFuSource:
 class AnalyzerFuSource:
     """FU events from the sender's streaming analysis, fed block by block.
 
-    `search`: "call" analyses as a live call does (the allphone search's
-    first guesses, no settling pass: `analysis.streaming.LIVE_CALL`);
-    "words" adds the settling pass by word decoding, as `lipsynch analyze`
-    runs.
+    `search`: "call" analyses as a live call does (`analysis.streaming.LIVE_CALL`);
+    "words" is PocketSphinx's first guesses settled by word decoding, as
+    `lipsynch analyze --search words` runs.
     """
 
     name: str = "analysis"
@@ -192,13 +191,12 @@ class AnalyzerFuSource:
         return True
 
     def emissions(self, samples: Int16Array, rate: int) -> list[EmittedFu]:
-        from lipsynch.client.analysis import StreamingAnalyzer
-        from lipsynch.client.analysis.streaming import LIVE_CALL, AnalyzerConfig
+        from lipsynch.client.analysis.streaming import LIVE_CALL, AnalyzerConfig, make_analyzer
         from lipsynch.client.audio import AudioBlock
 
         if self.search not in ("call", "words"):
             raise InvalidInput(f"unknown analysis {self.search!r} (call or words)")
-        analyzer = StreamingAnalyzer(config=LIVE_CALL if self.search == "call" else AnalyzerConfig())
+        analyzer = make_analyzer(LIVE_CALL if self.search == "call" else AnalyzerConfig())
         out: list[EmittedFu] = []
         end = 0.0
         for i in range(0, len(samples), FRAME_SAMPLES):

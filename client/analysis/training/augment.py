@@ -1,11 +1,16 @@
 """What a call does to a voice, applied at random to training speech (seeded).
 
 Each clip of each epoch gets its own draw (`Augmenter.apply(samples, rng)`):
-a level change, reverberation, noise of the kinds `eval --snr` uses (white,
-pink, fan, keyboard, babble from other clips) at 0-30 dB, a telephone band,
-the Opus round trip a call's audio takes, clipping, or nothing. The labels
-do not change: every step keeps the samples in time (the Opus decoder's
-fixed delay is taken back out).
+the Opus round trip a call's audio takes, reverberation, a level change,
+noise of the kinds `eval --snr` uses (white, pink, fan, keyboard, babble
+from other clips) at 0-30 dB, a telephone band, clipping, or nothing. The
+labels do not change: every step keeps the samples in time (the Opus
+decoder's fixed delay is taken back out).
+
+Encoding is the costly step (1.1 ms of CPU per 20 ms frame, two thirds of
+an epoch's preparation), so a clip's round trip is made once, of the clean
+recording, and kept (`key`): the rest of the chain is drawn on top of it,
+so the noise of such a clip has not been through the codec itself.
 """
 
 from __future__ import annotations
@@ -80,14 +85,23 @@ def _opus_delay() -> int:
 class Augmenter:
     """Draws and applies one augmentation chain per call; `babble` are other clips' samples."""
 
-    def __init__(self, config: AugmentConfig | None = None, babble: Sequence[np.ndarray] = ()) -> None:
+    def __init__(self, config: AugmentConfig | None = None, babble: Sequence[np.ndarray] = (),
+                 opus_cache: dict[str, np.ndarray] | None = None) -> None:
         self.config = config or AugmentConfig()
         self.babble = list(babble)
+        self._opus = opus_cache if opus_cache is not None else {}
 
-    def apply(self, samples: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def apply(self, samples: np.ndarray, rng: np.random.Generator, key: str | None = None) -> np.ndarray:
         c = self.config
         if rng.random() < c.clean or len(samples) < RATE // 10:
             return samples
+        if rng.random() < c.opus:
+            if key is None:
+                samples = opus_round_trip(samples)
+            else:
+                if key not in self._opus:
+                    self._opus[key] = opus_round_trip(samples)
+                samples = self._opus[key]
         x = samples.astype(np.float64)
         if rng.random() < c.reverb:
             x = reverberate(x, rng, float(rng.uniform(*c.rt60_s)))
@@ -95,8 +109,8 @@ class Augmenter:
         if rng.random() < c.noise and np.any(x):
             kinds = [k for k in NOISE_KINDS if k != "babble" or self.babble]
             kind = kinds[int(rng.integers(len(kinds)))]
-            sources = [self.babble[int(i)] for i in rng.integers(0, len(self.babble), 5)] if kind == "babble" \
-                else ()
+            picks = rng.integers(0, len(self.babble), 5) if kind == "babble" else []
+            sources = [self.babble[int(i)] for i in picks]
             noise = noise_signal(kind, len(x), int(rng.integers(2 ** 31)), sources)
             try:
                 x = mix_at_snr(x, noise, float(rng.uniform(*c.snr_db)))
@@ -104,8 +118,6 @@ class Augmenter:
                 pass
         if rng.random() < c.telephone:
             x = telephone(x)
-        if rng.random() < c.opus:
-            x = opus_round_trip(x)
         if rng.random() < c.clip:
             x = to_int16(x.astype(np.float64) * 10 ** (rng.uniform(6, 18) / 20))
         return x

@@ -73,8 +73,8 @@ def labelled_clips(speech: Iterable[Path], labels: Path) -> list[LabelledClip]:
                 clip = row["clip"]
                 label = labels / f"{clip}.phone.json"
                 if label.exists():
-                    out.append(LabelledClip(clip, row["speaker"], folder.name, folder / "flac" / f"{clip}.flac",
-                                            label))
+                    audio = folder / "flac" / f"{clip}.flac"
+                    out.append(LabelledClip(clip, row["speaker"], folder.name, audio, label))
     if not out:
         raise InvalidInput(f"no labelled clips: run `lipsynch label` into {labels} first")
     return out

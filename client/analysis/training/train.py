@@ -117,6 +117,7 @@ def export(model: object, config: TrainConfig, mean: np.ndarray, std: np.ndarray
 # -- data, in the worker process -------------------------------------------------------------------
 
 _AUDIO: dict[str, np.ndarray] = {}
+_OPUS: dict[str, np.ndarray] = {}  # each clip's Opus round trip, made once per process
 
 
 def _samples(path: Path) -> np.ndarray:
@@ -131,11 +132,11 @@ def epoch_data(clips: Sequence[LabelledClip], seed: int, epoch: int,
     """(features, targets) of every clip, each augmented by its own seeded draw (none: clean)."""
     out = []
     babble = [_samples(c.audio) for c in clips[:: max(1, len(clips) // 200)]]
-    augmenter = Augmenter(augment, babble) if augment is not None else None
+    augmenter = Augmenter(augment, babble, _OPUS) if augment is not None else None
     for i, clip in enumerate(clips):
         x = _samples(clip.audio)
         if augmenter is not None:
-            x = augmenter.apply(x, np.random.default_rng([seed, epoch, i]))
+            x = augmenter.apply(x, np.random.default_rng([seed, epoch, i]), str(clip.audio))
         feats = log_mel(x)
         out.append((feats, frame_targets(load_doc(clip.label), len(feats), str(clip.label))))
     return out
