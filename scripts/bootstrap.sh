@@ -9,7 +9,7 @@ set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$here"
 
-extras="client,photo,dev,redis,web"
+extras="client,photo,dev,redis,web,train"
 system_packages=(
     libegl1 libegl-mesa0 libgl1-mesa-dri libgles2   # CPU rendering through EGL (Mesa llvmpipe)
     xvfb xauth                                       # a display for the GLFW window
