@@ -67,6 +67,7 @@ def main() -> int:
     parser.add_argument("--penalties", type=float, nargs="+", default=[2.0, 4.0, 6.0])
     parser.add_argument("--priors", type=float, nargs="+", default=[0.0, 0.3, 0.6])
     parser.add_argument("--bonuses", type=float, nargs="+", default=[0.0, 1.0, 2.0])
+    parser.add_argument("--pose-weights", type=float, nargs="+", default=[0.0])
     parser.add_argument("--json", metavar="PATH")
     args = parser.parse_args()
     net = load(args.weights)
@@ -88,11 +89,11 @@ def main() -> int:
         posteriors[cond] = rows
         print(f"posteriors: {cond}, {len(clips)} clips", file=sys.stderr, flush=True)
     results = []
-    grid = list(itertools.product(args.lags, args.penalties, args.priors, args.bonuses))
-    for i, (lag, pen, prior, bonus) in enumerate(grid):
-        settings = DecoderSettings(lag, pen, prior, bonus)
+    grid = list(itertools.product(args.lags, args.penalties, args.priors, args.bonuses, args.pose_weights))
+    for i, (lag, pen, prior, bonus, pose) in enumerate(grid):
+        settings = DecoderSettings(lag, pen, prior, bonus, pose)
         row: dict[str, object] = {"lag": lag, "switch_penalty": pen, "prior_weight": prior,
-                                  "closure_bonus": bonus}
+                                  "closure_bonus": bonus, "pose_weight": pose}
         for cond in conditions:
             scores = [score(c.name, "streaming", events_of(lp, net, settings, n), c.reference,
                             len(audio[c.name]) / RATE, 0.0) for c, (lp, n) in zip(clips, posteriors[cond],
@@ -104,14 +105,15 @@ def main() -> int:
         results.append(row)
         print(f"[{i + 1}/{len(grid)}] {row}", file=sys.stderr, flush=True)
     results.sort(key=lambda r: r["clean"]["shown_jaw"] + r["babble 10 dB"]["shown_jaw"])  # type: ignore[index]
-    head = (f"{'lag':>3} {'pen':>4} {'prior':>5} {'bonus':>5} | {'jaw°':>6} {'recall':>6} {'prec':>5} "
-            f"{'v.cl%':>5} | {'jaw° 10dB':>9} {'recall':>6} {'prec':>5} {'v.cl%':>5}")
+    head = (f"{'lag':>3} {'pen':>4} {'prior':>5} {'bonus':>5} {'pose':>4} | {'jaw°':>6} {'recall':>6} "
+            f"{'prec':>5} {'v.cl%':>5} | {'jaw° 10dB':>9} {'recall':>6} {'prec':>5} {'v.cl%':>5}")
     print(head)
     for r in results:
         c, n = r["clean"], r["babble 10 dB"]
         figures = [f"{x['shown_jaw']:6.3f} {x['recall']:6.3f} {x['precision']:5.2f} "  # type: ignore[index]
                    f"{100 * x['vowels_closed']:5.1f}" for x in (c, n)]  # type: ignore[index]
-        print(f"{r['lag']:>3} {r['switch_penalty']:>4} {r['prior_weight']:>5} {r['closure_bonus']:>5} | "
+        print(f"{r['lag']:>3} {r['switch_penalty']:>4} {r['prior_weight']:>5} {r['closure_bonus']:>5} "
+              f"{r['pose_weight']:>4} | "
               f"{figures[0]} | {figures[1]}")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n")

@@ -162,3 +162,21 @@ def test_a_short_closure_survives_the_switch_penalty_and_flicker_does_not() -> N
 
     assert "p" in run(closure)
     assert "EH" not in run(flicker)
+
+
+def test_the_pose_cost_leans_to_the_mouth_that_looks_like_the_likely_phones() -> None:
+    from lipsynch.client.analysis.fu_decoder import pose_distances
+
+    d = pose_distances(["AA", "p", "IY"], ["AA", "rest", "IY", "h"])
+    assert d[0, 0] == 0 and d[1, 1] == 0 and d[2, 2] == 0 and d[0, 1] > 3  # AA's jaw is 4.25 deg open
+    uniform = np.log(np.full(len(PHONES), 1 / len(PHONES)))
+    # torn between AA and AE (both wide open) and a slightly likelier, nearly closed IY: the pose cost
+    # shows an open mouth
+    row = np.full(len(PHONES), 0.01)
+    row[PHONES.index("AA")], row[PHONES.index("AE")], row[PHONES.index("IY")] = 0.3, 0.3, 0.35
+    logp = np.log(np.tile(row / row.sum(), (20, 1))).astype(np.float32)
+    plain = FixedLagDecoder(PHONES, uniform, DecoderSettings(lag=2, prior_weight=0.0, closure_bonus=0.0))
+    posed = FixedLagDecoder(PHONES, uniform, DecoderSettings(lag=2, prior_weight=0.0, closure_bonus=0.0,
+                                                             pose_weight=1.0))
+    assert set(plain.feed(logp) + plain.finish()) == {"IY"}
+    assert set(posed.feed(logp) + posed.finish()) <= {"AA", "AE"}

@@ -8,7 +8,11 @@ is free, changing costs `switch_penalty` (in nats), each state scores the
 log of its phones' summed posterior less `prior_weight` times the log of
 its share of the training frames (so a rare phone is not drowned by a
 common one), and closures get `closure_bonus` (a missed closure is the
-error a viewer sees most). After every frame the best path is traced back
+error a viewer sees most). With `pose_weight`, a state also pays for the
+mouth it would show: that weight times its expected distance (jaw degrees
+plus lip contractions) from the poses of the phones under the posteriors,
+so when the network hesitates between AA and AH the decoder leans to the
+one that looks like both. After every frame the best path is traced back
 `lag` frames and that frame's state is decided for good: no revision ever
 follows, and every FU is known exactly `lag` frames after the network
 labelled its first frame.
@@ -24,7 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lipsynch.common.fu import CLOSED_FUS, REST, fu_from_arpabet
+from lipsynch.common.fu import CLOSED_FUS, REST, fu_from_arpabet, key_positions
+from lipsynch.common.muscles import JAW, JAW_CLOSED, MOUTH_MUSCLES
 
 CLOSURE = "p"  # the name of the joint closure state
 
@@ -37,6 +42,29 @@ class DecoderSettings:
     switch_penalty: float = 4.0
     prior_weight: float = 0.5
     closure_bonus: float = 1.0
+    pose_weight: float = 0.0  # nats per unit of expected pose distance (0: off)
+
+
+def _pose_vector(fu: str) -> np.ndarray | None:
+    """Jaw opening (degrees) and lip contractions of an FU's first key position; None for h and NG."""
+    positions = key_positions(fu)
+    if positions.first is None:
+        return None
+    pose = positions.first
+    return np.array([pose[JAW] - JAW_CLOSED] + [pose[m] for m in MOUTH_MUSCLES])
+
+
+def pose_distances(states: Sequence[str], fus: Sequence[str]) -> np.ndarray:
+    """(states, classes) distances between each state's pose and each phone's (h and NG: the median)."""
+    out = np.full((len(states), len(fus)), np.nan)
+    for i, state in enumerate(states):
+        a = _pose_vector(state)
+        for j, fu in enumerate(fus):
+            b = _pose_vector(fu)
+            if a is not None and b is not None:
+                out[i, j] = float(np.abs(a - b).sum())
+    median = float(np.nanmedian(out))
+    return np.where(np.isnan(out), median, out)
 
 
 class FixedLagDecoder:
@@ -60,6 +88,7 @@ class FixedLagDecoder:
         prior = np.exp(log_prior.astype(np.float64)) @ self._member
         self._bias = -s.prior_weight * np.log(np.maximum(prior, 1e-6))
         self._bias[self.states.index(CLOSURE)] += s.closure_bonus
+        self._distance = pose_distances(self.states, fus).T if s.pose_weight else None
         self._score: np.ndarray | None = None
         #: back-pointers of the newest `lag` frames: back[s] is the state before state s
         self._back: deque[np.ndarray] = deque(maxlen=max(1, s.lag))
@@ -69,7 +98,10 @@ class FixedLagDecoder:
 
     def _emission(self, logp: np.ndarray) -> np.ndarray:
         post = np.exp(logp.astype(np.float64))
-        return np.log(np.maximum(post @ self._member, 1e-12)) + self._bias
+        e = np.log(np.maximum(post @ self._member, 1e-12)) + self._bias
+        if self._distance is not None:
+            e -= self.settings.pose_weight * (post @ self._distance)
+        return e
 
     def feed(self, logp: np.ndarray) -> list[str]:
         """The FUs of the frames that became decided (in order, one per frame)."""
