@@ -153,6 +153,53 @@ RECOGNISER_ANALYSES = {
 RECOGNISER_CONDITIONS = ["clean", "pink 20", "babble 20", "pink 10", "babble 10"]
 
 
+def confusions(args: argparse.Namespace) -> int:
+    """The recogniser's FUs against the reference's, frame by frame: the most frequent confusions."""
+    from collections import Counter
+
+    from lipsynch.client.analysis.training.data import read_splits
+
+    if args.labels:
+        wanted = {f"{c}:{s}" for (c, s), split in read_splits().items() if split == "test"}
+        clips = [c for c in find_clips([args.labels], args.audio) if c.speaker in wanted]
+    else:
+        clips = find_clips(args.paths)
+    from lipsynch.client.analysis.reference import load_reference
+    from lipsynch.common.fu import CLOSED_FUS as closed
+
+    def fu_at(spans: list, t: float) -> str:
+        for sp in spans:
+            if sp.start <= t < sp.end:
+                return "pbm" if sp.fu in closed else sp.fu
+        return "rest"
+
+    pairs: Counter[tuple[str, str]] = Counter()
+    for c in clips:
+        x = read_audio_file(c.audio)
+        ev, _ = stream_events(x, LIVE_CALL)
+        ours, ref = final_spans(ev), load_reference(c.reference)
+        for k in range(len(x) // 160):
+            t = (k + 0.5) / 100
+            pairs[(fu_at(ref, t), fu_at(ours, t))] += 1
+    per_ref: Counter[str] = Counter()
+    for (r, _), n in pairs.items():
+        per_ref[r] += n
+    frames = sum(pairs.values())
+    right = sum(n for (r, o), n in pairs.items() if r == o)
+    print(f"{len(clips)} clips, {frames} frames, FU right {100 * right / frames:.1f} %")
+    print(f"{'reference':<10} {'frames':>7} {'right':>6}  most often shown instead")
+    for r, n in per_ref.most_common():
+        wrong = [(o, m) for (rr, o), m in pairs.items() if rr == r and o != r]
+        wrong.sort(key=lambda kv: -kv[1])
+        ok = pairs[(r, r)]
+        instead = ", ".join(f"{o} {100 * m / n:.0f}%" for o, m in wrong[:4])
+        print(f"{r:<10} {n:7d} {100 * ok / n:5.1f}%  {instead}")
+    if args.json:
+        Path(args.json).write_text(json.dumps([{"reference": r, "shown": o, "frames": n}
+                                               for (r, o), n in pairs.most_common()], indent=2) + "\n")
+    return 0
+
+
 def recogniser_table(args: argparse.Namespace) -> int:
     from lipsynch.client.analysis.training.data import read_splits
 
@@ -198,6 +245,9 @@ def main() -> int:
                         help="the front-end table (noise suppression, VAD)")
     parser.add_argument("--recogniser", action="store_true",
                         help="the recogniser table (the trained model beside the allphone search)")
+    parser.add_argument("--confusion", action="store_true",
+                        help="the recogniser's FUs against the reference's, frame by frame (with --labels: "
+                             "the test speakers)")
     parser.add_argument("--labels", metavar="DIR", help="recogniser table: labels of the speech sets")
     parser.add_argument("--audio", action="append", default=[], metavar="DIR",
                         help="recogniser table: where the labelled recordings are")
@@ -219,6 +269,8 @@ def main() -> int:
         return frontend_table(args)
     if args.recogniser:
         return recogniser_table(args)
+    if args.confusion:
+        return confusions(args)
     clips = find_clips(args.paths)
     audio = {c.name: read_audio_file(c.audio) for c in clips}
     rows = []
