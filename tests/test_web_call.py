@@ -147,7 +147,7 @@ async def test_a_browser_party_talks_to_a_python_party_that_records(tmp_path: Pa
         browser = await launch_chromium(pw, fake_audio=CLIP)
         try:
             page = await browser.new_page()
-            await page.goto(f"{relay.http}/?room=r2&token={token}&name=tab")
+            await page.goto(f"{relay.http}/?room=r2&token={token}&name=tab&analysis=analyst")
             await wait_for(page, "s.state === 'in call' && s.mic.startsWith('on') && s.sent_packets > 0", 60)
             await asyncio.sleep(3.0)
             assert (await page.evaluate("window.lipsynch.key('1')"))["name"] == "smile"
@@ -197,7 +197,7 @@ async def test_two_browser_tabs_in_one_room(tmp_path: Path) -> None:
         try:
             pages = await two_windows(browser)
             for k, page in enumerate(pages):
-                await page.goto(f"{relay.http}/?room=r3&token={token}&name=tab{k}")
+                await page.goto(f"{relay.http}/?room=r3&token={token}&name=tab{k}&analysis=analyst")
             assert [await page.evaluate("document.visibilityState") for page in pages] == ["visible"] * 2
             for page in pages:
                 await wait_for(page, "s.state === 'in call' && s.audio_packets > 100", 60)

@@ -1,7 +1,9 @@
 // The browser's microphone to Opus packets: a capture worklet cuts 20 ms blocks at 16 kHz with
 // their sample index; WebCodecs' AudioEncoder makes one Opus packet of each (20 ms frames, as
 // the Python participant sends), time-stamped by that index, so the media time is the sample
-// count. `onPacket(payload, startSample, capturedWall)` gets each packet in order.
+// count. `onPacket(payload, startSample, capturedWall)` gets each packet in order. With an
+// `analysisPort` (RecogniserWorker.port()), the worklet also posts a copy of every block, with its
+// first sample's index, there: straight from the audio thread to the recogniser's worker.
 
 const RATE = 16000;
 const BLOCK = 320;
@@ -12,9 +14,10 @@ export function wallNow() { return (performance.timeOrigin + performance.now()) 
 export class MicrophoneError extends Error {}
 
 export class Capture {
-  constructor({ bitrate = 16000, onPacket }) {
+  constructor({ bitrate = 16000, onPacket, analysisPort = null }) {
     this.bitrate = bitrate;
     this.onPacket = onPacket;
+    this.analysisPort = analysisPort;
     this.captured = new Map(); // chunk timestamp (us) -> wall time of capture
     this.stats = { blocks: 0, packets: 0, encode_errors: 0, unstamped: 0 };
   }
@@ -34,6 +37,7 @@ export class Capture {
     await this.ctx.audioWorklet.addModule(new URL("./worklets/capture.js", import.meta.url));
     const source = this.ctx.createMediaStreamSource(this.stream);
     this.node = new AudioWorkletNode(this.ctx, "lipsynch-capture", { processorOptions: { blockSamples: BLOCK }, numberOfOutputs: 0 });
+    if (this.analysisPort) this.node.port.postMessage({ type: "analysis", port: this.analysisPort }, [this.analysisPort]);
     source.connect(this.node);
     this.encoder = new AudioEncoder({
       output: (chunk) => this.encoded(chunk),

@@ -1,5 +1,6 @@
-// The compact FU stream's decoder (lipsynch.common.fu_stream.FuStreamDecoder): records of small
-// integers, delta-coded per connection, back to FU events with absolute seq, revision and times.
+// The compact FU stream (lipsynch.common.fu_stream): the decoder (FuStreamDecoder) turns records of
+// small integers, delta-coded per connection, back to FU events with absolute seq, revision and times;
+// the encoder (FuStreamEncoder, for a page that makes its own FUs) turns FU events into those records.
 
 import { WireError } from "./wire.js";
 
@@ -108,5 +109,101 @@ export class FuStreamDecoder {
     known.endCs = known.startCs + duration;
     known.revision++;
     return this.event(known);
+  }
+}
+
+/** Python's round(): to the nearest integer, halves to the even one (times are centiseconds). */
+function pyRound(v) {
+  const f = Math.floor(v), d = v - f;
+  if (d > 0.5) return f + 1;
+  if (d < 0.5) return f;
+  return f % 2 === 0 ? f : f + 1;
+}
+
+export const toCs = (seconds) => pyRound(seconds * 100);
+
+/**
+ * The compact FU stream's encoder (lipsynch.common.fu_stream.FuStreamEncoder): FU events with any seq
+ * numbering to records; one encoder per connection, `reset()` when a peer (re)joins (the next FU
+ * starts with SYNC).
+ */
+export class FuStreamEncoder {
+  constructor(fuNames, keep = REVISE_MAX_BACK + 1) {
+    this.index = new Map(fuNames.map((name, i) => [name, i]));
+    this.keep = keep;
+    this.wireSeq = new Map(); // event seq -> wire seq
+    this.known = [];
+    this.nextSeq = 0;
+    this.base = 0;
+    this.synced = false;
+    this.droppedRevisions = 0;
+  }
+
+  reset() { this.synced = false; }
+
+  /** Records for `events`; ends only with `final` (the end of the stream). */
+  encode(events, final = false) {
+    const out = [];
+    for (const event of events) out.push(...(this.wireSeq.has(event.seq) ? this.revise(event, final) : this.newFu(event, final)));
+    return out;
+  }
+
+  fuIndex(fu) {
+    const i = this.index.get(fu);
+    if (i === undefined) throw new WireError(`'${fu}' is not an FU name`);
+    return i;
+  }
+
+  lastStart() { return this.known.length ? this.known[this.known.length - 1].startCs : this.base; }
+
+  sync(baseCs) {
+    this.synced = true;
+    this.known = [];
+    this.base = baseCs;
+    return [SYNC, this.nextSeq, baseCs];
+  }
+
+  push(known) {
+    this.known.push(known);
+    if (this.known.length > this.keep) this.known.shift();
+  }
+
+  newFu(event, final) {
+    const out = [];
+    const start = toCs(event.start);
+    const delay = event.emitted_at !== null && event.emitted_at !== undefined ? Math.max(0, toCs(event.emitted_at) - start) : 0;
+    if (!this.synced) out.push(...this.sync(start));
+    const delta = start - this.lastStart();
+    const seq = this.nextSeq++;
+    this.wireSeq.set(event.seq, seq);
+    this.push({ seq, startCs: start, fu: event.fu, revision: 0, endCs: null });
+    out.push(this.fuIndex(event.fu), delta, Math.min(delay, MAX_DELTA_CS));
+    if (final && event.end !== null && event.end !== undefined) out.push(...this.end(this.known[this.known.length - 1], toCs(event.end)));
+    return out;
+  }
+
+  revise(event, final) {
+    const seq = this.wireSeq.get(event.seq);
+    if (!this.synced || !this.known.length) { this.droppedRevisions++; return []; }
+    const newest = this.known[this.known.length - 1].seq;
+    const back = newest - seq;
+    const known = this.known.find((k) => k.seq === seq);
+    if (known === undefined || back > REVISE_MAX_BACK) { this.droppedRevisions++; return []; }
+    const out = [];
+    const start = toCs(event.start);
+    const shift = start - known.startCs;
+    if (event.fu !== known.fu && shift) out.push(REVISE_BOTH + back, this.fuIndex(event.fu), shift);
+    else if (event.fu !== known.fu) out.push(REVISE_FU + back, this.fuIndex(event.fu));
+    else if (shift) out.push(REVISE_START + back, shift);
+    known.fu = event.fu;
+    known.startCs = start;
+    if (final && event.end !== null && event.end !== undefined && seq === newest && toCs(event.end) !== known.endCs) out.push(...this.end(known, toCs(event.end)));
+    return out;
+  }
+
+  end(known, endCs) {
+    endCs = Math.max(endCs, known.startCs + 1); // an FU lasts at least 10 ms on the wire
+    known.endCs = endCs;
+    return [END, this.known[this.known.length - 1].seq - known.seq, endCs - known.startCs];
   }
 }

@@ -1,5 +1,6 @@
 // The web participant's page: joins with ?room=&token=&name= (or asks for them), shows and
-// plays the peer, sends the microphone, and reports its state. Everything with timing or
+// plays the peer, sends the microphone and the FUs its own recogniser finds in it (or, where that
+// cannot run, asks the relay for an analyst), and reports its state. Everything with timing or
 // meaning lives in the pure modules; this file wires them to the browser.
 
 import { AudioOut } from "./audio_out.js";
@@ -8,12 +9,15 @@ import { Link } from "./link.js";
 import { loadModel } from "./model.js";
 import { FramePace } from "./pacing.js";
 import { ReceiverCore } from "./receiver.js";
+import { RecogniserWorker } from "./recogniser.js";
 import { PageRecorder, SyncPattern, blobBase64 } from "./recorder.js";
 import { SenderCore } from "./sender.js";
 import { RateMeter, Samples } from "./stats.js";
 import { configure } from "./wire.js";
 
 const MAX_FPS = 30;
+/** As the Python participant: at most one FU batch per 50 ms (the events in between ride along). */
+const FU_BATCH_GAP_MS = 50;
 /** Renderers that draw on the CPU: there the face is drawn into a smaller buffer that the page scales up. */
 const SOFTWARE_GL = /llvmpipe|softpipe|SwiftShader|lavapipe/i;
 /**
@@ -37,8 +41,10 @@ function samePose(a, b) {
 }
 
 const $ = (id) => document.getElementById(id);
-/** What a browser party asks of the room: its FUs are made by an analysis service. */
-export const CAPABILITIES = ["audio:opus", "expr", "probe", "fu:analyst"];
+/** What a browser party tells the room: it sends its own FUs, made by its recogniser, as a Python party. */
+export const CAPABILITIES = ["audio:opus", "fu", "expr", "probe"];
+/** ... and where its recogniser cannot run (or `?analysis=analyst`): its FUs are made by an analysis service. */
+export const ANALYST_CAPABILITIES = ["audio:opus", "expr", "probe", "fu:analyst"];
 
 export function missingFeatures(w = window) {
   const missing = [];
@@ -72,6 +78,11 @@ class Call {
     this.sender = new SenderCore();
     this.probesSent = []; // [seq, capture, send] of every probe sent, for tools
     this.posed = null;
+    this.analysis = { by: "none", detail: "starting" }; // who makes this party's FUs: "page" or "analyst"
+    this.recogniser = null;
+    this.pendingFus = [];
+    this.fuTimer = null;
+    this.lastFuBatch = -Infinity;
   }
 
   setState(state, detail = "") {
@@ -99,7 +110,9 @@ class Call {
     const model = await loadModel("./");
     configure(model.inventory);
     this.model = model;
+    const recogniser = this.startRecogniser(); // loads beside the face: the hello says which one it is
     await this.startFace();
+    await recogniser;
     this.ctx = new AudioContext({ latencyHint: "interactive" });
     this.audio = new AudioOut(this.ctx);
     await this.audio.start();
@@ -112,11 +125,12 @@ class Call {
     this.receiver = new ReceiverCore(model, this.audio, { fps: 30 });
     this.audio.onStarted = (report, heardWall) => this.heard(report, heardWall);
     const p = this.params;
-    const hello = { type: "hello", room: p.get("room"), token: p.get("token"), party: (p.get("name") || "browser").slice(0, 64), capabilities: CAPABILITIES };
+    const capabilities = this.analysis.by === "analyst" ? ANALYST_CAPABILITIES : CAPABILITIES;
+    const hello = { type: "hello", room: p.get("room"), token: p.get("token"), party: (p.get("name") || "browser").slice(0, 64), capabilities };
     this.link = new Link(relayUrl(p), hello, {
       onMessage: (msg) => this.received(msg),
       onState: (state, detail) => this.linkState(state, detail),
-      onReconnected: () => this.receiver.restartStream(),
+      onReconnected: () => { this.receiver.restartStream(); this.sender.restartStream(); },
     });
     addEventListener("keydown", (e) => this.key(e.key));
     requestAnimationFrame((t) => this.frame(t));
@@ -149,8 +163,50 @@ class Call {
     }
   }
 
+  /**
+   * This party's FUs: its own recogniser (js/recogniser.js in a Worker, fed by the capture worklet), or,
+   * where that cannot run or with ?analysis=analyst, the relay's analyst (`lipsynch analyst`).
+   */
+  async startRecogniser() {
+    const asked = this.params.get("analysis");
+    if (asked === "analyst") { this.analysis = { by: "analyst", detail: "asked for (?analysis=analyst)" }; return; }
+    const keep = Number(this.params.get("keep_audio"));
+    const recogniser = new RecogniserWorker({
+      base: new URL("./recogniser/", location.href),
+      keepSeconds: keep > 0 ? Math.min(keep, 60) : 0, // ?keep_audio=S: the first S seconds analysed, for tools
+      onEvents: (events) => this.fuEvents(events),
+      onError: (e) => { this.analysis = { by: "page", detail: `stopped: ${e.message}` }; this.message(`The phoneme recogniser stopped: ${e.message}. The peer still hears you; your face stops moving.`, "error"); },
+    });
+    try {
+      const info = await recogniser.start();
+      this.recogniser = recogniser;
+      this.sender.makeFus(this.model);
+      this.analysis = { by: "page", detail: `recogniser in a worker (${info.channels} channels, FUs ${info.latency_ms} ms after they start)` };
+    } catch (e) {
+      recogniser.stop();
+      this.analysis = { by: "analyst", detail: `this page's recogniser cannot run: ${e.message}` };
+      this.message(`The phoneme recogniser cannot run here (${e.message}): the relay's analyst makes your FUs, if one is running.`);
+    }
+  }
+
+  fuEvents(events) {
+    this.pendingFus.push(...events);
+    if (this.fuTimer !== null) return;
+    this.fuTimer = setTimeout(() => this.flushFus(), Math.max(0, this.lastFuBatch + FU_BATCH_GAP_MS - performance.now()));
+  }
+
+  flushFus() {
+    this.fuTimer = null;
+    this.lastFuBatch = performance.now();
+    const batch = this.pendingFus;
+    this.pendingFus = [];
+    const msg = this.sender.fus(batch);
+    if (msg && this.link) this.link.send(msg);
+  }
+
   async startMic() {
-    this.capture = new Capture({ onPacket: (payload, start, wall) => this.packet(payload, start, wall) });
+    const analysisPort = this.recogniser ? this.recogniser.port() : null;
+    this.capture = new Capture({ onPacket: (payload, start, wall) => this.packet(payload, start, wall), analysisPort });
     try {
       await this.capture.start();
       this.mic = `on (${this.capture.track?.label || "default microphone"})`;
@@ -175,7 +231,7 @@ class Call {
 
   received(msg) {
     const arrival = this.audio.now();
-    if (msg.type === "peer_joined") { this.peer = msg.party; this.setState("in call", `with ${msg.party}`); }
+    if (msg.type === "peer_joined") { this.peer = msg.party; this.sender.restartStream(); this.setState("in call", `with ${msg.party}`); }
     if (msg.type === "peer_left") { this.peer = null; this.setState("waiting for the peer", msg.reason); }
     if (msg.type === "error") { this.message(`server: ${msg.reason} (${msg.code})`, "error"); return; }
     for (const reply of this.receiver.onMessage(msg, arrival, wallNow())) this.link.send(reply);
@@ -196,6 +252,7 @@ class Call {
       this.probesSent.push([probe.stamps.seq, probe.stamps.capture, probe.stamps.send]);
       if (this.probesSent.length > 3000) this.probesSent.shift();
     }
+    for (const expr of this.sender.dueExpressions()) this.link.send(expr); // its blinks, when it makes its FUs
   }
 
   key(key) {
@@ -230,6 +287,13 @@ class Call {
       this.fps.tick(stamp / 1000);
     }
     this.posed = { media, pose };
+  }
+
+  /** With ?keep_audio=S: the first S seconds the recogniser analysed, 16-bit little-endian, base64. */
+  async analysedAudio() {
+    if (!this.recogniser) return null;
+    const samples = await this.recogniser.kept();
+    return blobBase64(new Blob([samples.buffer]));
   }
 
   /** Start recording what the page shows and plays (`PageRecorder`); the context time it started. */
@@ -296,6 +360,7 @@ class Call {
       detail: this.detail,
       peer: this.peer,
       mic: this.mic,
+      analysis: { ...this.analysis, ...(this.recogniser ? this.recogniser.stats : {}), ...(this.sender.fuStats ?? {}) },
       face: this.faceStatus,
       face_buffer: this.face ? [$("face").width, $("face").height] : null,
       mouth_to_ear_ms: this.m2e.summary(),
@@ -324,6 +389,10 @@ class Call {
     $("m2e").textContent = s.mouth_to_ear_ms.p50 === null ? "-" : `${s.mouth_to_ear_ms.p50} ms (p95 ${s.mouth_to_ear_ms.p95})`;
     $("fps").textContent = `${s.display_fps.toFixed(1)} fps`;
     $("mic").textContent = s.mic;
+    const a = s.analysis;
+    const by = a.by === "page" ? "this page" : a.by === "analyst" ? "the relay's analyst" : "-";
+    $("analysis").textContent = `${by}: ${a.detail}${a.rtf ? `, ${Math.round(100 * a.rtf)} % of a core` : ""}`;
+    $("analysis").dataset.by = a.by;
   }
 }
 
@@ -358,5 +427,6 @@ if (!params.get("room") || !params.get("token")) {
   api.record = () => call.record();
   api.stopRecording = () => call.stopRecording();
   api.syncTest = (late) => call.syncTest(late);
+  api.analysedAudio = () => call.analysedAudio();
   call.start().catch((e) => { call.setState("failed", e.message); call.message(`The call stopped: ${e.message}`, "error"); });
 }

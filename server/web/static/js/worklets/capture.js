@@ -1,5 +1,6 @@
 // The microphone's samples in 20 ms blocks, each with the index of its first sample: the
-// sender's media time is that sample count over the rate (DESIGN.md section 2).
+// sender's media time is that sample count over the rate (DESIGN.md section 2). Given a port
+// ({type: "analysis", port}), a copy of each block goes there too (the page's recogniser).
 
 class LipsynchCapture extends AudioWorkletProcessor {
   constructor(options) {
@@ -8,6 +9,8 @@ class LipsynchCapture extends AudioWorkletProcessor {
     this.block = new Float32Array(this.blockSamples);
     this.fill = 0;
     this.count = 0; // samples captured so far
+    this.analysis = null;
+    this.port.onmessage = (e) => { if (e.data && e.data.type === "analysis") this.analysis = e.data.port; };
   }
 
   process(inputs) {
@@ -17,6 +20,10 @@ class LipsynchCapture extends AudioWorkletProcessor {
       this.block[this.fill++] = input[i];
       if (this.fill === this.blockSamples) {
         const start = this.count - this.blockSamples + 1;
+        if (this.analysis) {
+          const copy = this.block.slice();
+          this.analysis.postMessage({ samples: copy, start }, [copy.buffer]);
+        }
         this.port.postMessage({ samples: this.block, start, at: (currentFrame + i + 1) / sampleRate }, [this.block.buffer]);
         this.block = new Float32Array(this.blockSamples);
         this.fill = 0;
