@@ -36,11 +36,16 @@ def speech() -> np.ndarray:
 def test_every_fu_is_emitted_at_the_same_fixed_lag_and_never_revised(speech: np.ndarray) -> None:
     analyzer = NetAnalyzer()
     lag = (analyzer.latency_frames + 1) * 0.01
-    assert lag <= 0.1 + 1e-9
-    events = run(speech)
+    # fed a frame at a time, every FU goes out exactly `lag` after it starts
+    events = run(speech, block=160)
     assert len(events) > 20
     latencies = [e.emitted_at - e.start for e in events if e.revision == 0]
     assert max(latencies) - min(latencies) < 1e-6 and abs(latencies[0] - lag) < 1e-6
+    # in a call's 20 ms blocks, a decision that falls inside a block goes out at its end: 10 ms later,
+    # and never past 100 ms
+    events = run(speech, block=320)
+    latencies = [e.emitted_at - e.start for e in events if e.revision == 0]
+    assert min(latencies) > lag - 1e-6 and max(latencies) < lag + 0.01 + 1e-6 and max(latencies) <= 0.1 + 1e-6
     revised = [e for e in events if e.revision > 0]
     assert len(revised) == 1 and revised[0].seq == events[-1].seq and revised[0].end is not None
     assert [e.seq for e in events if e.revision == 0] == list(range(len(events) - 1))
@@ -59,9 +64,11 @@ def test_the_recogniser_finds_the_closures_and_follows_the_jaw_on_the_real_clips
     """A bound on what would be a broken model (the shipped one's figures are in the README)."""
     scores = evaluate(find_clips([LIBRIVOX]), MODEL, offline=False)
     pooled = total([s for s in scores if s.name != "total"])
+    # shipped: shown 1.37, settled 1.19, 23/29 at precision 0.89; PocketSphinx's allphone search, which a
+    # call used before, showed 1.59; a jaw that never moves scores about 2.1
     assert pooled.closures_found >= 20, f"{pooled.closures_found}/{pooled.closures} closures"
-    assert pooled.shown_jaw_rmse < 1.2 and pooled.jaw_rmse < 1.2
-    assert pooled.closure_precision > 0.6
+    assert pooled.shown_jaw_rmse < 1.5 and pooled.jaw_rmse < 1.35
+    assert pooled.closure_precision > 0.75 and pooled.vowels_closed_share < 0.02
 
 
 def quiet_mouth(samples: np.ndarray) -> float:

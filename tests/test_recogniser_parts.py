@@ -175,7 +175,8 @@ def test_the_pose_cost_leans_to_the_mouth_that_looks_like_the_likely_phones() ->
     row = np.full(len(PHONES), 0.01)
     row[PHONES.index("AA")], row[PHONES.index("AE")], row[PHONES.index("IY")] = 0.3, 0.3, 0.35
     logp = np.log(np.tile(row / row.sum(), (20, 1))).astype(np.float32)
-    plain = FixedLagDecoder(PHONES, uniform, DecoderSettings(lag=2, prior_weight=0.0, closure_bonus=0.0))
+    plain = FixedLagDecoder(PHONES, uniform, DecoderSettings(lag=2, prior_weight=0.0, closure_bonus=0.0,
+                                                             pose_weight=0.0))
     posed = FixedLagDecoder(PHONES, uniform, DecoderSettings(lag=2, prior_weight=0.0, closure_bonus=0.0,
                                                              pose_weight=1.0))
     assert set(plain.feed(logp) + plain.finish()) == {"IY"}

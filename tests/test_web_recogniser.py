@@ -104,7 +104,7 @@ def python_golden(net: PhoneNet, samples: np.ndarray,
 def compare(name: str, py: dict[str, Any], js: dict[str, Any]) -> dict[str, Any]:
     """The agreement figures of one run; asserts the bounds."""
     frames = len(py["features"])
-    features = np.array(js["features"], np.float32)
+    features = np.array(js["features"], np.float32)[:frames]  # then the padding finish feeds
     logp = np.array(js["logp"], np.float32)[:frames]  # then the rows of finish's padding
     assert features.shape == py["features"].shape and logp.shape == py["logp"].shape, name
     figures = {

@@ -36,13 +36,29 @@ CLOSURE = "p"  # the name of the joint closure state
 
 @dataclass(frozen=True)
 class DecoderSettings:
-    """The decoder's knobs; the defaults are the choice measured on the development speakers."""
+    """The decoder's knobs; the defaults are the choice measured on the development speakers.
 
-    lag: int = 3  # frames between a frame's posterior and its decision
-    switch_penalty: float = 4.0
+    `scripts/tune_decoder.py` over 40 development clips (shown jaw deg, closures found, their
+    precision; clean | babble at 10 dB), lag 2 and prior weight 0.5 throughout:
+
+        penalty  bonus  pose   jaw    recall  prec  |  jaw    recall  prec
+        4.5      0      1.5    1.285  0.78    0.67  |  1.735  0.48    0.63
+        4.5      0.5    1.5    1.287  0.82    0.61  |  1.741  0.58    0.56   (adopted)
+        4.5      1.0    1.5    1.301  0.88    0.58  |  1.761  0.67    0.58
+        3.0      0.5    1.0    1.307  0.85    0.58  |  1.802  0.65    0.53
+        4.5      1.0    1.0    1.315  0.90    0.58  |  1.804  0.82    0.58
+
+    Before that, prior weight 0.25 and pose weight 0.5 scored 1.29-1.31 clean and 1.69-1.78 noisy.
+    On the LibriVox clips (penalty 3, prior 0.5, no bonus): no pose cost 1.504, weight 1 1.367; lag
+    0, 1, 2: 1.497, 1.409, 1.367. A larger closure bonus finds more closures and shows more of them
+    where there are none; 0.5 is the middle.
+    """
+
+    lag: int = 2  # frames between a frame's posterior and its decision
+    switch_penalty: float = 4.5
     prior_weight: float = 0.5
-    closure_bonus: float = 1.0
-    pose_weight: float = 0.0  # nats per unit of expected pose distance (0: off)
+    closure_bonus: float = 0.5
+    pose_weight: float = 1.5  # nats per unit of expected pose distance (0: off)
 
 
 def _pose_vector(fu: str) -> np.ndarray | None:
@@ -87,7 +103,8 @@ class FixedLagDecoder:
         self._closure_fus = [fus[i] for i in self._closure_phones]
         prior = np.exp(log_prior.astype(np.float64)) @ self._member
         self._bias = -s.prior_weight * np.log(np.maximum(prior, 1e-6))
-        self._bias[self.states.index(CLOSURE)] += s.closure_bonus
+        if CLOSURE in self.states:
+            self._bias[self.states.index(CLOSURE)] += s.closure_bonus
         self._distance = pose_distances(self.states, fus).T if s.pose_weight else None
         self._score: np.ndarray | None = None
         #: back-pointers of the newest `lag` frames: back[s] is the state before state s
@@ -120,7 +137,8 @@ class FixedLagDecoder:
                 back = np.where(stay, np.arange(len(e)), best)
             self._score = score - score.max()
             self._back.append(back)
-            self._closure_pick.append(self._closure_fus[int(np.argmax(row[self._closure_phones]))])
+            self._closure_pick.append(self._closure_fus[int(np.argmax(row[self._closure_phones]))]
+                                      if self._closure_phones else CLOSURE)
             self.frames += 1
             if self.frames > lag:
                 out.append(self._trace(lag))

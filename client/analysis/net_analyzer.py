@@ -5,8 +5,10 @@ its convolution states cached, so each 10 ms costs one column), whose
 posteriors the fixed-lag decoder (`fu_decoder`) turns into one FU per
 frame. A new FU is emitted, open, on the frame it is decided; it ends where
 the next one starts (the wire's FUs are contiguous), so nothing is ever
-revised. Every FU is emitted exactly (lookahead + lag + 1) frames after it
-starts: 100 ms with the shipped weights and settings.
+revised. Every FU is decided exactly (lookahead + lag + 1) frames after it
+starts, 90 ms with the shipped weights and settings, and goes out at the
+end of the block that brought that frame: in a call's 20 ms blocks, 90 or
+100 ms after its start.
 
 The same interface as `StreamingAnalyzer` (`feed`, `finish`, `close`,
 `now`, `cpu_seconds`), so the worker, the analysis process and `eval`
@@ -26,7 +28,7 @@ from lipsynch.common.errors import AudioFormatError, InvalidInput
 from lipsynch.common.events import FuEvent
 from lipsynch.common.fu import CLOSED_FUS, REST
 
-from .features import HOP, LogMelStream, log_mel
+from .features import HOP, LogMelStream
 from .fu_decoder import DecoderSettings, FixedLagDecoder
 from .phone_net import BUNDLED, PhoneNet, load
 
@@ -87,19 +89,20 @@ class NetAnalyzer:
         self.cpu_seconds += time.thread_time() - t0
         return events
 
-    def _frames(self, feats: np.ndarray) -> list[FuEvent]:
+    def _frames(self, feats: np.ndarray, end_frames: int | None = None) -> list[FuEvent]:
         if len(feats) == 0:
             return []
         logp = self._stream.feed(feats)
         first_output = self._outputs
         self._outputs += len(logp)
         skip = max(0, self.net.meta.lookahead - first_output)  # rows about frames before the start
-        return self._emit(self._decoder.feed(logp[skip:]))
+        return self._emit(self._decoder.feed(logp[skip:]), end_frames)
 
-    def _emit(self, decided: list[str]) -> list[FuEvent]:
+    def _emit(self, decided: list[str], end_frames: int | None = None) -> list[FuEvent]:
+        """New FUs for the decided frames, emitted now (or, when flushing, at the stream's end)."""
         events: list[FuEvent] = []
         first = self._decoder.decided - len(decided)
-        now = round(self.now, 6)
+        now = round(self.now if end_frames is None else end_frames * FRAME_S, 6)
         for i, fu in enumerate(decided):
             same = fu == self._current or (fu in CLOSED_FUS and self._current in CLOSED_FUS)
             if same:
@@ -117,9 +120,11 @@ class NetAnalyzer:
         t0 = time.thread_time()
         a = self.net.meta.lookahead
         frames = self._features.frames
-        # what the network still owes: the last `lookahead` frames, heard against silence after them
-        events = self._frames(log_mel(np.zeros(a * HOP, dtype=np.int16))) if a and frames else []
-        events += self._emit(self._decoder.finish())
+        # what the network still owes: the last `lookahead` frames, heard against silence after them (the
+        # same stream goes on with zeros, so its last real samples are in the first padding windows)
+        events = self._frames(self._features.feed(np.zeros(a * HOP, dtype=np.int16)), frames) if a and frames \
+            else []
+        events += self._emit(self._decoder.finish(), frames)
         end = round(frames * FRAME_S, 6)
         if self._current is not None and end > self._current_start:
             events.append(FuEvent(self._current, self._current_start, end, self._seq - 1, 1, end))

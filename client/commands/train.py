@@ -35,6 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--epochs", type=int, default=20, help="passes over the training speech (20)")
     parser.add_argument("--seed", type=int, default=0, help="the seed of everything random (0)")
     parser.add_argument("--threads", type=int, default=2, help="PyTorch's threads (2)")
+    parser.add_argument("--lookahead", type=int, default=None, metavar="FRAMES",
+                        help="frames the network hears past the one it labels (default: TrainConfig's)")
     parser.add_argument("--limit", type=int, default=0, metavar="N",
                         help="train on the first N training clips only (a quick trial)")
     parser.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
@@ -74,6 +76,10 @@ def run(args: argparse.Namespace) -> int:
     if not train_clips or not dev_clips:
         raise InvalidInput("no training or no development clips among the labelled ones")
     config = replace(TrainConfig(), seed=args.seed, epochs=args.epochs, threads=args.threads)
+    if args.lookahead is not None:
+        if not 0 <= args.lookahead <= 9:
+            raise InvalidInput("--lookahead: 0 to 9 frames (an FU must be out within 100 ms)")
+        config = replace(config, lookahead=args.lookahead)
     history = train(train_clips, dev_clips, Path(args.out), config, resume=args.resume)
     epochs = history["epochs"]
     best = max(epochs, key=lambda e: e["dev_acc"])  # type: ignore[arg-type,index,return-value]

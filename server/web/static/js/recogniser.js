@@ -477,7 +477,7 @@ export class NetAnalyzer {
     return this.frames(this.features.feed(samples));
   }
 
-  frames(frames) {
+  frames(frames, endFrames = null) {
     const decided = [];
     for (const frame of frames) {
       const row = this.stream.step(frame);
@@ -485,13 +485,14 @@ export class NetAnalyzer {
       if (this.outputs++ < this.model.net.lookahead) continue; // a row about a frame before the start
       decided.push(...this.decoder.feed(row));
     }
-    return this.emit(decided);
+    return this.emit(decided, endFrames);
   }
 
-  emit(decided) {
+  /** New FUs for the decided frames, emitted now (or, when flushing, at the stream's end). */
+  emit(decided, endFrames = null) {
     const events = [];
     const first = this.decoder.decided - decided.length;
-    const now = round6(this.now);
+    const now = round6(endFrames === null ? this.now : endFrames * this.frameS);
     decided.forEach((fu, i) => {
       const same = fu === this.current || (this.closed.has(fu) && this.closed.has(this.current));
       if (same) return;
@@ -509,8 +510,9 @@ export class NetAnalyzer {
     if (this.finished) return [];
     const a = this.model.net.lookahead;
     const frames = this.features.frames;
-    const events = a && frames ? this.frames(new LogMelStream(this.bank).feed(new Float64Array(a * this.model.features.hop))) : [];
-    events.push(...this.emit(this.decoder.finish()));
+    // the same stream goes on with silence, so its last real samples are in the first padding windows
+    const events = a && frames ? this.frames(this.features.feed(new Float64Array(a * this.model.features.hop)), frames) : [];
+    events.push(...this.emit(this.decoder.finish(), frames));
     const end = round6(frames * this.frameS);
     if (this.current !== null && end > this.currentStart) {
       events.push({ fu: this.current, start: this.currentStart, end, seq: this.seq - 1, revision: 1, emitted_at: end });
