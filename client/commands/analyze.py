@@ -20,10 +20,11 @@ import json
 import sys
 from dataclasses import replace
 
+from lipsynch.client.analysis.evaluation import stream_events
 from lipsynch.client.analysis.frontend import MEASURED
 from lipsynch.client.analysis.measures import emit_latencies, percentile
 from lipsynch.client.analysis.offline import analyze_offline
-from lipsynch.client.analysis.streaming import AnalyzerConfig
+from lipsynch.client.analysis.streaming import LIVE_CALL, AnalyzerConfig
 from lipsynch.client.analysis.track import is_retired
 from lipsynch.client.analysis.worker import AnalysisWorker
 from lipsynch.client.audio.sources import FileAudioSource
@@ -36,12 +37,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true",
                         help='one JSON object per final FU: {"fu", "start", "end", "emitted_at"}')
     parser.add_argument("--realtime", action="store_true", help="feed the audio at the pace of real time")
-    parser.add_argument("--search", choices=("words", "allphone"), default="words",
-                        help="words: allphone for early FUs, word decoding + alignment to settle them "
-                             "(default); allphone: the phone search alone")
+    parser.add_argument("--search", choices=("model", "words", "allphone"), default="model",
+                        help="model: the trained recogniser, what a call's sender streams (default); "
+                             "words: PocketSphinx's allphone search for early FUs, word decoding + "
+                             "alignment to settle them (the closest to the truth, seconds behind the "
+                             "voice); allphone: the phone search alone")
     parser.add_argument("--words", choices=("whisper", "pocketsphinx"), default="whisper",
                         help="where the settling pass gets its words (default whisper)")
-    parser.add_argument("--offline", action="store_true", help="decode the whole file at once instead")
+    parser.add_argument("--offline", action="store_true",
+                        help="decode the whole file at once instead (the recogniser: the same as streaming)")
     parser.add_argument("--events", action="store_true",
                         help="print every event as it is emitted (new FUs and revisions) instead")
 
@@ -55,12 +59,12 @@ def final_fus(events: list[FuEvent]) -> list[dict[str, object]]:
             first.setdefault(ev.seq, ev.emitted_at)
         if ev.seq not in latest or ev.revision >= latest[ev.seq].revision:
             latest[ev.seq] = ev
-    rows = []
-    for ev in sorted(latest.values(), key=lambda e: (e.start, e.seq)):
-        if is_retired(ev):
-            continue
-        rows.append({"fu": ev.fu, "start": round(ev.start, 3),
-                     "end": None if ev.end is None else round(ev.end, 3),
+    rows: list[dict[str, object]] = []
+    ordered = [ev for ev in sorted(latest.values(), key=lambda e: (e.start, e.seq)) if not is_retired(ev)]
+    for i, ev in enumerate(ordered):
+        # FUs are contiguous: one without an end (the recogniser's) ends where the next begins
+        end = ev.end if ev.end is not None else (ordered[i + 1].start if i + 1 < len(ordered) else None)
+        rows.append({"fu": ev.fu, "start": round(ev.start, 3), "end": None if end is None else round(end, 3),
                      "emitted_at": round(first.get(ev.seq, ev.start), 3)})
     return rows
 
@@ -99,8 +103,12 @@ def _print_event(ev: FuEvent) -> None:
 def run(args: argparse.Namespace) -> int:
     config = AnalyzerConfig(search=args.search, frontend=MEASURED)
     config = replace(config, settings=replace(config.settings, words=args.words))
+    if args.search == "model":
+        config = LIVE_CALL
     source = FileAudioSource(args.file, realtime=args.realtime)
-    if args.offline:
+    if args.offline and args.search == "model":
+        events, _ = stream_events(source.samples, config)
+    elif args.offline:
         events = analyze_offline(source.samples, search=args.search, settings=config.settings)
     else:
         events = asyncio.run(_stream(source, config, sys.stderr.isatty() and not args.events,
