@@ -26,7 +26,7 @@ import numpy as np
 
 from lipsynch.client.audio.blocks import RATE
 
-from .recognizer import FRAME_S, Phone, SearchSettings, decode_whole, drop_short_silences, word_decoder
+from .recognizer import FRAME_S, Phone, SearchSettings, align, drop_short_silences, word_decoder
 
 #: an aligned speech phone longer than this is a misalignment (a word stretched over a pause or noise)
 MAX_PHONE_S = 0.9
@@ -119,17 +119,7 @@ class Labeller:
                                    tuple(words), text_source=source)
             if not words:
                 return LabelResult("empty transcript", text_source=source)
-        d = self._decoder
-        try:
-            d.set_align_text(" ".join(words))
-            decode_whole(d, samples)
-            d.set_alignment()
-            decode_whole(d, samples)
-            alignment = d.get_alignment()
-        except RuntimeError:
-            alignment = None
-        finally:
-            d.activate_search()
+        alignment = align(self._decoder, samples, words)
         if alignment is None:
             return LabelResult("alignment failed", tuple(words), text_source=source)
         raw = [(p.name, p.start, p.duration, p.score) for p in alignment.phones() if p.duration > 0]

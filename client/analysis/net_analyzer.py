@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lipsynch.client.audio.blocks import RATE, AudioBlock
+from lipsynch.client.audio.blocks import RATE, AudioBlock, next_samples
 from lipsynch.common.errors import AudioFormatError, InvalidInput
 from lipsynch.common.events import FuEvent
 from lipsynch.common.fu import CLOSED_FUS, REST
@@ -75,15 +75,8 @@ class NetAnalyzer:
     def feed(self, block: AudioBlock) -> list[FuEvent]:
         if self._finished:
             raise InvalidInput("the analysis has finished; start a new analyzer")
-        if block.rate != self.rate:
-            raise AudioFormatError(f"block at {block.rate} Hz fed to a {self.rate} Hz analysis")
-        if block.start_sample < self._fed:
-            raise InvalidInput(f"audio block at sample {block.start_sample} overlaps what was analysed "
-                               f"(up to {self._fed})")
+        samples = next_samples(block, self._fed, self.rate)
         t0 = time.thread_time()
-        samples = block.samples
-        if block.start_sample > self._fed:  # dropped audio: silence keeps media time right
-            samples = np.concatenate([np.zeros(block.start_sample - self._fed, dtype=np.int16), samples])
         self._fed = block.end_sample
         events = self._frames(self._features.feed(samples))
         self.cpu_seconds += time.thread_time() - t0
@@ -122,8 +115,9 @@ class NetAnalyzer:
         frames = self._features.frames
         # what the network still owes: the last `lookahead` frames, heard against silence after them (the
         # same stream goes on with zeros, so its last real samples are in the first padding windows)
-        events = self._frames(self._features.feed(np.zeros(a * HOP, dtype=np.int16)), frames) if a and frames \
-            else []
+        events: list[FuEvent] = []
+        if a and frames:
+            events = self._frames(self._features.feed(np.zeros(a * HOP, dtype=np.int16)), frames)
         events += self._emit(self._decoder.finish(), frames)
         end = round(frames * FRAME_S, 6)
         if self._current is not None and end > self._current_start:

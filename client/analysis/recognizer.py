@@ -129,6 +129,23 @@ def decode_whole(decoder: Any, samples: np.ndarray) -> None:
     decoder.end_utt()
 
 
+def align(decoder: Any, samples: np.ndarray, words: list[str]) -> Any:
+    """PocketSphinx's forced alignment of `words` with `samples`, or None if it fails.
+
+    The decoder is left on its own search afterwards, whatever happened.
+    """
+    try:
+        decoder.set_align_text(" ".join(words))
+        decode_whole(decoder, samples)
+        decoder.set_alignment()
+        decode_whole(decoder, samples)
+        return decoder.get_alignment()
+    except RuntimeError:
+        return None
+    finally:
+        decoder.activate_search()
+
+
 #: Silences the aligner puts between or after words that are shorter than this are not pauses.
 SHORT_SILENCE_S = 0.08
 

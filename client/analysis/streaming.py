@@ -62,7 +62,7 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
-from lipsynch.client.audio.blocks import RATE, AudioBlock
+from lipsynch.client.audio.blocks import RATE, AudioBlock, next_samples
 from lipsynch.common.errors import AudioFormatError, InvalidInput
 from lipsynch.common.events import FuEvent
 from lipsynch.common.fu import REST, fu_from_arpabet
@@ -221,16 +221,8 @@ class StreamingAnalyzer:
         """Analyse one block; returns new FUs and revisions (possibly none)."""
         if self._finished:
             raise InvalidInput("the analysis has finished; start a new StreamingAnalyzer")
-        if block.rate != self.rate:
-            raise AudioFormatError(f"block at {block.rate} Hz fed to a {self.rate} Hz analysis")
-        if block.start_sample < self._fed:
-            raise InvalidInput(f"audio block at sample {block.start_sample} overlaps what was analysed "
-                               f"(up to {self._fed})")
+        samples = next_samples(block, self._fed, self.rate)
         t0 = time.thread_time()
-        samples = block.samples
-        if block.start_sample > self._fed:  # dropped audio: silence keeps media time right
-            gap = np.zeros(block.start_sample - self._fed, dtype=np.int16)
-            samples = np.concatenate([gap, samples])
         self._fed = block.end_sample
         cpu_elsewhere = self._offthread_cpu()
         events = self._analyse(*self._clean(self._front.process(samples)))

@@ -25,7 +25,16 @@ import numpy as np
 
 from lipsynch.client.audio.blocks import RATE
 
-from .recognizer import FRAME_S, Phone, SearchSettings, Word, decode_whole, drop_short_silences, word_decoder
+from .recognizer import (
+    FRAME_S,
+    Phone,
+    SearchSettings,
+    Word,
+    align,
+    decode_whole,
+    drop_short_silences,
+    word_decoder,
+)
 from .transcriber import WhisperTranscriber, dictionary_words
 
 
@@ -111,16 +120,7 @@ class UtteranceDecoder:
                                  unknown)
         if not words or (unknown and self.unknown_falls_back):
             return None
-        try:
-            d.set_align_text(" ".join(words))
-            decode_whole(d, job.samples)
-            d.set_alignment()
-            decode_whole(d, job.samples)
-            alignment = d.get_alignment()
-        except RuntimeError:
-            alignment = None
-        finally:
-            d.activate_search()
+        alignment = align(d, job.samples, words)
         if alignment is None:
             return None
         phones = self._phones(job, alignment)

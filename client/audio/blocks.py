@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lipsynch.common.errors import AudioFormatError
+from lipsynch.common.errors import AudioFormatError, InvalidInput
 
 RATE = 16000
 
@@ -55,3 +55,20 @@ def blocks_of(samples: np.ndarray, block_samples: int = 320, rate: int = RATE,
         raise AudioFormatError(f"block size must be positive, got {block_samples}")
     return [AudioBlock(samples[i:i + block_samples], start_sample + i, rate)
             for i in range(0, len(samples), block_samples)]
+
+
+def next_samples(block: AudioBlock, fed: int, rate: int) -> np.ndarray:
+    """`block`'s samples for an analysis that has had `fed` samples at `rate`, checked.
+
+    A block at another rate, or one that overlaps what was fed, is refused;
+    a gap before it (dropped audio) is filled with silence, so media time
+    stays right.
+    """
+    if block.rate != rate:
+        raise AudioFormatError(f"block at {block.rate} Hz fed to a {rate} Hz analysis")
+    if block.start_sample < fed:
+        raise InvalidInput(f"audio block at sample {block.start_sample} overlaps what was analysed "
+                           f"(up to {fed})")
+    if block.start_sample > fed:
+        return np.concatenate([np.zeros(block.start_sample - fed, dtype=np.int16), block.samples])
+    return block.samples
