@@ -3,7 +3,7 @@
 #   - system packages through apt-get, only those missing (sudo when not root);
 #   - Python packages into .venv at the repository root (reinstalled only when
 #     pyproject.toml or setup.py change).
-# Usage: scripts/bootstrap.sh [--server-only]
+# Usage: scripts/bootstrap.sh [--server-only | --no-train]
 set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -21,6 +21,9 @@ system_packages=(
 if [[ "${1:-}" == "--server-only" ]]; then
     extras="dev,redis"
     system_packages=(redis-server)
+elif [[ "${1:-}" == "--no-train" ]]; then
+    # a participant's image: no PyTorch (a call runs the recogniser's weights on numpy)
+    extras="client,photo,dev,redis,web"
 fi
 
 log() { printf 'bootstrap: %s\n' "$*" >&2; }
