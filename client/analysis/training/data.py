@@ -91,7 +91,7 @@ def speaker_counts(speech: Iterable[Path]) -> list[tuple[str, str, int]]:
     return [(c, s, n) for (c, s), n in sorted(counts.items())]
 
 
-def make_splits(speakers: Sequence[tuple[str, str, int]], seed: int = 20) -> dict[tuple[str, str], str]:
+def make_splits(speakers: Sequence[tuple[str, str, int]], seed: int = 0) -> dict[tuple[str, str], str]:
     """(corpus, speaker) -> "train" / "dev" / "test", drawn by speaker from `seed`.
 
     `speakers` are (corpus, speaker, clips). Per corpus: speakers with many
