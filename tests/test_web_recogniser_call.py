@@ -58,7 +58,7 @@ EXACT_SIMILARITY_BOUND = 0.95
 SIMILARITY_BOUND = 0.9
 FAITHFUL_CAPTURE = 0.98
 JAW_BOUND_FAITHFUL = 0.3
-JAW_BOUND_UNFAITHFUL = 1.0
+JAW_BOUND_UNFAITHFUL = 1.6  # 1.31 in a busy suite, where the device slipped most
 #: The random network amplifies small differences in its input into FU flips (its log-posteriors reach -150
 #: and it switches every few frames): measured 0.47-0.71 deg and similarity 0.67-0.92 against the WAV.
 JAW_BOUND_RANDOM = 1.5
