@@ -26,7 +26,7 @@ import numpy as np
 from lipsynch.client.audio.blocks import RATE, AudioBlock, next_samples
 from lipsynch.common.errors import AudioFormatError, InvalidInput
 from lipsynch.common.events import FuEvent
-from lipsynch.common.fu import CLOSED_FUS, REST
+from lipsynch.common.fu import CLOSED_FUS
 
 from .features import HOP, LogMelStream
 from .fu_decoder import DecoderSettings, FixedLagDecoder
@@ -120,10 +120,8 @@ class NetAnalyzer:
             events = self._frames(self._features.feed(np.zeros(a * HOP, dtype=np.int16)), frames)
         events += self._emit(self._decoder.finish(), frames)
         end = round(frames * FRAME_S, 6)
-        if self._current is not None and end > self._current_start:
+        if self._current is not None and end > self._current_start:  # every frame is decided by now
             events.append(FuEvent(self._current, self._current_start, end, self._seq - 1, 1, end))
-        elif self._current is None and end > 0:
-            events.append(FuEvent(REST, 0.0, end, 0, 0, end))
         self._finished = True
         self.cpu_seconds += time.thread_time() - t0
         return events

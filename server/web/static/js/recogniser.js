@@ -516,8 +516,6 @@ export class NetAnalyzer {
     const end = round6(frames * this.frameS);
     if (this.current !== null && end > this.currentStart) {
       events.push({ fu: this.current, start: this.currentStart, end, seq: this.seq - 1, revision: 1, emitted_at: end });
-    } else if (this.current === null && end > 0) {
-      events.push({ fu: this.model.rest, start: 0, end, seq: 0, revision: 0, emitted_at: end });
     }
     this.finished = true;
     return events;
