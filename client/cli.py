@@ -103,8 +103,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         module, parser = command_parser(name)
     except ImportError as exc:
-        return fail(f"'{name}' needs a package that is not installed ({exc.name or exc}); "
-                    "install lipsynch with the client extra: pip install 'lipsynch[client]'")
+        return fail(
+            f"'{name}' needs a package that is not installed ({exc.name or exc}); "
+            "install lipsynch with the client extra: pip install 'lipsynch[client]'"
+        )
     ns = parser.parse_args(args[1:])
     try:
         return int(module.run(ns) or 0)

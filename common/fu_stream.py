@@ -172,7 +172,7 @@ class FuStreamDecoder:
             nonlocal i
             if i + count > n:
                 raise InvalidField("FU batch ends in the middle of a record")
-            values = list(records[i:i + count])
+            values = list(records[i : i + count])
             i += count
             return values
 

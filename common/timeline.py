@@ -192,9 +192,7 @@ class Timeline:
             if out:
                 prev_end = out[-1].end
                 if span.start < prev_end - TIME_TOLERANCE:
-                    raise InvalidInput(
-                        f"FU spans overlap or are out of order at {span.start:.3f} s"
-                    )
+                    raise InvalidInput(f"FU spans overlap or are out of order at {span.start:.3f} s")
                 if span.start > prev_end + TIME_TOLERANCE:
                     out.append(FuSpan(REST, prev_end, span.start))
             out.append(span)

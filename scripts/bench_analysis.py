@@ -96,6 +96,7 @@ def frontend_table(args: argparse.Namespace) -> int:
     clips = find_clips(args.paths)
     audio = {c.name: read_audio_file(c.audio) for c in clips}
     babble = list(audio.values())
+
     def noisy(spec: NoiseSpec | None) -> Callable[[str, np.ndarray], np.ndarray]:
         return lambda name, x: x if spec is None else spec.apply(name, x, babble)
 
@@ -104,13 +105,15 @@ def frontend_table(args: argparse.Namespace) -> int:
 
     # each condition: its name and what it does to a clip's audio
     conditions: list[tuple[str, Callable[[str, np.ndarray], np.ndarray]]] = [("clean", noisy(None))]
-    conditions += [(f"{kind} {snr:g} dB", noisy(NoiseSpec(snr, kind)))
-                   for snr in args.snr for kind in args.noise]
+    conditions += [
+        (f"{kind} {snr:g} dB", noisy(NoiseSpec(snr, kind))) for snr in args.snr for kind in args.noise
+    ]
     conditions += [(kind, damaged(kind)) for kind in (DAMAGE if args.damage else ())]
     names = [n for n in FRONTENDS if not args.only or n in args.only]
     results: dict[str, dict[str, object]] = {}
-    head = (f"{'front end':<20} {'condition':<14} {'jaw°':>6} {'recall':>8} {'prec':>8} {'p95ms':>6} "
-            f"{'RTF':>6}")
+    head = (
+        f"{'front end':<20} {'condition':<14} {'jaw°':>6} {'recall':>8} {'prec':>8} {'p95ms':>6} {'RTF':>6}"
+    )
     lines = [head]
     for name in names:
         settings = SearchSettings(words=args.words)
@@ -126,9 +129,11 @@ def frontend_table(args: argparse.Namespace) -> int:
                 scores.append(score(c.name, "streaming", ev, c.reference, len(x) / 16000, cpu))
             t = total(scores)
             results[name][cond] = t.as_json()
-            lines.append(f"{name:<20} {cond:<14} {t.jaw_rmse:6.3f} {t.closures_found:>4}/{t.closures:<3} "
-                         f"{t.closures_confirmed:>4}/{t.closures_analysed:<3} {1000 * t.latency_p95:6.0f} "
-                         f"{t.rtf:6.3f}")
+            lines.append(
+                f"{name:<20} {cond:<14} {t.jaw_rmse:6.3f} {t.closures_found:>4}/{t.closures:<3} "
+                f"{t.closures_confirmed:>4}/{t.closures_analysed:<3} {1000 * t.latency_p95:6.0f} "
+                f"{t.rtf:6.3f}"
+            )
             print(lines[-1], file=sys.stderr, flush=True)
         for kind in QUIET_NOISES if not args.no_alone else ():
             x = at_dbfs(noise_signal(kind, 30 * 16000, 7), args.alone_dbfs)
@@ -147,8 +152,9 @@ RECOGNISER_ANALYSES = {
     "model": LIVE_CALL,
     "allphone (call before)": PHONE_SEARCH_CALL,
     "allphone wip=30": AnalyzerConfig(search="allphone", settings=SearchSettings(allphone_wip=30.0)),
-    "settled (whisper+align)": AnalyzerConfig(frontend=FrontEndConfig(vad_mode=3),
-                                              settings=SearchSettings(words="whisper")),
+    "settled (whisper+align)": AnalyzerConfig(
+        frontend=FrontEndConfig(vad_mode=3), settings=SearchSettings(words="whisper")
+    ),
 }
 RECOGNISER_CONDITIONS = ["clean", "pink 20", "babble 20", "pink 10", "babble 10"]
 
@@ -195,8 +201,12 @@ def confusions(args: argparse.Namespace) -> int:
         instead = ", ".join(f"{o} {100 * m / n:.0f}%" for o, m in wrong[:4])
         print(f"{r:<10} {n:7d} {100 * ok / n:5.1f}%  {instead}")
     if args.json:
-        Path(args.json).write_text(json.dumps([{"reference": r, "shown": o, "frames": n}
-                                               for (r, o), n in pairs.most_common()], indent=2) + "\n")
+        Path(args.json).write_text(
+            json.dumps(
+                [{"reference": r, "shown": o, "frames": n} for (r, o), n in pairs.most_common()], indent=2
+            )
+            + "\n"
+        )
     return 0
 
 
@@ -207,11 +217,14 @@ def recogniser_table(args: argparse.Namespace) -> int:
     if args.labels:
         wanted = {f"{c}:{s}" for (c, s), split in read_splits().items() if split == "test"}
         sets["test speakers"] = [c for c in find_clips([args.labels], args.audio) if c.speaker in wanted]
-    analyses = {k: v for k, v in RECOGNISER_ANALYSES.items()
-                if not args.analyses or k.split()[0] in args.analyses}
+    analyses = {
+        k: v for k, v in RECOGNISER_ANALYSES.items() if not args.analyses or k.split()[0] in args.analyses
+    }
     conditions = args.conditions or RECOGNISER_CONDITIONS
-    head = (f"{'set':<14} {'analysis':<24} {'condition':<10} {'shown jaw':>9} {'closures':>9} {'prec':>5} "
-            f"{'v.closed':>8} {'p95 ms':>6} {'RTF':>6}")
+    head = (
+        f"{'set':<14} {'analysis':<24} {'condition':<10} {'shown jaw':>9} {'closures':>9} {'prec':>5} "
+        f"{'v.closed':>8} {'p95 ms':>6} {'RTF':>6}"
+    )
     lines, results = [head], []
     for set_name, clips in sets.items():
         audio = {c.name: read_audio_file(c.audio) for c in clips}
@@ -226,9 +239,11 @@ def recogniser_table(args: argparse.Namespace) -> int:
                     scores.append(score(c.name, "streaming", ev, c.reference, len(x) / 16000, cpu))
                 t = total(scores)
                 results.append({"set": set_name, "analysis": name, "condition": cond, **t.as_json()})
-                lines.append(f"{set_name:<14} {name:<24} {cond:<10} {t.shown_jaw_rmse:9.3f} "
-                             f"{t.closures_found:>4}/{t.closures:<4} {t.closure_precision:5.2f} "
-                             f"{100 * t.vowels_closed_share:7.1f}% {1000 * t.latency_p95:6.0f} {t.rtf:6.3f}")
+                lines.append(
+                    f"{set_name:<14} {name:<24} {cond:<10} {t.shown_jaw_rmse:9.3f} "
+                    f"{t.closures_found:>4}/{t.closures:<4} {t.closure_precision:5.2f} "
+                    f"{100 * t.vowels_closed_share:7.1f}% {1000 * t.latency_p95:6.0f} {t.rtf:6.3f}"
+                )
                 print(lines[-1], file=sys.stderr, flush=True)
     print("\n".join(lines))
     if args.json:
@@ -237,30 +252,51 @@ def recogniser_table(args: argparse.Namespace) -> int:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("paths", nargs="*", default=["tests/data/librivox"])
     parser.add_argument("--json", metavar="PATH")
-    parser.add_argument("--frontend", action="store_true",
-                        help="the front-end table (noise suppression, VAD)")
-    parser.add_argument("--recogniser", action="store_true",
-                        help="the recogniser table (the trained model beside the allphone search)")
-    parser.add_argument("--confusion", action="store_true",
-                        help="the recogniser's FUs against the reference's, frame by frame (with --labels: "
-                             "the test speakers)")
+    parser.add_argument(
+        "--frontend", action="store_true", help="the front-end table (noise suppression, VAD)"
+    )
+    parser.add_argument(
+        "--recogniser",
+        action="store_true",
+        help="the recogniser table (the trained model beside the allphone search)",
+    )
+    parser.add_argument(
+        "--confusion",
+        action="store_true",
+        help="the recogniser's FUs against the reference's, frame by frame (with --labels: "
+        "the test speakers)",
+    )
     parser.add_argument("--labels", metavar="DIR", help="recogniser table: labels of the speech sets")
-    parser.add_argument("--audio", action="append", default=[], metavar="DIR",
-                        help="recogniser table: where the labelled recordings are")
+    parser.add_argument(
+        "--audio",
+        action="append",
+        default=[],
+        metavar="DIR",
+        help="recogniser table: where the labelled recordings are",
+    )
     parser.add_argument("--analyses", nargs="+", help="recogniser table: model, allphone, settled")
-    parser.add_argument("--conditions", nargs="+",
-                        help="recogniser table: clean, 'pink 20', 'babble 10', ...")
+    parser.add_argument(
+        "--conditions", nargs="+", help="recogniser table: clean, 'pink 20', 'babble 10', ..."
+    )
     parser.add_argument("--snr", type=float, nargs="*", default=[20.0, 10.0])
     parser.add_argument("--noise", nargs="+", default=["pink", "babble"])
     parser.add_argument("--only", nargs="+", help="front-end variants to run (names as in the table)")
-    parser.add_argument("--words", choices=("whisper", "pocketsphinx"), default="whisper",
-                        help="the settling pass's words for the front-end table")
-    parser.add_argument("--damage", action="store_true",
-                        help="also clipped, DC offset, telephone band, quiet/loud and a 30 dB jump")
+    parser.add_argument(
+        "--words",
+        choices=("whisper", "pocketsphinx"),
+        default="whisper",
+        help="the settling pass's words for the front-end table",
+    )
+    parser.add_argument(
+        "--damage",
+        action="store_true",
+        help="also clipped, DC offset, telephone band, quiet/loud and a 30 dB jump",
+    )
     parser.add_argument("--allphone-wip", type=float, help="the allphone search's phone insertion weight")
     parser.add_argument("--no-alone", action="store_true", help="skip the noise-alone rows")
     parser.add_argument("--alone-dbfs", type=float, default=-40.0, help="the level of the noise alone")
@@ -279,8 +315,11 @@ def main() -> int:
         for c in clips:
             t0 = time.process_time()
             ev = analyze_offline(audio[c.name], search=search)
-            scores.append(score(c.name, "offline", ev, c.reference, len(audio[c.name]) / 16000,
-                                time.process_time() - t0))
+            scores.append(
+                score(
+                    c.name, "offline", ev, c.reference, len(audio[c.name]) / 16000, time.process_time() - t0
+                )
+            )
         rows.append((f"offline {search}", total(scores)))
         print(f"done: offline {search}", file=sys.stderr, flush=True)
     for name, config in VARIANTS.items():
@@ -290,14 +329,18 @@ def main() -> int:
             scores.append(score(c.name, "streaming", ev, c.reference, len(audio[c.name]) / 16000, cpu))
         rows.append((name, total(scores)))
         print(f"done: {name}", file=sys.stderr, flush=True)
-    print(f"{'variant':<28} {'jaw°':>6} {'lip':>6} {'recall':>8} {'prec':>8} "
-          f"{'p50ms':>6} {'p95ms':>6} {'RTF':>6} {'ev/s':>5}")
+    print(
+        f"{'variant':<28} {'jaw°':>6} {'lip':>6} {'recall':>8} {'prec':>8} "
+        f"{'p50ms':>6} {'p95ms':>6} {'RTF':>6} {'ev/s':>5}"
+    )
     for name, s in rows:
         p50 = f"{1000 * s.latency_p50:6.0f}" if s.latencies else f"{'-':>6}"
         p95 = f"{1000 * s.latency_p95:6.0f}" if s.latencies else f"{'-':>6}"
-        print(f"{name:<28} {s.jaw_rmse:6.3f} {s.lip_rmse:6.3f} {s.closures_found:>4}/{s.closures:<3} "
-              f"{s.closures_confirmed:>4}/{s.closures_analysed:<3} {p50} {p95} {s.rtf:6.3f} "
-              f"{s.events / s.duration:5.0f}")
+        print(
+            f"{name:<28} {s.jaw_rmse:6.3f} {s.lip_rmse:6.3f} {s.closures_found:>4}/{s.closures:<3} "
+            f"{s.closures_confirmed:>4}/{s.closures_analysed:<3} {p50} {p95} {s.rtf:6.3f} "
+            f"{s.events / s.duration:5.0f}"
+        )
     if args.json:
         Path(args.json).write_text(json.dumps({n: s.as_json() for n, s in rows}, indent=2) + "\n")
     return 0

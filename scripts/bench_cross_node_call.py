@@ -154,6 +154,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{'fps':>6} {'underruns':>9}")  # fmt: skip
     print(head)
     print("-" * len(head))
+
     def f(value: object, width: int) -> str:
         return f"{value:>{width}.1f}" if isinstance(value, (int, float)) else f"{'-':>{width}}"
 
@@ -167,11 +168,13 @@ def main(argv: list[str] | None = None) -> int:
         summary[mode] = {k: statistics.median(float(r[k] or 0.0) for r in mine)  # type: ignore[arg-type]
                          for k in ("m2e_p50_ms", "m2e_p95_ms", "m2e_p99_ms", "av_sync_p95_ms")}  # fmt: skip
     diff = {k: summary["two relays"][k] - summary["one relay"][k] for k in summary["one relay"]}
-    print(f"\nmedian of {args.runs}: mouth-to-ear p50 {summary['one relay']['m2e_p50_ms']:.1f} -> "
-          f"{summary['two relays']['m2e_p50_ms']:.1f} ms ({diff['m2e_p50_ms']:+.1f}), p95 "
-          f"{summary['one relay']['m2e_p95_ms']:.1f} -> {summary['two relays']['m2e_p95_ms']:.1f} ms "
-          f"({diff['m2e_p95_ms']:+.1f}), p99 {diff['m2e_p99_ms']:+.1f} ms, AV sync p95 "
-          f"{diff['av_sync_p95_ms']:+.1f} ms (target: within 5 ms); load {os.getloadavg()[0]:.1f}")
+    print(
+        f"\nmedian of {args.runs}: mouth-to-ear p50 {summary['one relay']['m2e_p50_ms']:.1f} -> "
+        f"{summary['two relays']['m2e_p50_ms']:.1f} ms ({diff['m2e_p50_ms']:+.1f}), p95 "
+        f"{summary['one relay']['m2e_p95_ms']:.1f} -> {summary['two relays']['m2e_p95_ms']:.1f} ms "
+        f"({diff['m2e_p95_ms']:+.1f}), p99 {diff['m2e_p99_ms']:+.1f} ms, AV sync p95 "
+        f"{diff['av_sync_p95_ms']:+.1f} ms (target: within 5 ms); load {os.getloadavg()[0]:.1f}"
+    )
     if args.json:
         path = Path(args.json)
         path.parent.mkdir(parents=True, exist_ok=True)

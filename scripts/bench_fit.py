@@ -74,14 +74,18 @@ def main() -> int:
         print(f"\n{path.name}: fit {r['fit_seconds']} s, model {r['model_bytes']} bytes")
         print(f"{'proportion (/ eye distance)':<30}{'photo':>8}{'render':>8}{'error':>8}{'default':>9}")
         for name in r["names"]:  # type: ignore[attr-defined]
-            print(f"{name:<30}{p['photo'][name]:>8.3f}{p['render'][name]:>8.3f}"
-                  f"{100 * p['error'][name]:>7.1f}%{p['default_head'][name]:>9.3f}")
+            print(
+                f"{name:<30}{p['photo'][name]:>8.3f}{p['render'][name]:>8.3f}"
+                f"{100 * p['error'][name]:>7.1f}%{p['default_head'][name]:>9.3f}"
+            )
         print(f"{'face size vs the default head':<30}{r['face_size_vs_default']:>24.3f}")
         openings = r["mouth_opening_px"]
         assert isinstance(openings, dict)
         print("mouth opening px              " + "  ".join(f"{k} {v:g}" for k, v in openings.items()))
-        print(f"render 640x480                {r['render_fps']} fps "
-              f"(median frame: {r['render_fps_median']} fps)")
+        print(
+            f"render 640x480                {r['render_fps']} fps "
+            f"(median frame: {r['render_fps_median']} fps)"
+        )
     if args.json:
         print(json.dumps(results))
     return 0

@@ -43,10 +43,15 @@ COLUMNS = [
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--clips", type=Path, default=REPO / "tests" / "data" / "librivox",
-                        help="folder of ID.wav + ID.phone.json (default: the bundled clips)")
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--clips",
+        type=Path,
+        default=REPO / "tests" / "data" / "librivox",
+        help="folder of ID.wav + ID.phone.json (default: the bundled clips)",
+    )
     parser.add_argument("--sources", default="reference,analysis", help="FU sources to run (comma list)")
     parser.add_argument("--json", type=Path, metavar="PATH", help="also write every row as JSON")
     args = parser.parse_args(argv)
@@ -62,8 +67,9 @@ def main(argv: list[str] | None = None) -> int:
         print("the streaming analysis is not installed: skipping it", file=sys.stderr)
         sources.remove("analysis")
     rows: list[dict[str, object]] = []
-    header = f"{'clip':<6} {'source':<9} {'link':<12} " + " ".join(f"{title:>{len(fmt.format(0))}}"
-                                                             for _, title, fmt in COLUMNS)
+    header = f"{'clip':<6} {'source':<9} {'link':<12} " + " ".join(
+        f"{title:>{len(fmt.format(0))}}" for _, title, fmt in COLUMNS
+    )
     print(header)
     for clip in clips:
         samples = sim.read_audio(clip)
@@ -75,8 +81,12 @@ def main(argv: list[str] | None = None) -> int:
                 base = sim.ReferenceFuSource(sim.load_reference_spans(sim.reference_for(clip)))
             recorded = sim.RecordedFuSource.of(base, samples)
             for link, params in LINKS.items():
-                result = sim.simulate(samples, recorded, sim.SimulationConfig(**params),  # type: ignore[arg-type]
-                                      audio_name=clip.name)
+                result = sim.simulate(
+                    samples,
+                    recorded,
+                    sim.SimulationConfig(**params),  # type: ignore[arg-type]
+                    audio_name=clip.name,
+                )
                 row = result.as_dict() | {"clip": clip.stem, "link": link, "source": source_name}
                 rows.append(row)
                 cells = " ".join(fmt.format(row[key]) for key, _, fmt in COLUMNS)
@@ -92,9 +102,11 @@ def main(argv: list[str] | None = None) -> int:
             rmse = sum(float(r["pose_rmse_deg"]) for r in group) / len(group)  # type: ignore[arg-type]
             delay = sum(float(r["playout_delay_ms"]) for r in group) / len(group)  # type: ignore[arg-type]
             ok = m2e <= 250 and lag <= 33 and under == 0
-            print(f"  {source_name:<9} {link:<12} P mean {delay:5.0f} ms  m2e95 max {m2e:5.0f} ms  "
-                  f"|lag| max {lag:4.0f} ms  rmse mean {rmse:4.2f} deg  underruns {under}  "
-                  f"{'ok' if ok else 'MISSED'}")
+            print(
+                f"  {source_name:<9} {link:<12} P mean {delay:5.0f} ms  m2e95 max {m2e:5.0f} ms  "
+                f"|lag| max {lag:4.0f} ms  rmse mean {rmse:4.2f} deg  underruns {under}  "
+                f"{'ok' if ok else 'MISSED'}"
+            )
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
     return 0

@@ -70,6 +70,7 @@ PROBE_MARK = b"\xa4ping"
 #: Which event loop the spawned processes run (set from --loop).
 LOOP_ENV = "LIPSYNCH_BENCH_LOOP"
 
+
 def _cpu_seconds() -> float:
     t = os.times()
     return t.user + t.system
@@ -422,8 +423,12 @@ async def _run_load(
     for party in parties:
         party.client.close()
     await asyncio.gather(*(p.client.closed for p in parties))
-    return {"received": received, "latencies": array("d", latencies).tobytes(), "load_cpu_s": cpu,
-            "relay_latencies": array("d", relay_latencies).tobytes()}
+    return {
+        "received": received,
+        "latencies": array("d", latencies).tobytes(),
+        "load_cpu_s": cpu,
+        "relay_latencies": array("d", relay_latencies).tobytes(),
+    }
 
 
 def _quantiles(values: list[float]) -> dict[str, float]:
@@ -633,9 +638,11 @@ def run_phase(relay: str, phase: str, args: argparse.Namespace) -> PhaseResult:
         print(f"bench_relay: {relay} dropped {int(drops)} frames (by reason, since start: {why})",
               file=sys.stderr)  # fmt: skip
     publishes = _metric_sum(after, "lipsynch_redis_publishes_total") - _metric_sum(
-        before, "lipsynch_redis_publishes_total")
+        before, "lipsynch_redis_publishes_total"
+    )
     records = _metric_sum(after, 'lipsynch_cross_node_messages_total{direction="out"}') - _metric_sum(
-        before, 'lipsynch_cross_node_messages_total{direction="out"}')
+        before, 'lipsynch_cross_node_messages_total{direction="out"}'
+    )
     p50, p99 = _histogram_quantiles(after)
     # Where a cross-node frame's time goes (the nodes' own histograms, since start; bucket bounds):
     # the sender's node taking it to the receiver's node reading it, and a PUBLISH's reply.
@@ -711,9 +718,13 @@ def main(argv: list[str] | None = None) -> int:
         "--load-procs", type=int, default=2, help="load-generator processes sharing the calls (default 2)"
     )
     parser.add_argument("--repeat", type=int, default=1, help="rounds per relay, alternating (default 1)")
-    parser.add_argument("--loop", choices=("uvloop", "asyncio"), default="uvloop",
-                        help="event loop of the relays and the load processes (default uvloop, as "
-                             "'lipsynch server' runs when uvloop is installed)")
+    parser.add_argument(
+        "--loop",
+        choices=("uvloop", "asyncio"),
+        default="uvloop",
+        help="event loop of the relays and the load processes (default uvloop, as "
+        "'lipsynch server' runs when uvloop is installed)",
+    )
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     args = parser.parse_args(argv)
     unknown = {r for r in args.relays.split(",") if r} - {"lipsynch", "cluster", "bare"}

@@ -19,14 +19,18 @@ from lipsynch.client.face.benchmark import run_benchmark
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--frames", type=int, default=300)
     parser.add_argument("--sizes", default="640x480,320x240,1280x720")
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     parser.add_argument("--model", metavar="FILE.face", help="a fitted face from 'lipsynch model'")
-    parser.add_argument("--scales", default="1",
-                        help="comma-separated shares of each side to draw at before stretching (default 1)")
+    parser.add_argument(
+        "--scales",
+        default="1",
+        help="comma-separated shares of each side to draw at before stretching (default 1)",
+    )
     args = parser.parse_args(argv)
     model = texture = None
     if args.model:
@@ -35,15 +39,19 @@ def main(argv: list[str] | None = None) -> int:
         face = face_from_model(args.model)
         model, texture = face.model(), face.texture()
     results = []
-    print(f"{'size':>10} {'scale':>5} {'fps':>7} {'deform':>8} {'normals':>8} {'draw+read':>10} "
-          f"{'p95 ms':>7}")
+    print(
+        f"{'size':>10} {'scale':>5} {'fps':>7} {'deform':>8} {'normals':>8} {'draw+read':>10} {'p95 ms':>7}"
+    )
     for spec in args.sizes.split(","):
         width, height = parse_size(spec)
         for scale in (float(s) for s in args.scales.split(",")):
             r = run_benchmark(width, height, args.frames, model=model, texture=texture, scale=scale)
             results.append(r.as_dict())
-            print(f"{spec:>10} {scale:5.2f} {r.fps:7.1f} {r.deform_ms:8.2f} {r.normals_ms:8.2f} "
-                  f"{r.draw_read_ms:10.2f} {r.p95_ms:7.2f}", flush=True)
+            print(
+                f"{spec:>10} {scale:5.2f} {r.fps:7.1f} {r.deform_ms:8.2f} {r.normals_ms:8.2f} "
+                f"{r.draw_read_ms:10.2f} {r.p95_ms:7.2f}",
+                flush=True,
+            )
     print(f"renderer: {results[0]['renderer'] if results else '?'}", file=sys.stderr)
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:

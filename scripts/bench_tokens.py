@@ -52,6 +52,7 @@ def measure(
     verifier: TokenVerifier, token: str, party: str, n: int, rounds: int
 ) -> tuple[list[float], list[float]]:
     """Microseconds per token per round: CPU time of this thread, and wall time (noisy on a busy machine)."""
+
     def once() -> None:
         try:
             verifier.verify(token, "room1", party)
@@ -65,8 +66,9 @@ def measure(
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--n", type=int, default=5000, help="tokens per round (default 5000)")
     parser.add_argument("--rounds", type=int, default=7, help="rounds per case (default 7)")
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")

@@ -43,8 +43,9 @@ from tests.web_support import (  # noqa: E402
 )
 
 
-async def python_to_browser(folder: Path, clip: Path, pw: object, webgl: str | None,
-                            extra: str = "", record: bool = True) -> dict[str, object]:
+async def python_to_browser(
+    folder: Path, clip: Path, pw: object, webgl: str | None, extra: str = "", record: bool = True
+) -> dict[str, object]:
     async with RelayProcess(folder) as relay:
         token = relay.token_for("bench")
         browser = await launch_chromium(pw, webgl=webgl)
@@ -54,8 +55,22 @@ async def python_to_browser(folder: Path, clip: Path, pw: object, webgl: str | N
             await wait_for(page, "s.state === 'waiting for the peer'")
             recorded_at = await start_recording(page) if record else 0.0
             patterns = [await play_sync_pattern(page)] if record else []
-            party = await start("call", "--server", relay.url, "--room", "bench", "--token", token,
-                                "--audio", str(clip), "--headless", "--party", "py", "--probe-every", "5")
+            party = await start(
+                "call",
+                "--server",
+                relay.url,
+                "--room",
+                "bench",
+                "--token",
+                token,
+                "--audio",
+                str(clip),
+                "--headless",
+                "--party",
+                "py",
+                "--probe-every",
+                "5",
+            )
             await wait_for(page, "s.audio_packets > 0", 90)
             await asyncio.sleep(6.5)
             s = await stats(page)
@@ -68,21 +83,30 @@ async def python_to_browser(folder: Path, clip: Path, pw: object, webgl: str | N
     recording: dict[str, object] = {}
     if record:
         (known,), call = await asyncio.to_thread(page_sync, webm, recorded_at, patterns)
-        recording = {"pattern_lag_ms": round(known.envelope_lag_ms, 1),
-                     "pattern_correlation": round(known.envelope_correlation, 2),
-                     "recording_lag_ms": round(call.model_lag_ms, 1),
-                     "recording_correlation": round(call.model_correlation, 2),
-                     "recording_envelope_lag_ms": round(call.envelope_lag_ms, 1),
-                     "recording_frames": call.frames}
-    return {**recording, "mouth_to_ear_ms": s["mouth_to_ear_ms"], "display_fps": s["display_fps"],
-            "av_sync_ms": s["av_sync_ms"], "fu_events": s["fu_events"],
-            "output_latency_ms": s["output_latency_ms"], "face": s["face"],
-            "face_buffer": s.get("face_buffer"),
-            "underruns": s["jitter"]["underruns"] if s.get("jitter") else None}
+        recording = {
+            "pattern_lag_ms": round(known.envelope_lag_ms, 1),
+            "pattern_correlation": round(known.envelope_correlation, 2),
+            "recording_lag_ms": round(call.model_lag_ms, 1),
+            "recording_correlation": round(call.model_correlation, 2),
+            "recording_envelope_lag_ms": round(call.envelope_lag_ms, 1),
+            "recording_frames": call.frames,
+        }
+    return {
+        **recording,
+        "mouth_to_ear_ms": s["mouth_to_ear_ms"],
+        "display_fps": s["display_fps"],
+        "av_sync_ms": s["av_sync_ms"],
+        "fu_events": s["fu_events"],
+        "output_latency_ms": s["output_latency_ms"],
+        "face": s["face"],
+        "face_buffer": s.get("face_buffer"),
+        "underruns": s["jitter"]["underruns"] if s.get("jitter") else None,
+    }
 
 
-async def browser_to_python(folder: Path, clip: Path, pw: object, webgl: str | None,
-                            extra: str = "") -> dict[str, object]:
+async def browser_to_python(
+    folder: Path, clip: Path, pw: object, webgl: str | None, extra: str = ""
+) -> dict[str, object]:
     from lipsynch.client.call.sync_check import check_recording
 
     mp4, figures = folder / "peer.mp4", folder / "peer.json"
@@ -90,8 +114,9 @@ async def browser_to_python(folder: Path, clip: Path, pw: object, webgl: str | N
         token = relay.token_for("bench2")
         common = ["--server", relay.url, "--room", "bench2", "--token", token]
         analyst = await start("analyst", *common)
-        party = await start("call", *common, "--headless", "--record", str(mp4), "--stats", str(figures),
-                            "--party", "py")
+        party = await start(
+            "call", *common, "--headless", "--record", str(mp4), "--stats", str(figures), "--party", "py"
+        )
         browser = await launch_chromium(pw, fake_audio=clip, webgl=webgl)
         try:
             page = await browser.new_page()
@@ -108,11 +133,15 @@ async def browser_to_python(folder: Path, clip: Path, pw: object, webgl: str | N
         await stop(analyst)
     report = json.loads(figures.read_text())
     check = check_recording(mp4)
-    return {"probes": probe_figures(report, sent),
-            "mouth_to_ear_ms": report["mouth_to_ear_ms"], "display_fps": report.get("display_fps"),
-            "av_sync_ms": report["av_sync_ms"], "fu": report["fu"]["emit_latency_ms"],
-            "recording_lag_ms": round(check.model_lag_ms, 1),
-            "recording_correlation": round(check.model_correlation, 2)}
+    return {
+        "probes": probe_figures(report, sent),
+        "mouth_to_ear_ms": report["mouth_to_ear_ms"],
+        "display_fps": report.get("display_fps"),
+        "av_sync_ms": report["av_sync_ms"],
+        "fu": report["fu"]["emit_latency_ms"],
+        "recording_lag_ms": round(check.model_lag_ms, 1),
+        "recording_correlation": round(check.model_correlation, 2),
+    }
 
 
 def first_load_bytes() -> int:
@@ -122,8 +151,14 @@ def first_load_bytes() -> int:
     return sum(p.stat().st_size for p in root.rglob("*") if p.is_file()) + len(static_files.inventory())
 
 
-async def run(clip: Path, webgl: str | None = None, scale: float | None = None, record: bool = True,
-              directions: tuple[str, ...] = ("down", "up"), keep: Path | None = None) -> dict[str, object]:
+async def run(
+    clip: Path,
+    webgl: str | None = None,
+    scale: float | None = None,
+    record: bool = True,
+    directions: tuple[str, ...] = ("down", "up"),
+    keep: Path | None = None,
+) -> dict[str, object]:
     from playwright.async_api import async_playwright
 
     results: dict[str, object] = {"first_load_bytes": first_load_bytes()}
@@ -144,48 +179,77 @@ async def run(clip: Path, webgl: str | None = None, scale: float | None = None, 
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--clip", type=Path, default=CLIP, help="the recording both parties send")
-    parser.add_argument("--webgl", choices=("mesa", "swiftshader"), default=None,
-                        help="WebGL backend (default: tests/browser.py's, mesa unless LIPSYNCH_WEBGL says)")
-    parser.add_argument("--scale", type=float, default=None,
-                        help="the face's drawing buffer over its on-screen size (default: the page's choice)")
-    parser.add_argument("--no-record", action="store_true",
-                        help="do not record the page (its recording takes some of the CPU)")
-    parser.add_argument("--direction", choices=("both", "down", "up"), default="both",
-                        help="down: Python -> browser only; up: browser -> Python only")
-    parser.add_argument("--keep", type=Path, metavar="DIR",
-                        help="keep the recordings (page.webm, peer.mp4) of the last run in DIR")
+    parser.add_argument(
+        "--webgl",
+        choices=("mesa", "swiftshader"),
+        default=None,
+        help="WebGL backend (default: tests/browser.py's, mesa unless LIPSYNCH_WEBGL says)",
+    )
+    parser.add_argument(
+        "--scale",
+        type=float,
+        default=None,
+        help="the face's drawing buffer over its on-screen size (default: the page's choice)",
+    )
+    parser.add_argument(
+        "--no-record",
+        action="store_true",
+        help="do not record the page (its recording takes some of the CPU)",
+    )
+    parser.add_argument(
+        "--direction",
+        choices=("both", "down", "up"),
+        default="both",
+        help="down: Python -> browser only; up: browser -> Python only",
+    )
+    parser.add_argument(
+        "--keep",
+        type=Path,
+        metavar="DIR",
+        help="keep the recordings (page.webm, peer.mp4) of the last run in DIR",
+    )
     parser.add_argument("--runs", type=int, default=1, help="run the whole benchmark this many times")
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     args = parser.parse_args(argv)
     directions = ("down", "up") if args.direction == "both" else (args.direction,)
     runs = []
-    print(f"{'run':>3} {'direction':<18} {'m2e p50':>8} {'m2e p95':>8} {'n':>4} {'fps':>6} "
-          f"{'AV sync p95':>12} {'rec lag':>8} {'rec corr':>8} {'pattern':>8}")
+    print(
+        f"{'run':>3} {'direction':<18} {'m2e p50':>8} {'m2e p95':>8} {'n':>4} {'fps':>6} "
+        f"{'AV sync p95':>12} {'rec lag':>8} {'rec corr':>8} {'pattern':>8}"
+    )
     for k in range(args.runs):
-        results = asyncio.run(run(args.clip, args.webgl, args.scale, not args.no_record, directions,
-                                  args.keep))
+        results = asyncio.run(
+            run(args.clip, args.webgl, args.scale, not args.no_record, directions, args.keep)
+        )
         runs.append(results)
-        for name, key in (("Python -> browser", "python_to_browser"),
-                          ("browser -> Python", "browser_to_python")):
+        for name, key in (
+            ("Python -> browser", "python_to_browser"),
+            ("browser -> Python", "browser_to_python"),
+        ):
             r = results.get(key)
             if r is None:
                 continue
             m2e, sync = r["mouth_to_ear_ms"], r["av_sync_ms"]  # type: ignore[index]
-            print(f"{k + 1:>3} {name:<18} {m2e['p50']!s:>8} {m2e['p95']!s:>8} {m2e['count']!s:>4} "
-                  f"{r['display_fps']!s:>6} {sync.get('p95_abs', sync.get('p95'))!s:>12} "  # type: ignore[index]
-                  f"{r.get('recording_lag_ms', '-')!s:>8} {r.get('recording_correlation', '-')!s:>8} "  # type: ignore[attr-defined]
-                  f"{r.get('pattern_lag_ms', '-')!s:>8}")  # type: ignore[attr-defined]
+            print(
+                f"{k + 1:>3} {name:<18} {m2e['p50']!s:>8} {m2e['p95']!s:>8} {m2e['count']!s:>4} "
+                f"{r['display_fps']!s:>6} {sync.get('p95_abs', sync.get('p95'))!s:>12} "  # type: ignore[index]
+                f"{r.get('recording_lag_ms', '-')!s:>8} {r.get('recording_correlation', '-')!s:>8} "  # type: ignore[attr-defined]
+                f"{r.get('pattern_lag_ms', '-')!s:>8}"
+            )  # type: ignore[attr-defined]
         probes = results.get("browser_to_python", {}).get("probes")  # type: ignore[attr-defined]
         if probes:
-            print(f"    the page's probes at the Python party: {probes['count']} (of {probes['sent']} sent, "
-                  f"{probes['distinct_captures']} capture stamps), mouth-to-ear p5 {probes['p5']} p50 "
-                  f"{probes['p50']} p95 {probes['p95']} max {probes['max']} ms, {probes['distinct']} "
-                  f"distinct values; capture stamps against the sample clock p5/p95 "
-                  f"{probes['capture_vs_samples_ms']} ms; sent after capture p50/p95 "
-                  f"{probes['send_after_capture_ms']} ms")
+            print(
+                f"    the page's probes at the Python party: {probes['count']} (of {probes['sent']} sent, "
+                f"{probes['distinct_captures']} capture stamps), mouth-to-ear p5 {probes['p5']} p50 "
+                f"{probes['p50']} p95 {probes['p95']} max {probes['max']} ms, {probes['distinct']} "
+                f"distinct values; capture stamps against the sample clock p5/p95 "
+                f"{probes['capture_vs_samples_ms']} ms; sent after capture p50/p95 "
+                f"{probes['send_after_capture_ms']} ms"
+            )
             points = ", ".join(f"{m:.1f}: {v:.1f}" for m, v in probes["timeline"])
             print(f"    timeline (media s: ms): {points}")
     print("rec lag: the picture's lag behind the sound (ms, + late) from a recording of what was shown and")

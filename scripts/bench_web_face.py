@@ -80,12 +80,17 @@ def measure(seconds: float, width: int, height: int, webgl: str | None = None) -
             cpu_before = descendants_cpu_seconds()
             run = page.evaluate("([poses, s]) => window.measureFps(poses, s)", [poses, seconds])
             cpu = descendants_cpu_seconds() - cpu_before
-            loaded = page.evaluate("() => performance.getEntriesByType('resource')"
-                                   ".map(e => [e.name, e.transferSize, e.encodedBodySize])")
+            loaded = page.evaluate(
+                "() => performance.getEntriesByType('resource')"
+                ".map(e => [e.name, e.transferSize, e.encodedBodySize])"
+            )
         finally:
             context.close()
-    files = {name.rsplit("/", 1)[-1]: {"transfer": transfer, "body": body} for name, transfer, body in loaded
-             if name.rsplit("/", 1)[-1] in FACE_FILES}
+    files = {
+        name.rsplit("/", 1)[-1]: {"transfer": transfer, "body": body}
+        for name, transfer, body in loaded
+        if name.rsplit("/", 1)[-1] in FACE_FILES
+    }
     intervals, render_ms = run["intervals"], run["renderMs"]
     return {
         "renderer": info["renderer"],
@@ -109,12 +114,17 @@ def measure(seconds: float, width: int, height: int, webgl: str | None = None) -
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--seconds", type=float, default=5.0, help="length of the measured loop (default 5)")
     parser.add_argument("--size", default="640x480", help="canvas size (default 640x480)")
-    parser.add_argument("--webgl", choices=sorted(WEBGL_ARGS), default=None,
-                        help="WebGL backend (default: tests/browser.py's, mesa unless LIPSYNCH_WEBGL says)")
+    parser.add_argument(
+        "--webgl",
+        choices=sorted(WEBGL_ARGS),
+        default=None,
+        help="WebGL backend (default: tests/browser.py's, mesa unless LIPSYNCH_WEBGL says)",
+    )
     parser.add_argument("--json", metavar="PATH", help="also write the result as JSON")
     args = parser.parse_args(argv)
     if not 0.5 <= args.seconds <= 600:

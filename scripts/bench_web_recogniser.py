@@ -66,7 +66,7 @@ def python_figures(samples: np.ndarray) -> dict[str, Any]:
     events = 0
     t0 = time.perf_counter()
     for s in range(0, len(samples), 320):
-        events += len(analyzer.feed(AudioBlock(samples[s:s + 320], s)))
+        events += len(analyzer.feed(AudioBlock(samples[s : s + 320], s)))
     wall = time.perf_counter() - t0
     return {"seconds": len(samples) / 16000, "cpu_s": analyzer.cpu_seconds, "wall_s": wall, "events": events}
 
@@ -99,14 +99,19 @@ def main() -> int:
         ("python: NetAnalyzer (thread CPU)", 1000 * py["cpu_s"] / py["seconds"]),
     ]
     stale = "" if js["events"] == py["events"] else " (a stale export? see client/analysis/web_model.py)"
-    print(f"{js['seconds']:.0f} s of audio, {js['channels']} channels, {js['layers']} layers; "
-          f"{js['events']} FU events in the page, {py['events']} in Python{stale}")
+    print(
+        f"{js['seconds']:.0f} s of audio, {js['channels']} channels, {js['layers']} layers; "
+        f"{js['events']} FU events in the page, {py['events']} in Python{stale}"
+    )
     print(f"{'':34} {'ms per s':>9} {'RTF':>7}")
     for name, ms in rows:
         print(f"{name:34} {ms:9.1f} {ms / 1000:7.3f}")
     if args.json:
-        args.json.write_text(json.dumps({"chromium": js, "python": py,
-                                         "table": {name: round(ms, 2) for name, ms in rows}}, indent=1))
+        args.json.write_text(
+            json.dumps(
+                {"chromium": js, "python": py, "table": {name: round(ms, 2) for name, ms in rows}}, indent=1
+            )
+        )
     return 0
 
 

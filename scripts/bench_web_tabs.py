@@ -29,8 +29,9 @@ from tests.browser import launch_chromium_async as launch_chromium  # noqa: E402
 from tests.web_support import CLIP, RelayProcess, start, stats, stop, two_windows, wait_for  # noqa: E402
 
 
-async def two_tabs(folder: Path, seconds: float, extra: str, webgl: str | None,
-                   flags: tuple[str, ...] = ()) -> dict[str, object]:
+async def two_tabs(
+    folder: Path, seconds: float, extra: str, webgl: str | None, flags: tuple[str, ...] = ()
+) -> dict[str, object]:
     from playwright.async_api import async_playwright
 
     async with RelayProcess(folder) as relay, async_playwright() as pw:
@@ -91,8 +92,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scale", type=float, default=None, help="the face's drawing scale (?scale=)")
     parser.add_argument("--webgl", choices=("mesa", "swiftshader"), default=None)
     parser.add_argument("--runs", type=int, default=1)
-    parser.add_argument("--chromium-flag", action="append", default=[], metavar="FLAG",
-                        help="one more Chromium command-line flag (repeatable), to try another drawing path")
+    parser.add_argument(
+        "--chromium-flag",
+        action="append",
+        default=[],
+        metavar="FLAG",
+        help="one more Chromium command-line flag (repeatable), to try another drawing path",
+    )
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     args = parser.parse_args(argv)
     extra = f"&scale={args.scale}" if args.scale else ""
@@ -102,14 +108,18 @@ def main(argv: list[str] | None = None) -> int:
             r = asyncio.run(two_tabs(Path(tmp), args.seconds, extra, args.webgl, tuple(args.chromium_flag)))
         runs.append(r)
         print(f"run {k + 1}: {r['seconds']} s measured, load average {r['load_average']}")
-        print(f"  {'tab':<5} {'m2e p50':>8} {'m2e p95':>8} {'n':>4} {'fps':>6} {'rAF/s':>6} {'AV p95':>7} "
-              f"{'underruns':>9} {'delay':>6} {'buffer':>10}")
+        print(
+            f"  {'tab':<5} {'m2e p50':>8} {'m2e p95':>8} {'n':>4} {'fps':>6} {'rAF/s':>6} {'AV p95':>7} "
+            f"{'underruns':>9} {'delay':>6} {'buffer':>10}"
+        )
         for i, t in enumerate(r["tabs"]):  # type: ignore[attr-defined]
             m2e, jit = t["mouth_to_ear_ms"], t["jitter"] or {}
-            print(f"  {i:<5} {m2e['p50']!s:>8} {m2e['p95']!s:>8} {m2e['count']!s:>4} "
-                  f"{t['display_fps']!s:>6} {t['animation_fps']!s:>6} "
-                  f"{t['av_sync_ms'].get('p95_abs')!s:>7} {jit.get('underruns')!s:>9} "
-                  f"{t['playout_delay_ms']!s:>6} {t['face_buffer']!s:>10}")
+            print(
+                f"  {i:<5} {m2e['p50']!s:>8} {m2e['p95']!s:>8} {m2e['count']!s:>4} "
+                f"{t['display_fps']!s:>6} {t['animation_fps']!s:>6} "
+                f"{t['av_sync_ms'].get('p95_abs')!s:>7} {jit.get('underruns')!s:>9} "
+                f"{t['playout_delay_ms']!s:>6} {t['face_buffer']!s:>10}"
+            )
         print(f"  {'process kind':<36} {'n':>3} {'% of a core':>12}")
         total = 0.0
         for row in r["cpu_percent_of_a_core"]:  # type: ignore[attr-defined]

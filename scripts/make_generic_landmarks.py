@@ -17,8 +17,10 @@ from lipsynch.client.face.fit import measure_generic_landmarks
 def main() -> None:
     points = measure_generic_landmarks()
     out = Path(__file__).resolve().parent.parent / "client" / "face" / "generic_landmarks.json"
-    data = {"detector": "mediapipe face mesh (468 points), default head rendered at 1280x960",
-            "points": [[round(float(x), 5), round(float(y), 5)] for x, y in points]}
+    data = {
+        "detector": "mediapipe face mesh (468 points), default head rendered at 1280x960",
+        "points": [[round(float(x), 5), round(float(y), 5)] for x, y in points],
+    }
     out.write_text(json.dumps(data, separators=(",", ":")) + "\n", encoding="utf-8")
     print(out)
 

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The test command: installs what is missing, then lints, type-checks common/
-# strictly and runs the whole test suite. Extra arguments go to pytest.
+# The test command: installs what is missing, then lints, checks formatting,
+# type-checks strictly and runs the whole test suite. Extra arguments go to pytest.
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$here"
@@ -8,6 +8,7 @@ bash scripts/bootstrap.sh
 
 echo "== ruff"
 .venv/bin/ruff check common server client tests scripts
+.venv/bin/ruff format --check common server client tests scripts
 echo "== mypy --strict (common/)"
 bash scripts/typecheck.sh
 echo "== pytest"

@@ -56,8 +56,9 @@ def events_of(logp: np.ndarray, net: PhoneNet, settings: DecoderSettings, frames
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("labels")
     parser.add_argument("--audio", action="append", default=[])
     parser.add_argument("--weights", default=str(BUNDLED))
@@ -74,7 +75,7 @@ def main() -> int:
     wanted = {f"{c}:{s}" for (c, s), split in read_splits().items() if split == args.split}
     clips = [c for c in find_clips([args.labels], args.audio) if c.speaker in wanted]
     if args.limit:
-        clips = clips[:args.limit]
+        clips = clips[: args.limit]
     audio = {c.name: read_audio_file(c.audio) for c in clips}
     babble = list(audio.values())
     conditions = {"clean": None, "babble 10 dB": NoiseSpec(10.0, "babble")}
@@ -92,29 +93,53 @@ def main() -> int:
     grid = list(itertools.product(args.lags, args.penalties, args.priors, args.bonuses, args.pose_weights))
     for i, (lag, pen, prior, bonus, pose) in enumerate(grid):
         settings = DecoderSettings(lag, pen, prior, bonus, pose)
-        row: dict[str, object] = {"lag": lag, "switch_penalty": pen, "prior_weight": prior,
-                                  "closure_bonus": bonus, "pose_weight": pose}
+        row: dict[str, object] = {
+            "lag": lag,
+            "switch_penalty": pen,
+            "prior_weight": prior,
+            "closure_bonus": bonus,
+            "pose_weight": pose,
+        }
         for cond in conditions:
-            scores = [score(c.name, "streaming", events_of(lp, net, settings, n), c.reference,
-                            len(audio[c.name]) / RATE, 0.0) for c, (lp, n) in zip(clips, posteriors[cond],
-                                                                                   strict=True)]
+            scores = [
+                score(
+                    c.name,
+                    "streaming",
+                    events_of(lp, net, settings, n),
+                    c.reference,
+                    len(audio[c.name]) / RATE,
+                    0.0,
+                )
+                for c, (lp, n) in zip(clips, posteriors[cond], strict=True)
+            ]
             t = total(scores)
-            row[cond] = {"shown_jaw": t.shown_jaw_rmse, "recall": t.closure_recall,
-                         "precision": t.closure_precision, "vowels_closed": t.vowels_closed_share,
-                         "emit_p95": t.latency_p95}
+            row[cond] = {
+                "shown_jaw": t.shown_jaw_rmse,
+                "recall": t.closure_recall,
+                "precision": t.closure_precision,
+                "vowels_closed": t.vowels_closed_share,
+                "emit_p95": t.latency_p95,
+            }
         results.append(row)
         print(f"[{i + 1}/{len(grid)}] {row}", file=sys.stderr, flush=True)
     results.sort(key=lambda r: r["clean"]["shown_jaw"] + r["babble 10 dB"]["shown_jaw"])  # type: ignore[index]
-    head = (f"{'lag':>3} {'pen':>4} {'prior':>5} {'bonus':>5} {'pose':>4} | {'jaw°':>6} {'recall':>6} "
-            f"{'prec':>5} {'v.cl%':>5} | {'jaw° 10dB':>9} {'recall':>6} {'prec':>5} {'v.cl%':>5}")
+    head = (
+        f"{'lag':>3} {'pen':>4} {'prior':>5} {'bonus':>5} {'pose':>4} | {'jaw°':>6} {'recall':>6} "
+        f"{'prec':>5} {'v.cl%':>5} | {'jaw° 10dB':>9} {'recall':>6} {'prec':>5} {'v.cl%':>5}"
+    )
     print(head)
     for r in results:
         c, n = r["clean"], r["babble 10 dB"]
-        figures = [f"{x['shown_jaw']:6.3f} {x['recall']:6.3f} {x['precision']:5.2f} "  # type: ignore[index]
-                   f"{100 * x['vowels_closed']:5.1f}" for x in (c, n)]  # type: ignore[index]
-        print(f"{r['lag']:>3} {r['switch_penalty']:>4} {r['prior_weight']:>5} {r['closure_bonus']:>5} "
-              f"{r['pose_weight']:>4} | "
-              f"{figures[0]} | {figures[1]}")
+        figures = [
+            f"{x['shown_jaw']:6.3f} {x['recall']:6.3f} {x['precision']:5.2f} "  # type: ignore[index]
+            f"{100 * x['vowels_closed']:5.1f}"
+            for x in (c, n)
+        ]  # type: ignore[index]
+        print(
+            f"{r['lag']:>3} {r['switch_penalty']:>4} {r['prior_weight']:>5} {r['closure_bonus']:>5} "
+            f"{r['pose_weight']:>4} | "
+            f"{figures[0]} | {figures[1]}"
+        )
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
     return 0

@@ -71,8 +71,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=DEFAULT_PORT,
         help=f"port to listen on, 0 for any free one (default {DEFAULT_PORT})",
     )
-    parser.add_argument("--key-file", "--secret-file", dest="key_file", metavar="F",
-                        help="the key file tokens are signed with (see above)")
+    parser.add_argument(
+        "--key-file",
+        "--secret-file",
+        dest="key_file",
+        metavar="F",
+        help="the key file tokens are signed with (see above)",
+    )
     parser.add_argument("--denylist", metavar="F", help="a file of revoked token ids (jti), one per line")
     parser.add_argument(
         "--clock-skew",

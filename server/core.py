@@ -209,10 +209,14 @@ class RelayCore:
     ) -> None:
         self.config = config
         #: Checks hello tokens; the adapter replaces its keys when the key file changes.
-        self.tokens = tokens if tokens is not None else TokenVerifier(
-            KeyRing.single(config.secret),
-            clock_skew=config.clock_skew,
-            accept_room_tokens=config.accept_room_tokens,
+        self.tokens = (
+            tokens
+            if tokens is not None
+            else TokenVerifier(
+                KeyRing.single(config.secret),
+                clock_skew=config.clock_skew,
+                accept_room_tokens=config.accept_room_tokens,
+            )
         )
         self.metrics = metrics if metrics is not None else RelayMetrics()
         self.wall_clock = wall_clock
@@ -317,9 +321,12 @@ class RelayCore:
         if isinstance(msg, FaceChunk):
             party.face_bytes += len(msg.data)
             if party.face_bytes > FACE_BYTES_PER_CONNECTION:
-                return self._refuse(party, close_codes.BAD_MESSAGE,
-                                    f"face model sent too often (over {FACE_BYTES_PER_CONNECTION} bytes)",
-                                    "face_limit")
+                return self._refuse(
+                    party,
+                    close_codes.BAD_MESSAGE,
+                    f"face model sent too often (over {FACE_BYTES_PER_CONNECTION} bytes)",
+                    "face_limit",
+                )
         if isinstance(msg, Ping):
             data = encode(Ping(msg.id, {**msg.stamps, SERVER_RX_PING: self.wall_clock()}))
         elif isinstance(msg, Pong):
@@ -395,8 +402,18 @@ class RelayCore:
                 room = party.room
                 actions += self._detach(party)[1]
                 if remote is not None and room is not None:
-                    actions.append(Forward(remote.node, (LEFT, room.name, remote.party_id, party.party_id,
-                                                         clip_reason(f"peer's relay stopped: {reason}"))))
+                    actions.append(
+                        Forward(
+                            remote.node,
+                            (
+                                LEFT,
+                                room.name,
+                                remote.party_id,
+                                party.party_id,
+                                clip_reason(f"peer's relay stopped: {reason}"),
+                            ),
+                        )
+                    )
                 party.queue.clear()
                 actions.append(Close(party.conn_id, close_codes.GOING_AWAY, clip_reason(reason)))
         self._pending_controls.clear()  # everyone is closing: nobody to tell
@@ -718,8 +735,9 @@ class RelayCore:
         party.remote = None
         peer, actions = self._detach(party)
         if remote is not None and room is not None:
-            actions.append(Forward(remote.node, (LEFT, room.name, remote.party_id, party.party_id,
-                                                 clip_reason(reason))))
+            actions.append(
+                Forward(remote.node, (LEFT, room.name, remote.party_id, party.party_id, clip_reason(reason)))
+            )
         while self._pending_controls:
             receiver, msg = self._pending_controls.pop()
             actions += self._control(receiver, msg)

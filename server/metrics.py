@@ -186,8 +186,12 @@ class RelayMetrics:
         histogram(out, "redis_roundtrip_seconds", "A PING to Redis and back, each heartbeat.", c.roundtrip)
         histogram(out, "redis_publish_seconds", "One pipelined PUBLISH of a batch until Redis answered.",
                   c.publish)  # fmt: skip
-        histogram(out, "cross_node_transit_seconds",
-                  "The sender's node receiving a frame to this node receiving it (wall clocks).", c.transit)
+        histogram(
+            out,
+            "cross_node_transit_seconds",
+            "The sender's node receiving a frame to this node receiving it (wall clocks).",
+            c.transit,
+        )
 
 
 def histogram(out: list[str], name: str, help_text: str, hist: Histogram) -> None:

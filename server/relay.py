@@ -410,10 +410,14 @@ class RelayServer:
 
 def _static(found: static_files.StaticResponse) -> Response:
     """The web participant's files (`web.static_files`), uncached so a new build shows at once."""
-    headers = Headers([
-        ("Content-Type", found.content_type), ("Content-Length", str(len(found.body))),
-        ("Cache-Control", "no-cache"), ("X-Content-Type-Options", "nosniff"),
-    ])
+    headers = Headers(
+        [
+            ("Content-Type", found.content_type),
+            ("Content-Length", str(len(found.body))),
+            ("Cache-Control", "no-cache"),
+            ("X-Content-Type-Options", "nosniff"),
+        ]
+    )
     return Response(found.status.value, found.status.phrase, headers, found.body)
 
 

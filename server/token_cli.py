@@ -46,10 +46,15 @@ def parse_ttl(text: str) -> float:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("room", help="room name: 1-64 of A-Z a-z 0-9 . _ -")
     parser.add_argument("--party", metavar="NAME", help="the party's name (default: any party in the room)")
-    parser.add_argument("--ttl", default="1h", metavar="DURATION",
-                        help="how long the token admits: 90s, 15m, 1h, 7d (default 1h)")
-    parser.add_argument("--key-file", "--secret-file", dest="key_file", metavar="F",
-                        help="the server's key file (see above)")
+    parser.add_argument(
+        "--ttl",
+        default="1h",
+        metavar="DURATION",
+        help="how long the token admits: 90s, 15m, 1h, 7d (default 1h)",
+    )
+    parser.add_argument(
+        "--key-file", "--secret-file", dest="key_file", metavar="F", help="the server's key file (see above)"
+    )
     parser.add_argument("--kid", metavar="KID", help="sign with this key of the key file (default: the last)")
     parser.add_argument("--json", action="store_true", help="print the token and its claims as JSON")
 

@@ -56,8 +56,13 @@ def chromium_args(webgl: str | None = None) -> list[str]:
     return [*COMMON_ARGS, *WEBGL_ARGS[webgl or webgl_backend()]]
 
 
-def launch_chromium(playwright: Any, *, fake_audio: Path | None = None,
-                    extra_args: tuple[str, ...] = (), webgl: str | None = None) -> Any:
+def launch_chromium(
+    playwright: Any,
+    *,
+    fake_audio: Path | None = None,
+    extra_args: tuple[str, ...] = (),
+    webgl: str | None = None,
+) -> Any:
     """A persistent Chromium context on a fresh user-data-dir (removed when the context closes).
 
     With `fake_audio` (a WAV file), the page's microphone is that file and
@@ -65,11 +70,18 @@ def launch_chromium(playwright: Any, *, fake_audio: Path | None = None,
     """
     args = chromium_args(webgl) + list(extra_args)
     if fake_audio is not None:
-        args += ["--use-fake-ui-for-media-stream", "--use-fake-device-for-media-stream",
-                 f"--use-file-for-fake-audio-capture={fake_audio}"]
+        args += [
+            "--use-fake-ui-for-media-stream",
+            "--use-fake-device-for-media-stream",
+            f"--use-file-for-fake-audio-capture={fake_audio}",
+        ]
     profile = tempfile.mkdtemp(prefix="lipsynch-chromium-")
     context = playwright.chromium.launch_persistent_context(
-        profile, executable_path=CHROMIUM, headless=True, args=args, ignore_default_args=["--headless"],
+        profile,
+        executable_path=CHROMIUM,
+        headless=True,
+        args=args,
+        ignore_default_args=["--headless"],
     )
     context.on("close", lambda _: shutil.rmtree(profile, ignore_errors=True))
     return context
@@ -87,16 +99,27 @@ def chromium_or_skip() -> str:
     return str(found)
 
 
-async def launch_chromium_async(playwright: Any, *, fake_audio: Path | None = None,
-                                webgl: str | None = None, extra_args: tuple[str, ...] = ()) -> Any:
+async def launch_chromium_async(
+    playwright: Any,
+    *,
+    fake_audio: Path | None = None,
+    webgl: str | None = None,
+    extra_args: tuple[str, ...] = (),
+) -> Any:
     """A persistent headless Chromium context on a fresh profile (close it when done)."""
     args = [*chromium_args(webgl), "--autoplay-policy=no-user-gesture-required", *extra_args]
     if fake_audio is not None:
-        args += ["--use-fake-ui-for-media-stream", "--use-fake-device-for-media-stream",
-                 f"--use-file-for-fake-audio-capture={fake_audio}"]
+        args += [
+            "--use-fake-ui-for-media-stream",
+            "--use-fake-device-for-media-stream",
+            f"--use-file-for-fake-audio-capture={fake_audio}",
+        ]
     profile = tempfile.mkdtemp(prefix="lipsynch-chromium-")
     context = await playwright.chromium.launch_persistent_context(
-        profile, executable_path=chromium_or_skip(), args=args, headless=True,
+        profile,
+        executable_path=chromium_or_skip(),
+        args=args,
+        headless=True,
         viewport={"width": 800, "height": 900},
     )
     original_close = context.close

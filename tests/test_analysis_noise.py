@@ -47,7 +47,7 @@ def test_noise_is_seeded_unit_rms_and_coloured() -> None:
     assert not np.array_equal(white, noise_signal("white", 16000, 4))
     pink = noise_signal("pink", 16000, 3)
     for x in (white, pink, noise_signal("fan", 16000, 3), noise_signal("keyboard", 16000, 3)):
-        assert np.sqrt(np.mean(x ** 2)) == pytest.approx(1.0)
+        assert np.sqrt(np.mean(x**2)) == pytest.approx(1.0)
     # white: as much power per Hz high as low; pink: far more low
     assert _band_power(white, 4000, 8000) == pytest.approx(_band_power(white, 0, 4000), rel=0.15)
     assert _band_power(pink, 100, 500) > 5 * _band_power(pink, 4000, 8000)
@@ -58,7 +58,7 @@ def test_babble_needs_speech_and_unknown_kinds_are_refused() -> None:
         noise_signal("babble", 1000, 0)
     speech = read_audio_file(CLIP)
     babble = noise_signal("babble", 8000, 0, [speech])
-    assert np.sqrt(np.mean(babble ** 2)) == pytest.approx(1.0)
+    assert np.sqrt(np.mean(babble**2)) == pytest.approx(1.0)
     with pytest.raises(InvalidInput, match="unknown noise"):
         noise_signal("rain", 1000, 0)
 
@@ -69,20 +69,26 @@ def test_mix_at_snr_sets_the_ratio_over_speech_frames(snr: float) -> None:
     noise = noise_signal("pink", len(speech), 1)
     mixed = mix_at_snr(speech, noise, snr)
     added = mixed.astype(np.float64) - speech
-    measured = 10 * np.log10(active_power(speech) / np.mean(added ** 2))
+    measured = 10 * np.log10(active_power(speech) / np.mean(added**2))
     assert measured == pytest.approx(snr, abs=0.1)
 
 
 def test_front_end_keeps_length_and_media_time() -> None:
-    speech = read_audio_file(CLIP)[:16000 * 2 + 77]
-    for config in (FrontEndConfig(), FrontEndConfig(noise_suppression=2, vad_mode=-1),
-                   FrontEndConfig(highpass_hz=60, vad_mode=-1)):
+    speech = read_audio_file(CLIP)[: 16000 * 2 + 77]
+    for config in (
+        FrontEndConfig(),
+        FrontEndConfig(noise_suppression=2, vad_mode=-1),
+        FrontEndConfig(highpass_hz=60, vad_mode=-1),
+    ):
         front = FrontEnd(config)
-        out = np.concatenate([front.process(speech[i:i + 333]) for i in range(0, len(speech), 333)]
-                             + [front.finish()])
+        out = np.concatenate(
+            [front.process(speech[i : i + 333]) for i in range(0, len(speech), 333)] + [front.finish()]
+        )
         assert len(out) == len(speech)
-        lags = [float(np.dot(speech[2000:28000].astype(float), out[2000 + k:28000 + k].astype(float)))
-                for k in range(-20, 21)]
+        lags = [
+            float(np.dot(speech[2000:28000].astype(float), out[2000 + k : 28000 + k].astype(float)))
+            for k in range(-20, 21)
+        ]
         assert int(np.argmax(lags)) - 20 == 0  # the 6 ms of the WebRTC pipe are taken out
     assert WEBRTC_DELAY == 96
 
@@ -114,8 +120,14 @@ def test_bad_recordings_are_analysed(tmp_path: Path) -> None:
     duration = len(speech) / 16000
     reference = load_reference(REF)
     shut = trajectory_error([], reference, duration).jaw_rmse
-    for damaged in (clipped(speech), dc_offset(speech), level_jump(speech), telephone(speech),
-                    peak_dbfs(speech, -30), peak_dbfs(speech, -6)):
+    for damaged in (
+        clipped(speech),
+        dc_offset(speech),
+        level_jump(speech),
+        telephone(speech),
+        peak_dbfs(speech, -30),
+        peak_dbfs(speech, -6),
+    ):
         events, _ = stream_events(damaged)
         assert trajectory_error(final_spans(events), reference, duration).jaw_rmse < 0.75 * shut
     # a real 8 kHz file is converted on reading
@@ -133,13 +145,16 @@ def test_eval_in_noise_per_speaker(tmp_path: Path, capsys: pytest.CaptureFixture
         for ext in (".wav", ".phone.json"):
             src = DATA / f"sense_and_sensibility_01_austen_64kb-{name}{ext}"
             (tmp_path / f"{name}{ext}").write_bytes(src.read_bytes())
-    (tmp_path / "speakers.tsv").write_text("clip\tspeaker\tlabels\n0880\tone\tpocketsphinx\n"
-                                           "0930\ttwo\tpocketsphinx\n")
+    (tmp_path / "speakers.tsv").write_text(
+        "clip\tspeaker\tlabels\n0880\tone\tpocketsphinx\n0930\ttwo\tpocketsphinx\n"
+    )
     clips = find_clips([tmp_path])
     assert [(c.speaker, c.labels) for c in clips] == [("one", "pocketsphinx"), ("two", "pocketsphinx")]
     out = tmp_path / "scores.json"
-    assert main(["eval", str(tmp_path), "--snr", "10", "--noise", "babble", "--no-offline",
-                 "--json", str(out)]) == 0
+    assert (
+        main(["eval", str(tmp_path), "--snr", "10", "--noise", "babble", "--no-offline", "--json", str(out)])
+        == 0
+    )
     printed = capsys.readouterr().out
     assert "babble at 10 dB" in printed and "per speaker" in printed
     doc = json.loads(out.read_text())
@@ -166,8 +181,12 @@ def test_noise_spec_applies_the_same_noise_to_the_same_clip() -> None:
 
 def test_festival_labels() -> None:
     text = "separator ;\nnfields 1\n#\n 0.170 125 pau\n 0.260 125 ax\n 0.330 125 m\n 0.500 125 ssil\n"
-    assert lab_phones(text, "x.lab") == [("SIL", 0.0, 0.17), ("AH", 0.17, 0.26), ("M", 0.26, 0.33),
-                                         ("SIL", 0.33, 0.5)]
+    assert lab_phones(text, "x.lab") == [
+        ("SIL", 0.0, 0.17),
+        ("AH", 0.17, 0.26),
+        ("M", 0.26, 0.33),
+        ("SIL", 0.33, 0.5),
+    ]
     with pytest.raises(InvalidInput, match="line 1"):
         lab_phones("0.5 125\n", "x.lab")
     with pytest.raises(InvalidInput, match="no labels"):

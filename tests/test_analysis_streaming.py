@@ -115,11 +115,13 @@ async def test_worker_threads_give_the_same_final_fus() -> None:
     for block in blocks_of(samples, 320):
         expected += direct.feed(block)
     expected += direct.finish()
+
     # utterances settle in the worker's second thread, so revisions may come a block or two later;
     # the final FUs are the same
     def fus(evs: list) -> list:
-        return [(s.fu, round(s.start, 3)) for s in final_spans(evs)
-                if not (s.fu == "h" and s.duration < 0.002)]
+        return [
+            (s.fu, round(s.start, 3)) for s in final_spans(evs) if not (s.fu == "h" and s.duration < 0.002)
+        ]
 
     assert fus(events) == fus(expected)
     assert [e.seq for e in events if e.revision == 0] == sorted(e.seq for e in events if e.revision == 0)

@@ -76,12 +76,16 @@ def test_finish_closes_everything_contiguously() -> None:
 def test_short_unemitted_final_phones_join_a_neighbour_but_closures_stay() -> None:
     t = FuTrack(absorb_s=0.08)
     events = t.propose([P("rest", 0, 0.2), P("AA", 0.2, 0.5), P("IY", 0.5, None)], now=0.6)
-    events += t.settle([P("rest", 0, 0.2), P("AA", 0.2, 0.4), P("d", 0.4, 0.44), P("m", 0.44, 0.5),
-                        P("IY", 0.5, 0.6)], 0.6, now=0.9)
+    events += t.settle(
+        [P("rest", 0, 0.2), P("AA", 0.2, 0.4), P("d", 0.4, 0.44), P("m", 0.44, 0.5), P("IY", 0.5, 0.6)],
+        0.6,
+        now=0.9,
+    )
     fus = [s.fu for s in final_spans(events + t.finish(0.6, now=0.9))]
     assert fus == ["rest", "AA", "m", "IY"]  # d had no occurrence: absorbed; m is kept (late)
     plain = FuTrack()
     events = plain.propose([P("rest", 0, 0.2), P("AA", 0.2, 0.5), P("IY", 0.5, None)], now=0.6)
-    events += plain.settle([P("rest", 0, 0.2), P("AA", 0.2, 0.4), P("d", 0.4, 0.44), P("IY", 0.44, 0.6)],
-                           0.6, now=0.9)
+    events += plain.settle(
+        [P("rest", 0, 0.2), P("AA", 0.2, 0.4), P("d", 0.4, 0.44), P("IY", 0.44, 0.6)], 0.6, now=0.9
+    )
     assert [s.fu for s in final_spans(events)] == ["rest", "AA", "d", "IY"]

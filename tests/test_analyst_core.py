@@ -12,7 +12,7 @@ def packets(count: int) -> list[bytes]:
     encoder = OpusEncoder()
     t = np.arange(320 * count) / 16000
     tone = (8000 * np.sin(2 * np.pi * 220 * t)).astype(np.int16)
-    return [encoder.encode(tone[i * 320:(i + 1) * 320]) for i in range(count)]
+    return [encoder.encode(tone[i * 320 : (i + 1) * 320]) for i in range(count)]
 
 
 def test_blocks_carry_the_senders_sample_clock_and_gaps_are_concealed() -> None:

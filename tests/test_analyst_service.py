@@ -27,8 +27,17 @@ LIPSYNCH = [sys.executable, "-m", "lipsynch.client.cli"]
 async def test_a_wrong_token_is_refused_in_one_line() -> None:
     async with RelayServer(ServerConfig(port=0)) as relay:
         proc = await asyncio.create_subprocess_exec(
-            *LIPSYNCH, "analyst", "--server", relay.url, "--room", "r1", "--token", "wrong",
-            stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
+            *LIPSYNCH,
+            "analyst",
+            "--server",
+            relay.url,
+            "--room",
+            "r1",
+            "--token",
+            "wrong",
+            stdout=asyncio.subprocess.PIPE,
+            stderr=asyncio.subprocess.PIPE,
+        )
         _, err = await asyncio.wait_for(proc.communicate(), 60)
     assert proc.returncode == 1
     assert "lipsynch: error: server refused the call: token is not a JWT" in err.decode()
@@ -40,8 +49,17 @@ async def test_the_analyst_speaks_for_a_party_in_its_media_time() -> None:
     async with RelayServer(ServerConfig(port=0)) as relay:
         token = relay.token_for("r1")
         analyst = await asyncio.create_subprocess_exec(
-            *LIPSYNCH, "analyst", "--server", relay.url, "--room", "r1", "--token", token,
-            stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.DEVNULL)
+            *LIPSYNCH,
+            "analyst",
+            "--server",
+            relay.url,
+            "--room",
+            "r1",
+            "--token",
+            token,
+            stdout=asyncio.subprocess.DEVNULL,
+            stderr=asyncio.subprocess.DEVNULL,
+        )
         try:
             async with websockets.connect(relay.url) as party, websockets.connect(relay.url) as peer:
                 await party.send(wire.encode(wire.Hello("r1", token, "tab", capabilities=(WANTS_ANALYST,))))
@@ -88,8 +106,10 @@ def opus_packets(clip: Path) -> list[bytes]:
     """A recording as the 20 ms Opus packets a browser party sends."""
     samples = read_audio_file(clip)  # 16 kHz mono
     encoder = OpusEncoder(bitrate=16000)
-    return [encoder.encode(np.pad(samples[i:i + 320], (0, max(0, i + 320 - len(samples)))))
-            for i in range(0, len(samples), 320)]
+    return [
+        encoder.encode(np.pad(samples[i : i + 320], (0, max(0, i + 320 - len(samples)))))
+        for i in range(0, len(samples), 320)
+    ]
 
 
 async def test_two_parties_that_want_analysts_each_get_one_and_the_service_stays() -> None:
@@ -100,8 +120,17 @@ async def test_two_parties_that_want_analysts_each_get_one_and_the_service_stays
     async with RelayServer(ServerConfig(port=0)) as relay:
         token = relay.token_for("r1")
         analyst = await asyncio.create_subprocess_exec(
-            *LIPSYNCH, "analyst", "--server", relay.url, "--room", "r1", "--token", token,
-            stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT)
+            *LIPSYNCH,
+            "analyst",
+            "--server",
+            relay.url,
+            "--room",
+            "r1",
+            "--token",
+            token,
+            stdout=asyncio.subprocess.PIPE,
+            stderr=asyncio.subprocess.STDOUT,
+        )
         try:
             async with websockets.connect(relay.url) as a, websockets.connect(relay.url) as b:
                 parties = [a, b]

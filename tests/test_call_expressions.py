@@ -34,10 +34,14 @@ def test_keys_one_to_six_are_the_six_expressions() -> None:
 
 def test_script_loads_both_forms(tmp_path: Path) -> None:
     path = tmp_path / "script.json"
-    path.write_text(json.dumps([
-        {"name": "blink", "points": [[3.0, 0], [3.1, 1], [3.3, 0]]},
-        {"name": "smile", "start": 1.0, "end": 2.0, "intensity": 0.6},
-    ]))
+    path.write_text(
+        json.dumps(
+            [
+                {"name": "blink", "points": [[3.0, 0], [3.1, 1], [3.3, 0]]},
+                {"name": "smile", "start": 1.0, "end": 2.0, "intensity": 0.6},
+            ]
+        )
+    )
     events = load_expression_script(path)
     assert [e.name for e in events] == ["smile", "blink"]
     assert events[0].intensity_at(1.5) == pytest.approx(0.6)
@@ -93,14 +97,15 @@ def test_brows_rise_on_loud_high_vowels_of_real_speech(librivox_dir: Path) -> No
         with wave.open(str(wav)) as w:
             samples = np.frombuffer(w.readframes(w.getnframes()), dtype=np.int16)
         ref = json.loads(wav.with_name(wav.name.replace(".wav", ".phone.json")).read_text())
-        events = [FuEvent(fu_from_arpabet(p["t"]), p["b"], p["b"] + p["d"])
-                  for word in ref["w"] for p in word["w"]]
+        events = [
+            FuEvent(fu_from_arpabet(p["t"]), p["b"], p["b"] + p["d"]) for word in ref["w"] for p in word["w"]
+        ]
         raiser = BrowRaiser()
         block = 320
         out = []
         k = 0
         for start in range(0, len(samples), block):  # streamed as a call would feed it
-            raiser.add_audio(samples[start:start + block], start)
+            raiser.add_audio(samples[start : start + block], start)
             now = (start + block) / 16000
             while k < len(events) and (events[k].end or 0) <= now - 0.1:
                 out += raiser.add_fus([events[k]])

@@ -26,9 +26,24 @@ CLIP = Path(__file__).parent / "data" / "librivox" / "sense_and_sensibility_01_a
 
 async def start_party(url: str, token: str, *extra: str) -> asyncio.subprocess.Process:
     return await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "lipsynch.client.cli", "call", "--server", url, "--room", "r1",
-        f"--token={token}", "--party", "A", "--headless", "--audio", str(CLIP), *extra,
-        stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE,
+        sys.executable,
+        "-m",
+        "lipsynch.client.cli",
+        "call",
+        "--server",
+        url,
+        "--room",
+        "r1",
+        f"--token={token}",
+        "--party",
+        "A",
+        "--headless",
+        "--audio",
+        str(CLIP),
+        *extra,
+        stdin=asyncio.subprocess.DEVNULL,
+        stdout=asyncio.subprocess.DEVNULL,
+        stderr=asyncio.subprocess.PIPE,
     )
 
 
@@ -90,14 +105,27 @@ async def test_the_call_goes_on_across_a_relay_restart() -> None:
 
 
 def run_call(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "lipsynch.client.cli", "call", *args],
-                          capture_output=True, text=True, timeout=timeout, stdin=subprocess.DEVNULL,
-                          env={**os.environ, "LIPSYNCH_TOKEN": ""})
+    return subprocess.run(
+        [sys.executable, "-m", "lipsynch.client.cli", "call", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        stdin=subprocess.DEVNULL,
+        env={**os.environ, "LIPSYNCH_TOKEN": ""},
+    )
 
 
 def test_a_relay_that_is_down_gets_a_message_and_a_nonzero_exit() -> None:
-    proc = run_call("--server", f"ws://127.0.0.1:{free_port()}/ws", "--room", "r1", "--token", "t",
-                    "--headless", timeout=30)
+    proc = run_call(
+        "--server",
+        f"ws://127.0.0.1:{free_port()}/ws",
+        "--room",
+        "r1",
+        "--token",
+        "t",
+        "--headless",
+        timeout=30,
+    )
     assert proc.returncode == 1
     assert "cannot reach" in proc.stderr and "Traceback" not in proc.stderr
 
@@ -105,9 +133,20 @@ def test_a_relay_that_is_down_gets_a_message_and_a_nonzero_exit() -> None:
 async def test_a_refused_token_gets_a_message_and_a_nonzero_exit() -> None:
     async with RelayServer(ServerConfig(port=0, secret=SECRET)) as server:
         proc = await asyncio.create_subprocess_exec(
-            sys.executable, "-m", "lipsynch.client.cli", "call", "--server", server.url, "--room", "r1",
-            "--token", "wrong-token", "--headless", stderr=asyncio.subprocess.PIPE,
-            stdin=asyncio.subprocess.DEVNULL)
+            sys.executable,
+            "-m",
+            "lipsynch.client.cli",
+            "call",
+            "--server",
+            server.url,
+            "--room",
+            "r1",
+            "--token",
+            "wrong-token",
+            "--headless",
+            stderr=asyncio.subprocess.PIPE,
+            stdin=asyncio.subprocess.DEVNULL,
+        )
         _, err = await asyncio.wait_for(proc.communicate(), 30)
     assert proc.returncode == 1
     text = err.decode()
@@ -118,8 +157,9 @@ async def test_a_refused_token_gets_a_message_and_a_nonzero_exit() -> None:
 def test_an_unreadable_audio_file_is_named(tmp_path: Path, content: bytes) -> None:
     bad = tmp_path / "speech.wav"
     bad.write_bytes(content)
-    proc = run_call("--server", "ws://127.0.0.1:9/ws", "--room", "r1", "--token", "t", "--headless",
-                    "--audio", str(bad))
+    proc = run_call(
+        "--server", "ws://127.0.0.1:9/ws", "--room", "r1", "--token", "t", "--headless", "--audio", str(bad)
+    )
     assert proc.returncode == 1
     assert str(bad) in proc.stderr and "Traceback" not in proc.stderr
 

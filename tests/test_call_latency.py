@@ -84,6 +84,6 @@ def test_best_lag_recovers_a_known_shift(true_lag: float) -> None:
 def test_envelope_per_frame() -> None:
     rate, fps = 16000, 30
     x = np.zeros(rate, dtype=np.int16)
-    x[rate // 2:] = 1000
+    x[rate // 2 :] = 1000
     env = audio_envelope(x, rate, fps, 30)
     assert env[:15].max() == 0 and env[15:].min() == pytest.approx(1000)

@@ -34,13 +34,18 @@ class SlowRecordingSink(RecordingSink):
 
 @pytest.mark.slow
 async def test_a_machine_too_slow_to_draw_shows_fewer_frames_and_keeps_the_sound_on_time(
-        tmp_path: Path) -> None:
+    tmp_path: Path,
+) -> None:
     warnings: list[str] = []
     async with RelayServer(ServerConfig(host="127.0.0.1", port=0)) as server:
         token = server.token_for("r1")
         sink = SlowRecordingSink(tmp_path / "slow.mp4")
-        party = Participant(ParticipantOptions(server.url, "r1", token, party="B"), source=None, sink=sink,
-                            on_state=lambda s: warnings.append(s) if s.startswith("warning") else None)
+        party = Participant(
+            ParticipantOptions(server.url, "r1", token, party="B"),
+            source=None,
+            sink=sink,
+            on_state=lambda s: warnings.append(s) if s.startswith("warning") else None,
+        )
         receiving = asyncio.create_task(party.run())
         sender = await start_party(server.url, token, "--probe-every", "1")
         await asyncio.wait_for(sender.wait(), 60)

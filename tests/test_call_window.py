@@ -20,16 +20,30 @@ async def party(
     url: str, token: str, name: str, *extra: str, env: dict[str, str]
 ) -> asyncio.subprocess.Process:
     return await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "lipsynch.client.cli", "call", "--server", url, "--room", "w",
-        f"--token={token}", "--party", name, *extra,
-        stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.DEVNULL,
-        stderr=asyncio.subprocess.PIPE, env=env)
+        sys.executable,
+        "-m",
+        "lipsynch.client.cli",
+        "call",
+        "--server",
+        url,
+        "--room",
+        "w",
+        f"--token={token}",
+        "--party",
+        name,
+        *extra,
+        stdin=asyncio.subprocess.DEVNULL,
+        stdout=asyncio.subprocess.DEVNULL,
+        stderr=asyncio.subprocess.PIPE,
+        env=env,
+    )
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("face", ["default", "fitted"])
-async def test_the_window_shows_the_peer_for_the_length_of_its_speech(xvfb: str, face: str,
-                                                                      request: pytest.FixtureRequest) -> None:
+async def test_the_window_shows_the_peer_for_the_length_of_its_speech(
+    xvfb: str, face: str, request: pytest.FixtureRequest
+) -> None:
     """With the default head, and with the speaker's own fitted face sent once and drawn by the viewer."""
     env = {**os.environ, "DISPLAY": xvfb}
     own = [] if face == "default" else ["--model", str(request.getfixturevalue("face_file"))]

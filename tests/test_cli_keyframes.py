@@ -25,8 +25,13 @@ def test_json_lines_per_frame(capsys: pytest.CaptureFixture[str]) -> None:
     first = rows[0]
     assert set(first) == {"frame", "t", "fu", "kind", "params"}
     assert set(first["params"]) == {"jaw", "ZMJ", "ILS", "ILI", "MENT", "RIS", "OO"}
-    assert first == {"frame": 0, "t": 0.0, "fu": "n", "kind": "key",
-                     "params": {"jaw": 91.5, "ZMJ": 0, "ILS": 0, "ILI": 0, "MENT": 0, "RIS": 0, "OO": 0}}
+    assert first == {
+        "frame": 0,
+        "t": 0.0,
+        "fu": "n",
+        "kind": "key",
+        "params": {"jaw": 91.5, "ZMJ": 0, "ILS": 0, "ILI": 0, "MENT": 0, "RIS": 0, "OO": 0},
+    }
     assert rows[7]["kind"] == "key" and rows[7]["params"]["ILS"] == 1.0
     assert [r["frame"] for r in rows] == list(range(21))
 
@@ -76,7 +81,9 @@ def test_bad_input_gets_one_line_and_nonzero_exit(
 def test_installed_command_never_prints_a_traceback() -> None:
     proc = subprocess.run(
         [sys.executable, "-m", "lipsynch.client.cli", "keyframes", "--fus", "AW:0.1 zz:1"],
-        capture_output=True, text=True, timeout=60,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert proc.returncode == 1
     assert "Traceback" not in proc.stderr

@@ -59,11 +59,26 @@ def test_frames_are_pulled_at_their_scheduled_instants_however_often_it_is_asked
 
 def test_media_time_advances_within_a_frame_and_holds_during_a_stall() -> None:
     clock = ManualClock()
-    frames: list[PlayoutFrame | None] = [None, audio(0), audio(1), PlayoutFrame("stall", 2, 2 * F, None),
-                                         audio(2)]
+    frames: list[PlayoutFrame | None] = [
+        None,
+        audio(0),
+        audio(1),
+        PlayoutFrame("stall", 2, 2 * F, None),
+        audio(2),
+    ]
     virtual = VirtualAudioClock(ScriptedSource(frames), clock, start=0.0)
-    expected = {0.0: 0.0, 0.01: 0.0, 0.02: 0.0, 0.03: 0.01, 0.05: 0.03, 0.06: 0.04, 0.07: 0.04,
-                0.079: 0.04, 0.08: 0.04, 0.09: 0.05}
+    expected = {
+        0.0: 0.0,
+        0.01: 0.0,
+        0.02: 0.0,
+        0.03: 0.01,
+        0.05: 0.03,
+        0.06: 0.04,
+        0.07: 0.04,
+        0.079: 0.04,
+        0.08: 0.04,
+        0.09: 0.05,
+    }
     for t, media in expected.items():
         clock.set(t)
         assert virtual.media_time() == pytest.approx(media), t

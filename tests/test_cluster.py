@@ -214,7 +214,7 @@ async def test_twenty_calls_split_across_the_relays_lose_nothing(cluster):
 
     tasks = [talk(a) for a, _ in pairs] + [talk(b) for _, b in pairs]
     counts = await asyncio.gather(*tasks, *[listen(b) for _, b in pairs], *[listen(a) for a, _ in pairs])
-    assert counts[len(tasks):] == [frames] * 40
+    assert counts[len(tasks) :] == [frames] * 40
     after = [metrics(n) for n in (n1, n2)]
     drops = sum(v for m in after for k, v in m.items() if k.startswith("lipsynch_drops_total"))
     drops -= sum(v for m in before for k, v in m.items() if k.startswith("lipsynch_drops_total"))

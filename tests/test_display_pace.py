@@ -11,8 +11,11 @@ from lipsynch.client.receiver.pacing import DisplayPace
 FPS = 30.0
 
 
-def run(draw_s: list[float] | float, seconds: float = 4.0, pace: DisplayPace | None = None,
-        ) -> tuple[DisplayPace, list[tuple[int, float]], list[str], int]:
+def run(
+    draw_s: list[float] | float,
+    seconds: float = 4.0,
+    pace: DisplayPace | None = None,
+) -> tuple[DisplayPace, list[tuple[int, float]], list[str], int]:
     """Drive the pace on a virtual clock: (pace, [(slot, lateness)], warnings, slots covered)."""
     pace = pace or DisplayPace(FPS)
     durations = draw_s if isinstance(draw_s, list) else None
@@ -69,4 +72,4 @@ def test_a_stall_skips_the_slots_it_missed_instead_of_drawing_them_all_late() ->
     slots = [s for s, _ in frames]
     stalled = slots.index(30)  # the frame for slot 30 took a second
     assert slots[stalled + 1] >= 30 + 29  # the next one aims at a slot still ahead
-    assert all(late <= 0.5 / FPS + 1e-6 for _, late in frames[stalled + 3:])
+    assert all(late <= 0.5 / FPS + 1e-6 for _, late in frames[stalled + 3 :])

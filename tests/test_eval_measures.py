@@ -33,10 +33,20 @@ def test_jaw_rmse_of_a_known_offset() -> None:
 
 
 def test_closure_recall_and_precision() -> None:
-    ref = [FuSpan("AA", 0, 0.2), FuSpan("m", 0.2, 0.25), FuSpan("AA", 0.25, 0.5), FuSpan("b", 0.5, 0.52),
-           FuSpan("AA", 0.52, 0.8)]
-    ana = [FuSpan("AA", 0, 0.23), FuSpan("p", 0.23, 0.27), FuSpan("AA", 0.27, 0.6), FuSpan("m", 0.6, 0.7),
-           FuSpan("AA", 0.7, 0.8)]
+    ref = [
+        FuSpan("AA", 0, 0.2),
+        FuSpan("m", 0.2, 0.25),
+        FuSpan("AA", 0.25, 0.5),
+        FuSpan("b", 0.5, 0.52),
+        FuSpan("AA", 0.52, 0.8),
+    ]
+    ana = [
+        FuSpan("AA", 0, 0.23),
+        FuSpan("p", 0.23, 0.27),
+        FuSpan("AA", 0.27, 0.6),
+        FuSpan("m", 0.6, 0.7),
+        FuSpan("AA", 0.7, 0.8),
+    ]
     c = closure_counts(ana, ref)
     assert (c.reference, c.found) == (1, 1)  # the 20 ms b is too short to count
     assert (c.analysed, c.confirmed) == (2, 1)  # the m at 0.6 is 80 ms after the b ended

@@ -68,4 +68,3 @@ def test_benchmark_prints_json_last(capsys: pytest.CaptureFixture[str]) -> None:
     assert result["frames"] == 20 and result["width"] == 160
     assert result["fps"] > 1.0
     assert any(line.startswith("fps") for line in lines[:-1])
-

@@ -18,8 +18,12 @@ from lipsynch.common.fu import CLOSED_FUS, key_positions
 from lipsynch.common.wire import MAX_FACE_MODEL_BYTES
 
 
-def render(face: OwnFace | None, pose: dict[str, float], size: tuple[int, int] = (640, 480),
-           camera: Camera | None = None) -> np.ndarray:
+def render(
+    face: OwnFace | None,
+    pose: dict[str, float],
+    size: tuple[int, int] = (640, 480),
+    camera: Camera | None = None,
+) -> np.ndarray:
     kwargs = {} if face is None else {"model": face.model(), "texture": face.texture()}
     with FaceRenderer(*size, camera=camera, **kwargs) as r:  # type: ignore[arg-type]
         return r.render(pose)
@@ -50,8 +54,9 @@ def test_the_fit_keeps_the_photos_proportions(fitted_face: OwnFace, photo_path: 
 
 
 @pytest.mark.parametrize("photo", ["astronaut", "closed", "open"])
-def test_lips_close_for_p_b_m_and_rest_and_open_for_aa(photo: str, fitted_face: OwnFace,
-                                                       default_photos: dict[str, np.ndarray]) -> None:
+def test_lips_close_for_p_b_m_and_rest_and_open_for_aa(
+    photo: str, fitted_face: OwnFace, default_photos: dict[str, np.ndarray]
+) -> None:
     """A smiling photo with teeth, a closed mouth, a mouth wide open: the photo's mouth never stays."""
     if photo == "astronaut":
         face = fitted_face
@@ -68,9 +73,9 @@ def test_lips_close_for_p_b_m_and_rest_and_open_for_aa(photo: str, fitted_face: 
 
 def test_the_fitted_face_is_the_photos_not_the_painted_one(fitted_face: OwnFace, photo_path: Path) -> None:
     fitted, default = render(fitted_face, {}), render(None, {})
-    (x, y), = Camera().project(np.array([[0.3, -0.1, 0.85]]), 640, 480)  # the left cheek
-    cheek = fitted[int(y) - 3:int(y) + 4, int(x) - 3:int(x) + 4].reshape(-1, 3).mean(axis=0)
-    painted = default[int(y) - 3:int(y) + 4, int(x) - 3:int(x) + 4].reshape(-1, 3).mean(axis=0)
+    ((x, y),) = Camera().project(np.array([[0.3, -0.1, 0.85]]), 640, 480)  # the left cheek
+    cheek = fitted[int(y) - 3 : int(y) + 4, int(x) - 3 : int(x) + 4].reshape(-1, 3).mean(axis=0)
+    painted = default[int(y) - 3 : int(y) + 4, int(x) - 3 : int(x) + 4].reshape(-1, 3).mean(axis=0)
     assert np.abs(cheek - painted).max() > 12  # a paler skin than the painted head's
     assert np.abs(fitted.astype(int) - default).mean() > 8
 
@@ -81,8 +86,9 @@ def test_the_stored_landmarks_of_the_default_head_are_current() -> None:
     assert np.abs(fresh - generic_landmarks()).max() < 0.01
 
 
-def test_model_command_writes_a_small_file_that_face_renders(tmp_path: Path, photo_path: Path,
-                                                             capsys: pytest.CaptureFixture[str]) -> None:
+def test_model_command_writes_a_small_file_that_face_renders(
+    tmp_path: Path, photo_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "me.face"
     assert main(["model", "--photo", str(photo_path), "--out", str(out)]) == 0
     assert 5_000 < out.stat().st_size <= MAX_FACE_MODEL_BYTES <= 60_000
@@ -94,16 +100,20 @@ def test_model_command_writes_a_small_file_that_face_renders(tmp_path: Path, pho
     assert main(["face", "--photo", str(photo_path), "--out", str(png)]) == 0
 
 
-@pytest.mark.parametrize("case, message", [
-    ("text", "not an image"),
-    ("tiny", "too small"),
-    ("blank", "no face found"),
-    ("two", "2 faces found"),
-    ("cut", "cut off"),
-    ("turned", "turned away"),
-])
-def test_photos_the_fit_cannot_use_get_one_line(case: str, message: str, tmp_path: Path, photo_path: Path,
-                                                capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize(
+    "case, message",
+    [
+        ("text", "not an image"),
+        ("tiny", "too small"),
+        ("blank", "no face found"),
+        ("two", "2 faces found"),
+        ("cut", "cut off"),
+        ("turned", "turned away"),
+    ],
+)
+def test_photos_the_fit_cannot_use_get_one_line(
+    case: str, message: str, tmp_path: Path, photo_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     photo = np.asarray(Image.open(photo_path).convert("RGB"))
     path = tmp_path / "photo.png"
     if case == "text":

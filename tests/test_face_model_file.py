@@ -47,7 +47,7 @@ def tampered(data: bytes, case: str) -> bytes:
     if case == "bad texture":
         start = data.index(b"RIFF")
         broken = bytearray(data)
-        broken[start + 20:start + 60] = bytes(40)
+        broken[start + 20 : start + 60] = bytes(40)
         return resign(bytes(broken))
     raise AssertionError(case)
 
@@ -69,8 +69,9 @@ def test_bad_files_are_refused_with_one_line(case: str, message: str, fitted_fac
 
 
 @pytest.mark.parametrize("case, message", CASES[:3])
-def test_face_command_refuses_a_bad_model(case: str, message: str, fitted_face: OwnFace, tmp_path: Path,
-                                          capsys: pytest.CaptureFixture[str]) -> None:
+def test_face_command_refuses_a_bad_model(
+    case: str, message: str, fitted_face: OwnFace, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     path = tmp_path / "bad.face"
     path.write_bytes(tampered(fitted_face.data, case))
     assert main(["face", "--model", str(path), "--out", str(tmp_path / "x.png")]) == 1

@@ -43,8 +43,9 @@ def test_the_assembler_refuses_mixed_or_repeated_chunks() -> None:
         wire.face_chunks(b"x" * (wire.MAX_FACE_MODEL_BYTES + 1))
 
 
-async def test_a_bad_model_from_the_peer_leaves_the_default_head(fitted_face: OwnFace,
-                                                                  caplog: pytest.LogCaptureFixture) -> None:
+async def test_a_bad_model_from_the_peer_leaves_the_default_head(
+    fitted_face: OwnFace, caplog: pytest.LogCaptureFixture
+) -> None:
     broken = bytearray(fitted_face.data)
     broken[100] ^= 1
     with caplog.at_level(logging.WARNING, logger="lipsynch.call"):
@@ -70,6 +71,7 @@ class FaceSink:
     def audio(self, samples: object) -> None: ...
     def render(self, pose: object) -> object:
         return None
+
     def show(self, frame: object) -> None: ...
     def close(self) -> None: ...
 
@@ -78,11 +80,13 @@ async def test_the_callers_face_reaches_the_peer_once_through_a_real_relay(fitte
     async with RelayServer(ServerConfig(port=0, secret=SECRET)) as server:
         token = server.token_for("faces")
         sink = FaceSink()
-        b = Participant(ParticipantOptions(server.url, "faces", token, party="B", idle_end=0.5), source=None,
-                        sink=sink)
+        b = Participant(
+            ParticipantOptions(server.url, "faces", token, party="B", idle_end=0.5), source=None, sink=sink
+        )
         b_task = asyncio.create_task(b.run())
-        a = Participant(ParticipantOptions(server.url, "faces", token, party="A"), source=None,
-                        own_face=fitted_face.data)
+        a = Participant(
+            ParticipantOptions(server.url, "faces", token, party="A"), source=None, own_face=fitted_face.data
+        )
         a_task = asyncio.create_task(a.run())
         for _ in range(1200):  # the build takes a second or two, much more on a loaded machine
             if sink.faces:

@@ -153,8 +153,10 @@ def test_context_fus_have_no_position_of_their_own(fu: str) -> None:
 
 
 def test_every_cmu_phone_maps_to_an_fu() -> None:
-    cmu = ("AA AE AH AO AW AY B CH D DH EH ER EY F G HH IH IY JH K L M N NG OW OY P R S SH T TH "
-           "UH UW V W Y Z ZH SIL").split()
+    cmu = (
+        "AA AE AH AO AW AY B CH D DH EH ER EY F G HH IH IY JH K L M N NG OW OY P R S SH T TH "
+        "UH UW V W Y Z ZH SIL"
+    ).split()
     for phone in cmu:
         assert ARPABET_TO_FU[phone] in FU_NAMES
     assert fu_from_arpabet("AW") == "AW"

@@ -28,13 +28,19 @@ def streams(draw: st.DrawFn) -> list[list[FuEvent]]:
                 target = draw(st.sampled_from(order[-8:]))
                 old = latest[target]
                 shift = draw(st.integers(-3, 3)) / 100
-                ev = FuEvent(draw(st.sampled_from(FU_NAMES)), max(0.0, old.start + shift), None, target,
-                             old.revision + 1)
+                ev = FuEvent(
+                    draw(st.sampled_from(FU_NAMES)),
+                    max(0.0, old.start + shift),
+                    None,
+                    target,
+                    old.revision + 1,
+                )
             else:
                 t += draw(st.integers(1, 40)) / 100
                 seq += draw(st.integers(1, 5))
-                ev = FuEvent(draw(st.sampled_from(FU_NAMES)), t, None, seq, 0,
-                             t + draw(st.integers(0, 30)) / 100)
+                ev = FuEvent(
+                    draw(st.sampled_from(FU_NAMES)), t, None, seq, 0, t + draw(st.integers(0, 30)) / 100
+                )
                 order.append(seq)
             latest[ev.seq] = ev
             batch.append(ev)

@@ -68,7 +68,8 @@ def test_bitrate_report(loopback: Path) -> None:
     assert 0 < bitrate["fu_expr_bps"] < bitrate["audio_bps"]
     assert 10_000 <= bitrate["audio_bps"] <= 40_000
     assert bitrate["paper_keyframe_bound_bps"] == pytest.approx(
-        bitrate["paper_keyframe_bits"] * bitrate["keyframes_per_s"], rel=0.01)
+        bitrate["paper_keyframe_bits"] * bitrate["keyframes_per_s"], rel=0.01
+    )
     if (loopback / "a.face").exists():  # sent once, and only the model's own bytes
         file_bytes = (loopback / "a.face").stat().st_size  # the messages carry the file and a few bytes more
         assert file_bytes < bitrate["model_bytes"] <= file_bytes + 64 * bitrate["messages"]["face"]
@@ -94,8 +95,10 @@ def test_the_peer_sees_the_callers_own_face(loopback: Path) -> None:
     if (loopback / "a.face").exists():
         assert ready is not None  # B built A's face
         if ready > len(frames) / fps - 1.0:
-            pytest.skip(f"A's face was ready only {ready:.1f} s into a {len(frames) / fps:.1f} s call "
-                        "(a loaded machine): nothing to see in the recording")
+            pytest.skip(
+                f"A's face was ready only {ready:.1f} s into a {len(frames) / fps:.1f} s call "
+                "(a loaded machine): nothing to see in the recording"
+            )
         face = OwnFace.from_bytes((loopback / "a.face").read_bytes())
         with FaceRenderer(640, 480, model=face.model(), texture=face.texture()) as r:
             own = r.render({}).astype(int)
@@ -151,8 +154,21 @@ PEER_CLIP = Path(__file__).parent / "data" / "librivox" / "sense_and_sensibility
 @pytest.fixture(scope="module")
 def duplex(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("duplex")
-    assert main(["loopback", "--audio", str(CLIP), "--peer-audio", str(PEER_CLIP), "--headless",
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "loopback",
+                "--audio",
+                str(CLIP),
+                "--peer-audio",
+                str(PEER_CLIP),
+                "--headless",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     return out
 
 

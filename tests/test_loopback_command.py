@@ -26,8 +26,9 @@ def test_every_room_and_token_parse_back() -> None:
         token = rng.choice([core.token_for(room), mint_room_token(core.config.secret, room),
                             "-" + core.token_for(room)])  # fmt: skip
         leading_dash += token.startswith("-") or room.startswith("-")
-        argv = sender_command(LoopbackOptions(audio=Path("a.wav"), out=Path("out"), room=room),
-                              "ws://127.0.0.1:1/ws", token)
+        argv = sender_command(
+            LoopbackOptions(audio=Path("a.wav"), out=Path("out"), room=room), "ws://127.0.0.1:1/ws", token
+        )
         assert argv[1:5] == ["-m", "lipsynch.client.cli", "call", "--server"]
         ns = parser.parse_args(argv[4:])
         assert (ns.room, ns.token, ns.audio) == (room, token, Path("a.wav"))

@@ -26,8 +26,10 @@ def _envelope(x: np.ndarray) -> np.ndarray:
 
 
 def _best_alignment(a: np.ndarray, b: np.ndarray, max_lag: int = 400) -> int:
-    scores = [np.dot(a[: len(a) - max_lag].astype(float), b[lag : lag + len(a) - max_lag].astype(float))
-              for lag in range(max_lag)]
+    scores = [
+        np.dot(a[: len(a) - max_lag].astype(float), b[lag : lag + len(a) - max_lag].astype(float))
+        for lag in range(max_lag)
+    ]
     return int(np.argmax(scores))
 
 

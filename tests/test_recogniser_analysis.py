@@ -55,9 +55,9 @@ def test_the_events_do_not_depend_on_the_block_size(speech: np.ndarray) -> None:
     def key(events: list) -> list:
         return [(e.fu, e.start, e.seq, e.revision) for e in events]
 
-    base = key(run(speech[:RATE * 3], 320))
+    base = key(run(speech[: RATE * 3], 320))
     for block in (160, 441, 1600):
-        assert key(run(speech[:RATE * 3], block)) == base
+        assert key(run(speech[: RATE * 3], block)) == base
 
 
 def test_the_recogniser_finds_the_closures_and_follows_the_jaw_on_the_real_clips() -> None:
@@ -97,8 +97,14 @@ def test_bad_recordings_analyse_without_error(speech: np.ndarray, tmp_path: Path
         w.setsampwidth(2)
         w.setframerate(8000)
         w.writeframes(speech[::2].tobytes())
-    for samples in (read_audio_file(eight), clipped(speech, 18.0), dc_offset(speech, 4000),
-                    peak_dbfs(speech, -45.0), speech[:100], np.zeros(0, dtype=np.int16)):
+    for samples in (
+        read_audio_file(eight),
+        clipped(speech, 18.0),
+        dc_offset(speech, 4000),
+        peak_dbfs(speech, -45.0),
+        speech[:100],
+        np.zeros(0, dtype=np.int16),
+    ):
         events = run(samples)
         spans = final_spans(events)
         duration = len(samples) / RATE

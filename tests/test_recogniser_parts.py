@@ -31,12 +31,12 @@ def random_net(seed: int = 0, lookahead: int = 2) -> PhoneNet:
 def test_streamed_features_equal_the_whole_recording_for_any_block_size(librivox_clips: list[Path]) -> None:
     from lipsynch.client.audio.files import read_audio_file
 
-    x = read_audio_file(librivox_clips[0])[:16000 * 3]
+    x = read_audio_file(librivox_clips[0])[: 16000 * 3]
     whole = log_mel(x)
     assert whole.shape == (len(x) // HOP, BANDS) and np.all(np.isfinite(whole))
     for block in (1, 37, 160, 320, 1999):
         stream = LogMelStream()
-        parts = [stream.feed(x[i:i + block]) for i in range(0, len(x), block)]
+        parts = [stream.feed(x[i : i + block]) for i in range(0, len(x), block)]
         assert np.allclose(np.concatenate(parts), whole, atol=1e-4), block
 
 
@@ -54,7 +54,7 @@ def test_the_network_streamed_frame_by_frame_equals_the_whole_pass() -> None:
     sizes = [1, 2, 3, 7, 11, 30, 96]
     pieces, i = [], 0
     for n in sizes:
-        pieces.append(stream.feed(feats[i:i + n]))
+        pieces.append(stream.feed(feats[i : i + n]))
         i += n
     streamed = np.concatenate(pieces)
     assert streamed.shape == whole.shape
@@ -175,9 +175,11 @@ def test_the_pose_cost_leans_to_the_mouth_that_looks_like_the_likely_phones() ->
     row = np.full(len(PHONES), 0.01)
     row[PHONES.index("AA")], row[PHONES.index("AE")], row[PHONES.index("IY")] = 0.3, 0.3, 0.35
     logp = np.log(np.tile(row / row.sum(), (20, 1))).astype(np.float32)
-    plain = FixedLagDecoder(PHONES, uniform, DecoderSettings(lag=2, prior_weight=0.0, closure_bonus=0.0,
-                                                             pose_weight=0.0))
-    posed = FixedLagDecoder(PHONES, uniform, DecoderSettings(lag=2, prior_weight=0.0, closure_bonus=0.0,
-                                                             pose_weight=1.0))
+    plain = FixedLagDecoder(
+        PHONES, uniform, DecoderSettings(lag=2, prior_weight=0.0, closure_bonus=0.0, pose_weight=0.0)
+    )
+    posed = FixedLagDecoder(
+        PHONES, uniform, DecoderSettings(lag=2, prior_weight=0.0, closure_bonus=0.0, pose_weight=1.0)
+    )
     assert set(plain.feed(logp) + plain.finish()) == {"IY"}
     assert set(posed.feed(logp) + posed.finish()) <= {"AA", "AE"}

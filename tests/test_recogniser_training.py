@@ -23,8 +23,12 @@ CLI = [sys.executable, "-m", "lipsynch.client.cli"]
 
 def test_label_command_matches_the_corpus_alignments_and_resumes(tmp_path: Path) -> None:
     out = tmp_path / "labels"
-    run = subprocess.run([*CLI, "label", str(LIBRIVOX), "--out", str(out), "--check", "--jobs", "2"],
-                         capture_output=True, text=True, timeout=240)
+    run = subprocess.run(
+        [*CLI, "label", str(LIBRIVOX), "--out", str(out), "--check", "--jobs", "2"],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
     assert run.returncode == 0, run.stderr
     assert "labelled 5 of 5 clips; set aside 0" in run.stdout
     within, total = map(int, run.stdout.split("boundaries within 20 ms ")[1].split()[0].split("/"))
@@ -35,14 +39,19 @@ def test_label_command_matches_the_corpus_alignments_and_resumes(tmp_path: Path)
         assert [s.fu for s in ours if s.fu != "rest"][:20] == [s.fu for s in theirs if s.fu != "rest"][:20]
     speakers = (out / "speakers.tsv").read_text().splitlines()
     assert speakers[0] == "clip\tspeaker\tlabels" and len(speakers) == 6
-    again = subprocess.run([*CLI, "label", str(LIBRIVOX), "--out", str(out)], capture_output=True, text=True,
-                           timeout=120)
+    again = subprocess.run(
+        [*CLI, "label", str(LIBRIVOX), "--out", str(out)], capture_output=True, text=True, timeout=120
+    )
     assert again.returncode == 0 and "5 already done, 0 to label" in again.stderr
 
 
 def test_label_command_refuses_a_missing_folder(tmp_path: Path) -> None:
-    run = subprocess.run([*CLI, "label", str(tmp_path / "nowhere"), "--out", str(tmp_path / "o")],
-                         capture_output=True, text=True, timeout=60)
+    run = subprocess.run(
+        [*CLI, "label", str(tmp_path / "nowhere"), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert run.returncode != 0 and "not a folder" in run.stderr and "Traceback" not in run.stderr
 
 
@@ -58,7 +67,7 @@ def test_a_wrong_transcript_or_an_unknown_word_is_set_aside_and_whisper_fills_in
     assert unknown.status == "not in the dictionary: zorbleflax"
     heard = labeller.label(samples, None)
     assert heard.ok and heard.text_source == "whisper" and heard.words[:3] == ("and", "mister", "john")
-    assert labeller.label(samples[:800], "and") .status == "too short"
+    assert labeller.label(samples[:800], "and").status == "too short"
 
 
 def test_a_corpus_lexicon_teaches_the_aligner_new_words() -> None:
@@ -66,7 +75,7 @@ def test_a_corpus_lexicon_teaches_the_aligner_new_words() -> None:
     assert lexicon["zorbleflax"][:3] == ["Z", "AO", "R"]
     labeller = Labeller(lexicon)
     assert labeller._known("zorbleflax") and not Labeller()._known("zorbleflax")
-    assert transcript_words("Mister-John's \"house\", OK.") == ["mister", "john's", "house", "ok"]
+    assert transcript_words('Mister-John\'s "house", OK.') == ["mister", "john's", "house", "ok"]
 
 
 def test_a_label_document_reads_back_as_the_same_spans_and_frame_targets() -> None:
@@ -104,16 +113,29 @@ def test_the_committed_splits_have_at_least_30_test_speakers_from_both_sets() ->
 
 @pytest.mark.slow
 def test_a_short_training_run_lowers_its_loss_and_is_reproduced_by_its_seed_and_by_resuming(
-        tmp_path: Path) -> None:
+    tmp_path: Path,
+) -> None:
     pytest.importorskip("torch")
     from lipsynch.client.analysis.phone_net import load
     from lipsynch.client.analysis.training.augment import AugmentConfig
     from lipsynch.client.analysis.training.train import TrainConfig, train
 
-    clips = [LabelledClip(w.stem, "librivox", "librivox", w, w.with_name(w.stem + ".phone.json"))
-             for w in sorted(LIBRIVOX.glob("*.wav"))]
-    config = TrainConfig(seed=3, epochs=8, channels=12, dilations=(1, 2), lookahead=2, chunk=100, batch=4,
-                         lr=1e-2, threads=1, augment=AugmentConfig(opus=0.5, reverb=0.5))
+    clips = [
+        LabelledClip(w.stem, "librivox", "librivox", w, w.with_name(w.stem + ".phone.json"))
+        for w in sorted(LIBRIVOX.glob("*.wav"))
+    ]
+    config = TrainConfig(
+        seed=3,
+        epochs=8,
+        channels=12,
+        dilations=(1, 2),
+        lookahead=2,
+        chunk=100,
+        batch=4,
+        lr=1e-2,
+        threads=1,
+        augment=AugmentConfig(opus=0.5, reverb=0.5),
+    )
     quiet = lambda _: None  # noqa: E731
     first = train(clips[:4], clips[4:], tmp_path / "a", config, log=quiet)
     losses = [e["loss"] for e in first["epochs"]]  # type: ignore[index,union-attr]
@@ -123,7 +145,8 @@ def test_a_short_training_run_lowers_its_loss_and_is_reproduced_by_its_seed_and_
     assert all(np.array_equal(a.w[k], b.w[k]) for k in a.w)
     assert all(  # the same figures, times aside
         {k: v for k, v in x.items() if k != "seconds"} == {k: v for k, v in y.items() if k != "seconds"}
-        for x, y in zip(first["epochs"], second["epochs"], strict=True))  # type: ignore[arg-type]
+        for x, y in zip(first["epochs"], second["epochs"], strict=True)
+    )  # type: ignore[arg-type]
     train(clips[:4], clips[4:], tmp_path / "c", config, log=quiet, stop_after=3)
     train(clips[:4], clips[4:], tmp_path / "c", config, resume=True, log=quiet)
     c = load(tmp_path / "c" / "last.npz")

@@ -112,12 +112,12 @@ def test_texture_is_visible(renderer: FaceRenderer) -> None:
     painted_only(renderer)
     textured = renderer.render({})
     win = mouth_window(640, 480)
-    lips = textured[win.y0:win.y1, win.x0:win.x1].astype(int)
+    lips = textured[win.y0 : win.y1, win.x0 : win.x1].astype(int)
     red = (lips[..., 0] - lips[..., 1] > 55).mean()
     assert red > 0.08  # the painted lips
-    (bx, by), = Camera().project(np.array([[0.25, 0.31, 0.9]]), 640, 480)
-    column = textured[int(by) - 20:int(by) + 20, int(bx) - 3:int(bx) + 4].astype(int).mean(axis=(1, 2))
-    forehead = textured[int(by) - 45:int(by) - 30, int(bx) - 3:int(bx) + 4].astype(int).mean()
+    ((bx, by),) = Camera().project(np.array([[0.25, 0.31, 0.9]]), 640, 480)
+    column = textured[int(by) - 20 : int(by) + 20, int(bx) - 3 : int(bx) + 4].astype(int).mean(axis=(1, 2))
+    forehead = textured[int(by) - 45 : int(by) - 30, int(bx) - 3 : int(bx) + 4].astype(int).mean()
     assert column.min() < forehead - 60  # dark painted brows on pale skin
     try:
         renderer.set_texture(np.full((64, 64, 3), 128, np.uint8))
@@ -126,7 +126,7 @@ def test_texture_is_visible(renderer: FaceRenderer) -> None:
         from lipsynch.client.face.texture import face_texture
 
         renderer.set_texture(face_texture())
-    flat_lips = flat[win.y0:win.y1, win.x0:win.x1].astype(int)
+    flat_lips = flat[win.y0 : win.y1, win.x0 : win.x1].astype(int)
     assert (flat_lips[..., 0] - flat_lips[..., 1] > 55).mean() < 0.01
     assert np.abs(flat.astype(int) - textured.astype(int)).mean() > 10
 
@@ -135,7 +135,7 @@ def test_blink_covers_the_eyes(renderer: FaceRenderer) -> None:
     from lipsynch.client.face.anatomy import EYE_RADIUS
 
     pupil = renderer.model.landmarks.eye_centres[1] + np.array([0.0, 0.0, EYE_RADIUS])
-    (ex, ey), = Camera().project(pupil[None, :], 640, 480)
+    ((ex, ey),) = Camera().project(pupil[None, :], 640, 480)
     box = (slice(int(ey) - 3, int(ey) + 4), slice(int(ex) - 3, int(ex) + 4))
     open_eye = renderer.render({})[box].astype(int).mean()
     closed = renderer.render({"BLINK": 1.0})[box].astype(int).mean()
@@ -190,8 +190,9 @@ def test_mouth_measures_scale_with_the_frame_size(renderer: FaceRenderer) -> Non
 
 
 @pytest.mark.parametrize("scale", [0.8, 0.64, 0.5])
-def test_a_face_drawn_smaller_and_stretched_looks_like_the_full_size_one(renderer: FaceRenderer,
-                                                                        scale: float) -> None:
+def test_a_face_drawn_smaller_and_stretched_looks_like_the_full_size_one(
+    renderer: FaceRenderer, scale: float
+) -> None:
     full = {fu: fu_frame(renderer, fu) for fu in ("AA", "m")}
     renderer.set_scale(scale)
     try:

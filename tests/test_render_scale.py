@@ -15,7 +15,7 @@ def drive(rule: RenderScale, cost: float, fixed: float, seconds: float) -> list[
     """Frames that take `fixed` + `cost` * (area drawn) seconds; the scale after each frame."""
     scales = []
     for _ in range(int(seconds * FPS)):
-        rule.drawn(fixed + cost * rule.scale ** 2)
+        rule.drawn(fixed + cost * rule.scale**2)
         scales.append(rule.scale)
     return scales
 
@@ -27,12 +27,16 @@ def test_a_renderer_that_keeps_up_stays_at_full_size() -> None:
     assert rule.summary() == {"frames_at": {"1": 1.0}, "changes": 0, "smallest": 1.0}
 
 
-@pytest.mark.parametrize(("cost", "settles", "words"), [
-    (0.028, 0.8, ["80% size"]),  # 34 ms at full size (a slot is 33 ms), 24 ms at 0.8
-    (0.034, 0.64, ["80% size", "64% size"]),  # 40 ms, 28 ms at 0.8 (over 0.8 of a slot), 20 ms at 0.64
-])
+@pytest.mark.parametrize(
+    ("cost", "settles", "words"),
+    [
+        (0.028, 0.8, ["80% size"]),  # 34 ms at full size (a slot is 33 ms), 24 ms at 0.8
+        (0.034, 0.64, ["80% size", "64% size"]),  # 40 ms, 28 ms at 0.8 (over 0.8 of a slot), 20 ms at 0.64
+    ],
+)
 def test_a_slow_renderer_draws_smaller_until_it_keeps_up_and_then_holds_that_size(
-        cost: float, settles: float, words: list[str]) -> None:
+    cost: float, settles: float, words: list[str]
+) -> None:
     rule = RenderScale(FPS)
     scales = drive(rule, cost=cost, fixed=0.006, seconds=30)
     assert scales[0] == 1.0 and scales[-1] == settles

@@ -60,8 +60,9 @@ def test_on_time_events_give_exactly_the_papers_discrete_frames(
     assert scheduler.stats.corrections == 0
 
 
-def sample(scheduler: LookAheadScheduler, t0: float, t1: float,
-           step: float = 0.01) -> list[tuple[float, float]]:
+def sample(
+    scheduler: LookAheadScheduler, t0: float, t1: float, step: float = 0.01
+) -> list[tuple[float, float]]:
     out = []
     t = t0
     while t <= t1 + 1e-9:
@@ -136,8 +137,9 @@ def test_a_burst_of_late_events_is_absorbed_without_a_jump() -> None:
     after = sample(scheduler, 0.36, 1.0)
     jaws = [j for _, j in before + after]
     assert max(abs(b - a) for a, b in zip(jaws, jaws[1:], strict=False)) < 1.5
-    ideal = Timeline(spans_from_durations([("AA", 0.2), ("m", 0.1), ("AE", 0.2), ("UW", 0.2), ("rest", 0.3)]),
-                     FPS)
+    ideal = Timeline(
+        spans_from_durations([("AA", 0.2), ("m", 0.1), ("AE", 0.2), ("UW", 0.2), ("rest", 0.3)]), FPS
+    )
     for t, jaw in after:
         if t >= 0.55:  # caught up by the key frame after the correction
             assert jaw == pytest.approx(ideal.pose_at(t)[JAW], abs=1e-6)
@@ -240,8 +242,10 @@ def test_the_delay_cap_grows_with_the_networks_jitter() -> None:
         t = 0.0
         for seq in range(80):
             emitted = t + 0.15  # an analysis that always needs 150 ms
-            scheduler.add_fu(FuEvent("AA" if seq % 2 else "m", t, t + 0.1, seq=seq, emitted_at=emitted),
-                             emitted + 0.02 + rng.uniform(0, jitter))
+            scheduler.add_fu(
+                FuEvent("AA" if seq % 2 else "m", t, t + 0.1, seq=seq, emitted_at=emitted),
+                emitted + 0.02 + rng.uniform(0, jitter),
+            )
             t += 0.1
         return scheduler.playout_delay
 

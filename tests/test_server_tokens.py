@@ -108,18 +108,29 @@ async def test_a_fresh_token_admits_and_every_other_token_gets_4001_and_its_reas
         "another room": (mint_token(K1, "room2", "alice"), "token is for another room", "alice"),
         "another key": (mint_token(STRANGER, "room1", "alice"), "token has a bad signature", "alice"),
         "one character changed": (swapped, "token has a bad signature", "alice"),
-        "after its exp": (mint_token(K1, "room1", "alice", ttl=10, now=now - 10 - CLOCK_SKEW - 5),
-                          "token expired", "alice"),
-        "before its nbf": (mint_token(K1, "room1", "alice", not_before=now + CLOCK_SKEW + 60),
-                           "token is not yet valid", "alice"),
+        "after its exp": (
+            mint_token(K1, "room1", "alice", ttl=10, now=now - 10 - CLOCK_SKEW - 5),
+            "token expired",
+            "alice",
+        ),
+        "before its nbf": (
+            mint_token(K1, "room1", "alice", not_before=now + CLOCK_SKEW + 60),
+            "token is not yet valid",
+            "alice",
+        ),
         "not a JWT": ("hello-there", "token is not a JWT", "alice"),
         "100 kB": ("eyJ" + "A" * 100_000, "bad token: hello token is longer than 4096", "alice"),
         "alg none": (unsigned({"alg": "none"}, claims, b""), "token algorithm not accepted", "alice"),
-        "RS256": (unsigned({"alg": "RS256", "kid": "k1"}, claims, os.urandom(256)),
-                  "token algorithm not accepted", "alice"),
+        "RS256": (
+            unsigned({"alg": "RS256", "kid": "k1"}, claims, os.urandom(256)),
+            "token algorithm not accepted",
+            "alice",
+        ),
         "claims of the wrong types": (
             jwt.encode({**claims, "room": ["room1"], "exp": "later"}, K1.secret, algorithm="HS256"),
-            "token has a claim of the wrong type", "alice"),
+            "token has a claim of the wrong type",
+            "alice",
+        ),
         "old room token": (mint_room_token(K1.secret, "room1"), "old-style room tokens", "alice"),
     }
     async with relay(tmp_path) as (server, _):

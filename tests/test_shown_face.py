@@ -10,13 +10,21 @@ from lipsynch.client.analysis.measures import final_spans, trajectory
 from lipsynch.client.receiver.shown import mouth_error, shown_trajectory
 from lipsynch.common.events import FuEvent
 
-SPEECH = [("rest", 0.0, 0.2), ("m", 0.2, 0.3), ("AA", 0.3, 0.6), ("p", 0.6, 0.7), ("IY", 0.7, 1.0),
-          ("rest", 1.0, 1.5)]
+SPEECH = [
+    ("rest", 0.0, 0.2),
+    ("m", 0.2, 0.3),
+    ("AA", 0.3, 0.6),
+    ("p", 0.6, 0.7),
+    ("IY", 0.7, 1.0),
+    ("rest", 1.0, 1.5),
+]
 
 
 def events(emit_lag: float, revise: dict[int, str] | None = None, revise_lag: float = 0.0) -> list[FuEvent]:
-    out = [FuEvent(fu, start, end, seq=i, emitted_at=start + emit_lag)
-           for i, (fu, start, end) in enumerate(SPEECH)]
+    out = [
+        FuEvent(fu, start, end, seq=i, emitted_at=start + emit_lag)
+        for i, (fu, start, end) in enumerate(SPEECH)
+    ]
     for i, fu in (revise or {}).items():
         _, start, end = SPEECH[i]
         out.append(FuEvent(fu, start, end, seq=i, revision=1, emitted_at=start + revise_lag))

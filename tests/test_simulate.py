@@ -66,12 +66,30 @@ def test_played_audio_is_the_recording_delayed_by_the_playout() -> None:
 
 
 def test_cli_prints_one_json_object(capsys: pytest.CaptureFixture[str]) -> None:
-    code = main(["simulate", "--audio", str(CLIP), "--fu-source", "reference", "--jitter-ms", "60",
-                 "--drift-ppm", "1000", "--json"])
+    code = main(
+        [
+            "simulate",
+            "--audio",
+            str(CLIP),
+            "--fu-source",
+            "reference",
+            "--jitter-ms",
+            "60",
+            "--drift-ppm",
+            "1000",
+            "--json",
+        ]
+    )
     assert code == 0
     data = json.loads(capsys.readouterr().out)
-    for key in ("playout_delay_ms", "mouth_to_ear_p95_ms", "visual_lag_ms", "pose_rmse_deg", "late_fu_share",
-                "underruns"):
+    for key in (
+        "playout_delay_ms",
+        "mouth_to_ear_p95_ms",
+        "visual_lag_ms",
+        "pose_rmse_deg",
+        "late_fu_share",
+        "underruns",
+    ):
         assert key in data
     assert data["drift_ppm"] == 1000.0 and data["jitter_ms"] == 60.0
 
@@ -93,8 +111,11 @@ def test_receiver_keeps_the_audio_buffer_above_both_the_look_ahead_and_its_own_f
     clock = ManualClock()
     looked = ReceiverPlayout(clock, scheduler=LookAheadScheduler(initial_delay=0.15))
     assert looked.jitter_buffer.min_delay == pytest.approx(0.13)
-    floored = ReceiverPlayout(clock, scheduler=LookAheadScheduler(initial_delay=0.15),
-                              jitter_buffer=JitterBuffer(0.02, min_delay=0.3))
+    floored = ReceiverPlayout(
+        clock,
+        scheduler=LookAheadScheduler(initial_delay=0.15),
+        jitter_buffer=JitterBuffer(0.02, min_delay=0.3),
+    )
     assert floored.jitter_buffer.min_delay == pytest.approx(0.3)
 
 

@@ -29,7 +29,7 @@ def talking_mp4(path: Path, seconds: float) -> Path:
             frame = np.empty((HEIGHT, WIDTH, 3), np.uint8)
             frame[:] = SKIN
             half = 0.5 * tallest * 0.5 * (1 - np.cos(2 * np.pi * 2.0 * k / FPS))
-            frame[int(win.centre_y - half):int(win.centre_y + half) + 1, x0:x1] = 10
+            frame[int(win.centre_y - half) : int(win.centre_y + half) + 1, x0:x1] = 10
             writer.write_frame(frame)
             writer.write_audio(np.zeros(per_frame, np.int16))
     return path
@@ -56,8 +56,13 @@ def test_the_check_memory_does_not_grow_with_the_recording(tmp_path: Path) -> No
     # A process of its own, whose high-water mark no other test has raised. The first check loads
     # the recogniser's models; the peak after the second is the baseline the third must not exceed
     # by much.
-    run = subprocess.run([sys.executable, "-c", PEAKS, str(short), str(short), str(long)],
-                         capture_output=True, text=True, timeout=180, check=True)
+    run = subprocess.run(
+        [sys.executable, "-c", PEAKS, str(short), str(short), str(long)],
+        capture_output=True,
+        text=True,
+        timeout=180,
+        check=True,
+    )
     _, baseline, after_long = (int(line) for line in run.stdout.split())
     grown_mb = (after_long - baseline) / 1000
     # The 450 frames more, kept, would be 450 * 230 kB = 104 MB. What 15 s more does cost: 0.5 MB of
@@ -71,7 +76,7 @@ def test_long_audio_is_cut_in_its_quiet_moments() -> None:
     rate = 16000
     rng = np.random.default_rng(2)
     loud = (rng.normal(0, 3000, 100 * rate)).astype(np.int16)
-    loud[int(31.2 * rate): int(31.5 * rate)] = 0  # a pause near the first nominal cut
+    loud[int(31.2 * rate) : int(31.5 * rate)] = 0  # a pause near the first nominal cut
     cuts = quiet_cuts(loud, rate)
     assert cuts[0] == 0 and cuts[-1] == len(loud) and len(cuts) == 4  # three pieces of about 30 s
     assert 31.2 * rate <= cuts[1] <= 31.5 * rate  # cut in the pause, not at 30.0 s

@@ -56,11 +56,20 @@ def test_a_minted_token_carries_every_claim_and_the_kid():
     token = mint_token(K2, "r1", "alice", ttl=90, now=1_800_000_000, jti="abc")
     header = jwt.get_unverified_header(token)
     assert header["alg"] == "HS256" and header["kid"] == "k2"
-    payload = jwt.decode(token, K2.secret, algorithms=["HS256"], options={"verify_exp": False,
-                                                                          "verify_nbf": False,
-                                                                          "verify_iat": False})
-    assert payload == {"room": "r1", "sub": "alice", "iat": 1_800_000_000, "nbf": 1_800_000_000,
-                       "exp": 1_800_000_090, "jti": "abc"}
+    payload = jwt.decode(
+        token,
+        K2.secret,
+        algorithms=["HS256"],
+        options={"verify_exp": False, "verify_nbf": False, "verify_iat": False},
+    )
+    assert payload == {
+        "room": "r1",
+        "sub": "alice",
+        "iat": 1_800_000_000,
+        "nbf": 1_800_000_000,
+        "exp": 1_800_000_090,
+        "jti": "abc",
+    }
     assert jwt.decode(mint_token(K1, "r1"), K1.secret, algorithms=["HS256"])["sub"] == "*"
     assert mint_token(K1, "r1") != mint_token(K1, "r1")  # a fresh jti each time
 
@@ -78,8 +87,14 @@ def test_a_fresh_token_admits_its_party_and_each_fault_names_its_reason():
     assert refusal(verifier, mint_token(SigningKey("k9", K1.secret), "r1", "alice")) == "bad_signature"
     for i in range(len(good)):  # one character changed anywhere: never admitted
         swapped = good[:i] + ("B" if good[i] != "B" else "C") + good[i + 1 :]
-        assert refusal(verifier, swapped) in {"bad_signature", "malformed", "algorithm", "claims",
-                                               "wrong_room", "wrong_party"}, i
+        assert refusal(verifier, swapped) in {
+            "bad_signature",
+            "malformed",
+            "algorithm",
+            "claims",
+            "wrong_room",
+            "wrong_party",
+        }, i
     expired = mint_token(K1, "r1", "alice", ttl=60, now=now - 60 - CLOCK_SKEW - 5)
     assert refusal(verifier, expired) == "expired"
     early = mint_token(K1, "r1", "alice", not_before=now + CLOCK_SKEW + 60)

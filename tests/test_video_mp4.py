@@ -20,14 +20,14 @@ def _write_clip(path: Path, seconds: float = 1.5, flash_frame: int = 15) -> None
     frames = int(seconds * FPS)
     audio = np.zeros(int(seconds * RATE), np.int16)
     click = flash_frame * RATE // FPS
-    audio[click:click + 160] = 20000
+    audio[click : click + 160] = 20000
     with Mp4Writer(path, fps=FPS, width=W, height=H, audio_rate=RATE) as writer:
         per_frame = RATE // FPS
         for i in range(frames):
             value = 250 if i == flash_frame else 40 + 2 * i
             writer.write_frame(np.full((H, W, 3), value, np.uint8))
-            writer.write_audio(audio[i * per_frame:(i + 1) * per_frame])
-        writer.write_audio(audio[frames * per_frame:])
+            writer.write_audio(audio[i * per_frame : (i + 1) * per_frame])
+        writer.write_audio(audio[frames * per_frame :])
         assert writer.frames_written == frames
         assert writer.samples_written == audio.size
 
@@ -52,8 +52,9 @@ def test_mp4_frames_and_audio_align_by_timestamp(tmp_path: Path) -> None:
     path = tmp_path / "sync.mp4"
     _write_clip(path, flash_frame=15)
     with av.open(str(path)) as container:
-        flash_time = next(float(f.time) for f in container.decode(video=0)
-                          if f.to_ndarray(format="rgb24").mean() > 200)
+        flash_time = next(
+            float(f.time) for f in container.decode(video=0) if f.to_ndarray(format="rgb24").mean() > 200
+        )
     with av.open(str(path)) as container:
         pcm, starts = [], []
         for f in container.decode(audio=0):

@@ -84,9 +84,23 @@ async def test_a_python_party_talks_to_a_browser_party(tmp_path: Path) -> None:
             # the tone is heard, then PATTERN_LATE after) through the call.
             recorded_at = await start_recording(page)
             patterns = [await play_sync_pattern(page), await play_sync_pattern(page, PATTERN_LATE)]
-            party = await start("call", "--server", relay.url, "--room", "r1", "--token", token,
-                                "--audio", str(CLIP), "--headless", "--party", "py", "--no-auto-expressions",
-                                "--probe-every", "5")
+            party = await start(
+                "call",
+                "--server",
+                relay.url,
+                "--room",
+                "r1",
+                "--token",
+                token,
+                "--audio",
+                str(CLIP),
+                "--headless",
+                "--party",
+                "py",
+                "--no-auto-expressions",
+                "--probe-every",
+                "5",
+            )
             try:
                 await wait_for(page, "s.audio_packets > 0", timeout=60)
             except AssertionError:
@@ -150,8 +164,9 @@ async def test_a_browser_party_talks_to_a_python_party_that_records(tmp_path: Pa
         token = relay.token_for("r2")
         common = ["--server", relay.url, "--room", "r2", "--token", token]
         analyst = await start("analyst", *common)
-        party = await start("call", *common, "--headless", "--record", str(mp4), "--stats", str(figures),
-                            "--party", "py")
+        party = await start(
+            "call", *common, "--headless", "--record", str(mp4), "--stats", str(figures), "--party", "py"
+        )
         browser = await launch_chromium(pw, fake_audio=CLIP)
         try:
             page = await browser.new_page()
@@ -169,8 +184,11 @@ async def test_a_browser_party_talks_to_a_python_party_that_records(tmp_path: Pa
             finally:
                 analyst_log = await stop(analyst)
         metrics = await asyncio.to_thread(lambda: urlopen(f"{relay.http}/metrics").read().decode())
-        expr_relayed = sum(float(line.split()[-1]) for line in metrics.splitlines()
-                           if "messages_received_total{" in line and 'type="expr"' in line)
+        expr_relayed = sum(
+            float(line.split()[-1])
+            for line in metrics.splitlines()
+            if "messages_received_total{" in line and 'type="expr"' in line
+        )
     assert "ended (peer left)" in log, log
     assert "serving 'tab'" in analyst_log, analyst_log
     assert s["sent_packets"] >= 300, s

@@ -165,12 +165,16 @@ def test_renderer_string_and_counts(face_page: tuple[Any, dict[str, Any]]) -> No
     assert ("SwiftShader" if webgl_backend() == "swiftshader" else "llvmpipe") in info["renderer"], info
 
 
-@pytest.mark.parametrize("pose", [
-    *POSES.values(),
-    {"jaw": 200.0, "ZMJ": 1.7, "OO": -0.5},  # out of range: clamped alike
-    {"jaw": math.nan, "ILI": math.inf, "BLINK": 0.4},  # not finite: relaxed alike
-    {"MENT": 0.3},  # missing keys relaxed
-], ids=[*POSES, "clamped", "not-finite", "partial"])
+@pytest.mark.parametrize(
+    "pose",
+    [
+        *POSES.values(),
+        {"jaw": 200.0, "ZMJ": 1.7, "OO": -0.5},  # out of range: clamped alike
+        {"jaw": math.nan, "ILI": math.inf, "BLINK": 0.4},  # not finite: relaxed alike
+        {"MENT": 0.3},  # missing keys relaxed
+    ],
+    ids=[*POSES, "clamped", "not-finite", "partial"],
+)
 def test_browser_deformation_equals_the_model(face_page: tuple[Any, dict[str, Any]], pose: Pose) -> None:
     page, _ = face_page
     data = base64.b64decode(page.evaluate("p => window.deformed(p)", pose))
@@ -181,9 +185,9 @@ def test_browser_deformation_equals_the_model(face_page: tuple[Any, dict[str, An
 
 
 @pytest.mark.parametrize("name", list(POSES))
-def test_browser_image_matches_the_python_renderer(face_page: tuple[Any, dict[str, Any]],
-                                                    python_renderer: FaceRenderer, name: str,
-                                                    tmp_path: Path) -> None:
+def test_browser_image_matches_the_python_renderer(
+    face_page: tuple[Any, dict[str, Any]], python_renderer: FaceRenderer, name: str, tmp_path: Path
+) -> None:
     page, _ = face_page
     pose = POSES[name]
     web = capture(page, pose)
@@ -257,8 +261,10 @@ def test_pose_from_the_url_and_another_size(browser: Any, site: str) -> None:
 
 def test_unknown_pose_parameter_is_an_error(face_page: tuple[Any, dict[str, Any]]) -> None:
     page, _ = face_page
-    message = page.evaluate("() => { try { window.renderPose({nose: 1, jaw: 92}); return null; }"
-                            " catch (e) { return e.message; } }")
+    message = page.evaluate(
+        "() => { try { window.renderPose({nose: 1, jaw: 92}); return null; }"
+        " catch (e) { return e.message; } }"
+    )
     assert message == "unknown pose parameter(s): nose"
 
 
@@ -274,8 +280,9 @@ def test_animation_loop_keeps_drawing(face_page: tuple[Any, dict[str, Any]]) -> 
 
 def test_first_load_of_the_face_is_small(face_page: tuple[Any, dict[str, Any]]) -> None:
     page, _ = face_page
-    loaded = page.evaluate("() => performance.getEntriesByType('resource')"
-                           ".map(e => [e.name.split('/').pop(), e.transferSize])")
+    loaded = page.evaluate(
+        "() => performance.getEntriesByType('resource').map(e => [e.name.split('/').pop(), e.transferSize])"
+    )
     sizes = dict(loaded)
     for name in ("face.js", "model.js", "camera.js", "face.json", "face.bin", "face.webp"):
         assert sizes.get(name, 0) > 0, f"{name} was not loaded"

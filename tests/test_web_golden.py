@@ -23,18 +23,25 @@ REPLAY = (Path(__file__).parent / "golden_replay.js").read_text()
 @pytest.fixture(scope="module")
 def vectors(tmp_path_factory: pytest.TempPathFactory) -> dict:
     out = tmp_path_factory.mktemp("golden") / "golden.json"
-    subprocess.run([sys.executable, "-m", "lipsynch.client.cli", "golden", "--out", str(out)], check=True,
-                   capture_output=True)
+    subprocess.run(
+        [sys.executable, "-m", "lipsynch.client.cli", "golden", "--out", str(out)],
+        check=True,
+        capture_output=True,
+    )
     return json.loads(out.read_text())
 
 
 def spoilt(vectors: dict) -> dict:
     """A few parts of the vectors, each with one value changed: the replay must notice every one."""
-    wrong = copy.deepcopy({
-        "wire": {"frames": [], "refused": [], "encoded": vectors["wire"]["encoded"][:2]},
-        "fu_streams": vectors["fu_streams"][:1], "timelines": [], "jitter": vectors["jitter"][1:2],
-        "receivers": vectors["receivers"][:1],
-    })
+    wrong = copy.deepcopy(
+        {
+            "wire": {"frames": [], "refused": [], "encoded": vectors["wire"]["encoded"][:2]},
+            "fu_streams": vectors["fu_streams"][:1],
+            "timelines": [],
+            "jitter": vectors["jitter"][1:2],
+            "receivers": vectors["receivers"][:1],
+        }
+    )
     shown = [s for s in wrong["receivers"][0]["steps"] if "show" in s]
     shown[len(shown) // 2]["pose"]["jaw"] += 0.01
     wrong["fu_streams"][0]["batches"][3]["events"][0]["start"] += 0.01
@@ -55,8 +62,18 @@ async def test_the_page_decodes_schedules_and_poses_as_python_does(vectors: dict
             await browser.close()
     print(json.dumps(result["checked"]))
     assert result["mismatches"] == []
-    for what in ("wire.parse", "wire.refused", "wire.encode", "fu_stream", "timeline", "jitter.frame",
-                 "receiver.pose", "receiver.media", "receiver.playout_delay", "receiver.scheduler_stats"):
+    for what in (
+        "wire.parse",
+        "wire.refused",
+        "wire.encode",
+        "fu_stream",
+        "timeline",
+        "jitter.frame",
+        "receiver.pose",
+        "receiver.media",
+        "receiver.playout_delay",
+        "receiver.scheduler_stats",
+    ):
         assert result["checked"].get(what, 0) > 0, what
     assert result["checked"]["receiver.pose"] >= 1000
     # The same replay on a spoilt copy finds each of the four changes, and nothing else.

@@ -73,8 +73,9 @@ def event_tuple(e: FuEvent | dict[str, Any]) -> tuple[Any, ...]:
     return (e.fu, e.start, e.end, e.seq, e.revision, e.emitted_at)
 
 
-def python_golden(net: PhoneNet, samples: np.ndarray,
-                  settings: DecoderSettings | None = None) -> dict[str, Any]:
+def python_golden(
+    net: PhoneNet, samples: np.ndarray, settings: DecoderSettings | None = None
+) -> dict[str, Any]:
     """What the Python recogniser and sender make of `samples` in 20 ms blocks."""
     from lipsynch.client.call.sender import SenderCore
 
@@ -84,7 +85,7 @@ def python_golden(net: PhoneNet, samples: np.ndarray,
     sender = SenderCore(auto_expressions=False)
     per_block, records = [], []
     for s in range(0, len(samples), BLOCK):
-        block = AudioBlock(samples[s:s + BLOCK], s)
+        block = AudioBlock(samples[s : s + BLOCK], s)
         events = analyzer.feed(block)
         per_block.append([event_tuple(e) for e in events])
         sender.media_time = block.end
@@ -92,11 +93,14 @@ def python_golden(net: PhoneNet, samples: np.ndarray,
     finish = analyzer.finish()
     decoder = FixedLagDecoder(net.meta.classes, net.log_prior, settings)
     return {
-        "features": feats, "logp": logp, "per_block": per_block, "records": records,
+        "features": feats,
+        "logp": logp,
+        "per_block": per_block,
+        "records": records,
         "finish": [event_tuple(e) for e in finish],
         "finish_records": [r for m in sender.fus(finish) for r in m.records],  # type: ignore[attr-defined]
         "close_records": [r for m in sender.close_stream() for r in m.records],  # type: ignore[attr-defined]
-        "decoded": decoder.feed(logp[net.meta.lookahead:]) + decoder.finish(),
+        "decoded": decoder.feed(logp[net.meta.lookahead :]) + decoder.finish(),
         "states": list(decoder.states),
     }
 
@@ -129,7 +133,7 @@ def compare(name: str, py: dict[str, Any], js: dict[str, Any]) -> dict[str, Any]
 @pytest.fixture(scope="module")
 def samples() -> np.ndarray:
     audio = read_audio_file(CLIP)
-    return np.ascontiguousarray(audio[8000:8000 + 4 * 16000])  # four seconds of speech
+    return np.ascontiguousarray(audio[8000 : 8000 + 4 * 16000])  # four seconds of speech
 
 
 @pytest.fixture(scope="module")
@@ -142,11 +146,22 @@ def exports(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[PhoneNe
     return out
 
 
-def golden_input(samples: np.ndarray, logp: np.ndarray, recogniser: str, speed_seconds: float = 0,
-                 settings: DecoderSettings | None = None) -> dict:
-    return {"recogniser": recogniser, "samples": samples.tolist(), "block": BLOCK,
-            "python_logp": logp.tolist(), "inventory": json.loads(inventory()),
-            "speed_seconds": speed_seconds, "decoder": asdict(settings) if settings else None}
+def golden_input(
+    samples: np.ndarray,
+    logp: np.ndarray,
+    recogniser: str,
+    speed_seconds: float = 0,
+    settings: DecoderSettings | None = None,
+) -> dict:
+    return {
+        "recogniser": recogniser,
+        "samples": samples.tolist(),
+        "block": BLOCK,
+        "python_logp": logp.tolist(),
+        "inventory": json.loads(inventory()),
+        "speed_seconds": speed_seconds,
+        "decoder": asdict(settings) if settings else None,
+    }
 
 
 def node(tmp_path: Path, data: dict) -> subprocess.CompletedProcess[str]:
@@ -155,13 +170,18 @@ def node(tmp_path: Path, data: dict) -> subprocess.CompletedProcess[str]:
     if found is None:
         pytest.skip("node is not installed")
     (tmp_path / "in.json").write_text(json.dumps(data))
-    return subprocess.run([found, str(NODE_RUNNER), str(STATIC), str(tmp_path / "in.json"),
-                           str(tmp_path / "out.json")], capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [found, str(NODE_RUNNER), str(STATIC), str(tmp_path / "in.json"), str(tmp_path / "out.json")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 @pytest.mark.parametrize(("name", "pose_weight"), [("bundled", None), ("random", None), ("random", 0.5)])
-def test_node_runs_the_recogniser_as_python(name: str, pose_weight: float | None, samples: np.ndarray,
-                                            exports: dict, tmp_path: Path) -> None:
+def test_node_runs_the_recogniser_as_python(
+    name: str, pose_weight: float | None, samples: np.ndarray, exports: dict, tmp_path: Path
+) -> None:
     net, folder = exports[name]
     settings = None if pose_weight is None else DecoderSettings(pose_weight=pose_weight)
     py = python_golden(net, samples, settings)
@@ -250,8 +270,10 @@ async def test_chromium_runs_the_recogniser_as_python(samples: np.ndarray, expor
                 results[name] = compare(f"chromium, {name} weights", py, js)
                 if js["speed"]:
                     took, audio = js["speed"]["ms"] / 1000, js["speed"]["seconds"]
-                    print(f"chromium: {audio:.0f} s of audio in {took:.2f} s (real-time factor "
-                          f"{took / audio:.3f}, one thread, {exports[name][0].meta.channels} channels)")
+                    print(
+                        f"chromium: {audio:.0f} s of audio in {took:.2f} s (real-time factor "
+                        f"{took / audio:.3f}, one thread, {exports[name][0].meta.channels} channels)"
+                    )
         finally:
             await browser.close()
     assert results["random"]["events"] >= 20, results

@@ -76,7 +76,7 @@ def python_sender_events(net: PhoneNet, samples: np.ndarray) -> list[FuEvent]:
     decoder = FuStreamDecoder()
     out: list[FuEvent] = []
     for s in range(0, len(samples) - FRAME + 1, FRAME):
-        block = AudioBlock(samples[s:s + FRAME], s)
+        block = AudioBlock(samples[s : s + FRAME], s)
         sender.media_time = block.end
         for msg in sender.fus(analyzer.feed(block)):
             out += decoder.decode(msg.records)  # type: ignore[attr-defined]
@@ -107,8 +107,11 @@ async def peer(url: str, room: str, token: str, got: dict[str, Any], ready: asyn
     """A Python party that only listens: the page's audio packets and FU events."""
     from lipsynch.client.call.link import CallLink, LinkClosed
 
-    link = CallLink(url, wire.Hello(room, token, "py", capabilities=("audio:opus", "fu", "expr", "probe")),
-                    reconnect=False)
+    link = CallLink(
+        url,
+        wire.Hello(room, token, "py", capabilities=("audio:opus", "fu", "expr", "probe")),
+        reconnect=False,
+    )
     decoder = FuStreamDecoder()
     await link.connect()
     ready.set()
@@ -138,8 +141,13 @@ def compare(page: list[FuEvent], python: list[FuEvent], start: float, end: float
     error = mouth_error(shown_trajectory(page, end)[skip:], shown_trajectory(python, end)[skip:])
     pa, pb = fu_sequence(page, start, end), fu_sequence(python, start, end)
     similarity = difflib.SequenceMatcher(a=pa, b=pb, autojunk=False).ratio()
-    return {"jaw_rmse_deg": round(error.jaw_rmse, 4), "lip_rmse": round(error.lip_rmse, 4),
-            "edit_similarity": round(similarity, 4), "page_fus": len(pa), "python_fus": len(pb)}
+    return {
+        "jaw_rmse_deg": round(error.jaw_rmse, 4),
+        "lip_rmse": round(error.lip_rmse, 4),
+        "edit_similarity": round(similarity, 4),
+        "page_fus": len(pa),
+        "python_fus": len(pb),
+    }
 
 
 async def test_a_browser_party_sends_its_own_fus(tmp_path: Path) -> None:
@@ -199,11 +207,17 @@ async def test_a_browser_party_sends_its_own_fus(tmp_path: Path) -> None:
     window = slice(int(WAV_FROM * 16000), int(seam * 16000))
     x, y = analysed[window].astype(np.float64), heard[window].astype(np.float64)
     level, fit = float(x @ y / (y @ y)), float(np.corrcoef(x, y)[0, 1])
-    print(f"the page's capture began {phase} samples ({phase / 16:.1f} ms) into the clip; over "
-          f"{WAV_FROM}-{seam:.2f} s its level is {level:.3f} of the WAV's, correlation {fit:.4f}")
-    figures = {"seconds": [WAV_FROM, round(seam, 2)],
-               **compare(got["fus"], python_sender_events(net, heard), WAV_FROM, seam),
-               "batches": got["batches"], "blinks": got["expr"], "rtf": s["analysis"].get("rtf")}
+    print(
+        f"the page's capture began {phase} samples ({phase / 16:.1f} ms) into the clip; over "
+        f"{WAV_FROM}-{seam:.2f} s its level is {level:.3f} of the WAV's, correlation {fit:.4f}"
+    )
+    figures = {
+        "seconds": [WAV_FROM, round(seam, 2)],
+        **compare(got["fus"], python_sender_events(net, heard), WAV_FROM, seam),
+        "batches": got["batches"],
+        "blinks": got["expr"],
+        "rtf": s["analysis"].get("rtf"),
+    }
     print("page against a Python sender on the WAV:", json.dumps(figures))
     random = net is not bundled
     assert exact["jaw_rmse_deg"] <= JAW_BOUND and exact["edit_similarity"] >= EXACT_SIMILARITY_BOUND, exact

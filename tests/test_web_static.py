@@ -49,7 +49,7 @@ async def test_the_relay_serves_the_page_its_modules_and_the_model() -> None:
 @pytest.mark.parametrize("path", ["", "/", "/index.html"])
 def test_the_page_is_the_root(path: str) -> None:
     found = static_files.respond(path)
-    assert found.status == http.HTTPStatus.OK and b"<canvas id=\"face\"" in found.body
+    assert found.status == http.HTTPStatus.OK and b'<canvas id="face"' in found.body
 
 
 def test_the_first_load_is_under_2_mb() -> None:

@@ -61,7 +61,7 @@ def test_corrupted_valid_frames(kind: str, noise: bytes, at: int) -> None:
     }.get(kind)
     data = encode(base) if base is not None else msgpack.packb({"v": 1, "t": kind}, use_bin_type=True)
     at = min(at, len(data))
-    _check(data[:at] + noise + data[at + len(noise):])
+    _check(data[:at] + noise + data[at + len(noise) :])
 
 
 _fus = st.builds(

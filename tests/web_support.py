@@ -118,8 +118,16 @@ class RelayProcess:
     async def start(self) -> RelayProcess:
         import urllib.request
 
-        self.proc = await start("server", "--host", "127.0.0.1", "--port", str(self.port),
-                                "--key-file", str(self.secret_file), "--quiet")
+        self.proc = await start(
+            "server",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(self.port),
+            "--key-file",
+            str(self.secret_file),
+            "--quiet",
+        )
         loop = asyncio.get_running_loop()
         deadline = loop.time() + 20
         while True:
@@ -191,7 +199,10 @@ def probe_figures(report: dict[str, Any], sent: list[list[float]]) -> dict[str, 
 
     return {
         "count": int(m2e.size),
-        "p5": q(m2e, 5), "p50": q(m2e, 50), "p95": q(m2e, 95), "max": q(m2e, 100),
+        "p5": q(m2e, 5),
+        "p50": q(m2e, 50),
+        "p95": q(m2e, 95),
+        "max": q(m2e, 100),
         "distinct": len({round(v, 1) for v in m2e.tolist()}),
         "timeline": list(zip(report["timeline"]["media_s"], m2e.tolist(), strict=True)),
         "sent": len(sent),

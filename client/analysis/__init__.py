@@ -10,5 +10,12 @@ from .reference import load_reference
 from .streaming import AnalyzerConfig, StreamingAnalyzer
 from .track import FuTrack, Proposal, is_retired
 
-__all__ = ["AnalyzerConfig", "FuTrack", "Proposal", "StreamingAnalyzer", "analyze_offline", "is_retired",
-           "load_reference"]
+__all__ = [
+    "AnalyzerConfig",
+    "FuTrack",
+    "Proposal",
+    "StreamingAnalyzer",
+    "analyze_offline",
+    "is_retired",
+    "load_reference",
+]

@@ -135,8 +135,9 @@ def find_clips(paths: Iterable[str | Path], audio_dirs: Sequence[str | Path] = (
         if path.is_dir():
             refs = sorted([*path.glob(f"*{REFERENCE_SUFFIX}"), *path.glob(f"*{LAB_SUFFIX}")])
             if not refs:
-                raise InvalidInput(f"{path}: no reference alignments (*{REFERENCE_SUFFIX} or *{LAB_SUFFIX}) "
-                                   "in this folder")
+                raise InvalidInput(
+                    f"{path}: no reference alignments (*{REFERENCE_SUFFIX} or *{LAB_SUFFIX}) in this folder"
+                )
             for ref in refs:
                 clips.append(_clip_for_reference(ref, dirs))
         elif path.name.endswith((REFERENCE_SUFFIX, LAB_SUFFIX)):
@@ -146,8 +147,10 @@ def find_clips(paths: Iterable[str | Path], audio_dirs: Sequence[str | Path] = (
             if not ref.exists():
                 ref = path.with_name(path.stem + LAB_SUFFIX)
             if not ref.exists():
-                raise InvalidInput(f"{path}: no reference alignment {path.stem}{REFERENCE_SUFFIX} "
-                                   f"(or {LAB_SUFFIX}) beside it")
+                raise InvalidInput(
+                    f"{path}: no reference alignment {path.stem}{REFERENCE_SUFFIX} "
+                    f"(or {LAB_SUFFIX}) beside it"
+                )
             clips.append(Clip(path.stem, path, ref))
         else:
             raise InvalidInput(f"{path}: no such file or folder")
@@ -191,8 +194,9 @@ def _clip_for_reference(ref: Path, audio_dirs: Sequence[Path] = ()) -> Clip:
     raise InvalidInput(f"{ref}: no audio file {stem}.wav (or .flac, .mp3, ...) beside it{where}")
 
 
-def stream_events(samples: np.ndarray, config: AnalyzerConfig | None = None,
-                  block_samples: int = 320) -> tuple[list[FuEvent], float]:
+def stream_events(
+    samples: np.ndarray, config: AnalyzerConfig | None = None, block_samples: int = 320
+) -> tuple[list[FuEvent], float]:
     """Every event a streaming analysis of `samples` emits, and its CPU seconds."""
     analyzer = make_analyzer(config)
     events: list[FuEvent] = []
@@ -202,17 +206,39 @@ def stream_events(samples: np.ndarray, config: AnalyzerConfig | None = None,
     return events, analyzer.cpu_seconds
 
 
-def score(name: str, mode: str, events: Sequence[FuEvent], reference_path: Path, duration: float,
-          cpu: float, fps: float = 30.0) -> ClipScore:
+def score(
+    name: str,
+    mode: str,
+    events: Sequence[FuEvent],
+    reference_path: Path,
+    duration: float,
+    cpu: float,
+    fps: float = 30.0,
+) -> ClipScore:
     reference = load_reference(reference_path)
     spans = final_spans(events)
     err = trajectory_error(spans, reference, duration, fps)
     cc = closure_counts(spans, reference, fps)
     lat = emit_latencies(events) if mode == "streaming" else []
-    result = ClipScore(name, mode, duration, err.jaw_rmse, err.lip_rmse, cc.reference, cc.found, cc.analysed,
-                       cc.confirmed, percentile(lat, 50), percentile(lat, 95), cpu / duration,
-                       sum(not (sp.fu == FOLLOWING_FU and sp.duration <= RETIRED_S * 1.5) for sp in spans),
-                       len(events), cpu, err.samples, lat)
+    result = ClipScore(
+        name,
+        mode,
+        duration,
+        err.jaw_rmse,
+        err.lip_rmse,
+        cc.reference,
+        cc.found,
+        cc.analysed,
+        cc.confirmed,
+        percentile(lat, 50),
+        percentile(lat, 95),
+        cpu / duration,
+        sum(not (sp.fu == FOLLOWING_FU and sp.duration <= RETIRED_S * 1.5) for sp in spans),
+        len(events),
+        cpu,
+        err.samples,
+        lat,
+    )
     if mode == "streaming":
         from lipsynch.client.receiver.shown import mouth_error, shown_trajectory
 
@@ -225,9 +251,14 @@ def score(name: str, mode: str, events: Sequence[FuEvent], reference_path: Path,
     return result
 
 
-def evaluate_clip(clip: Clip, config: AnalyzerConfig | None = None, offline: bool = True,
-                  fps: float = 30.0, noise: NoiseSpec | None = None,
-                  babble: Sequence[np.ndarray] = ()) -> list[ClipScore]:
+def evaluate_clip(
+    clip: Clip,
+    config: AnalyzerConfig | None = None,
+    offline: bool = True,
+    fps: float = 30.0,
+    noise: NoiseSpec | None = None,
+    babble: Sequence[np.ndarray] = (),
+) -> list[ClipScore]:
     config = config or AnalyzerConfig()
     samples = read_audio_file(clip.audio)
     if noise is not None:
@@ -255,15 +286,30 @@ def total(scores: Sequence[ClipScore], name: str = "total") -> ClipScore:
     if not scores:
         raise InvalidInput("nothing to pool")
     n = sum(s.samples for s in scores)
-    jaw = math.sqrt(sum(s.jaw_rmse ** 2 * s.samples for s in scores) / n)
-    lip = math.sqrt(sum(s.lip_rmse ** 2 * s.samples for s in scores) / n)
+    jaw = math.sqrt(sum(s.jaw_rmse**2 * s.samples for s in scores) / n)
+    lip = math.sqrt(sum(s.lip_rmse**2 * s.samples for s in scores) / n)
     lat = [x for s in scores for x in s.latencies]
     duration = sum(s.duration for s in scores)
     cpu = sum(s.cpu for s in scores)
-    pooled = ClipScore(name, scores[0].mode, duration, jaw, lip, sum(s.closures for s in scores),
-                       sum(s.closures_found for s in scores), sum(s.closures_analysed for s in scores),
-                       sum(s.closures_confirmed for s in scores), percentile(lat, 50), percentile(lat, 95),
-                       cpu / duration, sum(s.fus for s in scores), sum(s.events for s in scores), cpu, n, lat)
+    pooled = ClipScore(
+        name,
+        scores[0].mode,
+        duration,
+        jaw,
+        lip,
+        sum(s.closures for s in scores),
+        sum(s.closures_found for s in scores),
+        sum(s.closures_analysed for s in scores),
+        sum(s.closures_confirmed for s in scores),
+        percentile(lat, 50),
+        percentile(lat, 95),
+        cpu / duration,
+        sum(s.fus for s in scores),
+        sum(s.events for s in scores),
+        cpu,
+        n,
+        lat,
+    )
     for attr in ("shown_jaw_rmse", "shown_lip_rmse", "shown_vs_settled_jaw_rmse"):
         setattr(pooled, attr, math.sqrt(sum(getattr(s, attr) ** 2 * s.samples for s in scores) / n))
     pooled.vowel_samples = sum(s.vowel_samples for s in scores)
@@ -271,9 +317,13 @@ def total(scores: Sequence[ClipScore], name: str = "total") -> ClipScore:
     return pooled
 
 
-def evaluate(clips: Sequence[Clip], config: AnalyzerConfig | None = None, offline: bool = True,
-             progress: Callable[[int, int, str], None] | None = None,
-             noise: NoiseSpec | None = None) -> list[ClipScore]:
+def evaluate(
+    clips: Sequence[Clip],
+    config: AnalyzerConfig | None = None,
+    offline: bool = True,
+    progress: Callable[[int, int, str], None] | None = None,
+    noise: NoiseSpec | None = None,
+) -> list[ClipScore]:
     """Per-clip scores (streaming, then offline if asked) followed by the totals."""
     babble = [read_audio_file(c.audio) for c in clips] if noise is not None and noise.kind == "babble" else []
     scores: list[ClipScore] = []

@@ -69,10 +69,10 @@ def log_mel(samples: np.ndarray, history: np.ndarray | None = None) -> np.ndarra
     frames = len(x) // HOP
     if frames == 0:
         return np.zeros((0, BANDS), dtype=np.float32)
-    padded = np.concatenate([history.astype(np.float64), x[:frames * HOP]])
+    padded = np.concatenate([history.astype(np.float64), x[: frames * HOP]])
     view = np.lib.stride_tricks.sliding_window_view(padded, WINDOW)[::HOP][:frames]
     spectrum = np.fft.rfft(view * _window(), n=FFT)
-    power = (spectrum.real ** 2 + spectrum.imag ** 2) / WINDOW
+    power = (spectrum.real**2 + spectrum.imag**2) / WINDOW
     return np.log(power @ mel_filters() + FLOOR).astype(np.float32)
 
 
@@ -95,6 +95,6 @@ class LogMelStream:
             return np.zeros((0, BANDS), dtype=np.float32)
         out = log_mel(data[:whole], self._history)
         joined = np.concatenate([self._history, data[:whole]])
-        self._history = joined[-(WINDOW - HOP):]
+        self._history = joined[-(WINDOW - HOP) :]
         self.frames += len(out)
         return out

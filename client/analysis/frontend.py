@@ -121,10 +121,11 @@ class FrontEnd:
         if whole == 0:
             self.ungated = np.zeros(0, dtype=np.int16)
             return self.ungated
-        cleaned = [self._clean(data[i:i + FRAME]) for i in range(0, whole, FRAME)]
+        cleaned = [self._clean(data[i : i + FRAME]) for i in range(0, whole, FRAME)]
         ungated = np.concatenate(cleaned)
-        result = np.concatenate([self._gate(data[i:i + FRAME], x) for i, x in zip(range(0, whole, FRAME),
-                                                                                   cleaned, strict=True)])
+        result = np.concatenate(
+            [self._gate(data[i : i + FRAME], x) for i, x in zip(range(0, whole, FRAME), cleaned, strict=True)]
+        )
         if self._to_drop:
             dropped = min(self._to_drop, len(result))
             result, ungated = result[dropped:], ungated[dropped:]

@@ -86,8 +86,9 @@ def pose_distances(states: Sequence[str], fus: Sequence[str]) -> np.ndarray:
 class FixedLagDecoder:
     """Feed (T, classes) log-posteriors; get the FU decided for each frame `lag` frames back."""
 
-    def __init__(self, classes: Sequence[str], log_prior: np.ndarray,
-                 settings: DecoderSettings | None = None) -> None:
+    def __init__(
+        self, classes: Sequence[str], log_prior: np.ndarray, settings: DecoderSettings | None = None
+    ) -> None:
         self.settings = s = settings or DecoderSettings()
         fus = [fu_from_arpabet(c) for c in classes]
         states: list[str] = []
@@ -137,8 +138,11 @@ class FixedLagDecoder:
                 back = np.where(stay, np.arange(len(e)), best)
             self._score = score - score.max()
             self._back.append(back)
-            self._closure_pick.append(self._closure_fus[int(np.argmax(row[self._closure_phones]))]
-                                      if self._closure_phones else CLOSURE)
+            self._closure_pick.append(
+                self._closure_fus[int(np.argmax(row[self._closure_phones]))]
+                if self._closure_phones
+                else CLOSURE
+            )
             self.frames += 1
             if self.frames > lag:
                 out.append(self._trace(lag))

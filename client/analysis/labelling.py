@@ -73,8 +73,9 @@ def read_lexicon(text: str) -> dict[str, list[str]]:
 class Labeller:
     """Words in (or Whisper's, when none are given), aligned phones out."""
 
-    def __init__(self, lexicon: Mapping[str, list[str]] | None = None,
-                 settings: SearchSettings | None = None) -> None:
+    def __init__(
+        self, lexicon: Mapping[str, list[str]] | None = None, settings: SearchSettings | None = None
+    ) -> None:
         self._decoder: Any = word_decoder(settings or SearchSettings())
         self._lexicon = dict(lexicon or {})
         self._added: set[str] = set()
@@ -115,8 +116,11 @@ class Labeller:
             words = transcript_words(text)
             unknown = [w for w in words if not self._known(w)]
             if unknown:
-                return LabelResult(f"not in the dictionary: {' '.join(sorted(set(unknown)))}",
-                                   tuple(words), text_source=source)
+                return LabelResult(
+                    f"not in the dictionary: {' '.join(sorted(set(unknown)))}",
+                    tuple(words),
+                    text_source=source,
+                )
             if not words:
                 return LabelResult("empty transcript", text_source=source)
         alignment = align(self._decoder, samples, words)
@@ -131,11 +135,17 @@ class Labeller:
         phones = drop_short_silences([Phone(n, s * FRAME_S, (s + dur) * FRAME_S) for n, s, dur, _ in raw])
         longest = max(p.end - p.start for p in phones if p.name != "SIL")
         if longest > MAX_PHONE_S:
-            return LabelResult(f"a phone held {longest:.2f} s", tuple(words), tuple(phones), source,
-                               frame_score)
+            return LabelResult(
+                f"a phone held {longest:.2f} s", tuple(words), tuple(phones), source, frame_score
+            )
         if frame_score < MIN_FRAME_SCORE:
-            return LabelResult(f"poor alignment score ({frame_score:.0f} a frame)", tuple(words),
-                               tuple(phones), source, frame_score)
+            return LabelResult(
+                f"poor alignment score ({frame_score:.0f} a frame)",
+                tuple(words),
+                tuple(phones),
+                source,
+                frame_score,
+            )
         return LabelResult("ok", tuple(words), tuple(phones), source, frame_score)
 
 
@@ -164,5 +174,11 @@ def phone_json(result: LabelResult, duration: float, text: str = "") -> dict[str
         else:
             current.append(entry)
     close("<phones>")
-    return {"b": 0.0, "d": round(duration, 3), "t": text or " ".join(result.words), "w": words,
-            "source": result.text_source, "frame_score": round(result.frame_score, 1)}
+    return {
+        "b": 0.0,
+        "d": round(duration, 3),
+        "t": text or " ".join(result.words),
+        "w": words,
+        "source": result.text_source,
+        "frame_score": round(result.frame_score, 1),
+    }

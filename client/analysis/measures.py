@@ -60,8 +60,9 @@ def trajectory(spans: Sequence[FuSpan], duration: float, fps: float = 30.0) -> n
 VOWEL_FUS = frozenset("AA AE AH AO AX AW AY EH ER EY IH IY OW OY UH UW".split())
 
 
-def vowels_closed(shown: np.ndarray, reference: np.ndarray,
-                  reference_spans: Sequence[FuSpan]) -> tuple[int, int]:
+def vowels_closed(
+    shown: np.ndarray, reference: np.ndarray, reference_spans: Sequence[FuSpan]
+) -> tuple[int, int]:
     """(vowel samples shown closed, open vowel samples) between a shown and a reference trajectory."""
     n = min(len(shown), len(reference))
     t = np.arange(n) / SAMPLE_RATE_HZ
@@ -107,10 +108,12 @@ class ClosureCounts:
         return self.confirmed / self.analysed if self.analysed else math.nan
 
 
-def closure_counts(analysed: Sequence[FuSpan], reference: Sequence[FuSpan],
-                   fps: float = 30.0) -> ClosureCounts:
-    ref_closures = [(s.start, s.end) for s in reference
-                    if s.fu in CLOSED_FUS and s.duration >= CLOSURE_MIN_S - 1e-9]
+def closure_counts(
+    analysed: Sequence[FuSpan], reference: Sequence[FuSpan], fps: float = 30.0
+) -> ClosureCounts:
+    ref_closures = [
+        (s.start, s.end) for s in reference if s.fu in CLOSED_FUS and s.duration >= CLOSURE_MIN_S - 1e-9
+    ]
     shown = closed_key_intervals(analysed, fps)
     found = sum(_overlaps(c, shown, CLOSURE_TOLERANCE_S) for c in ref_closures)
     ana_closures = [(s.start, s.end) for s in analysed if s.fu in CLOSED_FUS]
@@ -126,8 +129,9 @@ class TrajectoryError:
     samples: int
 
 
-def trajectory_error(analysed: Sequence[FuSpan], reference: Sequence[FuSpan], duration: float,
-                     fps: float = 30.0) -> TrajectoryError:
+def trajectory_error(
+    analysed: Sequence[FuSpan], reference: Sequence[FuSpan], duration: float, fps: float = 30.0
+) -> TrajectoryError:
     a = trajectory(analysed, duration, fps)
     r = trajectory(reference, duration, fps)
     d = a - r
@@ -183,8 +187,9 @@ def percentile(values: Sequence[float], q: float) -> float:
     return float(np.percentile(np.asarray(values, dtype=float), q)) if len(values) else math.nan
 
 
-def open_mouth_seconds(spans: Sequence[FuSpan], duration: float, fps: float = 30.0,
-                       threshold_deg: float = 1.0) -> float:
+def open_mouth_seconds(
+    spans: Sequence[FuSpan], duration: float, fps: float = 30.0, threshold_deg: float = 1.0
+) -> float:
     """Seconds of [0, duration) in which the face's jaw is open by more than `threshold_deg`."""
     jaw = trajectory(spans, duration, fps)[:, 0]
     return float(np.count_nonzero(np.abs(jaw - JAW_CLOSED) > threshold_deg)) / SAMPLE_RATE_HZ

@@ -44,8 +44,13 @@ def bundled_net(path: str = str(BUNDLED)) -> PhoneNet:
 class NetAnalyzer:
     """Feed `AudioBlock`s in order; get the `FuEvent`s each block produced (never revisions)."""
 
-    def __init__(self, rate: int = RATE, net: PhoneNet | None = None,
-                 settings: DecoderSettings | None = None, weights: str | Path | None = None) -> None:
+    def __init__(
+        self,
+        rate: int = RATE,
+        net: PhoneNet | None = None,
+        settings: DecoderSettings | None = None,
+        weights: str | Path | None = None,
+    ) -> None:
         if rate != RATE:
             raise AudioFormatError(f"the analysis needs {RATE} Hz audio, got {rate} Hz (convert it first)")
         self.rate = rate

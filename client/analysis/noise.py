@@ -36,7 +36,7 @@ def seed_for(name: str, seed: int) -> int:
 
 
 def _unit(x: np.ndarray) -> np.ndarray:
-    rms = float(np.sqrt(np.mean(x ** 2))) if len(x) else 0.0
+    rms = float(np.sqrt(np.mean(x**2))) if len(x) else 0.0
     return x / rms if rms > 0 else x
 
 
@@ -58,7 +58,7 @@ def _keyboard(n: int, rng: np.random.Generator) -> np.ndarray:
         t += int(rng.exponential(0.18) * RATE) + int(0.04 * RATE)  # about 5 keys a second
         if t + click >= n:
             break
-        out[t:t + click] += rng.standard_normal(click) * decay * rng.uniform(0.5, 1.0)
+        out[t : t + click] += rng.standard_normal(click) * decay * rng.uniform(0.5, 1.0)
     return out
 
 
@@ -75,8 +75,13 @@ def _babble(n: int, rng: np.random.Generator, sources: Sequence[np.ndarray]) -> 
     return out
 
 
-def noise_signal(kind: str, n: int, seed: int, babble_sources: Sequence[np.ndarray] = (),
-                 file_samples: np.ndarray | None = None) -> np.ndarray:
+def noise_signal(
+    kind: str,
+    n: int,
+    seed: int,
+    babble_sources: Sequence[np.ndarray] = (),
+    file_samples: np.ndarray | None = None,
+) -> np.ndarray:
     """`n` samples of unit-RMS noise of `kind` (or of `file_samples`, looped from a seeded offset)."""
     rng = np.random.default_rng(seed)
     if n <= 0:
@@ -111,7 +116,7 @@ def active_power(samples: np.ndarray) -> float:
     x = samples.astype(np.float64)
     frames = len(x) // FRAME
     if frames == 0:
-        return float(np.mean(x ** 2)) if len(x) else 0.0
+        return float(np.mean(x**2)) if len(x) else 0.0
     power = np.mean(x[: frames * FRAME].reshape(frames, FRAME) ** 2, axis=1)
     top = float(power.max())
     if top <= 0:
@@ -141,6 +146,7 @@ def at_dbfs(noise: np.ndarray, dbfs: float) -> np.ndarray:
 
 
 # -- other ways a recording goes wrong (scored by scripts/bench_analysis.py --frontend) ----------------
+
 
 def peak_dbfs(samples: np.ndarray, dbfs: float) -> np.ndarray:
     """`samples` scaled so that the peak is at `dbfs` (a quiet or a loud talker)."""

@@ -27,8 +27,9 @@ from .recognizer import (
 from .streaming import Search, fill_rest, proposals_from_phones
 
 
-def offline_phones(samples: np.ndarray, search: Search = "words",
-                   settings: SearchSettings | None = None) -> list[Phone]:
+def offline_phones(
+    samples: np.ndarray, search: Search = "words", settings: SearchSettings | None = None
+) -> list[Phone]:
     s = settings or SearchSettings()
     if search == "allphone":
         decoder = allphone_decoder(s)
@@ -50,19 +51,33 @@ def offline_phones(samples: np.ndarray, search: Search = "words",
         alignment = None
     if alignment is None:
         return []
-    return [Phone(p.name, p.start * FRAME_S, (p.start + p.duration) * FRAME_S)
-            for p in alignment.phones() if p.duration > 0]
+    return [
+        Phone(p.name, p.start * FRAME_S, (p.start + p.duration) * FRAME_S)
+        for p in alignment.phones()
+        if p.duration > 0
+    ]
 
 
-def analyze_offline(samples: np.ndarray, rate: int = RATE, search: Search = "words",
-                    settings: SearchSettings | None = None) -> list[FuEvent]:
+def analyze_offline(
+    samples: np.ndarray, rate: int = RATE, search: Search = "words", settings: SearchSettings | None = None
+) -> list[FuEvent]:
     """Final FUs of the whole recording, contiguous from 0 to its end, all emitted at its end."""
     if rate != RATE:
         raise AudioFormatError(f"the analysis needs {RATE} Hz audio, got {rate} Hz (convert it first)")
     duration = len(samples) / rate
     if duration <= 0:
         raise AudioFormatError("no audio to analyse")
-    spans = fill_rest(proposals_from_phones(offline_phones(samples, search, settings), open_last=False),
-                      0.0, duration)
-    return [FuEvent(p.fu, round(p.start, 6), round(p.end if p.end is not None else duration, 6), i, 0,
-                    round(duration, 6)) for i, p in enumerate(spans)]
+    spans = fill_rest(
+        proposals_from_phones(offline_phones(samples, search, settings), open_last=False), 0.0, duration
+    )
+    return [
+        FuEvent(
+            p.fu,
+            round(p.start, 6),
+            round(p.end if p.end is not None else duration, 6),
+            i,
+            0,
+            round(duration, 6),
+        )
+        for i, p in enumerate(spans)
+    ]

@@ -51,9 +51,13 @@ class NetMeta:
 def _expected_shapes(m: NetMeta) -> dict[str, tuple[int, ...]]:
     c, k = m.channels, len(m.classes)
     shapes: dict[str, tuple[int, ...]] = {
-        "mean": (m.bands,), "std": (m.bands,), "prior": (k,),
-        "in_w": (KERNEL, m.bands, c), "in_b": (c,),
-        "out_w": (c, k), "out_b": (k,),
+        "mean": (m.bands,),
+        "std": (m.bands,),
+        "prior": (k,),
+        "in_w": (KERNEL, m.bands, c),
+        "in_b": (c,),
+        "out_w": (c, k),
+        "out_b": (k,),
     }
     for i in range(len(m.dilations)):
         shapes[f"b{i}_w"] = (KERNEL, c, c)
@@ -63,8 +67,9 @@ def _expected_shapes(m: NetMeta) -> dict[str, tuple[int, ...]]:
     return shapes
 
 
-def _causal_conv(x: np.ndarray, w: np.ndarray, b: np.ndarray, dilation: int,
-                 history: np.ndarray) -> np.ndarray:
+def _causal_conv(
+    x: np.ndarray, w: np.ndarray, b: np.ndarray, dilation: int, history: np.ndarray
+) -> np.ndarray:
     """y[t] = b + sum_j x[t - j*d] @ w[j], with `history` the (K-1)*d inputs before x."""
     full = np.concatenate([history, x]) if len(history) else x
     n = len(x)
@@ -72,7 +77,7 @@ def _causal_conv(x: np.ndarray, w: np.ndarray, b: np.ndarray, dilation: int,
     y = np.broadcast_to(b, (n, w.shape[2])).copy()
     for j in range(KERNEL):
         start = span - j * dilation
-        y += full[start:start + n] @ w[j]
+        y += full[start : start + n] @ w[j]
     return y
 
 
@@ -103,7 +108,7 @@ class PhoneNet:
             span = (KERNEL - 1) * d
             hist = state[i] if state is not None else np.zeros((span, x.shape[1]), dtype=np.float32)
             joined = np.concatenate([hist, x])
-            new_state.append(joined[len(joined) - span:])
+            new_state.append(joined[len(joined) - span :])
             h = np.maximum(_causal_conv(x, w[f"{name}_w"], w[f"{name}_b"], d, hist), 0.0)
             x = h if name == "in" else x + h @ w[f"{name}_pw"] + w[f"{name}_pb"]
         logits = np.maximum(x, 0.0) @ w["out_w"] + w["out_b"]
@@ -120,8 +125,15 @@ class PhoneNet:
 
     def save(self, path: str | Path) -> None:
         m = self.meta
-        meta = {"format": FORMAT, "version": VERSION, "classes": list(m.classes), "channels": m.channels,
-                "dilations": list(m.dilations), "lookahead": m.lookahead, "bands": m.bands}
+        meta = {
+            "format": FORMAT,
+            "version": VERSION,
+            "classes": list(m.classes),
+            "channels": m.channels,
+            "dilations": list(m.dilations),
+            "lookahead": m.lookahead,
+            "bands": m.bands,
+        }
         arrays = dict(self.w)
         arrays["meta"] = np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8)
         with open(path, "wb") as f:
@@ -163,11 +175,16 @@ def load(path: str | Path) -> PhoneNet:
         if meta_doc.get("format") != FORMAT:
             raise ModelError(f"{p}: not a {FORMAT} file (format {meta_doc.get('format')!r})")
         if meta_doc.get("version") != VERSION:
-            raise ModelError(f"{p}: version {meta_doc.get('version')} of the format; this build reads "
-                             f"version {VERSION}")
-        meta = NetMeta(tuple(str(c) for c in meta_doc["classes"]), int(meta_doc["channels"]),
-                       tuple(int(d) for d in meta_doc["dilations"]), int(meta_doc["lookahead"]),
-                       int(meta_doc["bands"]))
+            raise ModelError(
+                f"{p}: version {meta_doc.get('version')} of the format; this build reads version {VERSION}"
+            )
+        meta = NetMeta(
+            tuple(str(c) for c in meta_doc["classes"]),
+            int(meta_doc["channels"]),
+            tuple(int(d) for d in meta_doc["dilations"]),
+            int(meta_doc["lookahead"]),
+            int(meta_doc["bands"]),
+        )
     except ModelError:
         raise
     except (ValueError, KeyError, TypeError, UnicodeDecodeError, AttributeError) as exc:
@@ -178,8 +195,9 @@ def load(path: str | Path) -> PhoneNet:
     missing = sorted(set(expected) - set(arrays))
     extra = sorted(set(arrays) - set(expected))
     if missing or extra:
-        raise ModelError(f"{p}: weights do not match the architecture "
-                         f"(missing {missing}, unexpected {extra})")
+        raise ModelError(
+            f"{p}: weights do not match the architecture (missing {missing}, unexpected {extra})"
+        )
     for name, shape in expected.items():
         a = arrays[name]
         if a.shape != shape:

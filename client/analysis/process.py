@@ -59,8 +59,11 @@ def _child(conn: Connection, config: AnalyzerConfig, nice: int) -> None:
         from .streaming import make_analyzer
         from .utterances import ThreadedSettler
 
-        settler = (ThreadedSettler(settings=config.settings, nice=SETTLE_NICE_STEPS)
-                   if config.search == "words" else None)
+        settler = (
+            ThreadedSettler(settings=config.settings, nice=SETTLE_NICE_STEPS)
+            if config.search == "words"
+            else None
+        )
         analyzer = make_analyzer(config, settler)
         conn.send(("ready", None))
         while True:
@@ -89,8 +92,12 @@ class AnalysisProcess(EventOutbox):
     def __init__(self, config: AnalyzerConfig | None = None, *, nice: int = NICE_STEPS) -> None:
         ctx = multiprocessing.get_context("spawn")
         self._conn, child_conn = ctx.Pipe()
-        self._process = ctx.Process(target=_child, args=(child_conn, config or AnalyzerConfig(), nice),
-                                    name="lipsynch-analysis", daemon=True)
+        self._process = ctx.Process(
+            target=_child,
+            args=(child_conn, config or AnalyzerConfig(), nice),
+            name="lipsynch-analysis",
+            daemon=True,
+        )
         self._process.start()
         child_conn.close()
         self._ready = False

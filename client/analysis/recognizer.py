@@ -93,34 +93,48 @@ def _decoder(**options: Any) -> Any:
     try:
         return Decoder(hmm=os.path.join(base, "en-us"), loglevel="FATAL", **options)
     except RuntimeError as exc:  # the wheel's model files missing or unreadable
-        raise DeviceError(f"cannot start the PocketSphinx recogniser ({exc}); "
-                          f"check the model files in {base}") from None
+        raise DeviceError(
+            f"cannot start the PocketSphinx recogniser ({exc}); check the model files in {base}"
+        ) from None
 
 
 def allphone_decoder(settings: SearchSettings) -> Any:
     base = model_dir()
-    return _decoder(allphone=os.path.join(base, "en-us-phone.lm.bin"), lw=settings.allphone_lw,
-                    wip=settings.allphone_wip)
+    return _decoder(
+        allphone=os.path.join(base, "en-us-phone.lm.bin"), lw=settings.allphone_lw, wip=settings.allphone_wip
+    )
 
 
 def word_decoder(settings: SearchSettings) -> Any:
     base = model_dir()
-    return _decoder(lm=os.path.join(base, "en-us.lm.bin"), dict=os.path.join(base, "cmudict-en-us.dict"),
-                    beam=settings.word_beam, wbeam=settings.word_wbeam, pbeam=settings.word_pbeam,
-                    maxhmmpf=settings.word_maxhmmpf,
-                    fwdflat=settings.fwdflat, bestpath=settings.bestpath)
+    return _decoder(
+        lm=os.path.join(base, "en-us.lm.bin"),
+        dict=os.path.join(base, "cmudict-en-us.dict"),
+        beam=settings.word_beam,
+        wbeam=settings.word_wbeam,
+        pbeam=settings.word_pbeam,
+        maxhmmpf=settings.word_maxhmmpf,
+        fwdflat=settings.fwdflat,
+        bestpath=settings.bestpath,
+    )
 
 
 def phones_of(decoder: Any, offset: float = 0.0) -> list[Phone]:
     """The current (partial or final) allphone segmentation."""
-    return [Phone(s.word, offset + s.start_frame * FRAME_S, offset + (s.end_frame + 1) * FRAME_S)
-            for s in (decoder.seg() or []) if s.end_frame >= s.start_frame]
+    return [
+        Phone(s.word, offset + s.start_frame * FRAME_S, offset + (s.end_frame + 1) * FRAME_S)
+        for s in (decoder.seg() or [])
+        if s.end_frame >= s.start_frame
+    ]
 
 
 def words_of(decoder: Any, offset: float = 0.0) -> list[Word]:
     """The current (partial or final) word segmentation."""
-    return [Word(s.word, offset + s.start_frame * FRAME_S, offset + (s.end_frame + 1) * FRAME_S)
-            for s in (decoder.seg() or []) if s.end_frame >= s.start_frame]
+    return [
+        Word(s.word, offset + s.start_frame * FRAME_S, offset + (s.end_frame + 1) * FRAME_S)
+        for s in (decoder.seg() or [])
+        if s.end_frame >= s.start_frame
+    ]
 
 
 def decode_whole(decoder: Any, samples: np.ndarray) -> None:

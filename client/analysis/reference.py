@@ -56,7 +56,7 @@ def lab_phones(text: str, source: str) -> list[tuple[str, float, float]]:
     """
     lines = text.splitlines()
     if "#" in (line.strip() for line in lines):
-        lines = lines[[line.strip() for line in lines].index("#") + 1:]
+        lines = lines[[line.strip() for line in lines].index("#") + 1 :]
     out: list[tuple[str, float, float]] = []
     t = 0.0
     for number, line in enumerate(lines, 1):

@@ -185,8 +185,9 @@ def fill_rest(proposals: list[Proposal], start: float, end: float, min_rest: flo
 class StreamingAnalyzer:
     """Feed `AudioBlock`s in order; get the `FuEvent`s each block produced."""
 
-    def __init__(self, rate: int = RATE, config: AnalyzerConfig | None = None,
-                 settler: Settler | None = None) -> None:
+    def __init__(
+        self, rate: int = RATE, config: AnalyzerConfig | None = None, settler: Settler | None = None
+    ) -> None:
         if rate != RATE:
             raise AudioFormatError(f"the analysis needs {RATE} Hz audio, got {rate} Hz (convert it first)")
         self.config = config or AnalyzerConfig()
@@ -243,11 +244,11 @@ class StreamingAnalyzer:
         events: list[FuEvent] = []
         step = max(1, self.config.step_samples)
         for i in range(0, len(samples), step):  # a hypothesis every 10 ms, whatever the block size
-            piece = np.ascontiguousarray(samples[i:i + step], dtype=np.int16)
+            piece = np.ascontiguousarray(samples[i : i + step], dtype=np.int16)
             self._fast.process_raw(piece.tobytes())
             self._next_sample += len(piece)
             if self._settler is not None:
-                self._audio.append(np.ascontiguousarray(for_settling[i:i + step], dtype=np.int16))
+                self._audio.append(np.ascontiguousarray(for_settling[i : i + step], dtype=np.int16))
             events += self._step()
         return events
 
@@ -286,11 +287,18 @@ class StreamingAnalyzer:
             for result in self._settler.poll():
                 events += self._settle(result, now)
         proposals = self._fast_proposals(open_last=True)
-        if (proposals and proposals[-1].fu == REST and now - proposals[-1].start >= cfg.pause_s
-                and now - self._fast_offset >= cfg.restart_after_s):
+        if (
+            proposals
+            and proposals[-1].fu == REST
+            and now - proposals[-1].start >= cfg.pause_s
+            and now - self._fast_offset >= cfg.restart_after_s
+        ):
             self._fast.end_utt()
-            self._fast_before = [p for p in self._fast_proposals(open_last=False)
-                                 if p.end is None or p.end > self.track.settled_until]
+            self._fast_before = [
+                p
+                for p in self._fast_proposals(open_last=False)
+                if p.end is None or p.end > self.track.settled_until
+            ]
             self._fast.start_utt()
             self._fast_offset = now
             proposals = self._fast_proposals(open_last=True)
@@ -336,7 +344,7 @@ class StreamingAnalyzer:
         if cut <= self._utt_start:
             return []
         audio = np.concatenate(self._audio) if self._audio else np.zeros(0, dtype=np.int16)
-        self._audio = [audio[cut - self._utt_start:]]
+        self._audio = [audio[cut - self._utt_start :]]
         self._utt_start = cut
         self._pending_until = until
         return self.track.settle([Proposal(REST, self.track.settled_until, until)], until, now)

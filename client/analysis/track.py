@@ -77,8 +77,7 @@ class _Occurrence:
 
 def is_retired(event: FuEvent) -> bool:
     """True for the 1 ms ``h`` a retired occurrence is revised into."""
-    return (event.fu == FOLLOWING_FU and event.end is not None
-            and event.end - event.start <= RETIRED_S * 1.5)
+    return event.fu == FOLLOWING_FU and event.end is not None and event.end - event.start <= RETIRED_S * 1.5
 
 
 def merge_proposals(items: Sequence[Proposal]) -> list[Proposal]:
@@ -140,8 +139,13 @@ class FuTrack:
             clipped = [Proposal(REST, self.settled_until, until)]
         clipped = merge_proposals(clipped)
         last = self._last_final
-        if last is not None and last.fu == clipped[0].fu and last.end is not None \
-                and abs(last.end - clipped[0].start) < 1e-6 and clipped[0].end is not None:
+        if (
+            last is not None
+            and last.fu == clipped[0].fu
+            and last.end is not None
+            and abs(last.end - clipped[0].start) < 1e-6
+            and clipped[0].end is not None
+        ):
             # the same FU goes on across the boundary (a pause, typically): one occurrence, longer
             last.end = clipped[0].end
             last.start = last.shown_start  # its retired ones are settled in front of it
@@ -349,16 +353,22 @@ class FuTrack:
         return events
 
 
-def _match(occs: Sequence[_Occurrence], props: Sequence[Proposal],
-           horizon: float) -> tuple[dict[int, int], set[int]]:
+def _match(
+    occs: Sequence[_Occurrence], props: Sequence[Proposal], horizon: float
+) -> tuple[dict[int, int], set[int]]:
     """Proposal index -> occurrence index: the alignment, then what lies between pairs, in order.
 
     The unchanged head (same FU, start and end) pairs off directly; only the
     rest, usually the last few phones, goes through the alignment.
     """
     k = 0
-    while (k < len(occs) and k < len(props) and occs[k].fu == props[k].fu
-           and abs(occs[k].start - props[k].start) < 1e-9 and occs[k].end == props[k].end):
+    while (
+        k < len(occs)
+        and k < len(props)
+        and occs[k].fu == props[k].fu
+        and abs(occs[k].start - props[k].start) < 1e-9
+        and occs[k].end == props[k].end
+    ):
         k += 1
     pairs = [(i, i) for i in range(k)] + [(i + k, j + k) for i, j in _align(occs[k:], props[k:], horizon)]
     matched: dict[int, int] = {}

@@ -32,8 +32,10 @@ import numpy as np
 from lipsynch.common.errors import DeviceError
 
 _ABBREVIATIONS = {"mr": "mister", "mrs": "missus", "dr": "doctor"}
-_ONES = ("zero one two three four five six seven eight nine ten eleven twelve thirteen fourteen "
-         "fifteen sixteen seventeen eighteen nineteen").split()
+_ONES = (
+    "zero one two three four five six seven eight nine ten eleven twelve thirteen fourteen "
+    "fifteen sixteen seventeen eighteen nineteen"
+).split()
 _TENS = "_ _ twenty thirty forty fifty sixty seventy eighty ninety".split()
 
 
@@ -47,13 +49,12 @@ def _number_words(n: int) -> list[str]:
     return [str(n)]
 
 
-def dictionary_words(text: str, known: Callable[[str], bool],
-                     unknown: list[str] | None = None) -> list[str]:
+def dictionary_words(text: str, known: Callable[[str], bool], unknown: list[str] | None = None) -> list[str]:
     """Whisper's text as lower-case dictionary words: abbreviations and small numbers spelt out,
     hyphens split, punctuation dropped, words the dictionary lacks left out (and listed in `unknown`)."""
     out: list[str] = []
     for raw in re.split(r"[\s\-–—/]+", text.lower()):
-        token = raw.strip(".,!?;:\"()[]{}…")
+        token = raw.strip('.,!?;:"()[]{}…')
         token = token.replace("’", "'")
         if not token:
             continue
@@ -106,9 +107,15 @@ class WhisperTranscriber:
         t_proc, t_thread = time.process_time(), time.thread_time()
         audio = samples.astype(np.float32) / 32768.0
         # greedy, and no retries at higher temperatures: on noise those cost up to six decodings
-        segments, _ = self._model.transcribe(audio, language="en", beam_size=1, temperature=0.0,
-                                             without_timestamps=True, vad_filter=False,
-                                             condition_on_previous_text=False)
+        segments, _ = self._model.transcribe(
+            audio,
+            language="en",
+            beam_size=1,
+            temperature=0.0,
+            without_timestamps=True,
+            vad_filter=False,
+            condition_on_previous_text=False,
+        )
         text = " ".join(s.text for s in segments)
         self.cpu_seconds += max(0.0, (time.process_time() - t_proc) - (time.thread_time() - t_thread))
         return text

@@ -63,8 +63,9 @@ class UtteranceDecoder:
     fails, PocketSphinx's own word search is the fallback.
     """
 
-    def __init__(self, settings: SearchSettings | None = None,
-                 transcriber: WhisperTranscriber | None = None) -> None:
+    def __init__(
+        self, settings: SearchSettings | None = None, transcriber: WhisperTranscriber | None = None
+    ) -> None:
         settings = settings or SearchSettings()
         self._decoder: Any = word_decoder(settings)
         self._transcriber = transcriber
@@ -112,12 +113,14 @@ class UtteranceDecoder:
             return True
         return job.start + len(job.samples) / RATE - self._last_whisper_end >= self._every_s
 
-    def _decode_with_whisper(self, job: UtteranceJob,
-                             transcriber: WhisperTranscriber) -> UtteranceResult | None:
+    def _decode_with_whisper(
+        self, job: UtteranceJob, transcriber: WhisperTranscriber
+    ) -> UtteranceResult | None:
         d = self._decoder
         unknown: list[str] = []
-        words = dictionary_words(transcriber.text(job.samples), lambda w: d.lookup_word(w) is not None,
-                                 unknown)
+        words = dictionary_words(
+            transcriber.text(job.samples), lambda w: d.lookup_word(w) is not None, unknown
+        )
         if not words or (unknown and self.unknown_falls_back):
             return None
         alignment = align(d, job.samples, words)
@@ -129,14 +132,18 @@ class UtteranceDecoder:
     @staticmethod
     def _phones(job: UtteranceJob, alignment: Any) -> list[Phone]:
         t0 = job.start
-        return [Phone(p.name, t0 + p.start * FRAME_S, t0 + (p.start + p.duration) * FRAME_S)
-                for p in alignment.phones() if p.duration > 0]
+        return [
+            Phone(p.name, t0 + p.start * FRAME_S, t0 + (p.start + p.duration) * FRAME_S)
+            for p in alignment.phones()
+            if p.duration > 0
+        ]
 
     def _decode_with_words(self, job: UtteranceJob) -> UtteranceResult:
         d = self._decoder
         decode_whole(d, job.samples)
-        words = tuple(Word(s.word, 0.0, 0.0).base for s in (d.seg() or [])
-                      if not Word(s.word, 0.0, 0.0).is_filler)
+        words = tuple(
+            Word(s.word, 0.0, 0.0).base for s in (d.seg() or []) if not Word(s.word, 0.0, 0.0).is_filler
+        )
         if not words:
             return UtteranceResult(job, (), ())
         phones: list[Phone] = []
@@ -166,8 +173,9 @@ class Settler(Protocol):
 class InlineSettler:
     """Runs each job when it is submitted; `poll` hands the results back in order."""
 
-    def __init__(self, decoder: UtteranceDecoder | None = None,
-                 settings: SearchSettings | None = None) -> None:
+    def __init__(
+        self, decoder: UtteranceDecoder | None = None, settings: SearchSettings | None = None
+    ) -> None:
         self.decoder = decoder or UtteranceDecoder(settings)
         self._done: list[UtteranceResult] = []
 
@@ -197,8 +205,9 @@ class ThreadedSettler:
     does, so on a busy machine it should wait, not the first guesses.
     """
 
-    def __init__(self, decoder: UtteranceDecoder | None = None,
-                 settings: SearchSettings | None = None, nice: int = 0) -> None:
+    def __init__(
+        self, decoder: UtteranceDecoder | None = None, settings: SearchSettings | None = None, nice: int = 0
+    ) -> None:
         self.decoder = decoder or UtteranceDecoder(settings)
         self._nice = nice
         self._jobs: queue.Queue[object] = queue.Queue()
@@ -215,8 +224,11 @@ class ThreadedSettler:
 
         if self._nice:
             try:
-                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), os.getpriority(
-                    os.PRIO_PROCESS, threading.get_native_id()) + self._nice)
+                os.setpriority(
+                    os.PRIO_PROCESS,
+                    threading.get_native_id(),
+                    os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) + self._nice,
+                )
             except (OSError, AttributeError):  # not Linux, or not allowed: run at the process's priority
                 pass
         while (job := self._jobs.get()) is not _STOP:

@@ -66,8 +66,9 @@ def array_names(net: PhoneNet) -> list[str]:
     return names + ["out_w", "out_b"]
 
 
-def build(net: PhoneNet | None = None, settings: DecoderSettings | None = None,
-          source: str = "bundled") -> WebRecogniser:
+def build(
+    net: PhoneNet | None = None, settings: DecoderSettings | None = None, source: str = "bundled"
+) -> WebRecogniser:
     """The export of `net` (the bundled weights by default) with the decoder's `settings`."""
     net = net or load(BUNDLED)
     settings = settings or DecoderSettings()
@@ -87,20 +88,39 @@ def build(net: PhoneNet | None = None, settings: DecoderSettings | None = None,
         "format": FORMAT,
         "version": VERSION,
         "source": source,
-        "net": {"classes": list(m.classes), "channels": m.channels, "dilations": list(m.dilations),
-                "lookahead": m.lookahead, "bands": m.bands, "kernel": KERNEL},
-        "features": {"rate": RATE, "hop": features.HOP, "window": features.WINDOW, "fft": features.FFT,
-                     "bands": features.BANDS, "low_hz": features.LOW_HZ, "high_hz": features.HIGH_HZ,
-                     "floor": features.FLOOR},
+        "net": {
+            "classes": list(m.classes),
+            "channels": m.channels,
+            "dilations": list(m.dilations),
+            "lookahead": m.lookahead,
+            "bands": m.bands,
+            "kernel": KERNEL,
+        },
+        "features": {
+            "rate": RATE,
+            "hop": features.HOP,
+            "window": features.WINDOW,
+            "fft": features.FFT,
+            "bands": features.BANDS,
+            "low_hz": features.LOW_HZ,
+            "high_hz": features.HIGH_HZ,
+            "floor": features.FLOOR,
+        },
         "decoder": asdict(settings),
         # (classes, states): what each state's mouth is from each phone's, for `pose_weight`
-        "pose_distances": {"states": list(states),
-                           "values": pose_distances(states, fus).T.tolist()},
+        "pose_distances": {"states": list(states), "values": pose_distances(states, fus).T.tolist()},
         "fus": fus,
         "closure": {"state": CLOSURE, "fus": list(CLOSED_FUS)},
         "rest": REST,
-        "binary": {"file": BINARY_NAME, "dtype": "float32", "order": "little", "coding": "byte planes",
-                   "compression": "zlib", "floats": offset, "arrays": layout},
+        "binary": {
+            "file": BINARY_NAME,
+            "dtype": "float32",
+            "order": "little",
+            "coding": "byte planes",
+            "compression": "zlib",
+            "floats": offset,
+            "arrays": layout,
+        },
     }
     return WebRecogniser(description, b"".join(chunks))
 
@@ -142,12 +162,18 @@ def array(export: WebRecogniser, name: str) -> np.ndarray:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m lipsynch.client.analysis.web_model",
-        description="Export the trained recogniser (weights, decoder settings, classes) for the web page.")
-    parser.add_argument("--out", type=Path, default=STATIC_RECOGNISER,
-                        help="folder to write recogniser.json and weights.bin into "
-                             "(default: the page's server/web/static/recogniser)")
-    parser.add_argument("--weights", type=Path, default=None,
-                        help="a weights file (.npz) instead of the bundled one")
+        description="Export the trained recogniser (weights, decoder settings, classes) for the web page.",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=STATIC_RECOGNISER,
+        help="folder to write recogniser.json and weights.bin into "
+        "(default: the page's server/web/static/recogniser)",
+    )
+    parser.add_argument(
+        "--weights", type=Path, default=None, help="a weights file (.npz) instead of the bundled one"
+    )
     args = parser.parse_args(argv)
     try:
         net = load(args.weights) if args.weights is not None else load(BUNDLED)
@@ -158,8 +184,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     for path in paths:
         print(f"{path}  {path.stat().st_size / 1024:.0f} KiB")
-    print(f"{export.description['binary']['floats']} floats, {net.parameters} parameters, "
-          f"{len(net.meta.classes)} classes")
+    print(
+        f"{export.description['binary']['floats']} floats, {net.parameters} parameters, "
+        f"{len(net.meta.classes)} classes"
+    )
     return 0
 
 

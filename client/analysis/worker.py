@@ -95,8 +95,7 @@ class AnalysisWorker(EventOutbox):
     next block's FUs: the way to run the analysis in real time.
     """
 
-    def __init__(self, analyzer: Analyzer | None = None,
-                 config: AnalyzerConfig | None = None) -> None:
+    def __init__(self, analyzer: Analyzer | None = None, config: AnalyzerConfig | None = None) -> None:
         self._analyzer = analyzer
         self._config = config
         self._inbox: queue.Queue[object] = queue.Queue()
@@ -156,6 +155,7 @@ class AnalysisWorker(EventOutbox):
         await self._finish()
         if self._thread is not None:
             await asyncio.to_thread(self._thread.join)
+
 
 def put_all(outbox: asyncio.Queue[object], events: list[FuEvent]) -> None:
     for event in events:

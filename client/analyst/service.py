@@ -46,9 +46,17 @@ CAPABILITIES = ("analyst", "fu", "expr")
 class AnalystSession:
     """One analyst connection, serving at most one party."""
 
-    def __init__(self, server: str, room: str, token: str, *, analysis: Callable[[], object],
-                 on_paired: Callable[[AnalystSession], None] | None = None, name: str = "analyst",
-                 on_connected: Callable[[], None] | None = None) -> None:
+    def __init__(
+        self,
+        server: str,
+        room: str,
+        token: str,
+        *,
+        analysis: Callable[[], object],
+        on_paired: Callable[[AnalystSession], None] | None = None,
+        name: str = "analyst",
+        on_connected: Callable[[], None] | None = None,
+    ) -> None:
         hello = wire.Hello(room, token, name, capabilities=CAPABILITIES)
         self.link = CallLink(server, hello, reconnect=False)
         self.analysis_factory = analysis
@@ -112,6 +120,7 @@ class AnalystSession:
         try:
             return await asyncio.shield(load)
         except asyncio.CancelledError:
+
             def end(done: asyncio.Future[object]) -> None:
                 if not done.cancelled() and done.exception() is None and hasattr(done.result(), "terminate"):
                     done.result().terminate()  # type: ignore[attr-defined]
@@ -163,8 +172,16 @@ class AnalystSession:
 class AnalystService:
     """Keeps `max_parties` analyst sessions in the room, each ready before it joins."""
 
-    def __init__(self, server: str, room: str, token: str, *, analysis: Callable[[], object],
-                 max_parties: int = 2, on_state: Callable[[str], None] | None = None) -> None:
+    def __init__(
+        self,
+        server: str,
+        room: str,
+        token: str,
+        *,
+        analysis: Callable[[], object],
+        max_parties: int = 2,
+        on_state: Callable[[str], None] | None = None,
+    ) -> None:
         self.server, self.room, self.token = server, room, token
         self.analysis = analysis
         self.max_parties = max_parties
@@ -179,8 +196,14 @@ class AnalystService:
             self.served_total += 1
             self.on_state(f"serving {session.served!r}")
 
-        session = AnalystSession(self.server, self.room, self.token, analysis=self.analysis, on_paired=mark,
-                                 on_connected=self._connected)
+        session = AnalystSession(
+            self.server,
+            self.room,
+            self.token,
+            analysis=self.analysis,
+            on_paired=mark,
+            on_connected=self._connected,
+        )
         try:
             await session.run()
         finally:

@@ -4,5 +4,13 @@ from .blocks import RATE, AudioBlock, blocks_of
 from .files import read_audio_file
 from .sources import FileAudioSource, MicrophoneSource, MonotonicClock, list_devices
 
-__all__ = ["RATE", "AudioBlock", "FileAudioSource", "MicrophoneSource", "MonotonicClock", "blocks_of",
-           "list_devices", "read_audio_file"]
+__all__ = [
+    "RATE",
+    "AudioBlock",
+    "FileAudioSource",
+    "MicrophoneSource",
+    "MonotonicClock",
+    "blocks_of",
+    "list_devices",
+    "read_audio_file",
+]

@@ -27,7 +27,8 @@ class AudioBlock:
     def __post_init__(self) -> None:
         if self.samples.dtype != np.int16 or self.samples.ndim != 1:
             raise AudioFormatError(
-                f"an audio block must be mono int16, got {self.samples.dtype} shaped {self.samples.shape}")
+                f"an audio block must be mono int16, got {self.samples.dtype} shaped {self.samples.shape}"
+            )
         if self.start_sample < 0 or self.rate <= 0:
             raise AudioFormatError("an audio block needs start_sample >= 0 and a positive rate")
 
@@ -48,13 +49,16 @@ class AudioBlock:
         return len(self.samples) / self.rate
 
 
-def blocks_of(samples: np.ndarray, block_samples: int = 320, rate: int = RATE,
-              start_sample: int = 0) -> list[AudioBlock]:
+def blocks_of(
+    samples: np.ndarray, block_samples: int = 320, rate: int = RATE, start_sample: int = 0
+) -> list[AudioBlock]:
     """Cut a whole recording into consecutive blocks (the last one may be shorter)."""
     if block_samples <= 0:
         raise AudioFormatError(f"block size must be positive, got {block_samples}")
-    return [AudioBlock(samples[i:i + block_samples], start_sample + i, rate)
-            for i in range(0, len(samples), block_samples)]
+    return [
+        AudioBlock(samples[i : i + block_samples], start_sample + i, rate)
+        for i in range(0, len(samples), block_samples)
+    ]
 
 
 def next_samples(block: AudioBlock, fed: int, rate: int) -> np.ndarray:
@@ -67,8 +71,9 @@ def next_samples(block: AudioBlock, fed: int, rate: int) -> np.ndarray:
     if block.rate != rate:
         raise AudioFormatError(f"block at {block.rate} Hz fed to a {rate} Hz analysis")
     if block.start_sample < fed:
-        raise InvalidInput(f"audio block at sample {block.start_sample} overlaps what was analysed "
-                           f"(up to {fed})")
+        raise InvalidInput(
+            f"audio block at sample {block.start_sample} overlaps what was analysed (up to {fed})"
+        )
     if block.start_sample > fed:
         return np.concatenate([np.zeros(block.start_sample - fed, dtype=np.int16), block.samples])
     return block.samples

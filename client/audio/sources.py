@@ -46,8 +46,13 @@ class MonotonicClock:
 class FileAudioSource:
     """The blocks of a recording; `realtime` releases each block when its last sample is due."""
 
-    def __init__(self, path: str | Path, block_samples: int = DEFAULT_BLOCK, realtime: bool = False,
-                 clock: Clock | None = None) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        block_samples: int = DEFAULT_BLOCK,
+        realtime: bool = False,
+        clock: Clock | None = None,
+    ) -> None:
         self.samples = read_audio_file(path)
         self.block_samples = block_samples
         self.realtime = realtime
@@ -64,7 +69,7 @@ class FileAudioSource:
     async def _blocks(self) -> AsyncIterator[AudioBlock]:
         t0 = self.clock.now()
         for i in range(0, len(self.samples), self.block_samples):
-            block = AudioBlock(self.samples[i:i + self.block_samples], i, self.rate)
+            block = AudioBlock(self.samples[i : i + self.block_samples], i, self.rate)
             if self.realtime:
                 await self.clock.sleep_until(t0 + block.end)
             else:
@@ -89,8 +94,13 @@ def list_devices() -> list[dict[str, Any]]:
 class MicrophoneSource:
     """Blocks from an input device, 16 kHz mono int16, stamped by a sample counter."""
 
-    def __init__(self, device: int | str | None = None, block_samples: int = DEFAULT_BLOCK,
-                 max_queued: int = 500, stream_factory: Callable[..., Any] | None = None) -> None:
+    def __init__(
+        self,
+        device: int | str | None = None,
+        block_samples: int = DEFAULT_BLOCK,
+        max_queued: int = 500,
+        stream_factory: Callable[..., Any] | None = None,
+    ) -> None:
         self.device = device
         self.block_samples = block_samples
         self.max_queued = max_queued
@@ -117,12 +127,20 @@ class MicrophoneSource:
             import sounddevice as sd
 
             factory = self._factory or sd.InputStream
-            self._stream = factory(samplerate=RATE, channels=1, dtype="int16", blocksize=self.block_samples,
-                                   device=self.device, callback=callback)
+            self._stream = factory(
+                samplerate=RATE,
+                channels=1,
+                dtype="int16",
+                blocksize=self.block_samples,
+                device=self.device,
+                callback=callback,
+            )
             self._stream.start()
         except Exception as exc:  # PortAudioError, ValueError for a bad device, OSError without PortAudio
-            raise DeviceError(f"no usable microphone ({str(exc).splitlines()[0] if str(exc) else exc}); "
-                              "run 'lipsynch devices' to list the audio devices") from None
+            raise DeviceError(
+                f"no usable microphone ({str(exc).splitlines()[0] if str(exc) else exc}); "
+                "run 'lipsynch devices' to list the audio devices"
+            ) from None
 
     def __aiter__(self) -> AsyncIterator[AudioBlock]:
         return self._blocks()

@@ -66,8 +66,15 @@ class DeviceAudioOut:
             raise DeviceError(f"no audio output: {exc}") from None
         self.queue = FrameQueue()
         try:
-            self._stream: Any = sd.OutputStream(samplerate=rate, blocksize=FRAME, channels=1, dtype="int16",
-                                                device=device, latency="low", callback=self._callback)
+            self._stream: Any = sd.OutputStream(
+                samplerate=rate,
+                blocksize=FRAME,
+                channels=1,
+                dtype="int16",
+                device=device,
+                latency="low",
+                callback=self._callback,
+            )
             self._stream.start()
         except (sd.PortAudioError, ValueError) as exc:
             raise DeviceError(f"cannot open an audio output ({exc}); see 'lipsynch devices'") from None

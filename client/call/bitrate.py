@@ -30,8 +30,13 @@ def ws_frame_overhead(payload: int, masked: bool = True) -> int:
     return header + (4 if masked else 0)
 
 
-def bitrate_report(bytes_sent: Mapping[str, int], messages_sent: Mapping[str, int], seconds: float,
-                   spans: Sequence[FuSpan], factor_bits: int = 16) -> dict[str, object]:
+def bitrate_report(
+    bytes_sent: Mapping[str, int],
+    messages_sent: Mapping[str, int],
+    seconds: float,
+    spans: Sequence[FuSpan],
+    factor_bits: int = 16,
+) -> dict[str, object]:
     """The content of bitrate.json for `seconds` of sent media."""
     seconds = max(seconds, 1e-9)
 

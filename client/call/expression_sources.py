@@ -35,15 +35,13 @@ KEY_EXPRESSIONS: dict[str, str] = {
     "1": "smile", "2": "surprise", "3": "frown", "4": "sadness", "5": "anger", "6": "blink",
 }  # fmt: skip
 
-VOWELS = frozenset(
-    {"AA", "AE", "AH", "AO", "AX", "EH", "ER", "IH", "IY", "UH", "UW"} | set(PAPER_DIPHTHONGS)
-)
+VOWELS = frozenset({"AA", "AE", "AH", "AO", "AX", "EH", "ER", "IH", "IY", "UH", "UW"} | set(PAPER_DIPHTHONGS))
 assert VOWELS <= set(PAPER_PHONEMES) | set(PAPER_DIPHTHONGS)
 
 
-def envelope(start: float, peak: float, attack: float, hold: float, release: float) -> tuple[
-    tuple[float, float], ...
-]:
+def envelope(
+    start: float, peak: float, attack: float, hold: float, release: float
+) -> tuple[tuple[float, float], ...]:
     """Attack to `peak`, hold, release to 0: the shape of a deliberate expression."""
     return (
         (start, 0.0),
@@ -179,8 +177,14 @@ class BrowRaiser:
     its duration.
     """
 
-    def __init__(self, rate: int = 16000, loud_db: float = 3.0, high_semitones: float = 2.0,
-                 history: int = 40, keep_seconds: float = 4.0) -> None:
+    def __init__(
+        self,
+        rate: int = 16000,
+        loud_db: float = 3.0,
+        high_semitones: float = 2.0,
+        history: int = 40,
+        keep_seconds: float = 4.0,
+    ) -> None:
         self.rate = rate
         self.loud_db = loud_db
         self.high_semitones = high_semitones
@@ -224,8 +228,10 @@ class BrowRaiser:
                 levels = sorted(s.level_db for s in self._stats)
                 pitches = sorted(s.pitch_st for s in self._stats if s.pitch_st is not None)
                 loud = level >= levels[len(levels) // 2] + self.loud_db
-                high = pitch is not None and bool(pitches) and pitch >= (
-                    pitches[len(pitches) // 2] + self.high_semitones
+                high = (
+                    pitch is not None
+                    and bool(pitches)
+                    and pitch >= (pitches[len(pitches) // 2] + self.high_semitones)
                 )
                 if loud and high:
                     hold = max(0.1, ev.end - ev.start)

@@ -89,8 +89,13 @@ async def load_peer_face(data: bytes) -> PeerFace | None:
     on stdout; the event loop (and, in a loopback, the relay) keeps running.
     """
     proc = await asyncio.create_subprocess_exec(
-        sys.executable, "-c", "from lipsynch.client.call.face_transfer import worker_main; worker_main()",
-        stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
+        sys.executable,
+        "-c",
+        "from lipsynch.client.call.face_transfer import worker_main; worker_main()",
+        stdin=asyncio.subprocess.PIPE,
+        stdout=asyncio.subprocess.PIPE,
+        stderr=asyncio.subprocess.PIPE,
+    )
     try:
         out, err = await proc.communicate(data)
     except asyncio.CancelledError:
@@ -99,8 +104,10 @@ async def load_peer_face(data: bytes) -> PeerFace | None:
         raise
     if proc.returncode != 0:
         lines = err.decode("utf-8", "replace").strip().splitlines()
-        log.warning("the peer's face model could not be built (%s); showing the default head",
-                    lines[-1] if lines else f"exit {proc.returncode}")
+        log.warning(
+            "the peer's face model could not be built (%s); showing the default head",
+            lines[-1] if lines else f"exit {proc.returncode}",
+        )
         return None
     result = await asyncio.to_thread(pickle.loads, out)
     if isinstance(result, str):

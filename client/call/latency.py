@@ -108,9 +108,7 @@ class LatencyLog:
     def report(self) -> dict[str, object]:
         """The content of latency.json: milliseconds throughout."""
         ms = 1000.0
-        stages = {
-            name: summarise([v * ms for v in self.interval(a, b)]) for name, a, b in STAGE_INTERVALS
-        }
+        stages = {name: summarise([v * ms for v in self.interval(a, b)]) for name, a, b in STAGE_INTERVALS}
         stages["device"] = {"p50": self.device_latency * ms, "p95": self.device_latency * ms}
         stages["render"] = summarise([v * ms for v in self.render])
         stages["display_lateness"] = summarise([v * ms for v in self.display_lateness])

@@ -39,8 +39,16 @@ def _nice_step(raw: float) -> float:
     return 10 * power
 
 
-def _histogram(draw: ImageDraw.ImageDraw, top: int, values: Sequence[float], title: str,
-               lo: float, hi: float, marks: dict[str, float], bounds: Sequence[float] = ()) -> None:
+def _histogram(
+    draw: ImageDraw.ImageDraw,
+    top: int,
+    values: Sequence[float],
+    title: str,
+    lo: float,
+    hi: float,
+    marks: dict[str, float],
+    bounds: Sequence[float] = (),
+) -> None:
     font = _font()
     left, right, bottom = MARGIN, WIDTH - 20, top + PANEL_H - 40
     draw.text((left, top + 4), title, fill=INK, font=font)
@@ -81,8 +89,12 @@ def _over_time(draw: ImageDraw.ImageDraw, top: int, media: Sequence[float], m2e:
     font = _font()
     left, right, bottom = MARGIN, WIDTH - 20, top + PANEL_H - 40
     plot_top = top + 28
-    draw.text((left, top + 4), "mouth-to-ear over the call (ms against media time, s); orange: 150 ms",
-              fill=INK, font=font)
+    draw.text(
+        (left, top + 4),
+        "mouth-to-ear over the call (ms against media time, s); orange: 150 ms",
+        fill=INK,
+        font=font,
+    )
     draw.line([(left, bottom), (right, bottom)], fill=INK)
     draw.line([(left, plot_top), (left, bottom)], fill=INK)
     if not media:
@@ -143,14 +155,27 @@ def write_latency_png(path: str | Path, log: LatencyLog) -> None:
     m2e = [v * 1000 for v in seconds]
     _over_time(draw, 0, media, m2e)
     top = PANEL_H
-    _histogram(draw, top, m2e, f"mouth-to-ear latency, {len(m2e)} audio packets", 0,
-               max([250.0] + [v * 1.1 for v in m2e]),
-               {"p50": percentile(m2e, 50), "p95": percentile(m2e, 95)}, bounds=[150.0])
+    _histogram(
+        draw,
+        top,
+        m2e,
+        f"mouth-to-ear latency, {len(m2e)} audio packets",
+        0,
+        max([250.0] + [v * 1.1 for v in m2e]),
+        {"p50": percentile(m2e, 50), "p95": percentile(m2e, 95)},
+        bounds=[150.0],
+    )
     _stages(draw, top + PANEL_H, log)
     av = [v * 1000 for v in log.av_sync]
-    _histogram(draw, top + 2 * PANEL_H, av,
-               f"AV sync error (pose minus audio media time), {len(av)} frames; "
-               "orange: noticeable (picture late 45 ms, early 125 ms)",
-               -60, 140, {"p50": percentile(av, 50), "p95 of |error|": percentile([abs(v) for v in av], 95)},
-               bounds=[-45.0, 125.0])
+    _histogram(
+        draw,
+        top + 2 * PANEL_H,
+        av,
+        f"AV sync error (pose minus audio media time), {len(av)} frames; "
+        "orange: noticeable (picture late 45 ms, early 125 ms)",
+        -60,
+        140,
+        {"p50": percentile(av, 50), "p95 of |error|": percentile([abs(v) for v in av], 95)},
+        bounds=[-45.0, 125.0],
+    )
     image.save(path)

@@ -129,8 +129,14 @@ class CallLink:
     async def _open(self, timeout: float) -> ClientConnection:
         """One attempt: open the socket, say hello, wait for the welcome."""
         try:
-            ws = await connect(self.url, open_timeout=timeout, max_size=wire.MAX_MESSAGE_BYTES,
-                               ping_interval=10, ping_timeout=10, close_timeout=1)
+            ws = await connect(
+                self.url,
+                open_timeout=timeout,
+                max_size=wire.MAX_MESSAGE_BYTES,
+                ping_interval=10,
+                ping_timeout=10,
+                close_timeout=1,
+            )
         except InvalidURI as exc:
             raise ConnectFailed(f"{self.url} is not a websocket URL: {exc}") from None
         except InvalidHandshake as exc:
@@ -163,8 +169,9 @@ class CallLink:
         if frame is None:
             return ConnectFailed(f"{self.url} closed the connection before welcoming us")
         if frame.code in PERMANENT_CLOSE_CODES:
-            return _refused(f"server refused the call: {frame.reason or 'no reason given'} ({frame.code})",
-                            frame.code)
+            return _refused(
+                f"server refused the call: {frame.reason or 'no reason given'} ({frame.code})", frame.code
+            )
         return ConnectFailed(f"{self.url} closed the connection: {frame.reason or frame.code}")
 
     async def connect(self) -> wire.Welcome:
@@ -221,7 +228,8 @@ class CallLink:
                     where = self.url if len(self.urls) == 1 else f"any of {len(self.urls)} relays"
                     self._fatal = ConnectFailed(
                         f"lost the connection to {where} and could not get it back "
-                        f"within {self.give_up_after:.0f} s")
+                        f"within {self.give_up_after:.0f} s"
+                    )
                     break
                 await asyncio.sleep(delay)
                 continue

@@ -95,8 +95,9 @@ async def run_loopback(options: LoopbackOptions, progress: Progress | None = Non
     began = time.monotonic()
     async with RelayServer(ServerConfig(host="127.0.0.1", port=0)) as server:
         token = server.token_for(options.room)
-        sink = ProcessSink(SinkSpec("recording", options.width, options.height, options.fps,
-                                    path=str(files["call.mp4"])))
+        sink = ProcessSink(
+            SinkSpec("recording", options.width, options.height, options.fps, path=str(files["call.mp4"]))
+        )
         source, analysis = None, None
         if options.peer_audio is not None:
             from lipsynch.client.analysis.process import start_analysis
@@ -104,9 +105,20 @@ async def run_loopback(options: LoopbackOptions, progress: Progress | None = Non
 
             source, analysis = FileAudioSource(options.peer_audio, realtime=True), start_analysis
         receiver = Participant(
-            ParticipantOptions(server.url, options.room, token, party="B", fps=options.fps, probe_every=1,
-                               auto_expressions=options.auto_expressions),
-            source=source, analysis=analysis, sink=sink, latency=latency)
+            ParticipantOptions(
+                server.url,
+                options.room,
+                token,
+                party="B",
+                fps=options.fps,
+                probe_every=1,
+                auto_expressions=options.auto_expressions,
+            ),
+            source=source,
+            analysis=analysis,
+            sink=sink,
+            latency=latency,
+        )
         receiving = asyncio.create_task(receiver.run())
         sender = await _start_sender(options, server.url, token)
         ticker = asyncio.create_task(_report_progress(say, receiver, duration))
@@ -122,8 +134,12 @@ async def run_loopback(options: LoopbackOptions, progress: Progress | None = Non
     wall = time.monotonic() - began
     core = receiver.receiver
     seconds = (core.last_media or 0.0) - (core.first_media or 0.0)
-    bitrate = bitrate_report(receiver.link.bytes_received, receiver.link.messages_received, seconds,
-                             final_spans(core.fu_latest.values()))
+    bitrate = bitrate_report(
+        receiver.link.bytes_received,
+        receiver.link.messages_received,
+        seconds,
+        final_spans(core.fu_latest.values()),
+    )
     bitrate["model_ready_s"] = receiver.result.peer_face_ready_after  # when B could show A's own face
     report = call_report(receiver)
     write_latency_png(files["latency.png"], latency)
@@ -145,17 +161,40 @@ async def run_loopback(options: LoopbackOptions, progress: Progress | None = Non
 def sender_command(options: LoopbackOptions, url: str, token: str) -> list[str]:
     """Party A's command line. The token goes as ``--token=VALUE``: one beginning with '-'
     would otherwise be read as an option."""
-    args = [sys.executable, "-m", "lipsynch.client.cli", "call", "--server", url, f"--room={options.room}",
-            f"--token={token}", "--party", "A", "--audio", str(options.audio), "--headless",
-            "--probe-every", "1", "--wait-peer", "20"]
+    args = [
+        sys.executable,
+        "-m",
+        "lipsynch.client.cli",
+        "call",
+        "--server",
+        url,
+        f"--room={options.room}",
+        f"--token={token}",
+        "--party",
+        "A",
+        "--audio",
+        str(options.audio),
+        "--headless",
+        "--probe-every",
+        "1",
+        "--wait-peer",
+        "20",
+    ]
     if not options.auto_expressions:
         args.append("--no-auto-expressions")
     if options.script_path is not None:
         args += ["--expressions", str(options.script_path)]
     if options.peer_audio is not None:
         peer = options.out / "peer"
-        args += ["--record", str(peer / "call.mp4"), f"--stats={peer / 'latency.json'}",
-                 "--fps", str(options.fps), "--size", f"{options.width}x{options.height}"]
+        args += [
+            "--record",
+            str(peer / "call.mp4"),
+            f"--stats={peer / 'latency.json'}",
+            "--fps",
+            str(options.fps),
+            "--size",
+            f"{options.width}x{options.height}",
+        ]
     if options.model_path is not None:
         args += ["--model", str(options.model_path)]
     return args
@@ -164,8 +203,11 @@ def sender_command(options: LoopbackOptions, url: str, token: str) -> list[str]:
 async def _start_sender(options: LoopbackOptions, url: str, token: str) -> asyncio.subprocess.Process:
     """Party A in its own process, as `lipsynch call` (its analysis gets a core of its own)."""
     return await asyncio.create_subprocess_exec(
-        *sender_command(options, url, token), stdin=asyncio.subprocess.DEVNULL,
-        stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE)
+        *sender_command(options, url, token),
+        stdin=asyncio.subprocess.DEVNULL,
+        stdout=asyncio.subprocess.DEVNULL,
+        stderr=asyncio.subprocess.PIPE,
+    )
 
 
 async def _wait_sender(sender: asyncio.subprocess.Process, receiving: asyncio.Task[object]) -> str:
@@ -202,7 +244,7 @@ async def _report_progress(say: Progress, receiver: Participant, total: float) -
     while True:
         await asyncio.sleep(1.0)
         core = receiver.receiver
-        got = (core.last_media or 0.0)
+        got = core.last_media or 0.0
         heard = receiver.playout.samples_heard / 16000 if receiver.playout else 0.0
         m2e = receiver.latency.mouth_to_ear()
         tail = f", mouth-to-ear now {1000 * m2e[-1]:.0f} ms" if m2e else ""

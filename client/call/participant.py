@@ -84,12 +84,21 @@ class ParticipantResult:
 class Participant:
     """Runs one party: connects, sends its source (if any), plays and shows the peer (if a sink)."""
 
-    def __init__(self, options: ParticipantOptions, *, source: AsyncIterator[AudioBlock] | None,
-                 analysis: Callable[[], object] | None = None, sink: FrameSink | None = None,
-                 latency: LatencyLog | None = None, receive: bool = True, audio_out: AudioOut | None = None,
-                 on_state: Callable[[str], None] | None = None,
-                 now: Callable[[], float] = time.monotonic, wall: Callable[[], float] = time.time,
-                 own_face: bytes | None = None) -> None:
+    def __init__(
+        self,
+        options: ParticipantOptions,
+        *,
+        source: AsyncIterator[AudioBlock] | None,
+        analysis: Callable[[], object] | None = None,
+        sink: FrameSink | None = None,
+        latency: LatencyLog | None = None,
+        receive: bool = True,
+        audio_out: AudioOut | None = None,
+        on_state: Callable[[str], None] | None = None,
+        now: Callable[[], float] = time.monotonic,
+        wall: Callable[[], float] = time.time,
+        own_face: bytes | None = None,
+    ) -> None:
         self.options = options
         self.source = source
         self.analysis_factory = analysis
@@ -100,15 +109,32 @@ class Participant:
         self.wall = wall
         self.on_state = on_state or (lambda s: None)
         hello = wire.Hello(options.room, options.token, options.party, capabilities=CAPABILITIES)
-        self.link = CallLink(options.server, hello, give_up_after=options.reconnect_give_up,
-                             on_state=self._link_state)
-        self.sender = SenderCore(auto_expressions=options.auto_expressions, script=options.script,
-                                 seed=options.seed, probe_every=options.probe_every,
-                                 ) if source is not None else None
+        self.link = CallLink(
+            options.server, hello, give_up_after=options.reconnect_give_up, on_state=self._link_state
+        )
+        self.sender = (
+            SenderCore(
+                auto_expressions=options.auto_expressions,
+                script=options.script,
+                seed=options.seed,
+                probe_every=options.probe_every,
+            )
+            if source is not None
+            else None
+        )
         self.receiver = ReceiverCore(self.latency, fps=options.fps, now=now)
-        self.playout = (Playout(self.receiver, sink, fps=options.fps, now=now, audio_out=audio_out,
-                                on_warning=lambda text: self.on_state(f"warning: {text}"))
-                        if receive else None)
+        self.playout = (
+            Playout(
+                self.receiver,
+                sink,
+                fps=options.fps,
+                now=now,
+                audio_out=audio_out,
+                on_warning=lambda text: self.on_state(f"warning: {text}"),
+            )
+            if receive
+            else None
+        )
         self.result = ParticipantResult()
         self._peer_present = asyncio.Event()
         self._sending_done = asyncio.Event()
@@ -225,8 +251,9 @@ class Participant:
             try:
                 await asyncio.wait_for(self._peer_present.wait(), self.options.wait_peer)
             except TimeoutError:
-                raise CallError(f"no peer joined room {self.options.room!r} "
-                                f"within {self.options.wait_peer:.0f} s") from None
+                raise CallError(
+                    f"no peer joined room {self.options.room!r} within {self.options.wait_peer:.0f} s"
+                ) from None
         self.on_state("in call")
         fu_task = asyncio.create_task(self._fu_loop(worker)) if worker is not None else None
         try:
@@ -304,9 +331,13 @@ class Participant:
                 self.result.ended_by = "sent everything"
                 break
             core = self.receiver
-            left = core.stats.peer_left is not None and not self._peer_present.is_set() and (
-                not core.stats.peer_left.startswith(_ABRUPT)
-                or self.now() - self._peer_left_at > self.options.peer_return
+            left = (
+                core.stats.peer_left is not None
+                and not self._peer_present.is_set()
+                and (
+                    not core.stats.peer_left.startswith(_ABRUPT)
+                    or self.now() - self._peer_left_at > self.options.peer_return
+                )
             )
             idle = (
                 self._last_peer_audio is not None
@@ -331,8 +362,10 @@ class Participant:
         if welcome.peer_present:
             self._peer_present.set()
         self.on_state("connected")
-        tasks = [asyncio.create_task(self._receive_loop(), name="receive"),
-                 asyncio.create_task(self._end_watch(), name="end")]
+        tasks = [
+            asyncio.create_task(self._receive_loop(), name="receive"),
+            asyncio.create_task(self._end_watch(), name="end"),
+        ]
         if self.source is not None:
             tasks.append(asyncio.create_task(self._send_loop(), name="send"))
         if self.playout is not None:
@@ -372,4 +405,3 @@ class Participant:
         r.bytes_sent = dict(self.link.bytes_sent)
         r.messages_sent = dict(self.link.messages_sent)
         r.bytes_received = dict(self.link.bytes_received)
-

@@ -82,8 +82,14 @@ class ReceiverCore:
     seconds ahead of it.
     """
 
-    def __init__(self, latency: LatencyLog, *, fps: float = 30.0, now: Callable[[], float] = time.monotonic,
-                 wall_offset: float | None = None) -> None:
+    def __init__(
+        self,
+        latency: LatencyLog,
+        *,
+        fps: float = 30.0,
+        now: Callable[[], float] = time.monotonic,
+        wall_offset: float | None = None,
+    ) -> None:
         self.latency = latency
         self._wall_offset = time.time() - time.monotonic() if wall_offset is None else wall_offset
         self.playout = ReceiverPlayout(
@@ -234,9 +240,16 @@ class FrameSink(Protocol):
 class Playout:
     """Paces the audio output and the display of one received stream in real time."""
 
-    def __init__(self, core: ReceiverCore, sink: FrameSink | None, *, fps: float = 30.0,
-                 now: Callable[[], float] = time.monotonic, audio_out: AudioOut | None = None,
-                 on_warning: Callable[[str], None] | None = None) -> None:
+    def __init__(
+        self,
+        core: ReceiverCore,
+        sink: FrameSink | None,
+        *,
+        fps: float = 30.0,
+        now: Callable[[], float] = time.monotonic,
+        audio_out: AudioOut | None = None,
+        on_warning: Callable[[str], None] | None = None,
+    ) -> None:
         self.core = core
         self.sink = sink
         self.audio_out = audio_out

@@ -65,8 +65,13 @@ def _build(spec: SinkSpec, send: Callable[[tuple[str, Any]], None]) -> Any:
     if spec.kind == "recording":
         assert spec.path is not None
         return RecordingSink(spec.path, width=spec.width, height=spec.height, fps=spec.fps)
-    return WindowSink(width=spec.width, height=spec.height, title=spec.title,
-                      on_key=lambda key: send(("key", key)), on_close=lambda: send(("closed", None)))
+    return WindowSink(
+        width=spec.width,
+        height=spec.height,
+        title=spec.title,
+        on_key=lambda key: send(("key", key)),
+        on_close=lambda: send(("closed", None)),
+    )
 
 
 def _same_pose(a: Pose | None, b: Pose) -> bool:
@@ -153,8 +158,13 @@ def _child(conn: Connection, spec: SinkSpec) -> None:
 class ProcessSink:
     """A `FrameSink` whose drawing, encoding and window live in a child process."""
 
-    def __init__(self, spec: SinkSpec, *, on_key: Callable[[str], None] | None = None,
-                 on_close: Callable[[], None] | None = None) -> None:
+    def __init__(
+        self,
+        spec: SinkSpec,
+        *,
+        on_key: Callable[[str], None] | None = None,
+        on_close: Callable[[], None] | None = None,
+    ) -> None:
         self.spec = spec
         self.shows_at_slot = spec.kind == "recording"
         self.path = Path(spec.path) if spec.path else None
@@ -162,8 +172,9 @@ class ProcessSink:
         self.on_close = on_close or (lambda: None)
         ctx = multiprocessing.get_context("spawn")
         self._conn, child_conn = ctx.Pipe()
-        self._process = ctx.Process(target=_child, args=(child_conn, spec), name="lipsynch-render",
-                                    daemon=True)
+        self._process = ctx.Process(
+            target=_child, args=(child_conn, spec), name="lipsynch-render", daemon=True
+        )
         self._process.start()
         child_conn.close()
         self._send_lock = threading.Lock()

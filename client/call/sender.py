@@ -59,8 +59,13 @@ class RevisionFilter:
     stream near a kilobit per second with the same picture.
     """
 
-    def __init__(self, horizon: float = 0.25, min_shift: float = 0.04, min_jaw: float = 1.0,
-                 min_contraction: float = 0.25) -> None:
+    def __init__(
+        self,
+        horizon: float = 0.25,
+        min_shift: float = 0.04,
+        min_jaw: float = 1.0,
+        min_contraction: float = 0.25,
+    ) -> None:
         self.horizon = horizon
         self.min_shift = min_shift
         self.min_jaw = min_jaw
@@ -138,8 +143,15 @@ class SenderStats:
 class SenderCore:
     """Turns captured audio, FU events and key presses into wire messages."""
 
-    def __init__(self, *, bitrate: int = 16000, probe_every: int = 5, auto_expressions: bool = True,
-                 script: Sequence[ExpressionEvent] = (), seed: int = 7) -> None:
+    def __init__(
+        self,
+        *,
+        bitrate: int = 16000,
+        probe_every: int = 5,
+        auto_expressions: bool = True,
+        script: Sequence[ExpressionEvent] = (),
+        seed: int = 7,
+    ) -> None:
         self.encoder = OpusEncoder(bitrate=bitrate)
         self.probe_every = probe_every
         self.blinks = BlinkGenerator(seed=seed) if auto_expressions else None

@@ -24,8 +24,15 @@ class RecordingSink:
 
     shows_at_slot = True
 
-    def __init__(self, path: str | Path, *, width: int = 640, height: int = 480, fps: float = 30.0,
-                 audio_rate: int = 16000) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        width: int = 640,
+        height: int = 480,
+        fps: float = 30.0,
+        audio_rate: int = 16000,
+    ) -> None:
         from lipsynch.client.video import Mp4Writer
 
         self.path = Path(path)
@@ -93,9 +100,15 @@ class WindowSink:
     sadness, anger, blink); `on_close` is called when the user closes it.
     """
 
-    def __init__(self, *, width: int = 640, height: int = 480, title: str = "lipsynch",
-                 on_key: Callable[[str], None] | None = None,
-                 on_close: Callable[[], None] | None = None) -> None:
+    def __init__(
+        self,
+        *,
+        width: int = 640,
+        height: int = 480,
+        title: str = "lipsynch",
+        on_key: Callable[[str], None] | None = None,
+        on_close: Callable[[], None] | None = None,
+    ) -> None:
         self.width, self.height, self.title = width, height, title
         self.on_key = on_key or (lambda key: None)
         self.on_close = on_close or (lambda: None)

@@ -135,9 +135,7 @@ def scan_timed(
     return measures, np.array(times), fps, audio, 16000, audio_start or 0.0
 
 
-def scan_mp4(
-    path: str | Path, measure: Callable[[np.ndarray], T]
-) -> tuple[list[T], float, np.ndarray, int]:
+def scan_mp4(path: str | Path, measure: Callable[[np.ndarray], T]) -> tuple[list[T], float, np.ndarray, int]:
     """(`measure` of every frame, fps, mono int16 audio at 16 kHz, 16000) of a recorded call whose
     frames come at a constant rate from the audio's start (the Python party's MP4)."""
     measures, _, fps, audio, rate, _ = scan_timed(path, measure)
@@ -165,7 +163,7 @@ def quiet_cuts(samples: np.ndarray, rate: int, piece_s: float = PIECE_S, search_
         lo, hi = nominal - int(search_s * rate), nominal + int(search_s * rate)
         window = samples[lo:hi].astype(np.float64)
         frames = window[: len(window) // hop * hop].reshape(-1, hop)
-        cuts.append(lo + int(np.argmin((frames ** 2).mean(axis=1))) * hop + hop // 2)
+        cuts.append(lo + int(np.argmin((frames**2).mean(axis=1))) * hop + hop // 2)
     return cuts + [len(samples)]
 
 
@@ -185,8 +183,10 @@ def model_opening(
     cuts = quiet_cuts(samples, rate)
     for start, end in zip(cuts, cuts[1:], strict=False):
         offset = start / rate
-        spans += [replace(span, start=span.start + offset, end=span.end + offset)
-                  for span in final_spans(analyze_offline(samples[start:end], rate))]
+        spans += [
+            replace(span, start=span.start + offset, end=span.end + offset)
+            for span in final_spans(analyze_offline(samples[start:end], rate))
+        ]
     timeline = Timeline(spans, fps)
     step = step_hz or fps
     return np.array([timeline.pose_at(k / step)[JAW] - JAW_CLOSED for k in range(count)])
@@ -253,7 +253,7 @@ def check_page_recording(
         raise AudioFormatError(f"{path} is too short to check ({int(inside.sum())} frames, {start}-{end} s)")
     grid = audio_start + start + np.arange(count) / GRID_HZ
     opening = held(times, np.array(openings, dtype=np.float64), grid)
-    piece = audio[int(start * rate): int(start * rate) + int(count * rate / GRID_HZ)]
+    piece = audio[int(start * rate) : int(start * rate) + int(count * rate / GRID_HZ)]
     envelope = audio_envelope(piece, rate, GRID_HZ, count)
     env_lag, env_corr = best_lag(opening, envelope, GRID_HZ, max_lag)
     model_lag, model_corr = float("nan"), float("nan")

@@ -26,12 +26,22 @@ from lipsynch.common.errors import InvalidSpec
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--server", required=True, metavar="URL", help="the relay, e.g. ws://127.0.0.1:8765/ws")
+    parser.add_argument(
+        "--server", required=True, metavar="URL", help="the relay, e.g. ws://127.0.0.1:8765/ws"
+    )
     parser.add_argument("--room", required=True, help="the room whose browser parties to serve")
-    parser.add_argument("--token", default=os.environ.get("LIPSYNCH_TOKEN"),
-                        help="the room's token (default: $LIPSYNCH_TOKEN)")
-    parser.add_argument("--max-parties", type=int, default=2, metavar="N",
-                        help="serve at most N parties at once (default 2: both parties of a room)")
+    parser.add_argument(
+        "--token",
+        default=os.environ.get("LIPSYNCH_TOKEN"),
+        help="the room's token (default: $LIPSYNCH_TOKEN)",
+    )
+    parser.add_argument(
+        "--max-parties",
+        type=int,
+        default=2,
+        metavar="N",
+        help="serve at most N parties at once (default 2: both parties of a room)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -47,8 +57,14 @@ def run(args: argparse.Namespace) -> int:
     def say(state: str) -> None:
         print(f"analyst: {state}", file=sys.stderr, flush=True)
 
-    service = AnalystService(args.server, args.room, args.token, analysis=start_analysis,
-                             max_parties=args.max_parties, on_state=say)
+    service = AnalystService(
+        args.server,
+        args.room,
+        args.token,
+        analysis=start_analysis,
+        max_parties=args.max_parties,
+        on_state=say,
+    )
 
     async def main() -> None:
         stop = asyncio.Event()

@@ -32,22 +32,40 @@ from lipsynch.common.events import FuEvent
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("file", metavar="FILE",
-                        help="a recording (WAV, FLAC, MP3, ...; converted to 16 kHz mono)")
-    parser.add_argument("--json", action="store_true",
-                        help='one JSON object per final FU: {"fu", "start", "end", "emitted_at"}')
+    parser.add_argument(
+        "file", metavar="FILE", help="a recording (WAV, FLAC, MP3, ...; converted to 16 kHz mono)"
+    )
+    parser.add_argument(
+        "--json",
+        action="store_true",
+        help='one JSON object per final FU: {"fu", "start", "end", "emitted_at"}',
+    )
     parser.add_argument("--realtime", action="store_true", help="feed the audio at the pace of real time")
-    parser.add_argument("--search", choices=("model", "words", "allphone"), default="model",
-                        help="model: the trained recogniser, what a call's sender streams (default); "
-                             "words: PocketSphinx's allphone search for early FUs, word decoding + "
-                             "alignment to settle them (the closest to the truth, seconds behind the "
-                             "voice); allphone: the phone search alone")
-    parser.add_argument("--words", choices=("whisper", "pocketsphinx"), default="whisper",
-                        help="where the settling pass gets its words (default whisper)")
-    parser.add_argument("--offline", action="store_true",
-                        help="decode the whole file at once instead (the recogniser: the same as streaming)")
-    parser.add_argument("--events", action="store_true",
-                        help="print every event as it is emitted (new FUs and revisions) instead")
+    parser.add_argument(
+        "--search",
+        choices=("model", "words", "allphone"),
+        default="model",
+        help="model: the trained recogniser, what a call's sender streams (default); "
+        "words: PocketSphinx's allphone search for early FUs, word decoding + "
+        "alignment to settle them (the closest to the truth, seconds behind the "
+        "voice); allphone: the phone search alone",
+    )
+    parser.add_argument(
+        "--words",
+        choices=("whisper", "pocketsphinx"),
+        default="whisper",
+        help="where the settling pass gets its words (default whisper)",
+    )
+    parser.add_argument(
+        "--offline",
+        action="store_true",
+        help="decode the whole file at once instead (the recogniser: the same as streaming)",
+    )
+    parser.add_argument(
+        "--events",
+        action="store_true",
+        help="print every event as it is emitted (new FUs and revisions) instead",
+    )
 
 
 def final_fus(events: list[FuEvent]) -> list[dict[str, object]]:
@@ -64,13 +82,20 @@ def final_fus(events: list[FuEvent]) -> list[dict[str, object]]:
     for i, ev in enumerate(ordered):
         # FUs are contiguous: one without an end (the recogniser's) ends where the next begins
         end = ev.end if ev.end is not None else (ordered[i + 1].start if i + 1 < len(ordered) else None)
-        rows.append({"fu": ev.fu, "start": round(ev.start, 3), "end": None if end is None else round(end, 3),
-                     "emitted_at": round(first.get(ev.seq, ev.start), 3)})
+        rows.append(
+            {
+                "fu": ev.fu,
+                "start": round(ev.start, 3),
+                "end": None if end is None else round(end, 3),
+                "emitted_at": round(first.get(ev.seq, ev.start), 3),
+            }
+        )
     return rows
 
 
-async def _stream(source: FileAudioSource, config: AnalyzerConfig, show_progress: bool,
-                  on_event: object = None) -> list[FuEvent]:
+async def _stream(
+    source: FileAudioSource, config: AnalyzerConfig, show_progress: bool, on_event: object = None
+) -> list[FuEvent]:
     worker = AnalysisWorker(config=config)
     events: list[FuEvent] = []
 
@@ -86,8 +111,9 @@ async def _stream(source: FileAudioSource, config: AnalyzerConfig, show_progress
         await worker.put(block)
         if show_progress and block.end - last_shown >= 1.0:
             last_shown = block.end
-            print(f"\ranalysing {block.end:6.1f} / {source.duration:.1f} s", end="", file=sys.stderr,
-                  flush=True)
+            print(
+                f"\ranalysing {block.end:6.1f} / {source.duration:.1f} s", end="", file=sys.stderr, flush=True
+            )
     await worker.close()
     await reader
     if show_progress:
@@ -96,8 +122,19 @@ async def _stream(source: FileAudioSource, config: AnalyzerConfig, show_progress
 
 
 def _print_event(ev: FuEvent) -> None:
-    print(json.dumps({"seq": ev.seq, "revision": ev.revision, "fu": ev.fu, "start": ev.start, "end": ev.end,
-                      "emitted_at": ev.emitted_at}), flush=True)
+    print(
+        json.dumps(
+            {
+                "seq": ev.seq,
+                "revision": ev.revision,
+                "fu": ev.fu,
+                "start": ev.start,
+                "end": ev.end,
+                "emitted_at": ev.emitted_at,
+            }
+        ),
+        flush=True,
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -111,8 +148,11 @@ def run(args: argparse.Namespace) -> int:
     elif args.offline:
         events = analyze_offline(source.samples, search=args.search, settings=config.settings)
     else:
-        events = asyncio.run(_stream(source, config, sys.stderr.isatty() and not args.events,
-                                     _print_event if args.events else None))
+        events = asyncio.run(
+            _stream(
+                source, config, sys.stderr.isatty() and not args.events, _print_event if args.events else None
+            )
+        )
     if args.events:
         return 0
     rows = final_fus(events)
@@ -128,6 +168,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"{row['fu']!s:<5} {start:8.3f} {end_s} {emitted:8.3f} {1000 * (emitted - start):6.0f}ms")
     lat = emit_latencies(events)
     mode = "offline" if args.offline else "streaming"
-    print(f"{len(rows)} FUs over {source.duration:.2f} s ({mode}, {args.search}); "
-          f"emit latency p50 {1000 * percentile(lat, 50):.0f} ms, p95 {1000 * percentile(lat, 95):.0f} ms")
+    print(
+        f"{len(rows)} FUs over {source.duration:.2f} s ({mode}, {args.search}); "
+        f"emit latency p50 {1000 * percentile(lat, 50):.0f} ms, p95 {1000 * percentile(lat, 95):.0f} ms"
+    )
     return 0

@@ -55,35 +55,68 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--server", required=True, metavar="URL", action="append",
-                        help="the relay, e.g. ws://127.0.0.1:8765/ws; several (repeated, or comma-separated) "
-                             "for relays that share rooms: the next is tried when one fails")
+    parser.add_argument(
+        "--server",
+        required=True,
+        metavar="URL",
+        action="append",
+        help="the relay, e.g. ws://127.0.0.1:8765/ws; several (repeated, or comma-separated) "
+        "for relays that share rooms: the next is tried when one fails",
+    )
     parser.add_argument("--room", required=True, help="the room to join")
-    parser.add_argument("--token", default=os.environ.get("LIPSYNCH_TOKEN"),
-                        help="your access token for the room (default: $LIPSYNCH_TOKEN)")
+    parser.add_argument(
+        "--token",
+        default=os.environ.get("LIPSYNCH_TOKEN"),
+        help="your access token for the room (default: $LIPSYNCH_TOKEN)",
+    )
     parser.add_argument("--party", help="your name in the room (default: the token's, else 'participant')")
     source = parser.add_mutually_exclusive_group()
     source.add_argument("--audio", type=Path, metavar="FILE", help="send this recording (in real time)")
     source.add_argument("--mic", action="store_true", help="send the default microphone")
     parser.add_argument("--headless", action="store_true", help="no window: render off screen")
-    parser.add_argument("--record", type=Path, metavar="OUT.mp4",
-                        help="with --headless: record the peer's face and audio to an MP4")
-    parser.add_argument("--expressions", type=Path, metavar="SCRIPT",
-                        help="a JSON expression timeline to send")
-    parser.add_argument("--no-auto-expressions", action="store_true",
-                        help="no automatic blinks and brow raises from the voice")
+    parser.add_argument(
+        "--record",
+        type=Path,
+        metavar="OUT.mp4",
+        help="with --headless: record the peer's face and audio to an MP4",
+    )
+    parser.add_argument(
+        "--expressions", type=Path, metavar="SCRIPT", help="a JSON expression timeline to send"
+    )
+    parser.add_argument(
+        "--no-auto-expressions",
+        action="store_true",
+        help="no automatic blinks and brow raises from the voice",
+    )
     parser.add_argument("--fps", type=float, default=30.0, help="display frame rate (default 30)")
     parser.add_argument("--size", default="640x480", help="window or video size WxH (default 640x480)")
-    parser.add_argument("--wait-peer", type=float, default=30.0, metavar="S",
-                        help="how long to wait for the other party before giving up (default 30)")
-    parser.add_argument("--stats", type=Path, metavar="PATH",
-                        help="when the call ends, write this party's figures as JSON (mouth-to-ear and "
-                             "its timeline, AV sync, stages, display rate: as the loopback's latency.json)")
-    parser.add_argument("--probe-every", type=int, default=25, metavar="N",
-                        help="send a latency probe after every N-th audio packet (default 25)")
+    parser.add_argument(
+        "--wait-peer",
+        type=float,
+        default=30.0,
+        metavar="S",
+        help="how long to wait for the other party before giving up (default 30)",
+    )
+    parser.add_argument(
+        "--stats",
+        type=Path,
+        metavar="PATH",
+        help="when the call ends, write this party's figures as JSON (mouth-to-ear and "
+        "its timeline, AV sync, stages, display rate: as the loopback's latency.json)",
+    )
+    parser.add_argument(
+        "--probe-every",
+        type=int,
+        default=25,
+        metavar="N",
+        help="send a latency probe after every N-th audio packet (default 25)",
+    )
     face = parser.add_mutually_exclusive_group()
-    face.add_argument("--photo", metavar="IMAGE",
-                      help="send your own face, fitted to this frontal photo, once when the call starts")
+    face.add_argument(
+        "--photo",
+        metavar="IMAGE",
+        help="send your own face, fitted to this frontal photo, once when the call starts",
+    )
     face.add_argument("--model", metavar="FILE.face", help="send this fitted face ('lipsynch model') instead")
 
 
@@ -97,8 +130,10 @@ def run(args: argparse.Namespace) -> int:
     if args.record and not args.headless:
         raise InvalidSpec("--record needs --headless (the window shows the call instead)")
     if not args.headless and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
-        raise DeviceError("no display for the call window: set DISPLAY, or run with --headless "
-                          "(and --record OUT.mp4 to keep what you would have seen)")
+        raise DeviceError(
+            "no display for the call window: set DISPLAY, or run with --headless "
+            "(and --record OUT.mp4 to keep what you would have seen)"
+        )
     if args.fps <= 0:
         raise InvalidSpec(f"--fps must be positive, got {args.fps}")
     if args.probe_every < 1:
@@ -113,9 +148,17 @@ def run(args: argparse.Namespace) -> int:
     servers = [url.strip() for value in args.server for url in value.split(",") if url.strip()]
     if not servers:
         raise InvalidSpec("--server needs a relay URL, e.g. ws://127.0.0.1:8765/ws")
-    options = ParticipantOptions(servers, args.room, args.token, party=args.party, fps=args.fps,
-                                 auto_expressions=not args.no_auto_expressions, script=script,
-                                 wait_peer=args.wait_peer, probe_every=args.probe_every)
+    options = ParticipantOptions(
+        servers,
+        args.room,
+        args.token,
+        party=args.party,
+        fps=args.fps,
+        auto_expressions=not args.no_auto_expressions,
+        script=script,
+        wait_peer=args.wait_peer,
+        probe_every=args.probe_every,
+    )
     participant: Participant | None = None
 
     def key(k: str) -> None:
@@ -135,8 +178,15 @@ def run(args: argparse.Namespace) -> int:
             audio_out = DeviceAudioOut()
         except DeviceError as exc:
             say(f"{exc}: the peer's face is shown, its audio is not played")
-    participant = Participant(options, source=source, analysis=analysis, sink=sink, on_state=say,
-                              audio_out=audio_out, own_face=_own_face(args, say))
+    participant = Participant(
+        options,
+        source=source,
+        analysis=analysis,
+        sink=sink,
+        on_state=say,
+        audio_out=audio_out,
+        own_face=_own_face(args, say),
+    )
     if args.stats is not None:
         _check_writable(args.stats)
     result = asyncio.run(participant.run())
@@ -146,9 +196,11 @@ def run(args: argparse.Namespace) -> int:
         args.stats.write_text(json.dumps(call_report(participant), indent=2, allow_nan=False) + "\n")
         say(f"figures written to {args.stats}")
     m2e = participant.latency.mouth_to_ear()
-    say(f"ended ({result.ended_by or 'by this side'}): sent {result.media_seconds_sent:.1f} s, "
+    say(
+        f"ended ({result.ended_by or 'by this side'}): sent {result.media_seconds_sent:.1f} s, "
         f"received {result.received_audio} audio packets, showed {result.frames_shown} frames, "
-        f"{result.reconnects} reconnects" + (f"; recorded {args.record}" if args.record else ""))
+        f"{result.reconnects} reconnects" + (f"; recorded {args.record}" if args.record else "")
+    )
     if m2e:
         m2e.sort()
         say(f"mouth-to-ear p50 {1000 * m2e[len(m2e) // 2]:.0f} ms (stamps of the peer's probes)")
@@ -213,8 +265,9 @@ def _source(args: argparse.Namespace) -> tuple[object | None, object | None]:
     return source, start_analysis
 
 
-def _sink(args: argparse.Namespace, width: int, height: int, key: Callable[[str], None],
-          closed: Callable[[], None]) -> object | None:
+def _sink(
+    args: argparse.Namespace, width: int, height: int, key: Callable[[str], None], closed: Callable[[], None]
+) -> object | None:
     from lipsynch.client.call.render_process import ProcessSink, SinkSpec
 
     # The face is drawn in a process of its own: moderngl holds the GIL while it draws.
@@ -222,5 +275,8 @@ def _sink(args: argparse.Namespace, width: int, height: int, key: Callable[[str]
         if not args.record:
             return None
         return ProcessSink(SinkSpec("recording", width, height, args.fps, path=str(args.record)))
-    return ProcessSink(SinkSpec("window", width, height, args.fps, title=f"lipsynch: {args.room}"),
-                       on_key=key, on_close=closed)
+    return ProcessSink(
+        SinkSpec("window", width, height, args.fps, title=f"lipsynch: {args.room}"),
+        on_key=key,
+        on_close=closed,
+    )

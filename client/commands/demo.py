@@ -24,10 +24,20 @@ def demo_clip() -> Path:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", type=Path, default=Path("out/demo"), metavar="DIR",
-                        help="where the results go (default out/demo)")
-    parser.add_argument("--audio", type=Path, default=None, metavar="FILE",
-                        help="another recording instead of the bundled clip")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("out/demo"),
+        metavar="DIR",
+        help="where the results go (default out/demo)",
+    )
+    parser.add_argument(
+        "--audio",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="another recording instead of the bundled clip",
+    )
 
 
 def run(args: argparse.Namespace) -> int:

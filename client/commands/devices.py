@@ -21,12 +21,17 @@ def run(args: argparse.Namespace) -> int:
     if args.inputs:
         devices = [d for d in devices if d.get("max_input_channels", 0) > 0]
     if not devices:
-        print("no audio devices found" + (" that can record" if args.inputs else "")
-              + " (a file works instead: lipsynch analyze FILE)")
+        print(
+            "no audio devices found"
+            + (" that can record" if args.inputs else "")
+            + " (a file works instead: lipsynch analyze FILE)"
+        )
         return 1
     print(f"{'#':>3}  {'name':<40} {'in':>3} {'out':>4} {'rate':>7}")
     for d in devices:
         name = str(d.get("name", ""))[:40]
-        print(f"{d.get('index', '?'):>3}  {name:<40} {d.get('max_input_channels', 0):>3} "
-              f"{d.get('max_output_channels', 0):>4} {d.get('default_samplerate', 0):>7.0f}")
+        print(
+            f"{d.get('index', '?'):>3}  {name:<40} {d.get('max_input_channels', 0):>3} "
+            f"{d.get('max_output_channels', 0):>4} {d.get('default_samplerate', 0):>7.0f}"
+        )
     return 0

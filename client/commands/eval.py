@@ -55,30 +55,61 @@ from lipsynch.common.errors import InvalidInput
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("paths", nargs="+", metavar="PATH",
-                        help="folders or files with *.phone.json beside them")
-    parser.add_argument("--json", nargs="?", const="-", metavar="PATH",
-                        help="JSON instead of the table (or, with PATH, written to PATH as well)")
-    parser.add_argument("--audio", action="append", default=[], metavar="DIR",
-                        help="where recordings are when they are not beside their references (repeatable)")
-    parser.add_argument("--speakers", metavar="SPLIT",
-                        help="score only the speakers of this split of the recogniser's committed list "
-                             "(train, dev or test)")
-    parser.add_argument("--search", choices=("words", "allphone", "call", "model"), default="words",
-                        help="the analysis to score: words (the default: first guesses settled by word "
-                             "decoding, as `analyze` runs), allphone (the allphone search alone), or "
-                             "call (what a live call sends; see LIVE_CALL in client/analysis/streaming.py), "
-                             "or model (the trained recogniser)")
+    parser.add_argument(
+        "paths", nargs="+", metavar="PATH", help="folders or files with *.phone.json beside them"
+    )
+    parser.add_argument(
+        "--json",
+        nargs="?",
+        const="-",
+        metavar="PATH",
+        help="JSON instead of the table (or, with PATH, written to PATH as well)",
+    )
+    parser.add_argument(
+        "--audio",
+        action="append",
+        default=[],
+        metavar="DIR",
+        help="where recordings are when they are not beside their references (repeatable)",
+    )
+    parser.add_argument(
+        "--speakers",
+        metavar="SPLIT",
+        help="score only the speakers of this split of the recogniser's committed list (train, dev or test)",
+    )
+    parser.add_argument(
+        "--search",
+        choices=("words", "allphone", "call", "model"),
+        default="words",
+        help="the analysis to score: words (the default: first guesses settled by word "
+        "decoding, as `analyze` runs), allphone (the allphone search alone), or "
+        "call (what a live call sends; see LIVE_CALL in client/analysis/streaming.py), "
+        "or model (the trained recogniser)",
+    )
     parser.add_argument("--no-offline", action="store_true", help="skip the whole-file decoding comparison")
-    parser.add_argument("--words", choices=("whisper", "pocketsphinx"), default="whisper",
-                        help="where the settling pass gets its words (default whisper; a live call "
-                             "has no settling pass)")
-    parser.add_argument("--no-front-end", action="store_true",
-                        help="feed the recogniser the audio as it is (no voice-activity gate)")
-    parser.add_argument("--snr", type=float, metavar="DB",
-                        help="mix noise into every clip at this SNR (dB, over its speech frames)")
-    parser.add_argument("--noise", default="pink", metavar="KIND|FILE",
-                        help=f"the noise for --snr: {', '.join(NOISE_KINDS)} or an audio file (default pink)")
+    parser.add_argument(
+        "--words",
+        choices=("whisper", "pocketsphinx"),
+        default="whisper",
+        help="where the settling pass gets its words (default whisper; a live call has no settling pass)",
+    )
+    parser.add_argument(
+        "--no-front-end",
+        action="store_true",
+        help="feed the recogniser the audio as it is (no voice-activity gate)",
+    )
+    parser.add_argument(
+        "--snr",
+        type=float,
+        metavar="DB",
+        help="mix noise into every clip at this SNR (dB, over its speech frames)",
+    )
+    parser.add_argument(
+        "--noise",
+        default="pink",
+        metavar="KIND|FILE",
+        help=f"the noise for --snr: {', '.join(NOISE_KINDS)} or an audio file (default pink)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="the noise's seed (default 0)")
 
 
@@ -119,20 +150,24 @@ def noise_spec(args: argparse.Namespace) -> NoiseSpec | None:
 
 
 def table(scores: list[ClipScore]) -> str:
-    head = (f"{'clip':<44} {'mode':<9} {'jaw°':>6} {'lip':>6} {'closures':>9} {'recall':>7} "
-            f"{'prec':>6} {'p50 ms':>7} {'p95 ms':>7} {'RTF':>6} {'shown jaw°':>10} {'lip':>6} "
-            f"{'vs settled':>10} {'v.closed':>8}")
+    head = (
+        f"{'clip':<44} {'mode':<9} {'jaw°':>6} {'lip':>6} {'closures':>9} {'recall':>7} "
+        f"{'prec':>6} {'p50 ms':>7} {'p95 ms':>7} {'RTF':>6} {'shown jaw°':>10} {'lip':>6} "
+        f"{'vs settled':>10} {'v.closed':>8}"
+    )
     lines = [head, "-" * len(head)]
     for s in scores:
         if s.name == "total" and s.mode == "streaming":
             lines.append("-" * len(head))
         prec = f"{100 * s.closure_precision:5.0f}%" if math.isfinite(s.closure_precision) else f"{'-':>6}"
         rec = f"{100 * s.closure_recall:6.0f}%" if math.isfinite(s.closure_recall) else f"{'-':>7}"
-        lines.append(f"{s.name[-44:]:<44} {s.mode:<9} {s.jaw_rmse:6.3f} {s.lip_rmse:6.3f} "
-                     f"{s.closures_found:>4}/{s.closures:<4} {rec} {prec} {_ms(s.latency_p50)} "
-                     f"{_ms(s.latency_p95)} {s.rtf:6.3f} {_deg(s.shown_jaw_rmse, 10)} "
-                     f"{_deg(s.shown_lip_rmse, 6)} {_deg(s.shown_vs_settled_jaw_rmse, 10)} "
-                     f"{_share(s.vowels_closed_share)}")
+        lines.append(
+            f"{s.name[-44:]:<44} {s.mode:<9} {s.jaw_rmse:6.3f} {s.lip_rmse:6.3f} "
+            f"{s.closures_found:>4}/{s.closures:<4} {rec} {prec} {_ms(s.latency_p50)} "
+            f"{_ms(s.latency_p95)} {s.rtf:6.3f} {_deg(s.shown_jaw_rmse, 10)} "
+            f"{_deg(s.shown_lip_rmse, 6)} {_deg(s.shown_vs_settled_jaw_rmse, 10)} "
+            f"{_share(s.vowels_closed_share)}"
+        )
     return "\n".join(lines)
 
 
@@ -159,13 +194,16 @@ def run(args: argparse.Namespace) -> int:
     scores = evaluate(clips, config, offline=not args.no_offline, progress=progress, noise=noise)
     speakers = speaker_totals(scores)
     sources = speaker_totals(scores, by="labels")
-    doc = {"search": args.search, "words": config.settings.words, "front_end": asdict(config.frontend),
-           "clips": [s.as_json() for s in scores if s.name != "total"],
-           "total": {s.mode: s.as_json() for s in scores if s.name == "total"},
-           "speakers": [s.as_json() for s in speakers],
-           "references": [s.as_json() for s in sources],
-           "noise": None if noise is None else
-           {"snr_db": noise.snr_db, "kind": noise.kind, "seed": noise.seed}}
+    doc = {
+        "search": args.search,
+        "words": config.settings.words,
+        "front_end": asdict(config.frontend),
+        "clips": [s.as_json() for s in scores if s.name != "total"],
+        "total": {s.mode: s.as_json() for s in scores if s.name == "total"},
+        "speakers": [s.as_json() for s in speakers],
+        "references": [s.as_json() for s in sources],
+        "noise": None if noise is None else {"snr_db": noise.snr_db, "kind": noise.kind, "seed": noise.seed},
+    }
     if args.json and args.json != "-":
         try:
             Path(args.json).write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
@@ -183,8 +221,10 @@ def run(args: argparse.Namespace) -> int:
             print(table(speakers))
             streaming = [s for s in speakers if s.mode == "streaming"]
             worst = max(streaming, key=lambda s: s.shown_jaw_rmse if math.isfinite(s.shown_jaw_rmse) else -1)
-            print(f"worst speaker (shown jaw): {worst.name} {worst.shown_jaw_rmse:.3f} deg, closures "
-                  f"{worst.closures_found}/{worst.closures}")
+            print(
+                f"worst speaker (shown jaw): {worst.name} {worst.shown_jaw_rmse:.3f} deg, closures "
+                f"{worst.closures_found}/{worst.closures}"
+            )
         if len(sources) > modes:
             print("\nper source of the reference labels (PocketSphinx's own aligner favours PocketSphinx)")
             print(table(sources))

@@ -36,26 +36,50 @@ if TYPE_CHECKING:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     mode = parser.add_mutually_exclusive_group()
-    mode.add_argument("--sheet", action="store_true",
-                      help="render every FU's key position(s) as a labelled grid")
-    mode.add_argument("--benchmark", action="store_true",
-                      help="measure deformation + draw + read-back frames per second (headless)")
+    mode.add_argument(
+        "--sheet", action="store_true", help="render every FU's key position(s) as a labelled grid"
+    )
+    mode.add_argument(
+        "--benchmark",
+        action="store_true",
+        help="measure deformation + draw + read-back frames per second (headless)",
+    )
     mode.add_argument("--window", action="store_true", help="show the pose in a window (needs a display)")
-    mode.add_argument("--export-web", metavar="DIR",
-                      help="write the face for the browser (face.json, face.bin, face.webp) into DIR")
+    mode.add_argument(
+        "--export-web",
+        metavar="DIR",
+        help="write the face for the browser (face.json, face.bin, face.webp) into DIR",
+    )
     parser.add_argument("--fu", default="rest", help="the FU whose key position to render (default rest)")
-    parser.add_argument("--position", type=int, choices=(1, 2), default=1,
-                        help="for a diphthong: its initial (1) or final (2) position")
-    parser.add_argument("--expression", action="append", default=[], metavar="NAME[:INTENSITY]",
-                        help="add an expression or muscle, e.g. smile:0.6 (repeatable)")
+    parser.add_argument(
+        "--position",
+        type=int,
+        choices=(1, 2),
+        default=1,
+        help="for a diphthong: its initial (1) or final (2) position",
+    )
+    parser.add_argument(
+        "--expression",
+        action="append",
+        default=[],
+        metavar="NAME[:INTENSITY]",
+        help="add an expression or muscle, e.g. smile:0.6 (repeatable)",
+    )
     parser.add_argument("--pose", metavar="K=V,...", help="set parameters directly, e.g. jaw=94,ZMJ=0.5")
-    parser.add_argument("--size", default="640x480", metavar="WxH",
-                        help="frame size (default 640x480; the sheet has 200x200 cells)")
+    parser.add_argument(
+        "--size",
+        default="640x480",
+        metavar="WxH",
+        help="frame size (default 640x480; the sheet has 200x200 cells)",
+    )
     parser.add_argument("--yaw", type=float, default=0.0, help="turn the camera about the head, degrees")
     parser.add_argument("--pitch", type=float, default=0.0, help="raise the camera, degrees")
     parser.add_argument("--out", metavar="PNG", help="where to write the image (pose or sheet)")
-    parser.add_argument("--photo", metavar="IMAGE",
-                        help="a frontal photo of one face: the head is fitted to it (needs the photo extra)")
+    parser.add_argument(
+        "--photo",
+        metavar="IMAGE",
+        help="a frontal photo of one face: the head is fitted to it (needs the photo extra)",
+    )
     parser.add_argument("--model", metavar="FILE.face", help="a fitted face from 'lipsynch model'")
     parser.add_argument("--frames", type=int, default=300, help="benchmark length in frames (default 300)")
     parser.add_argument("--json", action="store_true", help="benchmark: print the result as JSON, last line")
@@ -162,9 +186,14 @@ def _benchmark(args: argparse.Namespace, width: int, height: int) -> int:
         raise InvalidSpec("--frames must be at least 10")
     print(f"rendering {args.frames} frames at {width}x{height}, headless", file=sys.stderr)
     face = _own_face(args)
-    result = run_benchmark(width, height, args.frames, progress=_progress,
-                           model=face.model() if face is not None else None,
-                           texture=face.texture() if face is not None else None)
+    result = run_benchmark(
+        width,
+        height,
+        args.frames,
+        progress=_progress,
+        model=face.model() if face is not None else None,
+        texture=face.texture() if face is not None else None,
+    )
     rows = [
         ("renderer", result.renderer),
         ("frames", f"{result.frames}"),
@@ -207,8 +236,7 @@ def _own_face(args: argparse.Namespace) -> OwnFace | None:
     return own_face(args.photo, args.model)
 
 
-def _window(pose: Pose, width: int, height: int, texture: np.ndarray | None,
-            model: FaceModel | None) -> int:
+def _window(pose: Pose, width: int, height: int, texture: np.ndarray | None, model: FaceModel | None) -> int:
     from lipsynch.client.face import FaceWindow
     from lipsynch.common.expressions import EXPRESSIONS
 

@@ -19,8 +19,9 @@ from lipsynch.common.errors import InvalidSpec
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", type=Path, required=True, metavar="FILE.json",
-                        help="where to write the vectors")
+    parser.add_argument(
+        "--out", type=Path, required=True, metavar="FILE.json", help="where to write the vectors"
+    )
     parser.add_argument("--seed", type=int, default=12, help="seed of the generated inputs (default 12)")
 
 

@@ -21,12 +21,18 @@ from lipsynch.common.timeline import Timeline, check_fps, parse_fu_spec, spans_f
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--fus", required=True, metavar="SPEC",
-                        help='FUs with durations in seconds, e.g. "n:0.100 AW:0.400 rest:0.200"')
-    parser.add_argument("--fps", type=float, default=30.0, metavar="R",
-                        help="frame rate R of eq. 1 (default 30)")
-    parser.add_argument("--at", metavar="T1,T2,...",
-                        help="print the clock-driven pose at these media times instead of frames")
+    parser.add_argument(
+        "--fus",
+        required=True,
+        metavar="SPEC",
+        help='FUs with durations in seconds, e.g. "n:0.100 AW:0.400 rest:0.200"',
+    )
+    parser.add_argument(
+        "--fps", type=float, default=30.0, metavar="R", help="frame rate R of eq. 1 (default 30)"
+    )
+    parser.add_argument(
+        "--at", metavar="T1,T2,...", help="print the clock-driven pose at these media times instead of frames"
+    )
     parser.add_argument("--table", action="store_true", help="a readable table instead of JSON lines")
 
 
@@ -64,8 +70,15 @@ def run(args: argparse.Namespace) -> int:
             rows.append({"t": round(t, 6), "fu": fu, "params": _params(timeline.pose_at(t))})
     else:
         for frame in timeline.frames():
-            rows.append({"frame": frame.index, "t": round(frame.t, 6), "fu": frame.fu,
-                         "kind": frame.kind, "params": _params(frame.params)})
+            rows.append(
+                {
+                    "frame": frame.index,
+                    "t": round(frame.t, 6),
+                    "fu": frame.fu,
+                    "kind": frame.kind,
+                    "params": _params(frame.params),
+                }
+            )
     if not args.table:
         for row in rows:
             print(json.dumps(row))

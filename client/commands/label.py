@@ -49,13 +49,19 @@ class Item:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("paths", nargs="+", metavar="PATH", help="folders of speech")
     parser.add_argument("--out", required=True, metavar="DIR", help="where the labels go")
-    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
-                        help="clips labelled at once (processes; default: one a core)")
-    parser.add_argument("--whisper", action="store_true",
-                        help="take the words from Whisper even where a transcript exists")
+    parser.add_argument(
+        "--jobs",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="clips labelled at once (processes; default: one a core)",
+    )
+    parser.add_argument(
+        "--whisper", action="store_true", help="take the words from Whisper even where a transcript exists"
+    )
     parser.add_argument("--limit", type=int, default=0, metavar="N", help="label at most N clips per folder")
-    parser.add_argument("--check", action="store_true",
-                        help="compare with a *.phone.json already beside each recording")
+    parser.add_argument(
+        "--check", action="store_true", help="compare with a *.phone.json already beside each recording"
+    )
 
 
 def _read_tsv(path: Path) -> list[dict[str, str]]:
@@ -79,8 +85,18 @@ def items_of(folder: Path, whisper: bool = False, limit: int = 0) -> list[Item]:
             clip = (row.get("clip") or "").strip()
             if not clip:
                 continue
-            audio = next((p for p in (folder / "flac" / f"{clip}.flac", folder / f"{clip}.flac",
-                                      folder / f"{clip}.wav") if p.exists()), None)
+            audio = next(
+                (
+                    p
+                    for p in (
+                        folder / "flac" / f"{clip}.flac",
+                        folder / f"{clip}.flac",
+                        folder / f"{clip}.wav",
+                    )
+                    if p.exists()
+                ),
+                None,
+            )
             if audio is None:
                 raise InvalidInput(f"{listing}: clip {clip} has no recording (flac/{clip}.flac)")
             text = None if whisper else ((row.get("text") or "").strip() or None)
@@ -152,8 +168,12 @@ def run(args: argparse.Namespace) -> int:
     aside = {r["clip"]: r for r in _read_tsv(aside_path)} if aside_path.exists() else {}
     speakers = {r["clip"]: r for r in _read_tsv(speakers_path)} if speakers_path.exists() else {}
     todo = [i for i in items if not (out / f"{i.clip}.phone.json").exists() and i.clip not in aside]
-    print(f"{len(items)} clips, {len(items) - len(todo)} already done, {len(todo)} to label "
-          f"({args.jobs} at a time)", file=sys.stderr, flush=True)
+    print(
+        f"{len(items)} clips, {len(items) - len(todo)} already done, {len(todo)} to label "
+        f"({args.jobs} at a time)",
+        file=sys.stderr,
+        flush=True,
+    )
     checks: list[dict[str, float]] = []
     t0 = time.monotonic()
     done = 0
@@ -172,8 +192,12 @@ def run(args: argparse.Namespace) -> int:
                 _write(speakers_path, ["clip", "speaker", "labels"], speakers)
                 _write(aside_path, ["clip", "speaker", "reason"], aside)
                 rate = done / max(1e-9, time.monotonic() - t0)
-                print(f"[{done}/{len(todo)}] {item.clip}: {res['status']}  "
-                      f"({rate:.1f} clips/s, {len(aside)} set aside)", file=sys.stderr, flush=True)
+                print(
+                    f"[{done}/{len(todo)}] {item.clip}: {res['status']}  "
+                    f"({rate:.1f} clips/s, {len(aside)} set aside)",
+                    file=sys.stderr,
+                    flush=True,
+                )
     _write(speakers_path, ["clip", "speaker", "labels"], speakers)
     _write(aside_path, ["clip", "speaker", "reason"], aside)
     labelled = sum(1 for i in items if (out / f"{i.clip}.phone.json").exists())
@@ -191,8 +215,10 @@ def run(args: argparse.Namespace) -> int:
             n = sum(c["boundaries"] for c in checks)
             within = sum(c["within_20ms"] for c in checks)
             jaw = math.sqrt(sum(c["jaw_rmse"] ** 2 for c in checks) / len(checks))
-            print(f"check against the alignments beside {len(checks)} clips: boundaries within 20 ms "
-                  f"{within}/{n} ({100 * within / max(1, n):.0f} %), jaw RMSE {jaw:.3f} deg")
+            print(
+                f"check against the alignments beside {len(checks)} clips: boundaries within 20 ms "
+                f"{within}/{n} ({100 * within / max(1, n):.0f} %), jaw RMSE {jaw:.3f} deg"
+            )
     return 0
 
 

@@ -30,23 +30,44 @@ from .call import parse_size
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--audio", required=True, type=Path, metavar="FILE",
-                        help="the recording party A sends (WAV or anything PyAV reads; made 16 kHz mono)")
-    parser.add_argument("--peer-audio", type=Path, metavar="FILE",
-                        help="party B sends this recording at the same time (a duplex call); A's view of B "
-                             "goes to DIR/peer/")
+    parser.add_argument(
+        "--audio",
+        required=True,
+        type=Path,
+        metavar="FILE",
+        help="the recording party A sends (WAV or anything PyAV reads; made 16 kHz mono)",
+    )
+    parser.add_argument(
+        "--peer-audio",
+        type=Path,
+        metavar="FILE",
+        help="party B sends this recording at the same time (a duplex call); A's view of B goes to DIR/peer/",
+    )
     parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="where the results go")
-    parser.add_argument("--headless", action="store_true",
-                        help="render without a window (the only mode on a machine without a display)")
+    parser.add_argument(
+        "--headless",
+        action="store_true",
+        help="render without a window (the only mode on a machine without a display)",
+    )
     parser.add_argument("--fps", type=float, default=30.0, help="frame rate of the recording (default 30)")
     parser.add_argument("--size", default="640x480", help="video size WxH (default 640x480)")
-    parser.add_argument("--expressions", type=Path, metavar="SCRIPT",
-                        help="a JSON expression timeline party A sends (see 'lipsynch call --help')")
-    parser.add_argument("--no-auto-expressions", action="store_true",
-                        help="no automatic blinks and brow raises from the voice")
+    parser.add_argument(
+        "--expressions",
+        type=Path,
+        metavar="SCRIPT",
+        help="a JSON expression timeline party A sends (see 'lipsynch call --help')",
+    )
+    parser.add_argument(
+        "--no-auto-expressions",
+        action="store_true",
+        help="no automatic blinks and brow raises from the voice",
+    )
     parser.add_argument("--no-check", action="store_true", help="skip the check of call.mp4 from its pixels")
-    parser.add_argument("--photo", metavar="IMAGE",
-                        help="party A's own face, fitted to this photo and sent to B when the call starts")
+    parser.add_argument(
+        "--photo",
+        metavar="IMAGE",
+        help="party A's own face, fitted to this photo and sent to B when the call starts",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -54,20 +75,31 @@ def run(args: argparse.Namespace) -> int:
     from lipsynch.client.call.loopback import LoopbackOptions, run_loopback
 
     if not args.headless:
-        raise InvalidSpec("the loopback renders headless only for now: add --headless "
-                          "(watch a live call with 'lipsynch call' instead)")
+        raise InvalidSpec(
+            "the loopback renders headless only for now: add --headless "
+            "(watch a live call with 'lipsynch call' instead)"
+        )
     if args.fps <= 0:
         raise InvalidSpec(f"--fps must be positive, got {args.fps}")
     width, height = parse_size(args.size)
     if args.expressions:
         load_expression_script(args.expressions)  # refuse a bad script before the call starts
     model_path = _fit_photo(args.photo, args.out) if args.photo else None
-    options = LoopbackOptions(args.audio, args.out, fps=args.fps, width=width, height=height,
-                              auto_expressions=not args.no_auto_expressions, script_path=args.expressions,
-                              check_mp4=not args.no_check, peer_audio=args.peer_audio,
-                              model_path=model_path)
-    result = asyncio.run(run_loopback(options, progress=lambda line: print(f"loopback: {line}",
-                                                                            file=sys.stderr, flush=True)))
+    options = LoopbackOptions(
+        args.audio,
+        args.out,
+        fps=args.fps,
+        width=width,
+        height=height,
+        auto_expressions=not args.no_auto_expressions,
+        script_path=args.expressions,
+        check_mp4=not args.no_check,
+        peer_audio=args.peer_audio,
+        model_path=model_path,
+    )
+    result = asyncio.run(
+        run_loopback(options, progress=lambda line: print(f"loopback: {line}", file=sys.stderr, flush=True))
+    )
     print(summary(result.latency, result.bitrate, result.files, result.wall_seconds))
     return 0
 
@@ -98,22 +130,26 @@ def _direction(title: str, latency: dict[str, object]) -> list[str]:
     ]
     check = latency.get("mp4_check")
     if isinstance(check, dict):
-        lines.append(f"  from the MP4 alone    picture lag {check['model_lag_ms']:+.1f} ms behind the sound "
-                     f"(vs the audio envelope {check['envelope_lag_ms']:+.1f} ms)")
+        lines.append(
+            f"  from the MP4 alone    picture lag {check['model_lag_ms']:+.1f} ms behind the sound "
+            f"(vs the audio envelope {check['envelope_lag_ms']:+.1f} ms)"
+        )
     return lines
 
 
-def summary(latency: dict[str, object], bitrate: dict[str, object], files: dict[str, Path],
-            wall: float) -> str:
+def summary(
+    latency: dict[str, object], bitrate: dict[str, object], files: dict[str, Path], wall: float
+) -> str:
     lines = _direction("B's view of A (call.mp4)", latency)
     peer_path = files.get("peer/latency.json")
     if peer_path is not None and peer_path.exists():
         lines += _direction("A's view of B (peer/call.mp4)", json.loads(peer_path.read_text()))
-    lines.append(f"bitrate               FU + expressions {bitrate['fu_expr_bps']:.0f} bit/s, "
-                 f"audio {bitrate['audio_bps']:.0f} bit/s "
-                 f"(paper's key-frame bound {bitrate['paper_keyframe_bound_bps']:.0f} bit/s)"
-                 + (f"; face model {bitrate['model_bytes']} bytes once"
-                    if bitrate.get("model_bytes") else ""))
+    lines.append(
+        f"bitrate               FU + expressions {bitrate['fu_expr_bps']:.0f} bit/s, "
+        f"audio {bitrate['audio_bps']:.0f} bit/s "
+        f"(paper's key-frame bound {bitrate['paper_keyframe_bound_bps']:.0f} bit/s)"
+        + (f"; face model {bitrate['model_bytes']} bytes once" if bitrate.get("model_bytes") else "")
+    )
     lines.append(f"took {wall:.1f} s; files:")
     lines += [f"  {path}" for path in files.values()]
     return "\n".join(lines)

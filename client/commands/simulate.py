@@ -54,30 +54,69 @@ FIELDS = [
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--audio", required=True, metavar="FILE",
-                        help="a speech recording (16 kHz mono WAV, or what the sender's file reader takes)")
-    parser.add_argument("--fu-source", choices=("auto", "analysis", "reference"), default="auto",
-                        help="where FU events come from: the streaming analysis, or the clip's reference "
-                             "alignment (FILE's .phone.json) with a modelled emit latency; auto = analysis "
-                             "when installed, else reference")
-    parser.add_argument("--search", choices=("call", "words"), default="call",
-                        help="the analysis: call (what a live call sends: the trained recogniser; default) "
-                             "or words (PocketSphinx's first guesses settled by word decoding, whose "
-                             "corrections come a second or more behind the voice)")
-    parser.add_argument("--reference", metavar="PATH", help="alignment for --fu-source reference "
-                        "(default: next to FILE, ID.phone.json)")
-    parser.add_argument("--emit-lag-ms", type=float, default=60.0, metavar="MS",
-                        help="reference source: analysis lag after an FU's identity is stable (default 60)")
-    parser.add_argument("--jitter-ms", type=float, default=0.0, metavar="J",
-                        help="95th percentile of the network delay above the base (default 0)")
-    parser.add_argument("--base-delay-ms", type=float, default=20.0, metavar="MS",
-                        help="smallest one-way network delay (default 20)")
-    parser.add_argument("--loss", type=float, default=0.0, metavar="P",
-                        help="probability that a message is lost (default 0)")
-    parser.add_argument("--drift-ppm", type=float, default=0.0, metavar="D",
-                        help="the sender's clock runs D ppm fast (negative: slow) against the receiver's")
-    parser.add_argument("--ordered", action="store_true",
-                        help="no message overtakes another (one websocket); default: independent delays")
+    parser.add_argument(
+        "--audio",
+        required=True,
+        metavar="FILE",
+        help="a speech recording (16 kHz mono WAV, or what the sender's file reader takes)",
+    )
+    parser.add_argument(
+        "--fu-source",
+        choices=("auto", "analysis", "reference"),
+        default="auto",
+        help="where FU events come from: the streaming analysis, or the clip's reference "
+        "alignment (FILE's .phone.json) with a modelled emit latency; auto = analysis "
+        "when installed, else reference",
+    )
+    parser.add_argument(
+        "--search",
+        choices=("call", "words"),
+        default="call",
+        help="the analysis: call (what a live call sends: the trained recogniser; default) "
+        "or words (PocketSphinx's first guesses settled by word decoding, whose "
+        "corrections come a second or more behind the voice)",
+    )
+    parser.add_argument(
+        "--reference",
+        metavar="PATH",
+        help="alignment for --fu-source reference (default: next to FILE, ID.phone.json)",
+    )
+    parser.add_argument(
+        "--emit-lag-ms",
+        type=float,
+        default=60.0,
+        metavar="MS",
+        help="reference source: analysis lag after an FU's identity is stable (default 60)",
+    )
+    parser.add_argument(
+        "--jitter-ms",
+        type=float,
+        default=0.0,
+        metavar="J",
+        help="95th percentile of the network delay above the base (default 0)",
+    )
+    parser.add_argument(
+        "--base-delay-ms",
+        type=float,
+        default=20.0,
+        metavar="MS",
+        help="smallest one-way network delay (default 20)",
+    )
+    parser.add_argument(
+        "--loss", type=float, default=0.0, metavar="P", help="probability that a message is lost (default 0)"
+    )
+    parser.add_argument(
+        "--drift-ppm",
+        type=float,
+        default=0.0,
+        metavar="D",
+        help="the sender's clock runs D ppm fast (negative: slow) against the receiver's",
+    )
+    parser.add_argument(
+        "--ordered",
+        action="store_true",
+        help="no message overtakes another (one websocket); default: independent delays",
+    )
     parser.add_argument("--fps", type=float, default=30.0, help="face frame rate R of eq. 1 (default 30)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the link's randomness (default 0)")
     parser.add_argument("--out-wav", metavar="PATH", help="write the audio the receiver played")
@@ -112,8 +151,13 @@ def run(args: argparse.Namespace) -> int:
         spans = sim.load_reference_spans(args.reference or sim.reference_for(args.audio))
         source = sim.ReferenceFuSource(spans, lag=args.emit_lag_ms / 1000)
     config = sim.SimulationConfig(
-        jitter=args.jitter_ms / 1000, loss=args.loss, drift_ppm=args.drift_ppm, seed=args.seed,
-        base_delay=args.base_delay_ms / 1000, ordered=args.ordered, fps=args.fps,
+        jitter=args.jitter_ms / 1000,
+        loss=args.loss,
+        drift_ppm=args.drift_ppm,
+        seed=args.seed,
+        base_delay=args.base_delay_ms / 1000,
+        ordered=args.ordered,
+        fps=args.fps,
     )
     written: list[np.ndarray] = []
     on_audio = (lambda item, pcm: written.append(pcm)) if args.out_wav else None
@@ -127,8 +171,15 @@ def run(args: argparse.Namespace) -> int:
     recorded = sim.RecordedFuSource.of(source, samples)
     reference_path = Path(args.reference) if args.reference else sim.reference_for(args.audio)
     reference = sim.load_reference_spans(reference_path) if reference_path.exists() else None
-    result = sim.simulate(samples, recorded, config, audio_name=str(args.audio), on_audio=on_audio,
-                          progress=progress, reference=reference)
+    result = sim.simulate(
+        samples,
+        recorded,
+        config,
+        audio_name=str(args.audio),
+        on_audio=on_audio,
+        progress=progress,
+        reference=reference,
+    )
     if sys.stderr.isatty():
         print("\r" + " " * 72 + "\r", end="", file=sys.stderr)
     if args.out_wav:
@@ -140,15 +191,18 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(data))
         return 0
     source = f"analysis ({args.search})" if data["fu_source"] == "analysis" else data["fu_source"]
-    print(f"{args.audio}: {data['duration_s']:.1f} s, FUs from {source}, "
-          f"jitter {args.jitter_ms:g} ms, loss {args.loss:g}, drift {args.drift_ppm:+g} ppm")
+    print(
+        f"{args.audio}: {data['duration_s']:.1f} s, FUs from {source}, "
+        f"jitter {args.jitter_ms:g} ms, loss {args.loss:g}, drift {args.drift_ppm:+g} ppm"
+    )
     for key, title, unit in FIELDS:
         value = data[key]
         text = f"{value:.3f}" if isinstance(value, float) else ("-" if value is None else str(value))
         print(f"  {title:<38} {text:>9} {unit}")
     stages = data["extra"].get("mouth_to_ear_stages_ms", {})
     if stages:
-        parts = ", ".join(f"{name.replace('_', ' ')} {v['p50']:.0f}/{v['p95']:.0f}"
-                          for name, v in stages.items())
+        parts = ", ".join(
+            f"{name.replace('_', ' ')} {v['p50']:.0f}/{v['p95']:.0f}" for name, v in stages.items()
+        )
         print(f"  mouth-to-ear stages p50/p95 (ms): {parts}")
     return 0

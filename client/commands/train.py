@@ -30,20 +30,35 @@ from lipsynch.common.errors import InvalidInput
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("speech", nargs="+", metavar="FOLDER", help="speech sets (each with a clips.tsv)")
     parser.add_argument("--labels", required=True, metavar="DIR", help="the labels `lipsynch label` wrote")
-    parser.add_argument("--out", default="out/train", metavar="DIR",
-                        help="checkpoints and weights (out/train)")
+    parser.add_argument(
+        "--out", default="out/train", metavar="DIR", help="checkpoints and weights (out/train)"
+    )
     parser.add_argument("--epochs", type=int, default=20, help="passes over the training speech (20)")
     parser.add_argument("--seed", type=int, default=0, help="the seed of everything random (0)")
     parser.add_argument("--threads", type=int, default=2, help="PyTorch's threads (2)")
-    parser.add_argument("--lookahead", type=int, default=None, metavar="FRAMES",
-                        help="frames the network hears past the one it labels (default: TrainConfig's)")
-    parser.add_argument("--limit", type=int, default=0, metavar="N",
-                        help="train on the first N training clips only (a quick trial)")
+    parser.add_argument(
+        "--lookahead",
+        type=int,
+        default=None,
+        metavar="FRAMES",
+        help="frames the network hears past the one it labels (default: TrainConfig's)",
+    )
+    parser.add_argument(
+        "--limit",
+        type=int,
+        default=0,
+        metavar="N",
+        help="train on the first N training clips only (a quick trial)",
+    )
     parser.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
-    parser.add_argument("--make-splits", action="store_true",
-                        help="draw the speaker splits (written to the committed list) if it is missing")
-    parser.add_argument("--install", action="store_true",
-                        help="copy OUT/best.npz over the shipped weights when training ends")
+    parser.add_argument(
+        "--make-splits",
+        action="store_true",
+        help="draw the speaker splits (written to the committed list) if it is missing",
+    )
+    parser.add_argument(
+        "--install", action="store_true", help="copy OUT/best.npz over the shipped weights when training ends"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -71,8 +86,8 @@ def run(args: argparse.Namespace) -> int:
     train_clips = [c for c in clips if split_of(c, splits) == "train"]
     dev_clips = [c for c in clips if split_of(c, splits) == "dev"]
     if args.limit > 0:
-        train_clips = train_clips[:args.limit]
-        dev_clips = dev_clips[:max(1, args.limit // 4)]
+        train_clips = train_clips[: args.limit]
+        dev_clips = dev_clips[: max(1, args.limit // 4)]
     if not train_clips or not dev_clips:
         raise InvalidInput("no training or no development clips among the labelled ones")
     config = replace(TrainConfig(), seed=args.seed, epochs=args.epochs, threads=args.threads)
@@ -83,8 +98,10 @@ def run(args: argparse.Namespace) -> int:
     history = train(train_clips, dev_clips, Path(args.out), config, resume=args.resume)
     epochs = history["epochs"]
     best = max(epochs, key=lambda e: e["dev_acc"])  # type: ignore[arg-type,index,return-value]
-    print(f"best epoch {best['epoch']}: development frame accuracy {best['dev_acc']:.3f} clean, "  # type: ignore[index]
-          f"{best['dev_acc_10db_babble']:.3f} at 10 dB babble; weights in {Path(args.out) / 'best.npz'}")  # type: ignore[index]
+    print(
+        f"best epoch {best['epoch']}: development frame accuracy {best['dev_acc']:.3f} clean, "  # type: ignore[index]
+        f"{best['dev_acc_10db_babble']:.3f} at 10 dB babble; weights in {Path(args.out) / 'best.npz'}"
+    )  # type: ignore[index]
     if args.install:
         BUNDLED.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(Path(args.out) / "best.npz", BUNDLED)

@@ -42,6 +42,7 @@ def model_jaw_degrees(paper_jaw: float) -> float:
     d = max(0.0, paper_jaw - 90.0)
     return JAW_GAIN * min(d, JAW_LINEAR_UP_TO) + 0.5 * max(d - JAW_LINEAR_UP_TO, 0.0)
 
+
 #: The head texture is a frontal planar projection of (x, y) onto the left 3/4
 #: of the atlas; the right column holds tiles for the other materials.
 HEAD_U_SPAN = 0.75

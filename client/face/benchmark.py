@@ -19,8 +19,10 @@ from lipsynch.common.timeline import Timeline, parse_fu_spec, spans_from_duratio
 from .model import FaceModel
 from .renderer import FaceRenderer
 
-PHRASE = ("rest:0.2 n:0.1 AW:0.4 w:0.1 IY:0.25 m:0.12 UW:0.3 v:0.1 AA:0.3 l:0.1 OW:0.35 "
-          "s:0.15 EY:0.3 p:0.1 AE:0.3 t:0.1 rest:0.2")
+PHRASE = (
+    "rest:0.2 n:0.1 AW:0.4 w:0.1 IY:0.25 m:0.12 UW:0.3 v:0.1 AA:0.3 l:0.1 OW:0.35 "
+    "s:0.15 EY:0.3 p:0.1 AE:0.3 t:0.1 rest:0.2"
+)
 
 
 @dataclass(frozen=True)
@@ -57,9 +59,16 @@ def benchmark_poses(count: int, fps: float = 30.0) -> list[Pose]:
     return poses
 
 
-def run_benchmark(width: int = 640, height: int = 480, frames: int = 300, warmup: int = 10,
-                  progress: Callable[[int, int], None] | None = None, model: FaceModel | None = None,
-                  texture: np.ndarray | None = None, scale: float = 1.0) -> RenderBenchmark:
+def run_benchmark(
+    width: int = 640,
+    height: int = 480,
+    frames: int = 300,
+    warmup: int = 10,
+    progress: Callable[[int, int], None] | None = None,
+    model: FaceModel | None = None,
+    texture: np.ndarray | None = None,
+    scale: float = 1.0,
+) -> RenderBenchmark:
     """`model` and `texture`: a fitted face instead of the default head; `scale`: drawn smaller and
     stretched (the read-back is then of the stretched frame, as a window shows it)."""
     poses = benchmark_poses(frames + warmup)
@@ -89,8 +98,17 @@ def run_benchmark(width: int = 640, height: int = 480, frames: int = 300, warmup
         name = renderer.gl_renderer
     ms = np.array(per_frame) * 1000
     return RenderBenchmark(
-        width, height, frames, seconds, frames / seconds, 1000.0 / float(np.percentile(ms, 50)),
-        deform / frames * 1000, normals / frames * 1000,
-        draw / frames * 1000, float(np.percentile(ms, 50)), float(np.percentile(ms, 95)), name,
+        width,
+        height,
+        frames,
+        seconds,
+        frames / seconds,
+        1000.0 / float(np.percentile(ms, 50)),
+        deform / frames * 1000,
+        normals / frames * 1000,
+        draw / frames * 1000,
+        float(np.percentile(ms, 50)),
+        float(np.percentile(ms, 95)),
+        name,
         renderer.scale,
     )

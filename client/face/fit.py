@@ -62,8 +62,12 @@ class FaceFit:
         return compose_atlas(self.tone, self.hair, self.box, self.crop)
 
 
-def compose_atlas(tone: tuple[float, float, float], hair_tone: tuple[float, float, float],
-                  box: tuple[int, int, int, int], crop: np.ndarray) -> np.ndarray:
+def compose_atlas(
+    tone: tuple[float, float, float],
+    hair_tone: tuple[float, float, float],
+    box: tuple[int, int, int, int],
+    crop: np.ndarray,
+) -> np.ndarray:
     atlas = face_texture().astype(np.float32) / 255.0
     skin, hair_colour, hair = head_layers()
     gain = np.asarray(tone, np.float32) / SKIN
@@ -71,8 +75,12 @@ def compose_atlas(tone: tuple[float, float, float], hair_tone: tuple[float, floa
     hair_gain = np.asarray(hair_tone, np.float32) / HAIR
     hair_gain *= min(1.0, 3.0 / float(hair_gain.max()))  # the painted hair is dark: brighten it, keep its hue
     x0, y0, x1, y1 = box
-    layer = np.asarray(Image.fromarray(crop, "RGBA").resize((x1 - x0, y1 - y0), Image.Resampling.BILINEAR),
-                       np.float32) / 255.0
+    layer = (
+        np.asarray(
+            Image.fromarray(crop, "RGBA").resize((x1 - x0, y1 - y0), Image.Resampling.BILINEAR), np.float32
+        )
+        / 255.0
+    )
     alpha = layer[..., 3:4]
     placed = np.zeros(hair.shape, np.float32)
     placed[y0:y1, x0:x1] = alpha[..., 0]
@@ -82,7 +90,7 @@ def compose_atlas(tone: tuple[float, float, float], hair_tone: tuple[float, floa
     atlas[:, :HEAD_WIDTH] = head
     for tile in ("lid", "neck"):  # the lids, neck and ears are skin too
         u0, v0, u1, v1 = A.TILES[tile]
-        atlas[int(v0 * SIZE):int(v1 * SIZE), int(u0 * SIZE):int(u1 * SIZE)] *= gain
+        atlas[int(v0 * SIZE) : int(v1 * SIZE), int(u0 * SIZE) : int(u1 * SIZE)] *= gain
     return (np.clip(atlas, 0.0, 1.0) * 255 + 0.5).astype(np.uint8)
 
 
@@ -90,8 +98,9 @@ def compose_atlas(tone: tuple[float, float, float], hair_tone: tuple[float, floa
 HAIR_FADE_ROWS = 40
 
 
-def _hair_above(alpha: np.ndarray, tone: tuple[float, float, float],
-                hair_tone: tuple[float, float, float]) -> np.ndarray:
+def _hair_above(
+    alpha: np.ndarray, tone: tuple[float, float, float], hair_tone: tuple[float, float, float]
+) -> np.ndarray:
     """Hair over the painted forehead above the photo's face, where the photo has hair there.
 
     The photo's face ends near its hairline; above it the painted head would
@@ -115,9 +124,11 @@ def _hair_above(alpha: np.ndarray, tone: tuple[float, float, float],
 def _head_grid(step: int) -> tuple[np.ndarray, np.ndarray]:
     """Model (x, y) of every `step`-th texel centre of the atlas's head region."""
     xs = A.HEAD_X_RANGE[0] + (np.arange(0, HEAD_WIDTH, step) + 0.5 * step) / HEAD_WIDTH * (
-        A.HEAD_X_RANGE[1] - A.HEAD_X_RANGE[0])
+        A.HEAD_X_RANGE[1] - A.HEAD_X_RANGE[0]
+    )
     ys = A.HEAD_Y_RANGE[1] - (np.arange(0, SIZE, step) + 0.5 * step) / SIZE * (
-        A.HEAD_Y_RANGE[1] - A.HEAD_Y_RANGE[0])
+        A.HEAD_Y_RANGE[1] - A.HEAD_Y_RANGE[0]
+    )
     X, Y = np.meshgrid(xs.astype(np.float32), ys.astype(np.float32))
     return X, Y
 
@@ -174,12 +185,30 @@ class MouthClosing:
         middle_gap = float(np.interp(centre_x, xs, np.maximum(lower - upper, 0.0)))
         jaw = CHIN_PER_GAP * max(0.0, middle_gap - LIPS_ONLY_GAP * eye_distance)
         jaw_half_width = max(float(abs(pts[397, 0] - pts[172, 0])) / 2, 1.0)
-        closing = cls(xs, upper, np.zeros_like(xs), outer, centre_x, jaw, jaw_half_width,
-                      LIP_MARGIN * eye_distance, PARTING_BAND * eye_distance)
+        closing = cls(
+            xs,
+            upper,
+            np.zeros_like(xs),
+            outer,
+            centre_x,
+            jaw,
+            jaw_half_width,
+            LIP_MARGIN * eye_distance,
+            PARTING_BAND * eye_distance,
+        )
         gap = np.maximum(lower - upper - closing.jaw_at(xs), 0.0)
         gap[0] = gap[-1] = 0.0  # the corners
-        return cls(xs, upper, gap, np.maximum(outer, lower), centre_x, jaw, jaw_half_width,
-                   closing.margin, closing.band)
+        return cls(
+            xs,
+            upper,
+            gap,
+            np.maximum(outer, lower),
+            centre_x,
+            jaw,
+            jaw_half_width,
+            closing.margin,
+            closing.band,
+        )
 
     def jaw_at(self, x: np.ndarray) -> np.ndarray:
         """The jaw's drop at columns x (pixels)."""
@@ -252,8 +281,9 @@ class Similarity:
     b: complex
 
     @classmethod
-    def through(cls, photo: tuple[np.ndarray, np.ndarray],
-                model: tuple[np.ndarray, np.ndarray]) -> Similarity:
+    def through(
+        cls, photo: tuple[np.ndarray, np.ndarray], model: tuple[np.ndarray, np.ndarray]
+    ) -> Similarity:
         q1, q2 = (complex(p[0], -p[1]) for p in photo)
         m1, m2 = (complex(p[0], p[1]) for p in model)
         a = (m2 - m1) / (q2 - q1)
@@ -283,9 +313,11 @@ def check_photo(photo: np.ndarray) -> np.ndarray:
         raise InvalidInput("the photo must be a colour or grey image")
     h, w = img.shape[:2]
     if min(h, w) < MIN_PHOTO_SIDE:
-        raise InvalidInput(f"the photo is too small ({w}x{h}); use at least "
-                           f"{MIN_PHOTO_SIDE}x{MIN_PHOTO_SIDE} "
-                           "pixels with the face filling much of it")
+        raise InvalidInput(
+            f"the photo is too small ({w}x{h}); use at least "
+            f"{MIN_PHOTO_SIDE}x{MIN_PHOTO_SIDE} "
+            "pixels with the face filling much of it"
+        )
     return np.ascontiguousarray(img[..., :3], dtype=np.uint8)
 
 
@@ -381,8 +413,12 @@ def delight(colour: np.ndarray, alpha: np.ndarray, tone: tuple[float, float, flo
     loose = alpha * np.exp(-(((chroma - tone_chroma) ** 2).sum(axis=-1)) / (2 * 0.06**2))
     loose = loose * A.smoothstep(0.5 * target, 0.8 * target, luminance)
     w = _blur(loose[::step, ::step], DELIGHT_SIGMA / step)
-    cast = np.stack([_blur((chroma[..., k] * loose)[::step, ::step], DELIGHT_SIGMA / step) for k in range(3)],
-                    axis=-1) / np.maximum(w, 1e-3)[..., None]
+    cast = (
+        np.stack(
+            [_blur((chroma[..., k] * loose)[::step, ::step], DELIGHT_SIGMA / step) for k in range(3)], axis=-1
+        )
+        / np.maximum(w, 1e-3)[..., None]
+    )
     cast = np.where((w > 1e-3)[..., None], cast, tone_chroma)
     shift = np.stack([_upsample(tone_chroma[k] - cast[..., k], luminance.shape) for k in range(3)], axis=-1)
     rgb = rgb + (CAST_REMOVED * shift * alpha[..., None]) * rgb.sum(axis=-1, keepdims=True)
@@ -419,7 +455,7 @@ def _skin_tone(img: np.ndarray, pts: np.ndarray) -> tuple[float, float, float]:
     samples = []
     for index in (50, 280, 151):  # cheeks under the eyes, the forehead
         x, y = (int(round(v)) for v in pts[index])
-        patch = img[max(0, y - r):y + r, max(0, x - r):x + r].reshape(-1, 3)
+        patch = img[max(0, y - r) : y + r, max(0, x - r) : x + r].reshape(-1, 3)
         samples.append(patch)
     tone = np.median(np.concatenate(samples), axis=0) / 255.0
     return (float(tone[0]), float(tone[1]), float(tone[2]))
@@ -433,7 +469,7 @@ def _hair_tone(img: np.ndarray, pts: np.ndarray) -> tuple[float, float, float]:
     up /= max(float(np.linalg.norm(up)), 1e-9)
     x, y = (int(round(v)) for v in pts[10] + up * 0.3 * eye_distance)
     r = max(2, int(0.1 * eye_distance))
-    patch = img[max(0, y - r):max(1, y + r), max(0, x - r):max(1, x + r)].reshape(-1, 3)
+    patch = img[max(0, y - r) : max(1, y + r), max(0, x - r) : max(1, x + r)].reshape(-1, 3)
     if patch.size == 0:
         return (float(HAIR[0]), float(HAIR[1]), float(HAIR[2]))
     colour = np.median(patch, axis=0) / 255.0
@@ -461,15 +497,20 @@ def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     x0, y0 = np.floor(xi).astype(int), np.floor(yi).astype(int)
     x1, y1 = np.minimum(x0 + 1, w - 1), np.minimum(y0 + 1, h - 1)
     fx, fy = (xi - x0)[..., None], (yi - y0)[..., None]
-    return (img[y0, x0] * (1 - fx) * (1 - fy) + img[y0, x1] * fx * (1 - fy)
-            + img[y1, x0] * (1 - fx) * fy + img[y1, x1] * fx * fy)
+    return (
+        img[y0, x0] * (1 - fx) * (1 - fy)
+        + img[y0, x1] * fx * (1 - fy)
+        + img[y1, x0] * (1 - fx) * fy
+        + img[y1, x1] * fx * fy
+    )
 
 
 # ------------------------------------------------- the default head's landmarks
 
 
-def landmarks_in_model(pixels: np.ndarray, positions: np.ndarray, skin: np.ndarray, camera: Camera,
-                       width: int, height: int) -> np.ndarray:
+def landmarks_in_model(
+    pixels: np.ndarray, positions: np.ndarray, skin: np.ndarray, camera: Camera, width: int, height: int
+) -> np.ndarray:
     """Model (x, y) of the skin seen at each pixel: the nearest front-facing skin vertices."""
     front = skin & (positions[:, 2] > 0.2)
     pts = positions[front]
@@ -494,5 +535,6 @@ def measure_generic_landmarks(width: int = 1280, height: int = 960) -> np.ndarra
     with FaceRenderer(width, height, model=model) as renderer:
         rgb = renderer.render({})
     pixels = L.detect(rgb, what="the default head")
-    return landmarks_in_model(pixels, model.rest_positions, model.mesh.mask("skin"), renderer.camera,
-                              width, height)
+    return landmarks_in_model(
+        pixels, model.rest_positions, model.mesh.mask("skin"), renderer.camera, width, height
+    )

@@ -88,8 +88,11 @@ def sculpt(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     dz += 0.055 * _gauss(ax, y, 0.40, -0.10, 0.12, 0.10)  # cheekbones
     dz += 0.02 * _gauss(ax, y, 0.28, -0.34, 0.1, 0.1)  # cheeks
     dz += 0.10 * _gauss(x, y, 0.0, A.MOUTH_Y, 0.21, 0.16)  # dental arch
-    dz -= 0.012 * np.exp(-(x**2) / (2 * 0.014**2)) * A.smoothstep(A.MOUTH_Y + 0.06, A.MOUTH_Y + 0.11, y) * (
-        1 - A.smoothstep(-0.36, -0.32, y)
+    dz -= (
+        0.012
+        * np.exp(-(x**2) / (2 * 0.014**2))
+        * A.smoothstep(A.MOUTH_Y + 0.06, A.MOUTH_Y + 0.11, y)
+        * (1 - A.smoothstep(-0.36, -0.32, y))
     )  # philtrum
     # the lips
     taper = np.clip(1 - (ax / (A.MOUTH_HALF_WIDTH * 1.04)) ** 4, 0.0, 1.0)

@@ -37,8 +37,44 @@ LOWER_LIP_OUTER = (146, 91, 181, 84, 17, 314, 405, 321, 375)
 UPPER_LIP_INNER = (78, 191, 80, 81, 82, 13, 312, 311, 310, 415, 308)
 LOWER_LIP_INNER = (78, 95, 88, 178, 87, 14, 317, 402, 318, 324, 308)
 CHIN = 152
-FACE_OVAL = (10, 338, 297, 332, 284, 251, 389, 356, 454, 323, 361, 288, 397, 365, 379, 378, 400, 377, 152,
-             148, 176, 149, 150, 136, 172, 58, 132, 93, 234, 127, 162, 21, 54, 103, 67, 109)
+FACE_OVAL = (
+    10,
+    338,
+    297,
+    332,
+    284,
+    251,
+    389,
+    356,
+    454,
+    323,
+    361,
+    288,
+    397,
+    365,
+    379,
+    378,
+    400,
+    377,
+    152,
+    148,
+    176,
+    149,
+    150,
+    136,
+    172,
+    58,
+    132,
+    93,
+    234,
+    127,
+    162,
+    21,
+    54,
+    103,
+    67,
+    109,
+)
 
 #: The smallest face the fit accepts: eye corners this many pixels apart.
 MIN_EYE_DISTANCE_PX = 24.0
@@ -58,8 +94,9 @@ def _mesh(checker: bool) -> Any:
     with _quiet_stderr():
         import mediapipe as mp  # type: ignore[import-untyped]
 
-        return mp.solutions.face_mesh.FaceMesh(static_image_mode=True, max_num_faces=3,
-                                               refine_landmarks=checker, min_detection_confidence=0.5)
+        return mp.solutions.face_mesh.FaceMesh(
+            static_image_mode=True, max_num_faces=3, refine_landmarks=checker, min_detection_confidence=0.5
+        )
 
 
 @contextlib.contextmanager
@@ -112,14 +149,21 @@ def check_frontal(pts: np.ndarray, width: int, height: int, what: str = "the pho
     right, left = eye_centres(pts)
     eye_distance = float(np.linalg.norm(left - right))
     if eye_distance < MIN_EYE_DISTANCE_PX:
-        raise InvalidInput(f"the face in {what} is too small (eyes {eye_distance:.0f} px apart, "
-                           f"at least {MIN_EYE_DISTANCE_PX:.0f} needed): use a closer photo")
+        raise InvalidInput(
+            f"the face in {what} is too small (eyes {eye_distance:.0f} px apart, "
+            f"at least {MIN_EYE_DISTANCE_PX:.0f} needed): use a closer photo"
+        )
     oval = pts[list(FACE_OVAL)]
     margin = -0.02 * eye_distance
-    if (oval[:, 0].min() < margin or oval[:, 1].min() < margin or oval[:, 0].max() > width - margin
-            or oval[:, 1].max() > height - margin):
-        raise InvalidInput(f"the face in {what} is cut off by the edge of the picture: use a photo "
-                           "that shows the whole face")
+    if (
+        oval[:, 0].min() < margin
+        or oval[:, 1].min() < margin
+        or oval[:, 0].max() > width - margin
+        or oval[:, 1].max() > height - margin
+    ):
+        raise InvalidInput(
+            f"the face in {what} is cut off by the edge of the picture: use a photo that shows the whole face"
+        )
     axis = (left - right) / eye_distance
     tip = pts[NOSE_TIP] - (right + left) / 2
     turn = float(tip @ axis) / eye_distance
@@ -128,8 +172,10 @@ def check_frontal(pts: np.ndarray, width: int, height: int, what: str = "the pho
     narrow = float((pts[NOSE_TIP] - pts[234]) @ axis)
     lopsided = min(wide, narrow) / max(wide, narrow, 1e-9)
     if abs(turn) > MAX_TURN or lopsided < 0.55:
-        raise InvalidInput(f"the face in {what} is turned away from the camera (a profile or "
-                           "partly hidden face): use a frontal photo")
+        raise InvalidInput(
+            f"the face in {what} is turned away from the camera (a profile or "
+            "partly hidden face): use a frontal photo"
+        )
     tilt = abs(float(np.degrees(np.arctan2(axis[1], axis[0]))))
     if tilt > 30.0:
         raise InvalidInput(f"the face in {what} is tilted by {tilt:.0f} degrees: use an upright photo")

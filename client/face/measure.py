@@ -40,12 +40,14 @@ class MouthWindow:
 @lru_cache(maxsize=16)
 def mouth_window(width: int, height: int) -> MouthWindow:
     cam = Camera()
-    pts = np.array([
-        [0.0, A.MOUTH_Y, LIP_Z],
-        [A.MOUTH_HALF_WIDTH, A.MOUTH_Y, LIP_Z - 0.13],
-        [0.0, A.MOUTH_Y + A.UPPER_LIP_HEIGHT, LIP_Z],
-        [0.0, A.MOUTH_Y - 0.42, LIP_Z],
-    ])
+    pts = np.array(
+        [
+            [0.0, A.MOUTH_Y, LIP_Z],
+            [A.MOUTH_HALF_WIDTH, A.MOUTH_Y, LIP_Z - 0.13],
+            [0.0, A.MOUTH_Y + A.UPPER_LIP_HEIGHT, LIP_Z],
+            [0.0, A.MOUTH_Y - 0.42, LIP_Z],
+        ]
+    )
     (cx, cy), (corner_x, _), (_, top), (_, bottom) = cam.project(pts, width, height)
     half = corner_x - cx
     x0 = int(max(0, np.floor(cx - 1.6 * half)))
@@ -98,7 +100,7 @@ def mouth_opening_px(image: np.ndarray) -> float:
     half = 0.4 * win.half_width
     c0 = int(round(win.centre_x - half))
     c1 = int(round(win.centre_x + half)) + 1
-    roi = rgb[win.y0:win.y1, c0:c1]
+    roi = rgb[win.y0 : win.y1, c0:c1]
     counts = interior_mask(roi).sum(axis=0)
     return float(np.median(counts)) if counts.size else 0.0
 
@@ -107,7 +109,7 @@ def mouth_width_px(image: np.ndarray) -> float:
     """Distance in pixels between the leftmost and rightmost lip-coloured columns."""
     rgb = _as_rgb(image)
     win = mouth_window(rgb.shape[1], rgb.shape[0])
-    roi = rgb[win.y0:win.y1, win.x0:win.x1]
+    roi = rgb[win.y0 : win.y1, win.x0 : win.x1]
     cols = np.nonzero(lip_mask(roi).sum(axis=0) >= 2)[0]
     if cols.size == 0:
         return 0.0

@@ -17,10 +17,20 @@ import numpy as np
 
 #: Part names, in drawing order; the index is the per-vertex part id.
 PART_NAMES: tuple[str, ...] = (
-    "skin", "eye", "upper_lid", "lower_lid", "upper_teeth", "lower_teeth", "tongue", "cavity",
-    "neck", "torso", "ear",
+    "skin",
+    "eye",
+    "upper_lid",
+    "lower_lid",
+    "upper_teeth",
+    "lower_teeth",
+    "tongue",
+    "cavity",
+    "neck",
+    "torso",
+    "ear",
 )
 PART_ID = {name: i for i, name in enumerate(PART_NAMES)}
+
 
 @dataclass
 class MeshPart:

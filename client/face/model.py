@@ -74,9 +74,16 @@ def _build() -> tuple[FaceMesh, Landmarks]:
     pieces = [skin.part]
     for i, c in enumerate(eyes):
         pieces += [parts.eyeball(c), parts.eyelid(c, i, upper=True), parts.eyelid(c, i, upper=False)]
-    pieces += [parts.teeth(front_teeth_z, upper=True), parts.teeth(front_teeth_z, upper=False),
-               parts.tongue(front_teeth_z), parts.cavity(front_teeth_z), parts.neck(), parts.torso(),
-               parts.ear(1), parts.ear(-1)]
+    pieces += [
+        parts.teeth(front_teeth_z, upper=True),
+        parts.teeth(front_teeth_z, upper=False),
+        parts.tongue(front_teeth_z),
+        parts.cavity(front_teeth_z),
+        parts.neck(),
+        parts.torso(),
+        parts.ear(1),
+        parts.ear(-1),
+    ]
     mesh = assemble(pieces)
     _bake_cavity_shading(mesh)
     _bake_ear_shading(mesh)
@@ -123,8 +130,9 @@ def _fields(mesh: FaceMesh, muscles: list[Muscle]) -> list[MuscleField]:
     skin = mesh.mask("skin")
     smoother = SurfaceSmoother(mesh.triangles, skin)
     rest_normals = vertex_normals(mesh.positions, mesh.triangles)
-    fields = build_fields(muscles, mesh.positions, skin.astype(np.float32), mesh.lower, smoother,
-                          rest_normals)
+    fields = build_fields(
+        muscles, mesh.positions, skin.astype(np.float32), mesh.lower, smoother, rest_normals
+    )
     for f in fields:
         for array in (f.indices, f.vectors, f.magnitudes):
             array.setflags(write=False)
@@ -268,8 +276,9 @@ class FaceModel:
         if blink > 0.0:
             for eye in (0, 1):
                 mine = self._lid_eye == eye
-                self._rotate_x(out, self._lid_idx[mine], self.landmarks.eye_centres[eye],
-                               self._lid_turn[mine] * blink)
+                self._rotate_x(
+                    out, self._lid_idx[mine], self.landmarks.eye_centres[eye], self._lid_turn[mine] * blink
+                )
         return out
 
     def normals(self, positions: np.ndarray) -> np.ndarray:

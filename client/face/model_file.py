@@ -48,13 +48,16 @@ def encode(fit: FaceFit) -> bytes:
     for quality in QUALITIES:
         buf = io.BytesIO()
         Image.fromarray(fit.crop, "RGBA").save(buf, format="WEBP", quality=quality, method=4)
-        body = msgpack.packb({
-            "shape": np.asarray(fit.shape, "<f4").tobytes(),
-            "tone": [float(v) for v in fit.tone],
-            "hair": [float(v) for v in fit.hair],
-            "box": [int(v) for v in fit.box],
-            "tex": buf.getvalue(),
-        }, use_bin_type=True)
+        body = msgpack.packb(
+            {
+                "shape": np.asarray(fit.shape, "<f4").tobytes(),
+                "tone": [float(v) for v in fit.tone],
+                "hair": [float(v) for v in fit.hair],
+                "box": [int(v) for v in fit.box],
+                "tex": buf.getvalue(),
+            },
+            use_bin_type=True,
+        )
         head = _HEADER.pack(MAGIC, VERSION, len(body))
         data = head + body
         data += hashlib.sha256(data).digest()
@@ -66,26 +69,29 @@ def encode(fit: FaceFit) -> bytes:
 def decode(data: bytes, what: str = "the face model") -> FaceFit:
     """The fit a file holds, every field checked."""
     if len(data) > MAX_FACE_MODEL_BYTES:
-        raise ModelFileError(f"{what} is {len(data)} bytes, more than the {MAX_FACE_MODEL_BYTES} a face "
-                             "model may be")
+        raise ModelFileError(
+            f"{what} is {len(data)} bytes, more than the {MAX_FACE_MODEL_BYTES} a face model may be"
+        )
     if len(data) < _HEADER.size or not data.startswith(MAGIC):
         raise ModelFileError(f"{what} is not a lipsynch face model (no LSFACE header)")
     magic, version, length = _HEADER.unpack_from(data)
     if version > VERSION:
-        raise ModelFileError(f"{what} is format version {version}, newer than this lipsynch reads "
-                             f"({VERSION}): update lipsynch")
+        raise ModelFileError(
+            f"{what} is format version {version}, newer than this lipsynch reads ({VERSION}): update lipsynch"
+        )
     if version < 1:
         raise ModelFileError(f"{what} has an invalid format version {version}")
     if len(data) < _HEADER.size + length + _DIGEST:
-        raise ModelFileError(f"{what} is truncated ({len(data)} bytes, the header says "
-                             f"{_HEADER.size + length + _DIGEST})")
+        raise ModelFileError(
+            f"{what} is truncated ({len(data)} bytes, the header says {_HEADER.size + length + _DIGEST})"
+        )
     if len(data) > _HEADER.size + length + _DIGEST:
         raise ModelFileError(f"{what} has {len(data) - _HEADER.size - length - _DIGEST} bytes after its end")
-    signed = data[:_HEADER.size + length]
-    if hashlib.sha256(signed).digest() != data[_HEADER.size + length:]:
+    signed = data[: _HEADER.size + length]
+    if hashlib.sha256(signed).digest() != data[_HEADER.size + length :]:
         raise ModelFileError(f"{what} is damaged or was altered (checksum mismatch)")
     try:
-        body = msgpack.unpackb(signed[_HEADER.size:], raw=False, strict_map_key=True)
+        body = msgpack.unpackb(signed[_HEADER.size :], raw=False, strict_map_key=True)
     except Exception as exc:  # msgpack raises several unrelated types for bad input
         raise ModelFileError(f"{what} has an unreadable body: {exc}") from None
     return _fit_from_body(body, what)
@@ -106,21 +112,30 @@ def _fit_from_body(body: Any, what: str) -> FaceFit:
     tones = []
     for key in ("tone", "hair"):
         value = body[key]
-        if (not isinstance(value, list) or len(value) != 3
-                or not all(isinstance(v, float) and 0.0 <= v <= 1.0 for v in value)):
+        if (
+            not isinstance(value, list)
+            or len(value) != 3
+            or not all(isinstance(v, float) and 0.0 <= v <= 1.0 for v in value)
+        ):
             raise bad(key)
         tones.append((value[0], value[1], value[2]))
     box = body["box"]
-    if (not isinstance(box, list) or len(box) != 4 or not all(type(v) is int for v in box)
-            or not (0 <= box[0] < box[2] <= HEAD_WIDTH and 0 <= box[1] < box[3] <= SIZE)):
+    if (
+        not isinstance(box, list)
+        or len(box) != 4
+        or not all(type(v) is int for v in box)
+        or not (0 <= box[0] < box[2] <= HEAD_WIDTH and 0 <= box[1] < box[3] <= SIZE)
+    ):
         raise bad("texture box")
     tex = body["tex"]
     if not isinstance(tex, bytes):
         raise bad("texture")
     try:
         with Image.open(io.BytesIO(tex), formats=["WEBP"]) as img:
-            expected = (max(1, round((box[2] - box[0]) * CROP_SCALE)),
-                        max(1, round((box[3] - box[1]) * CROP_SCALE)))
+            expected = (
+                max(1, round((box[2] - box[0]) * CROP_SCALE)),
+                max(1, round((box[3] - box[1]) * CROP_SCALE)),
+            )
             if img.size != expected:
                 raise bad(f"texture size {img.size[0]}x{img.size[1]} (expected {expected[0]}x{expected[1]})")
             crop = np.asarray(img.convert("RGBA"))
@@ -151,8 +166,9 @@ def read_bytes(path: str | os.PathLike[str]) -> bytes:
     try:
         size = os.path.getsize(path)
         if size > MAX_FACE_MODEL_BYTES:
-            raise ModelFileError(f"{path} is {size} bytes, more than the {MAX_FACE_MODEL_BYTES} a face "
-                                 "model may be")
+            raise ModelFileError(
+                f"{path} is {size} bytes, more than the {MAX_FACE_MODEL_BYTES} a face model may be"
+            )
         with open(path, "rb") as f:
             return f.read()
     except OSError as exc:

@@ -93,8 +93,11 @@ class SheetMuscle:
         along = (rel @ axis) / length  # 0 at the attachment, 1 at the insertion
         across = np.abs(rel @ across_dir) / self.half_width
         depth_ok = rest[:, 2] > 0.2
-        along_w = np.where(along <= 1.0, np.sin(np.clip(along, 0.0, 1.0) * np.pi / 2),
-                           np.cos(np.clip((along - 1.0) / 0.5, 0.0, 1.0) * np.pi / 2))
+        along_w = np.where(
+            along <= 1.0,
+            np.sin(np.clip(along, 0.0, 1.0) * np.pi / 2),
+            np.cos(np.clip((along - 1.0) / 0.5, 0.0, 1.0) * np.pi / 2),
+        )
         across_w = np.where(across < 1.0, np.cos(across * np.pi / 2), 0.0)
         w = self.strength * along_w * across_w * depth_ok
         return -axis[None, :] * w[:, None]
@@ -175,16 +178,30 @@ class SurfaceSmoother:
     def smooth(self, field: np.ndarray, passes: int = 3) -> np.ndarray:
         out = field.copy()
         for _ in range(passes):
-            mean = np.stack([np.bincount(self.a, weights=out[self.b, k], minlength=self.n)
-                             for k in range(out.shape[1])], axis=1) / self.degree[:, None]
+            mean = (
+                np.stack(
+                    [
+                        np.bincount(self.a, weights=out[self.b, k], minlength=self.n)
+                        for k in range(out.shape[1])
+                    ],
+                    axis=1,
+                )
+                / self.degree[:, None]
+            )
             has = self.degree[:, None] > 0
             out = np.where(has, 0.5 * out + 0.5 * mean, out)
         return out
 
 
-def build_fields(muscles: Sequence[Muscle], rest: np.ndarray, movable: np.ndarray,
-                 lower: np.ndarray, smoother: SurfaceSmoother | None = None,
-                 normals: np.ndarray | None = None, threshold: float = 1e-5) -> list[MuscleField]:
+def build_fields(
+    muscles: Sequence[Muscle],
+    rest: np.ndarray,
+    movable: np.ndarray,
+    lower: np.ndarray,
+    smoother: SurfaceSmoother | None = None,
+    normals: np.ndarray | None = None,
+    threshold: float = 1e-5,
+) -> list[MuscleField]:
     """Precompute every muscle's sparse field over the movable (skin) vertices.
 
     With the rest `normals`, the skin slides over the tissue beneath instead
@@ -215,8 +232,9 @@ def build_fields(muscles: Sequence[Muscle], rest: np.ndarray, movable: np.ndarra
     return fields
 
 
-def combine(fields: Sequence[MuscleField], contractions: Mapping[str, float],
-            vertex_count: int) -> np.ndarray:
+def combine(
+    fields: Sequence[MuscleField], contractions: Mapping[str, float], vertex_count: int
+) -> np.ndarray:
     """Displacement of every vertex: |d| = min{sum |m_i|, max |m_i|}, direction of sum m_i."""
     total = np.zeros((vertex_count, 3), np.float32)
     total_mag = np.zeros(vertex_count, np.float32)

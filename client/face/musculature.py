@@ -24,34 +24,94 @@ def left_side(lip_z: float) -> list[Muscle]:
     corner = (W, Y, lip_z - 0.13)
     return [
         # zygomatic major: from the cheekbone to the lip corner, pulls it up and out
-        LinearMuscle("ZMJ", (0.50, -0.04, lip_z - 0.30), corner, omega_deg=24, rs=0.8, rf=1.15,
-                     strength=0.17, bulge=0.3),
+        LinearMuscle(
+            "ZMJ",
+            (0.50, -0.04, lip_z - 0.30),
+            corner,
+            omega_deg=24,
+            rs=0.8,
+            rf=1.15,
+            strength=0.17,
+            bulge=0.3,
+        ),
         # incisivi labii: from the front of the dental arch near the midline to the corner;
         # they draw the lips inward and forward (the pucker)
-        LinearMuscle("ILS", (0.03, Y + 0.02, lip_z + 0.16), (W, Y + 0.005, lip_z - 0.12), omega_deg=65,
-                     rs=0.85, rf=1.3, strength=0.08, side="upper"),
-        LinearMuscle("ILI", (0.03, Y - 0.02, lip_z + 0.16), (W, Y - 0.005, lip_z - 0.12), omega_deg=65,
-                     rs=0.85, rf=1.3, strength=0.08, side="lower"),
+        LinearMuscle(
+            "ILS",
+            (0.03, Y + 0.02, lip_z + 0.16),
+            (W, Y + 0.005, lip_z - 0.12),
+            omega_deg=65,
+            rs=0.85,
+            rf=1.3,
+            strength=0.08,
+            side="upper",
+        ),
+        LinearMuscle(
+            "ILI",
+            (0.03, Y - 0.02, lip_z + 0.16),
+            (W, Y - 0.005, lip_z - 0.12),
+            omega_deg=65,
+            rs=0.85,
+            rf=1.3,
+            strength=0.08,
+            side="lower",
+        ),
         # mentalis: from the mandible below the lower teeth into the chin skin: raises the chin
-        LinearMuscle("MENT", (0.035, Y - 0.12, lip_z - 0.14), (0.035, Y - 0.33, lip_z - 0.02), omega_deg=50,
-                     rs=0.8, rf=1.4, strength=0.045, side="lower", bulge=0.4),
+        LinearMuscle(
+            "MENT",
+            (0.035, Y - 0.12, lip_z - 0.14),
+            (0.035, Y - 0.33, lip_z - 0.02),
+            omega_deg=50,
+            rs=0.8,
+            rf=1.4,
+            strength=0.045,
+            side="lower",
+            bulge=0.4,
+        ),
         # risorius: from the cheek over the masseter, pulls the corner straight back
-        LinearMuscle("RIS", (0.62, Y - 0.03, lip_z - 0.62), corner, omega_deg=22, rs=0.85, rf=1.25,
-                     strength=0.075, bulge=0.15),
+        LinearMuscle(
+            "RIS",
+            (0.62, Y - 0.03, lip_z - 0.62),
+            corner,
+            omega_deg=22,
+            rs=0.85,
+            rf=1.25,
+            strength=0.075,
+            bulge=0.15,
+        ),
         # depressor anguli oris: from the jaw's lower edge, pulls the corner down
-        LinearMuscle("DAO", (0.30, Y - 0.36, lip_z - 0.2), corner, omega_deg=30, rs=0.85, rf=1.3,
-                     strength=0.06),
+        LinearMuscle(
+            "DAO", (0.30, Y - 0.36, lip_z - 0.2), corner, omega_deg=30, rs=0.85, rf=1.3, strength=0.06
+        ),
         # levator labii superioris: from below the eye, raises the upper lip
-        LinearMuscle("LLS", (0.14, -0.05, lip_z - 0.1), (0.10, Y + 0.03, lip_z), omega_deg=30, rs=0.85,
-                     rf=1.3, strength=0.045, side="upper"),
+        LinearMuscle(
+            "LLS",
+            (0.14, -0.05, lip_z - 0.1),
+            (0.10, Y + 0.03, lip_z),
+            omega_deg=30,
+            rs=0.85,
+            rf=1.3,
+            strength=0.045,
+            side="upper",
+        ),
         # corrugator: from the nasal bridge, draws the inner brow in and down
-        LinearMuscle("CORR", (0.03, A.BROW_Y - 0.05, 0.85), (0.2, A.BROW_Y + 0.04, 0.9), omega_deg=40,
-                     rs=0.85, rf=1.5, strength=0.035, bulge=0.3),
+        LinearMuscle(
+            "CORR",
+            (0.03, A.BROW_Y - 0.05, 0.85),
+            (0.2, A.BROW_Y + 0.04, 0.9),
+            omega_deg=40,
+            rs=0.85,
+            rf=1.5,
+            strength=0.035,
+            bulge=0.3,
+        ),
         # frontalis: sheets from the scalp down to the brows, raising them
-        SheetMuscle("FRONT_IN", (0.09, 0.85, 0.6), (0.09, A.BROW_Y + 0.03, 0.9), half_width=0.14,
-                    strength=0.05),
-        SheetMuscle("FRONT_LAT", (0.34, 0.82, 0.55), (0.34, A.BROW_Y + 0.03, 0.85), half_width=0.16,
-                    strength=0.05),
+        SheetMuscle(
+            "FRONT_IN", (0.09, 0.85, 0.6), (0.09, A.BROW_Y + 0.03, 0.9), half_width=0.14, strength=0.05
+        ),
+        SheetMuscle(
+            "FRONT_LAT", (0.34, 0.82, 0.55), (0.34, A.BROW_Y + 0.03, 0.85), half_width=0.16, strength=0.05
+        ),
     ]
 
 

@@ -68,8 +68,16 @@ def eyelid(centre: np.ndarray, eye: int, upper: bool) -> MeshPart:
     if upper:
         closing = lid_edge_deg(az_deg, True) - (lid_edge_deg(az_deg, False) - 2.0)
         turn = np.broadcast_to(closing[None, :], el_deg.shape).reshape(-1)
-    return MeshPart(name, pos, uv, tris, specular=0.2, eye_index=np.full(pos.shape[0], eye, np.int8),
-                    closed=False, blink_turn=turn)
+    return MeshPart(
+        name,
+        pos,
+        uv,
+        tris,
+        specular=0.2,
+        eye_index=np.full(pos.shape[0], eye, np.int8),
+        closed=False,
+        blink_turn=turn,
+    )
 
 
 def teeth(front_z: float, upper: bool) -> MeshPart:
@@ -94,8 +102,7 @@ def teeth(front_z: float, upper: bool) -> MeshPart:
     tris = grid_triangles(ys.size, psi.size, wrap=False)
     jaw = None if upper else np.ones(pos.shape[0], np.float32)
     name = "upper_teeth" if upper else "lower_teeth"
-    return MeshPart(name, pos, uv, tris, jaw_weight=jaw, occlusion=0.75, specular=0.35,
-                    closed=False)
+    return MeshPart(name, pos, uv, tris, jaw_weight=jaw, occlusion=0.75, specular=0.35, closed=False)
 
 
 def tongue(front_z: float) -> MeshPart:
@@ -107,8 +114,9 @@ def tongue(front_z: float) -> MeshPart:
     pos = centre + d * np.array([0.155, 0.055, 0.2])
     uv = A.tile_uv("tongue", 0.5 + 0.5 * d[:, 0], 0.5 - 0.5 * d[:, 2])
     tris = grid_triangles(el.size, az.size, wrap=False)
-    return MeshPart("tongue", pos, uv, tris, jaw_weight=np.ones(pos.shape[0], np.float32), occlusion=0.45,
-                    closed=False)
+    return MeshPart(
+        "tongue", pos, uv, tris, jaw_weight=np.ones(pos.shape[0], np.float32), occlusion=0.45, closed=False
+    )
 
 
 def cavity(front_z: float) -> MeshPart:
@@ -123,8 +131,7 @@ def cavity(front_z: float) -> MeshPart:
     # the back wall stretches between the skull (top) and the jaw (bottom)
     jaw = A.smoothstep(0.12, -0.16, pos[:, 1] - centre[1]).astype(np.float32)
     tris = grid_triangles(el.size, az.size, wrap=False)
-    return MeshPart("cavity", pos, uv, tris, jaw_weight=jaw, occlusion=0.3, specular=0.0,
-                    closed=False)
+    return MeshPart("cavity", pos, uv, tris, jaw_weight=jaw, occlusion=0.3, specular=0.0, closed=False)
 
 
 def neck() -> MeshPart:

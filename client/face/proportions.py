@@ -48,9 +48,14 @@ class ProportionCheck:
         return {k: self.render[k] / self.photo[k] - 1.0 for k in PROPORTIONS}
 
     def as_dict(self) -> dict[str, object]:
-        return {"photo": self.photo, "render": self.render, "default_head": self.default_head,
-                "error": self.errors(), "eye_distance_px": self.eye_distance_px,
-                "default_eye_distance_px": self.default_eye_distance_px}
+        return {
+            "photo": self.photo,
+            "render": self.render,
+            "default_head": self.default_head,
+            "error": self.errors(),
+            "eye_distance_px": self.eye_distance_px,
+            "default_eye_distance_px": self.default_eye_distance_px,
+        }
 
 
 def eye_distance(points: np.ndarray) -> float:
@@ -63,5 +68,10 @@ def check_fit(photo: np.ndarray, fitted_render: np.ndarray, default_render: np.n
     on_photo = L.detect(photo, checker=True, what="the photo")
     on_render = L.detect(fitted_render, checker=True, what="the fitted render")
     on_default = L.detect(default_render, checker=True, what="the default head's render")
-    return ProportionCheck(proportions(on_photo), proportions(on_render), proportions(on_default),
-                           eye_distance(on_render), eye_distance(on_default))
+    return ProportionCheck(
+        proportions(on_photo),
+        proportions(on_render),
+        proportions(on_default),
+        eye_distance(on_render),
+        eye_distance(on_default),
+    )

@@ -32,8 +32,10 @@ class ReducedDraw:
 
     def __init__(self, ctx: moderngl.Context) -> None:
         self.ctx = ctx
-        self.program = ctx.program(vertex_shader=load_shader("background.vert.glsl"),
-                                   fragment_shader=load_shader("stretch.frag.glsl"))
+        self.program = ctx.program(
+            vertex_shader=load_shader("background.vert.glsl"),
+            fragment_shader=load_shader("stretch.frag.glsl"),
+        )
         self.vao = ctx.vertex_array(self.program, [])
         self._size: tuple[int, int] | None = None
         self._color: moderngl.Texture | None = None
@@ -53,8 +55,13 @@ class ReducedDraw:
             self._size = small
         return self._fbo
 
-    def draw(self, target: moderngl.Framebuffer, size: tuple[int, int], scale: float,
-             draw: Callable[[moderngl.Framebuffer], None]) -> None:
+    def draw(
+        self,
+        target: moderngl.Framebuffer,
+        size: tuple[int, int],
+        scale: float,
+        draw: Callable[[moderngl.Framebuffer], None],
+    ) -> None:
         """`draw(framebuffer)` into the buffer `scale` times `size`, then stretch it over `target`."""
         draw(self.framebuffer(size, scale))
         self.stretch(target, size)

@@ -40,9 +40,16 @@ def _rgb(data: bytes, size: tuple[int, int]) -> np.ndarray:
 class FaceRenderer:
     """Renders poses of a `FaceModel` to (H, W, 3) uint8 RGB frames, top row first."""
 
-    def __init__(self, width: int = 640, height: int = 480, backend: Backend = "headless",
-                 model: FaceModel | None = None, camera: Camera | None = None, samples: int = 0,
-                 texture: np.ndarray | None = None) -> None:
+    def __init__(
+        self,
+        width: int = 640,
+        height: int = 480,
+        backend: Backend = "headless",
+        model: FaceModel | None = None,
+        camera: Camera | None = None,
+        samples: int = 0,
+        texture: np.ndarray | None = None,
+    ) -> None:
         if width < 16 or height < 16 or width > 8192 or height > 8192:
             raise InvalidInput(f"frame size {width}x{height} is out of range (16..8192 pixels a side)")
         self.width, self.height = int(width), int(height)
@@ -59,8 +66,9 @@ class FaceRenderer:
             self.ctx = create_headless_context()
             self._fbo = self.ctx.simple_framebuffer((self.width, self.height), components=3)
             size = (self.width, self.height)
-            self._msaa = (self.ctx.simple_framebuffer(size, components=3, samples=samples)
-                          if samples > 1 else None)
+            self._msaa = (
+                self.ctx.simple_framebuffer(size, components=3, samples=samples) if samples > 1 else None
+            )
         elif backend == "glfw":
             from .window import FaceWindow
 
@@ -102,8 +110,9 @@ class FaceRenderer:
         if self.window is not None:
             self.window.scale = self.scale
 
-    def draw_and_read(self, positions: np.ndarray, normals: np.ndarray, *,
-                      stretch: bool = True) -> np.ndarray:
+    def draw_and_read(
+        self, positions: np.ndarray, normals: np.ndarray, *, stretch: bool = True
+    ) -> np.ndarray:
         if self.window is not None:
             return self.window.draw_positions(positions, normals, read=True)
         assert self._fbo is not None
@@ -160,6 +169,7 @@ class FaceRenderer:
     def __enter__(self) -> FaceRenderer:
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         self.close()

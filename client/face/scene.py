@@ -34,10 +34,13 @@ class FaceScene:
         self.ctx = ctx
         self.model = model
         mesh = model.mesh
-        self.program = ctx.program(vertex_shader=load_shader("face.vert.glsl"),
-                                   fragment_shader=load_shader("face.frag.glsl"))
-        self.background = ctx.program(vertex_shader=load_shader("background.vert.glsl"),
-                                      fragment_shader=load_shader("background.frag.glsl"))
+        self.program = ctx.program(
+            vertex_shader=load_shader("face.vert.glsl"), fragment_shader=load_shader("face.frag.glsl")
+        )
+        self.background = ctx.program(
+            vertex_shader=load_shader("background.vert.glsl"),
+            fragment_shader=load_shader("background.frag.glsl"),
+        )
         n = mesh.vertex_count
         self.positions = ctx.buffer(reserve=n * 12, dynamic=True)
         self.normals = ctx.buffer(reserve=n * 12, dynamic=True)
@@ -46,8 +49,11 @@ class FaceScene:
         self.indices = ctx.buffer(mesh.triangles.astype("i4").tobytes())
         self.vao = ctx.vertex_array(
             self.program,
-            [(self.positions, "3f", "in_position"), (self.normals, "3f", "in_normal"),
-             (self.static, "2f 2f", "in_uv", "in_material")],
+            [
+                (self.positions, "3f", "in_position"),
+                (self.normals, "3f", "in_normal"),
+                (self.static, "2f 2f", "in_uv", "in_material"),
+            ],
             index_buffer=self.indices,
             index_element_size=4,
         )
@@ -68,8 +74,14 @@ class FaceScene:
         tex.filter = (moderngl.LINEAR_MIPMAP_NEAREST, moderngl.LINEAR)
         self.texture = tex
 
-    def draw(self, framebuffer: moderngl.Framebuffer, positions: np.ndarray, normals: np.ndarray,
-             camera: Camera, size: tuple[int, int] | None = None) -> None:
+    def draw(
+        self,
+        framebuffer: moderngl.Framebuffer,
+        positions: np.ndarray,
+        normals: np.ndarray,
+        camera: Camera,
+        size: tuple[int, int] | None = None,
+    ) -> None:
         """Draw the posed face (vertex positions and normals) into `framebuffer` (of `size`)."""
         ctx = self.ctx
         width, height = size or framebuffer.size
@@ -106,7 +118,16 @@ class FaceScene:
         ctx.depth_func = "<"
 
     def release(self) -> None:
-        for obj in (self.vao, self.background_vao, self.positions, self.normals, self.static, self.indices,
-                    self.program, self.background, self.texture):
+        for obj in (
+            self.vao,
+            self.background_vao,
+            self.positions,
+            self.normals,
+            self.static,
+            self.indices,
+            self.program,
+            self.background,
+            self.texture,
+        ):
             if obj is not None:
                 obj.release()

@@ -30,9 +30,18 @@ from .muscles import LinearMuscle, Muscle, SheetMuscle
 from .warp import LandmarkWarp
 
 #: Detector points that drive the warp (the inner lip lines do not: see `PARTING_POINTS`).
-DETECTOR_POINTS: tuple[int, ...] = tuple(dict.fromkeys(
-    L.FACE_OVAL + L.BROWS + L.RIGHT_EYE + L.LEFT_EYE + L.NOSE + L.MOUTH_CORNERS
-    + L.UPPER_LIP_OUTER + L.LOWER_LIP_OUTER))
+DETECTOR_POINTS: tuple[int, ...] = tuple(
+    dict.fromkeys(
+        L.FACE_OVAL
+        + L.BROWS
+        + L.RIGHT_EYE
+        + L.LEFT_EYE
+        + L.NOSE
+        + L.MOUTH_CORNERS
+        + L.UPPER_LIP_OUTER
+        + L.LOWER_LIP_OUTER
+    )
+)
 #: The upper inner lip line between the corners: on the model it is the lips' parting line.
 PARTING_POINTS: tuple[int, ...] = L.UPPER_LIP_INNER[1:-1]
 WARP_POINT_COUNT = len(DETECTOR_POINTS) + len(PARTING_POINTS)
@@ -89,7 +98,7 @@ def warp_mesh(mesh: FaceMesh, warp: LandmarkWarp, eye_centres: np.ndarray) -> tu
     for part in ("eye", "upper_lid", "lower_lid"):
         idx = np.nonzero(mesh.mask(part))[0]
         side = (mesh.positions[idx, 0] > 0).astype(int)  # eye 0 at x < 0
-        p[idx, :2] += (eyes[side, :2] - eye_centres[side, :2].astype(np.float64))
+        p[idx, :2] += eyes[side, :2] - eye_centres[side, :2].astype(np.float64)
     mouth = np.array([[0.0, A.MOUTH_Y]])
     corners = np.array([[-A.MOUTH_HALF_WIDTH, A.MOUTH_Y], [A.MOUTH_HALF_WIDTH, A.MOUTH_Y]])
     moved_mouth = _moved(warp, mouth)[0]
@@ -118,15 +127,28 @@ def warp_muscles(muscles: list[Muscle], warp: LandmarkWarp) -> list[Muscle]:
     scale = warp.scale()
     for m in muscles:
         if isinstance(m, LinearMuscle):
-            out.append(replace(m, attachment=warp_point(warp, m.attachment),
-                               insertion=warp_point(warp, m.insertion)))
+            out.append(
+                replace(m, attachment=warp_point(warp, m.attachment), insertion=warp_point(warp, m.insertion))
+            )
         elif isinstance(m, SheetMuscle):
-            out.append(replace(m, origin=warp_point(warp, m.origin), insertion=warp_point(warp, m.insertion),
-                               half_width=m.half_width * scale))
+            out.append(
+                replace(
+                    m,
+                    origin=warp_point(warp, m.origin),
+                    insertion=warp_point(warp, m.insertion),
+                    half_width=m.half_width * scale,
+                )
+            )
         else:
-            corners = _moved(warp, np.array([[-A.MOUTH_HALF_WIDTH, A.MOUTH_Y],
-                                             [A.MOUTH_HALF_WIDTH, A.MOUTH_Y]]))
+            corners = _moved(
+                warp, np.array([[-A.MOUTH_HALF_WIDTH, A.MOUTH_Y], [A.MOUTH_HALF_WIDTH, A.MOUTH_Y]])
+            )
             widen = float((corners[1, 0] - corners[0, 0]) / (2 * A.MOUTH_HALF_WIDTH))
-            out.append(replace(m, centre=warp_point(warp, m.centre),
-                               semi_axes=(m.semi_axes[0] * widen, m.semi_axes[1] * scale)))
+            out.append(
+                replace(
+                    m,
+                    centre=warp_point(warp, m.centre),
+                    semi_axes=(m.semi_axes[0] * widen, m.semi_axes[1] * scale),
+                )
+            )
     return out

@@ -49,9 +49,14 @@ def sheet_cells() -> list[SheetCell]:
     return cells
 
 
-def contact_sheet(cell_width: int = 200, cell_height: int = 200, columns: int = 8,
-                  progress: Callable[[int, int], None] | None = None, model: FaceModel | None = None,
-                  texture: np.ndarray | None = None) -> np.ndarray:
+def contact_sheet(
+    cell_width: int = 200,
+    cell_height: int = 200,
+    columns: int = 8,
+    progress: Callable[[int, int], None] | None = None,
+    model: FaceModel | None = None,
+    texture: np.ndarray | None = None,
+) -> np.ndarray:
     """Render every key position and lay them out in a labelled grid (RGB uint8).
 
     `model` and `texture`: a fitted face instead of the default head.
@@ -75,8 +80,9 @@ def contact_sheet(cell_width: int = 200, cell_height: int = 200, columns: int = 
     return np.asarray(sheet)
 
 
-def _fitted(draw: ImageDraw.ImageDraw, font: ImageFont.ImageFont | ImageFont.FreeTypeFont, text: str,
-            width: int) -> str:
+def _fitted(
+    draw: ImageDraw.ImageDraw, font: ImageFont.ImageFont | ImageFont.FreeTypeFont, text: str, width: int
+) -> str:
     """`text` as it fits in `width` pixels: commas closed up first (v: "jaw 90.75,ILI 1,MENT 1,LIPTUCK 1"),
     then cut with an ellipsis."""
     if draw.textlength(text, font=font) <= width:

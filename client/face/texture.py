@@ -22,8 +22,9 @@ BROW = np.array([0.24, 0.16, 0.11], np.float32)
 HAIR = np.array([0.21, 0.135, 0.085], np.float32)
 
 
-def smooth_noise(shape: tuple[int, int], scale: float, rng: np.random.Generator,
-                 stretch: float = 1.0) -> np.ndarray:
+def smooth_noise(
+    shape: tuple[int, int], scale: float, rng: np.random.Generator, stretch: float = 1.0
+) -> np.ndarray:
     """Zero-mean, unit-variance noise with features about `scale` pixels across (FFT low-pass).
 
     `stretch` > 1 draws the features out vertically into strands (hair).
@@ -83,8 +84,11 @@ def _paint_head(h: int, w: int, rng: np.random.Generator) -> tuple[np.ndarray, n
     inside_up = np.minimum(inside_up, A.MOUTH_HALF_WIDTH * reach - ax)
     inside_low = np.minimum(inside_low, A.MOUTH_HALF_WIDTH * reach - ax)
     lips = np.maximum(_soft(inside_up, 0.005), _soft(inside_low, 0.005)) * (ax < A.MOUTH_HALF_WIDTH * reach)
-    lip_colour = _mix(np.broadcast_to(LIP, (h, w, 3)).copy(), np.array([0.50, 0.22, 0.25], np.float32),
-                      np.exp(-np.abs(dy) / 0.012).astype(np.float32) * 0.45)
+    lip_colour = _mix(
+        np.broadcast_to(LIP, (h, w, 3)).copy(),
+        np.array([0.50, 0.22, 0.25], np.float32),
+        np.exp(-np.abs(dy) / 0.012).astype(np.float32) * 0.45,
+    )
     lip_colour *= (1 + 0.04 * fine)[..., None]
     img = _mix(img, lip_colour, lips)
     # brows: an arc over each eye, thick at the inner end
@@ -95,8 +99,9 @@ def _paint_head(h: int, w: int, rng: np.random.Generator) -> tuple[np.ndarray, n
     brow = _soft(thickness - np.abs(Y - centre), 0.008) * ((ax > 0.07) & (ax < 0.52)) * strands
     img = _mix(img, BROW, brow * 0.92)
     # hair: above the hairline and over the sides, where the ears would be
-    strands = (0.6 * smooth_noise((h, w), 1.5, rng, stretch=12.0)
-               + 0.4 * smooth_noise((h, w), 4, rng, stretch=6.0))
+    strands = 0.6 * smooth_noise((h, w), 1.5, rng, stretch=12.0) + 0.4 * smooth_noise(
+        (h, w), 4, rng, stretch=6.0
+    )
     wisps = smooth_noise((h, w), 14, rng)  # an uneven hairline
     sheen = np.exp(-((Y - 0.95) ** 2) / 0.02) * 0.25  # light catching the top of the head
     hair_colour = HAIR * (1 + 0.22 * strands + 0.06 * big + sheen)[..., None]

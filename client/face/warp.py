@@ -20,8 +20,9 @@ RIDGE = 2e-3
 
 
 class LandmarkWarp:
-    def __init__(self, sources: np.ndarray, targets: np.ndarray, sigma: float = SIGMA,
-                 ridge: float = RIDGE) -> None:
+    def __init__(
+        self, sources: np.ndarray, targets: np.ndarray, sigma: float = SIGMA, ridge: float = RIDGE
+    ) -> None:
         src = np.asarray(sources, np.float64)
         dst = np.asarray(targets, np.float64)
         if src.shape != dst.shape or src.ndim != 2 or src.shape[1] != 2 or src.shape[0] < 3:
@@ -43,9 +44,10 @@ class LandmarkWarp:
         pts = np.atleast_2d(np.asarray(points, np.float64))
         out = np.empty_like(pts)
         for start in range(0, len(pts), 20000):  # bounded memory for texture-sized grids
-            chunk = pts[start:start + 20000]
-            out[start:start + 20000] = (np.c_[chunk, np.ones(len(chunk))] @ self.affine
-                                        + self._kernel(chunk) @ self.weights)
+            chunk = pts[start : start + 20000]
+            out[start : start + 20000] = (
+                np.c_[chunk, np.ones(len(chunk))] @ self.affine + self._kernel(chunk) @ self.weights
+            )
         return out
 
     def residual(self, points: np.ndarray) -> np.ndarray:

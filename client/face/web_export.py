@@ -123,8 +123,13 @@ def build(model: FaceModel | None = None, texture: np.ndarray | None = None) -> 
     for name, values, coding in arrays:
         stored = np.diff(values.reshape(-1), prepend=0).astype("<i4") if coding == "delta" else values
         data = _planes(stored)
-        layout[name] = {"dtype": str(values.dtype.name), "shape": list(values.shape), "offset": offset,
-                        "bytes": len(data), "coding": coding}
+        layout[name] = {
+            "dtype": str(values.dtype.name),
+            "shape": list(values.shape),
+            "offset": offset,
+            "bytes": len(data),
+            "coding": coding,
+        }
         chunks.append(data)
         offset += len(data)
     camera = Camera()
@@ -155,8 +160,9 @@ def build(model: FaceModel | None = None, texture: np.ndarray | None = None) -> 
             "curve_step": JAW_CURVE_STEP,
             "curve_degrees": _jaw_curve(),
         },
-        "fields": [{"name": f.name, "count": int(f.indices.size), "additive": f.name in ARTICULATORS}
-                   for f in fields],
+        "fields": [
+            {"name": f.name, "count": int(f.indices.size), "additive": f.name in ARTICULATORS} for f in fields
+        ],
         "eye_centres": [[float(v) for v in c] for c in model.landmarks.eye_centres],
         "camera": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(camera).items()},
         "light": {"key_dir": list(KEY_LIGHT_DIR)},
@@ -201,7 +207,7 @@ def array(face: WebFace, name: str) -> np.ndarray:
     spec = face.description["binary"]["arrays"][name]
     dtype = np.dtype(spec["dtype"]).newbyteorder("<")
     count = math.prod(spec["shape"])
-    data = face.binary[spec["offset"]:spec["offset"] + spec["bytes"]]
+    data = face.binary[spec["offset"] : spec["offset"] + spec["bytes"]]
     values = _unplanes(data, np.dtype("<i4") if spec["coding"] == "delta" else dtype, count)
     if spec["coding"] == "delta":
         values = np.cumsum(values, dtype=np.int64).astype(dtype)

@@ -45,9 +45,16 @@ def _init_glfw() -> None:
 class FaceWindow:
     """A GLFW window showing the face; `show(pose)` draws one frame and handles input."""
 
-    def __init__(self, width: int = 640, height: int = 480, model: FaceModel | None = None,
-                 title: str = "lipsynch", texture: np.ndarray | None = None, visible: bool = True,
-                 on_expression: Callable[[str], None] | None = None) -> None:
+    def __init__(
+        self,
+        width: int = 640,
+        height: int = 480,
+        model: FaceModel | None = None,
+        title: str = "lipsynch",
+        texture: np.ndarray | None = None,
+        visible: bool = True,
+        on_expression: Callable[[str], None] | None = None,
+    ) -> None:
         _init_glfw()
         glfw.window_hint(glfw.CONTEXT_VERSION_MAJOR, 3)
         glfw.window_hint(glfw.CONTEXT_VERSION_MINOR, 3)
@@ -122,7 +129,7 @@ class FaceWindow:
         self._last_cursor = (x, y)
 
     def _on_scroll(self, window: object, dx: float, dy: float) -> None:
-        self.camera = self.camera.zoom(0.9 ** dy)
+        self.camera = self.camera.zoom(0.9**dy)
 
     def poll_expression_keys(self) -> list[str]:
         """The expressions asked for (keys 1-6) since the last call, oldest first."""
@@ -153,8 +160,12 @@ class FaceWindow:
         if self.scale < 1.0:
             if self._reduced is None:
                 self._reduced = ReducedDraw(self.ctx)
-            self._reduced.draw(self.ctx.screen, size, self.scale,
-                               lambda fbo: self.scene.draw(fbo, positions, normals, self.camera))
+            self._reduced.draw(
+                self.ctx.screen,
+                size,
+                self.scale,
+                lambda fbo: self.scene.draw(fbo, positions, normals, self.camera),
+            )
         else:
             self.scene.draw(self.ctx.screen, positions, normals, self.camera, size=size)
         pixels = self.read_pixels() if read else np.empty((0, 0, 3), np.uint8)
@@ -188,6 +199,7 @@ class FaceWindow:
     def __enter__(self) -> FaceWindow:
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         self.close()

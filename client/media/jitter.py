@@ -311,11 +311,7 @@ class JitterBuffer:
             self.stats.stretched += 1
             return PlayoutFrame("stall", seq, self._next_media, None)
         spacing = 2 if delay > target + self.catch_up_frames * fd else self.skip_spacing
-        if (
-            delay > target + 1.25 * fd
-            and self._since_skip >= spacing
-            and seq + 1 in self._packets
-        ):
+        if delay > target + 1.25 * fd and self._since_skip >= spacing and seq + 1 in self._packets:
             self._packets.pop(seq, None)
             self.stats.skipped += 1
             self._since_skip = 0

@@ -136,7 +136,7 @@ class OpusDecoder:
     def _decimate(self, wide: npt.NDArray[np.float64]) -> Int16Array:
         padded = np.concatenate([self._history, wide])
         filtered = np.convolve(padded, self._taps, mode="valid")
-        self._history = padded[len(padded) - (len(self._taps) - 1):]
+        self._history = padded[len(padded) - (len(self._taps) - 1) :]
         out = filtered[self._phase :: self._factor]
         self._phase = (self._phase - len(filtered)) % self._factor
         if len(out) != self.frame_samples:

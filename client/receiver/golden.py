@@ -68,11 +68,18 @@ def _fields(msg: wire.Message) -> dict[str, Any]:
 
 
 def _event(e: FuEvent) -> dict[str, Any]:
-    return {"fu": e.fu, "start": e.start, "end": e.end, "seq": e.seq, "revision": e.revision,
-            "emitted_at": e.emitted_at}
+    return {
+        "fu": e.fu,
+        "start": e.start,
+        "end": e.end,
+        "seq": e.seq,
+        "revision": e.revision,
+        "emitted_at": e.emitted_at,
+    }
 
 
 # -- wire ------------------------------------------------------------------------------------
+
 
 def wire_vectors(rng: random.Random) -> dict[str, Any]:
     messages: list[wire.Message] = [
@@ -98,8 +105,13 @@ def wire_vectors(rng: random.Random) -> dict[str, Any]:
         records = [96, k, rng.randrange(1000)] + [rng.randrange(64) for _ in range(rng.randrange(1, 12))]
         messages.append(wire.FuBatch(tuple(records)))
         t0 = rng.randrange(100000) / 1000
-        messages.append(wire.Expr(k, rng.choice(wire.EXPR_NAMES),
-                                  ((t0, 0.0), (t0 + 0.08, round(rng.random() * 255) / 255), (t0 + 0.3, 0.0))))
+        messages.append(
+            wire.Expr(
+                k,
+                rng.choice(wire.EXPR_NAMES),
+                ((t0, 0.0), (t0 + 0.08, round(rng.random() * 255) / 255), (t0 + 0.3, 0.0)),
+            )
+        )
     frames = [{"hex": wire.encode(m).hex(), "fields": _fields(m)} for m in messages]
     # The map forms of the compact messages parse too.
     import msgpack  # type: ignore[import-untyped]
@@ -113,19 +125,28 @@ def wire_vectors(rng: random.Random) -> dict[str, Any]:
         data = msgpack.packb(f, use_bin_type=True)
         frames.append({"hex": data.hex(), "fields": _fields(wire.parse(data))})
     bad: list[bytes] = [
-        b"", b"\xc1", b"\x93\x11\x01", msgpack.packb([0x11, -1, b"x"]),
-        msgpack.packb({"v": 2, "t": "bye", "reason": ""}), msgpack.packb({"v": 1, "t": "nope"}),
-        msgpack.packb({"v": 1, "t": "bye"}), msgpack.packb({"v": 1, "t": "bye", "reason": "", "x": 1}),
+        b"",
+        b"\xc1",
+        b"\x93\x11\x01",
+        msgpack.packb([0x11, -1, b"x"]),
+        msgpack.packb({"v": 2, "t": "bye", "reason": ""}),
+        msgpack.packb({"v": 1, "t": "nope"}),
+        msgpack.packb({"v": 1, "t": "bye"}),
+        msgpack.packb({"v": 1, "t": "bye", "reason": "", "x": 1}),
         msgpack.packb({"v": 1, "t": "hello", "room": "bad room", "token": "t", "party": "p"}),
         msgpack.packb({"v": 1, "t": "welcome", "id": "a", "room": "r", "peer": 1}),
-        msgpack.packb([0x12] + [2**41]), msgpack.packb([0x13, 0, 999, 0, 0, 0]),
-        msgpack.packb([0x13, 0, 0, 0, 5, 0]), msgpack.packb([0x13, 0, 0, 0, 0, 0, 0, 0]),
-        msgpack.packb([0x13, 0, 0, 0, 0, 256]), msgpack.packb([0x14, 1]),
+        msgpack.packb([0x12] + [2**41]),
+        msgpack.packb([0x13, 0, 999, 0, 0, 0]),
+        msgpack.packb([0x13, 0, 0, 0, 5, 0]),
+        msgpack.packb([0x13, 0, 0, 0, 0, 0, 0, 0]),
+        msgpack.packb([0x13, 0, 0, 0, 0, 256]),
+        msgpack.packb([0x14, 1]),
         msgpack.packb({"v": 1, "t": "ping", "id": 1, "st": {"bad key!": 1.0}}),
         msgpack.packb({"v": 1, "t": "fu", "i": 0, "f": "XX", "s": 0}),
         msgpack.packb({"v": 1, "t": "audio", "i": 0, "m": 0.0, "p": b"", "r": 44100}),
         msgpack.packb({"v": 1, "t": "error", "code": 99, "reason": ""}),
-        msgpack.packb("a string"), msgpack.packb({"v": 1, "t": "peer_left", "reason": "x" * 200}),
+        msgpack.packb("a string"),
+        msgpack.packb({"v": 1, "t": "peer_left", "reason": "x" * 200}),
     ]
     refused = []
     for data in bad:
@@ -135,12 +156,16 @@ def wire_vectors(rng: random.Random) -> dict[str, Any]:
             refused.append({"hex": data.hex(), "error": str(exc)})
         else:
             raise AssertionError(f"frame {data.hex()} should be refused")
-    sent = [{"fields": _fields(m), "hex": wire.encode(m).hex()} for m in messages
-            if isinstance(m, wire.Audio | wire.Expr | wire.Hello | wire.Ping | wire.Pong | wire.Bye)]
+    sent = [
+        {"fields": _fields(m), "hex": wire.encode(m).hex()}
+        for m in messages
+        if isinstance(m, wire.Audio | wire.Expr | wire.Hello | wire.Ping | wire.Pong | wire.Bye)
+    ]
     return {"frames": frames, "refused": refused, "encoded": sent}
 
 
 # -- FU streams, timelines ----------------------------------------------------------------------
+
 
 def _random_fu_events(rng: random.Random, count: int, start: float = 0.0) -> list[list[FuEvent]]:
     """Steps of analysis output: new FUs as they begin, revisions of recent ones, ends at the close."""
@@ -191,8 +216,12 @@ def fu_stream_vectors(rng: random.Random) -> list[dict[str, Any]]:
         streams.append({"batches": batches})
     late = FuStreamDecoder()  # joined late: records before the first SYNC are refused
     records = [5, 3, 4, 64, 2, 96, 9, 50, 7, 10, 2]
-    streams.append({"batches": [{"records": records, "events": [_event(e) for e in late.decode(records)]}],
-                    "refused_before_sync": late.refused_before_sync})
+    streams.append(
+        {
+            "batches": [{"records": records, "events": [_event(e) for e in late.decode(records)]}],
+            "refused_before_sync": late.refused_before_sync,
+        }
+    )
     return streams
 
 
@@ -204,8 +233,12 @@ def timeline_vectors(rng: random.Random) -> list[dict[str, Any]]:
         [("NG", 0.1), ("h", 0.1)],
     ]
     for _ in range(4):
-        specs.append([(rng.choice(SPEECH_FUS + ["rest"]), rng.choice([0.02, 0.04, 0.066, 0.1, 0.25, 0.7]))
-                      for _ in range(rng.randrange(3, 15))])
+        specs.append(
+            [
+                (rng.choice(SPEECH_FUS + ["rest"]), rng.choice([0.02, 0.04, 0.066, 0.1, 0.25, 0.7]))
+                for _ in range(rng.randrange(3, 15))
+            ]
+        )
     for spec in specs:
         for fps in (30.0, 25.0, 60.0):
             spans, t = [], 0.5
@@ -214,17 +247,25 @@ def timeline_vectors(rng: random.Random) -> list[dict[str, Any]]:
                 t += d + (0.05 if rng.random() < 0.2 else 0.0)  # sometimes a gap (rest fills it)
             timeline = Timeline(spans, fps)
             times = [round(0.4 + i * 0.01, 2) for i in range(int((t - 0.2) * 100))]
-            out.append({"fps": fps, "spans": [[s.fu, s.start, s.end] for s in spans], "times": times,
-                        "poses": [timeline.pose_at(x) for x in times]})
+            out.append(
+                {
+                    "fps": fps,
+                    "spans": [[s.fu, s.start, s.end] for s in spans],
+                    "times": times,
+                    "poses": [timeline.pose_at(x) for x in times],
+                }
+            )
     return out
 
 
 # -- jitter buffer, whole receivers ---------------------------------------------------------------
 
+
 def jitter_vectors(rng: random.Random) -> list[dict[str, Any]]:
     out = []
-    for k, (jitter, drift, loss) in enumerate([(0.0, 0.0, 0.0), (0.06, 0.001, 0.02), (0.15, -0.001, 0.05),
-                                               (0.02, 0.0, 0.0)]):
+    for k, (jitter, drift, loss) in enumerate(
+        [(0.0, 0.0, 0.0), (0.06, 0.001, 0.02), (0.15, -0.001, 0.05), (0.02, 0.0, 0.0)]
+    ):
         jb = JitterBuffer(0.02, min_delay=0.1 if k % 2 else 0.0, max_delay=0.4)
         offset = 1000.0 + rng.random()
         arrivals = []
@@ -249,11 +290,18 @@ def jitter_vectors(rng: random.Random) -> list[dict[str, Any]]:
                 i += 1
             frame = jb.pop(now)
             events.append({"pop": now})
-            frames.append(None if frame is None
-                          else [frame.kind, frame.seq, frame.media_time, frame.underrun])
+            frames.append(
+                None if frame is None else [frame.kind, frame.seq, frame.media_time, frame.underrun]
+            )
             now += 0.02
-        out.append({"options": {"min_delay": 0.1 if k % 2 else 0.0, "max_delay": 0.4},
-                    "events": events, "frames": frames, "stats": asdict(jb.stats)})
+        out.append(
+            {
+                "options": {"min_delay": 0.1 if k % 2 else 0.0, "max_delay": 0.4},
+                "events": events,
+                "frames": frames,
+                "stats": asdict(jb.stats),
+            }
+        )
     return out
 
 
@@ -263,7 +311,8 @@ def receiver_vectors(rng: random.Random) -> list[dict[str, Any]]:
     for k in range(4):
         clock = ManualClock(500.0)
         playout = ReceiverPlayout(
-            clock, scheduler=LookAheadScheduler(30.0),
+            clock,
+            scheduler=LookAheadScheduler(30.0),
             jitter_buffer=JitterBuffer(0.02, min_delay=0.10, max_delay=MAX_AUDIO_DELAY),
             decoder=_NullDecoder(),  # type: ignore[arg-type]
         )
@@ -284,8 +333,11 @@ def receiver_vectors(rng: random.Random) -> list[dict[str, Any]]:
                 inputs.append((offset + emitted + 0.01 + rng.random() * 0.02 * k, {"fus": records}))
         for n in range(3):
             t0 = 0.3 + n * 1.7 + rng.random()
-            expr = ExpressionEvent(rng.choice(["smile", "surprise", "blink", "anger", "ZMJ"]),
-                                   ((t0, 0.0), (t0 + 0.2, 0.8), (t0 + 0.9, 0.8), (t0 + 1.3, 0.0)), seq=n)
+            expr = ExpressionEvent(
+                rng.choice(["smile", "surprise", "blink", "anger", "ZMJ"]),
+                ((t0, 0.0), (t0 + 0.2, 0.8), (t0 + 0.9, 0.8), (t0 + 1.3, 0.0)),
+                seq=n,
+            )
             item = {"expr": [expr.seq, expr.name, [list(p) for p in expr.points]]}
             inputs.append((offset + t0 - 0.4, item))
         inputs.sort(key=lambda x: x[0])
@@ -312,13 +364,25 @@ def receiver_vectors(rng: random.Random) -> list[dict[str, Any]]:
             clock.set(now)
             media = playout.media_time()
             pose = playout.pose()
-            timeline_out.append({"show": now, "media": media, "pose": pose,
-                                 "playout_delay": playout.playout_delay,
-                                 "target_delay": playout.jitter_buffer.target_delay})
+            timeline_out.append(
+                {
+                    "show": now,
+                    "media": media,
+                    "pose": pose,
+                    "playout_delay": playout.playout_delay,
+                    "target_delay": playout.jitter_buffer.target_delay,
+                }
+            )
             now = round(now + 1 / 30 + rng.random() * 0.004, 6)
-        out.append({"start": 500.0, "max_delay": MAX_AUDIO_DELAY, "steps": timeline_out,
-                    "scheduler_stats": asdict(playout.scheduler.stats),
-                    "jitter_stats": asdict(playout.jitter_buffer.stats)})
+        out.append(
+            {
+                "start": 500.0,
+                "max_delay": MAX_AUDIO_DELAY,
+                "steps": timeline_out,
+                "scheduler_stats": asdict(playout.scheduler.stats),
+                "jitter_stats": asdict(playout.jitter_buffer.stats),
+            }
+        )
     return out
 
 

@@ -87,7 +87,8 @@ class DisplayPace:
             self._warnings.append(
                 f"this machine draws the face too slowly ({1000 * self.draw_estimate:.0f} ms a frame, frames "
                 f"{1000 * self.lateness:.0f} ms late on average): showing about {shown_fps:.0f} frames a "
-                "second; the sound is unaffected")
+                "second; the sound is unaffected"
+            )
         elif self.slow and shown_fps >= RECOVERED_SHARE * self.fps:
             self.slow = False
             self._slots_seen = 0

@@ -86,7 +86,8 @@ class RenderScale:
         if self._stepped_down:
             self._warnings.append(
                 f"drawing the face at {self.scale:.0%} size to keep {self.fps:.0f} frames a second "
-                f"(frames took {1000 * before:.0f} ms of a {1000 * self.period:.0f} ms slot)")
+                f"(frames took {1000 * before:.0f} ms of a {1000 * self.period:.0f} ms slot)"
+            )
         elif level == 0:
             self._warnings.append("drawing the face at full size again")
         return self.scale
@@ -100,8 +101,11 @@ class RenderScale:
         """For the call's report: the share of frames drawn at each size, and the changes."""
         total = sum(self.frames_at.values())
         return {
-            "frames_at": {f"{size:g}": round(n / total, 4) for size, n in sorted(self.frames_at.items(),
-                                                                              reverse=True)} if total else {},
+            "frames_at": {
+                f"{size:g}": round(n / total, 4) for size, n in sorted(self.frames_at.items(), reverse=True)
+            }
+            if total
+            else {},
             "changes": self.changes,
             "smallest": min(self.frames_at) if self.frames_at else 1.0,
         }

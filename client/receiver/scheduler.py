@@ -217,8 +217,10 @@ class LookAheadScheduler:
         if len(self._mid_needs) < 5:
             value = self.initial_delay
         else:
-            value = max(self._quantile(self._own_needs, self.own_quantile, cap),
-                        self._quantile(self._mid_needs, self.mid_quantile, cap))
+            value = max(
+                self._quantile(self._own_needs, self.own_quantile, cap),
+                self._quantile(self._mid_needs, self.mid_quantile, cap),
+            )
         return min(max(value, self.min_delay), cap)
 
     def _quantile(self, needs: deque[float], q: float, cap: float) -> float:

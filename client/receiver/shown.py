@@ -29,9 +29,11 @@ from .scheduler import LookAheadScheduler
 SAMPLE_RATE_HZ = 100.0
 
 
-def shown_trajectory(events: Sequence[FuEvent], duration: float, *, fps: float = 30.0,
-                     network_delay: float = 0.02) -> np.ndarray:
+def shown_trajectory(
+    events: Sequence[FuEvent], duration: float, *, fps: float = 30.0, network_delay: float = 0.02
+) -> np.ndarray:
     """The mouth shown at 100 Hz of media time over [0, duration): shape (samples, 7)."""
+
     def arrival(e: FuEvent) -> float:
         return (e.emitted_at if e.emitted_at is not None else e.start) + network_delay
 
@@ -63,5 +65,6 @@ def mouth_error(a: np.ndarray, b: np.ndarray) -> MouthError:
     """RMS difference of two 100 Hz mouth trajectories (the shorter length counts)."""
     n = min(len(a), len(b))
     d = a[:n] - b[:n]
-    return MouthError(float(np.sqrt(np.mean(d[:, 0] ** 2))),
-                      float(np.sqrt(np.mean(np.sum(d[:, 1:] ** 2, axis=1)))), n)
+    return MouthError(
+        float(np.sqrt(np.mean(d[:, 0] ** 2))), float(np.sqrt(np.mean(np.sum(d[:, 1:] ** 2, axis=1)))), n
+    )

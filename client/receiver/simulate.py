@@ -115,8 +115,9 @@ def load_reference_spans(path: str | Path) -> list[FuSpan]:
     p = Path(path)
     try:
         doc = json.loads(p.read_text(encoding="utf-8"))
-        phones = [(ph["t"], float(ph["b"]), float(ph["b"]) + float(ph["d"]))
-                  for w in doc["w"] for ph in w["w"]]
+        phones = [
+            (ph["t"], float(ph["b"]), float(ph["b"]) + float(ph["d"])) for w in doc["w"] for ph in w["w"]
+        ]
     except FileNotFoundError:
         raise InvalidInput(f"no reference alignment {p}") from None
     except (OSError, ValueError, KeyError, TypeError) as exc:
@@ -340,8 +341,9 @@ def best_lag(
     return best
 
 
-def _ideal_jaw(events: Sequence[FuEvent], fps: float, start: float, end: float,
-               step: float = 0.001) -> JawTrack:
+def _ideal_jaw(
+    events: Sequence[FuEvent], fps: float, start: float, end: float, step: float = 0.001
+) -> JawTrack:
     """The jaw an ideal receiver shows, every event (final revisions) known in advance."""
     final: dict[int, FuEvent] = {}
     for e in events:
@@ -415,8 +417,14 @@ def simulate(
         if on_audio is not None:
             on_audio(item, pcm)
 
-    receiver = ReceiverPlayout(clock, scheduler=scheduler, jitter_buffer=JitterBuffer(FRAME),
-                               decoder=OpusDecoder(rate), on_audio=heard, start=0.0)
+    receiver = ReceiverPlayout(
+        clock,
+        scheduler=scheduler,
+        jitter_buffer=JitterBuffer(FRAME),
+        decoder=OpusDecoder(rate),
+        on_audio=heard,
+        start=0.0,
+    )
     end_wall = wall(duration) + config.base_delay + 0.6 + 8 * config.jitter
     tick = 1.0 / config.sample_rate
     next_tick = 0.0
@@ -446,8 +454,9 @@ def simulate(
             progress(min(1.0, next_tick / end_wall))
         next_tick = ticks * tick  # from the start, so the ticks do not accumulate rounding
 
-    m2e = np.array([p.at - wall(p.frame.media_time) for p in played
-                    if p.frame is not None and p.frame.kind == "audio"])
+    m2e = np.array(
+        [p.at - wall(p.frame.media_time) for p in played if p.frame is not None and p.frame.kind == "audio"]
+    )
     if m2e.size == 0:
         raise InvalidInput("no audio was played: the recording is shorter than one frame?")
     times = np.asarray(shown_t)
@@ -492,9 +501,13 @@ def simulate(
     )
 
 
-def _against_reference(times: npt.NDArray[np.float64], jaw: npt.NDArray[np.float64],
-                       lips: npt.NDArray[np.float64], reference: Sequence[FuSpan],
-                       fps: float) -> tuple[float, float]:
+def _against_reference(
+    times: npt.NDArray[np.float64],
+    jaw: npt.NDArray[np.float64],
+    lips: npt.NDArray[np.float64],
+    reference: Sequence[FuSpan],
+    fps: float,
+) -> tuple[float, float]:
     """Jaw and lip RMSE of the face shown against the reference alignment's, at the same media times."""
     timeline = LookAheadScheduler(fps)
     for i, span in enumerate(reference):
@@ -502,22 +515,33 @@ def _against_reference(times: npt.NDArray[np.float64], jaw: npt.NDArray[np.float
     ref = [timeline.pose(float(t)) for t in times]
     ref_jaw = np.array([p[JAW] for p in ref])
     ref_lips = np.array([[p[name] for name in MOUTH_MUSCLES] for p in ref])
-    return (float(np.sqrt(np.mean((jaw - ref_jaw) ** 2))),
-            float(np.sqrt(np.mean(np.sum((lips - ref_lips) ** 2, axis=1)))))
+    return (
+        float(np.sqrt(np.mean((jaw - ref_jaw) ** 2))),
+        float(np.sqrt(np.mean(np.sum((lips - ref_lips) ** 2, axis=1)))),
+    )
 
 
-def _stages(played: Sequence[PlayedFrame], arrival: dict[int, float],
-            wall: Callable[[float], float]) -> dict[str, dict[str, float]]:
+def _stages(
+    played: Sequence[PlayedFrame], arrival: dict[int, float], wall: Callable[[float], float]
+) -> dict[str, dict[str, float]]:
     """Mouth-to-ear split into packetisation, network and jitter buffer (p50, p95, ms)."""
-    rows = [(wall(p.frame.media_time), arrival[p.frame.seq], p.at) for p in played
-            if p.frame is not None and p.frame.kind == "audio" and p.frame.seq in arrival]
+    rows = [
+        (wall(p.frame.media_time), arrival[p.frame.seq], p.at)
+        for p in played
+        if p.frame is not None and p.frame.kind == "audio" and p.frame.seq in arrival
+    ]
     if not rows:
         return {}
     capture, arrived, out = (np.array(c) for c in zip(*rows, strict=True))
     sent = capture + FRAME
     stages = {"packetisation": sent - capture, "network": arrived - sent, "jitter_buffer": out - arrived}
-    return {name: {"p50": round(float(np.percentile(v, 50)) * 1000, 2),
-                   "p95": round(float(np.percentile(v, 95)) * 1000, 2)} for name, v in stages.items()}
+    return {
+        name: {
+            "p50": round(float(np.percentile(v, 50)) * 1000, 2),
+            "p95": round(float(np.percentile(v, 95)) * 1000, 2),
+        }
+        for name, v in stages.items()
+    }
 
 
 def write_wav(path: str | Path, blocks: Sequence[Int16Array], rate: int = SAMPLE_RATE) -> None:

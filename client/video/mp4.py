@@ -30,8 +30,15 @@ def _pick(*names: str) -> str:
 class Mp4Writer:
     """Write RGB frames and int16 mono audio to an MP4 file."""
 
-    def __init__(self, path: str | os.PathLike[str], fps: float = 30, width: int = 640, height: int = 480,
-                 audio_rate: int | None = 16000, crf: int = 20) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        fps: float = 30,
+        width: int = 640,
+        height: int = 480,
+        audio_rate: int | None = 16000,
+        crf: int = 20,
+    ) -> None:
         if not fps > 0 or width <= 0 or height <= 0:
             raise InvalidInput(f"bad video format {width}x{height} at {fps} fps")
         if width % 2 or height % 2:
@@ -82,15 +89,20 @@ class Mp4Writer:
         than converting a full-size frame.
         """
         img = np.asarray(rgb)
-        smaller = (img.ndim == 3 and img.shape[2] == 3 and 16 <= img.shape[0] <= self.height
-                   and 16 <= img.shape[1] <= self.width)
+        smaller = (
+            img.ndim == 3
+            and img.shape[2] == 3
+            and 16 <= img.shape[0] <= self.height
+            and 16 <= img.shape[1] <= self.width
+        )
         if not smaller or img.dtype != np.uint8:
             want = (self.height, self.width, 3)
             raise InvalidInput(f"frame must be {want} uint8 (or smaller), got {img.shape} {img.dtype}")
         frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(img), format="rgb24")
         if img.shape[:2] != (self.height, self.width):
-            frame = frame.reformat(width=self.width, height=self.height, format="yuv420p",
-                                   interpolation="BILINEAR")
+            frame = frame.reformat(
+                width=self.width, height=self.height, format="yuv420p", interpolation="BILINEAR"
+            )
         frame.pts = self._frames
         frame.time_base = 1 / self.rate
         self._frames += 1
@@ -132,6 +144,7 @@ class Mp4Writer:
     def __enter__(self) -> Mp4Writer:
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         self.close()

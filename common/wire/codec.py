@@ -125,8 +125,12 @@ def _compact(msg: Message) -> list[Any] | None:
     difference between meeting the bit budgets and not.
     """
     if isinstance(msg, Audio):
-        if (msg.codec == "opus" and msg.rate == 16000 and msg.samples == 320
-                and msg.media_time == msg.seq * msg.samples / msg.rate):
+        if (
+            msg.codec == "opus"
+            and msg.rate == 16000
+            and msg.samples == 320
+            and msg.media_time == msg.seq * msg.samples / msg.rate
+        ):
             return [PROTOCOL_VERSION * 16 + COMPACT_AUDIO, msg.seq, msg.payload]
         return None
     if isinstance(msg, FuBatch):

@@ -53,6 +53,7 @@ _TOKEN_RE = re.compile(r"[A-Za-z0-9_.-]+")
 _WORD_RE = re.compile(r"[A-Za-z0-9._:+-]{1,64}")
 _FU_SET: Final = frozenset(FU_NAMES)
 
+
 def _int(name: str, value: object, lo: int, hi: int) -> int:
     if type(value) is not int:
         raise InvalidField(f"{name} must be an integer, got {type(value).__name__}")
@@ -125,4 +126,3 @@ def _stamps(name: str, value: object) -> dict[str, float]:
 
 def _ms(seconds: float) -> int:
     return int(round(seconds * 1000.0))
-

@@ -295,8 +295,10 @@ def face_chunks(data: bytes) -> list[FaceChunk]:
     if not 0 < len(data) <= MAX_FACE_MODEL_BYTES:
         raise InvalidField(f"a face model is 1..{MAX_FACE_MODEL_BYTES} bytes, got {len(data)}")
     count = -(-len(data) // FACE_CHUNK_BYTES)
-    return [FaceChunk(i, count, len(data), data[i * FACE_CHUNK_BYTES:(i + 1) * FACE_CHUNK_BYTES])
-            for i in range(count)]
+    return [
+        FaceChunk(i, count, len(data), data[i * FACE_CHUNK_BYTES : (i + 1) * FACE_CHUNK_BYTES])
+        for i in range(count)
+    ]
 
 
 @dataclass(frozen=True)
@@ -354,7 +356,18 @@ class Error:
 
 
 Message: TypeAlias = (
-    Hello | Welcome | PeerJoined | PeerLeft | Audio | Fu | FuBatch | Expr | FaceChunk | Ping | Pong | Bye
+    Hello
+    | Welcome
+    | PeerJoined
+    | PeerLeft
+    | Audio
+    | Fu
+    | FuBatch
+    | Expr
+    | FaceChunk
+    | Ping
+    | Pong
+    | Bye
     | Error
 )
 
@@ -363,4 +376,3 @@ MESSAGE_TYPES: Final = (
     Hello.TYPE, Welcome.TYPE, PeerJoined.TYPE, PeerLeft.TYPE, Audio.TYPE, Fu.TYPE,
     FuBatch.TYPE, Expr.TYPE, FaceChunk.TYPE, Ping.TYPE, Pong.TYPE, Bye.TYPE, Error.TYPE,
 )  # fmt: skip
-

@@ -47,8 +47,11 @@ class StaticResponse:
 
 
 def _not_found(path: str) -> StaticResponse:
-    return StaticResponse(http.HTTPStatus.NOT_FOUND, "text/plain; charset=utf-8",
-                          f"not found: {path[:80]} (the page is /, the websocket /ws)\n".encode())
+    return StaticResponse(
+        http.HTTPStatus.NOT_FOUND,
+        "text/plain; charset=utf-8",
+        f"not found: {path[:80]} (the page is /, the websocket /ws)\n".encode(),
+    )
 
 
 @functools.cache

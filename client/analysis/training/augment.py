@@ -43,9 +43,9 @@ def reverberate(x: np.ndarray, rng: np.random.Generator, rt60: float) -> np.ndar
     t = np.arange(n) / RATE
     ir = rng.standard_normal(n) * np.exp(-6.9 * t / rt60)
     ir[0] = 1.0 / max(1e-3, float(rng.uniform(0.3, 1.0)))  # direct-to-reverberant ratio
-    ir /= np.sqrt(np.sum(ir ** 2))
+    ir /= np.sqrt(np.sum(ir**2))
     size = 1 << int(np.ceil(np.log2(len(x) + n)))
-    y = np.fft.irfft(np.fft.rfft(x, size) * np.fft.rfft(ir, size), size)[:len(x)]
+    y = np.fft.irfft(np.fft.rfft(x, size) * np.fft.rfft(ir, size), size)[: len(x)]
     peak = np.max(np.abs(y)) if len(y) else 0.0
     ref = np.max(np.abs(x)) if len(x) else 0.0
     return y * (ref / peak) if peak > 0 else y
@@ -58,10 +58,10 @@ def opus_round_trip(x: np.ndarray, bitrate: int = 20000) -> np.ndarray:
     enc, dec = OpusEncoder(bitrate=bitrate), OpusDecoder()
     pad = (-len(x)) % FRAME_SAMPLES + FRAME_SAMPLES * 2
     data = np.concatenate([x, np.zeros(pad, dtype=np.int16)])
-    out = [dec.decode(enc.encode(data[i:i + FRAME_SAMPLES])) for i in range(0, len(data), FRAME_SAMPLES)]
+    out = [dec.decode(enc.encode(data[i : i + FRAME_SAMPLES])) for i in range(0, len(data), FRAME_SAMPLES)]
     y = np.concatenate(out)
     delay = _opus_delay()
-    return y[delay:delay + len(x)]
+    return y[delay : delay + len(x)]
 
 
 _DELAY: list[int] = []
@@ -74,19 +74,24 @@ def _opus_delay() -> int:
 
         enc, dec = OpusEncoder(), OpusDecoder()
         x = np.zeros(FRAME_SAMPLES * 10, dtype=np.int16)
-        x[FRAME_SAMPLES * 2:FRAME_SAMPLES * 2 + 40] = (8000 * np.hanning(40)).astype(np.int16)
-        y = np.concatenate([dec.decode(enc.encode(x[i:i + FRAME_SAMPLES]))
-                            for i in range(0, len(x), FRAME_SAMPLES)]).astype(np.float64)
-        corr = np.correlate(y, x.astype(np.float64), mode="full")[len(x) - 1:]
-        _DELAY.append(int(np.argmax(corr[:FRAME_SAMPLES * 4])))
+        x[FRAME_SAMPLES * 2 : FRAME_SAMPLES * 2 + 40] = (8000 * np.hanning(40)).astype(np.int16)
+        y = np.concatenate(
+            [dec.decode(enc.encode(x[i : i + FRAME_SAMPLES])) for i in range(0, len(x), FRAME_SAMPLES)]
+        ).astype(np.float64)
+        corr = np.correlate(y, x.astype(np.float64), mode="full")[len(x) - 1 :]
+        _DELAY.append(int(np.argmax(corr[: FRAME_SAMPLES * 4])))
     return _DELAY[0]
 
 
 class Augmenter:
     """Draws and applies one augmentation chain per call; `babble` are other clips' samples."""
 
-    def __init__(self, config: AugmentConfig | None = None, babble: Sequence[np.ndarray] = (),
-                 opus_cache: dict[str, np.ndarray] | None = None) -> None:
+    def __init__(
+        self,
+        config: AugmentConfig | None = None,
+        babble: Sequence[np.ndarray] = (),
+        opus_cache: dict[str, np.ndarray] | None = None,
+    ) -> None:
         self.config = config or AugmentConfig()
         self.babble = list(babble)
         self._opus = opus_cache if opus_cache is not None else {}
@@ -111,7 +116,7 @@ class Augmenter:
             kind = kinds[int(rng.integers(len(kinds)))]
             picks = rng.integers(0, len(self.babble), 5) if kind == "babble" else []
             sources = [self.babble[int(i)] for i in picks]
-            noise = noise_signal(kind, len(x), int(rng.integers(2 ** 31)), sources)
+            noise = noise_signal(kind, len(x), int(rng.integers(2**31)), sources)
             try:
                 x = mix_at_snr(x, noise, float(rng.uniform(*c.snr_db)))
             except ValueError:  # a silent clip: no SNR to set

@@ -28,8 +28,11 @@ from lipsynch.common.errors import InvalidInput
 
 #: The phone classes: PocketSphinx's 39 CMU phones and silence, in output order.
 PHONES: tuple[str, ...] = tuple(
-    "SIL AA AE AH AO AW AY B CH D DH EH ER EY F G HH IH IY JH K L M N NG OW OY P R S SH T TH UH UW V W Y Z ZH"
-    .split())
+    (
+        "SIL AA AE AH AO AW AY B CH D DH EH ER EY F G HH IH IY JH "
+        "K L M N NG OW OY P R S SH T TH UH UW V W Y Z ZH"
+    ).split()
+)
 SIL = 0
 SPLITS_FILE = Path(__file__).resolve().parent.parent / "model" / "splits.tsv"
 

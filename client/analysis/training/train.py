@@ -55,8 +55,9 @@ def _require_torch() -> object:
     try:
         import torch
     except ImportError as exc:
-        raise InvalidInput(f"training needs PyTorch, the `train` extra ({exc}): "
-                           "pip install -e '.[train]'") from None
+        raise InvalidInput(
+            f"training needs PyTorch, the `train` extra ({exc}): pip install -e '.[train]'"
+        ) from None
     return torch
 
 
@@ -86,12 +87,16 @@ def build_model(config: TrainConfig, classes: int) -> object:
     return TorchNet()
 
 
-def export(model: object, config: TrainConfig, mean: np.ndarray, std: np.ndarray,
-           prior: np.ndarray) -> PhoneNet:
+def export(
+    model: object, config: TrainConfig, mean: np.ndarray, std: np.ndarray, prior: np.ndarray
+) -> PhoneNet:
     """The numpy network: batch norm folded into the convolutions, taps reversed to numpy's order."""
     m = model  # a TorchNet
-    w: dict[str, np.ndarray] = {"mean": mean.astype(np.float32), "std": std.astype(np.float32),
-                                "prior": prior.astype(np.float32)}
+    w: dict[str, np.ndarray] = {
+        "mean": mean.astype(np.float32),
+        "std": std.astype(np.float32),
+        "prior": prior.astype(np.float32),
+    }
 
     def fold(conv: object, bn: object) -> tuple[np.ndarray, np.ndarray]:
         weight = conv.weight.detach().double().numpy()  # type: ignore[attr-defined]
@@ -127,8 +132,9 @@ def _samples(path: Path) -> np.ndarray:
     return _AUDIO[key]
 
 
-def epoch_data(clips: Sequence[LabelledClip], seed: int, epoch: int,
-               augment: AugmentConfig | None) -> list[tuple[np.ndarray, np.ndarray]]:
+def epoch_data(
+    clips: Sequence[LabelledClip], seed: int, epoch: int, augment: AugmentConfig | None
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """(features, targets) of every clip, each augmented by its own seeded draw (none: clean)."""
     out = []
     babble = [_samples(c.audio) for c in clips[:: max(1, len(clips) // 200)]]
@@ -142,8 +148,9 @@ def epoch_data(clips: Sequence[LabelledClip], seed: int, epoch: int,
     return out
 
 
-def noisy_data(clips: Sequence[LabelledClip], snr_db: float, kind: str = "babble",
-               seed: int = 7) -> list[tuple[np.ndarray, np.ndarray]]:
+def noisy_data(
+    clips: Sequence[LabelledClip], snr_db: float, kind: str = "babble", seed: int = 7
+) -> list[tuple[np.ndarray, np.ndarray]]:
     from lipsynch.client.analysis.noise import mix_at_snr, noise_signal
 
     babble = [_samples(c.audio) for c in clips]
@@ -152,7 +159,7 @@ def noisy_data(clips: Sequence[LabelledClip], snr_db: float, kind: str = "babble
         x = _samples(clip.audio)
         rng = np.random.default_rng([seed, i])
         sources = [babble[int(j)] for j in rng.integers(0, len(babble), 5)]
-        x = mix_at_snr(x, noise_signal(kind, len(x), int(rng.integers(2 ** 31)), sources), snr_db)
+        x = mix_at_snr(x, noise_signal(kind, len(x), int(rng.integers(2**31)), sources), snr_db)
         feats = log_mel(x)
         out.append((feats, frame_targets(load_doc(clip.label), len(feats), str(clip.label))))
     return out
@@ -160,12 +167,14 @@ def noisy_data(clips: Sequence[LabelledClip], snr_db: float, kind: str = "babble
 
 # -- training ------------------------------------------------------------------------------------
 
-def _chunks(data: Sequence[tuple[np.ndarray, np.ndarray]], order: np.ndarray,
-            chunk: int) -> tuple[np.ndarray, np.ndarray]:
+
+def _chunks(
+    data: Sequence[tuple[np.ndarray, np.ndarray]], order: np.ndarray, chunk: int
+) -> tuple[np.ndarray, np.ndarray]:
     feats = np.concatenate([data[i][0] for i in order])
     targets = np.concatenate([data[i][1] for i in order])
     n = len(feats) // chunk
-    return (feats[:n * chunk].reshape(n, chunk, BANDS), targets[:n * chunk].reshape(n, chunk))
+    return (feats[: n * chunk].reshape(n, chunk, BANDS), targets[: n * chunk].reshape(n, chunk))
 
 
 def frame_accuracy(net: PhoneNet, data: Sequence[tuple[np.ndarray, np.ndarray]]) -> float:
@@ -175,16 +184,21 @@ def frame_accuracy(net: PhoneNet, data: Sequence[tuple[np.ndarray, np.ndarray]])
     for feats, targets in data:
         logp = net.forward(feats)
         guess = logp[a:].argmax(axis=1)
-        want = targets[:len(targets) - a]
+        want = targets[: len(targets) - a]
         right += int(np.sum(guess == want))
         total += len(want)
     return right / max(1, total)
 
 
-def train(train_clips: Sequence[LabelledClip], dev_clips: Sequence[LabelledClip], out: Path,
-          config: TrainConfig, resume: bool = False,
-          log: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
-          stop_after: int | None = None) -> dict[str, object]:
+def train(
+    train_clips: Sequence[LabelledClip],
+    dev_clips: Sequence[LabelledClip],
+    out: Path,
+    config: TrainConfig,
+    resume: bool = False,
+    log: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
+    stop_after: int | None = None,
+) -> dict[str, object]:
     """Train, checkpointing into `out` after every epoch; returns the history.
 
     `stop_after` ends the run after that many epochs of the schedule (as an
@@ -201,8 +215,10 @@ def train(train_clips: Sequence[LabelledClip], dev_clips: Sequence[LabelledClip]
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)  # type: ignore[attr-defined]
     history: dict[str, object] = {"config": _jsonable(asdict(config)), "epochs": []}
     start_epoch = 0
-    log(f"{len(train_clips)} training clips, {len(dev_clips)} development clips; "
-        f"{sum(p.numel() for p in model.parameters())} parameters")  # type: ignore[attr-defined]
+    log(
+        f"{len(train_clips)} training clips, {len(dev_clips)} development clips; "
+        f"{sum(p.numel() for p in model.parameters())} parameters"
+    )  # type: ignore[attr-defined]
     clean = epoch_data(train_clips, config.seed, -1, None)
     feats_all = np.concatenate([f for f, _ in clean])
     mean, std = feats_all.mean(axis=0), feats_all.std(axis=0) + 1e-3
@@ -221,9 +237,13 @@ def train(train_clips: Sequence[LabelledClip], dev_clips: Sequence[LabelledClip]
     dev_noisy = noisy_data(dev_clips, 10.0)
     steps_per_epoch = max(1, sum(len(f) for f, _ in clean) // (config.chunk * config.batch))
     total_steps = steps_per_epoch * config.epochs
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=config.lr, total_steps=total_steps,
-                                                pct_start=0.1, last_epoch=start_epoch * steps_per_epoch - 1
-                                                if start_epoch else -1)
+    sched = torch.optim.lr_scheduler.OneCycleLR(
+        opt,
+        max_lr=config.lr,
+        total_steps=total_steps,
+        pct_start=0.1,
+        last_epoch=start_epoch * steps_per_epoch - 1 if start_epoch else -1,
+    )
     if resume and checkpoint.exists():
         sched.load_state_dict(state["scheduler"])
     mean_t, std_t = torch.tensor(mean), torch.tensor(std)
@@ -248,11 +268,11 @@ def train(train_clips: Sequence[LabelledClip], dev_clips: Sequence[LabelledClip]
             model.train()  # type: ignore[attr-defined]
             losses = []
             for s in range(min(steps_per_epoch, len(batches) // config.batch)):
-                idx = batches[s * config.batch:(s + 1) * config.batch]
+                idx = batches[s * config.batch : (s + 1) * config.batch]
                 x = (torch.from_numpy(x_all[idx]) - mean_t) / std_t
                 y = torch.from_numpy(y_all[idx])
                 logits = model(x.transpose(1, 2).float())  # type: ignore[operator]
-                loss = loss_fn(logits[:, :, a:], y[:, :y.shape[1] - a])
+                loss = loss_fn(logits[:, :, a:], y[:, : y.shape[1] - a])
                 opt.zero_grad()
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)  # type: ignore[attr-defined]
@@ -263,18 +283,33 @@ def train(train_clips: Sequence[LabelledClip], dev_clips: Sequence[LabelledClip]
             model.eval()  # type: ignore[attr-defined]
             net = export(model, config, mean, std, prior)
             dev_acc, dev_noisy_acc = frame_accuracy(net, dev), frame_accuracy(net, dev_noisy)
-            row = {"epoch": epoch + 1, "loss": float(np.mean(losses)), "dev_acc": dev_acc,
-                   "dev_acc_10db_babble": dev_noisy_acc, "seconds": round(time.monotonic() - t0, 1)}
+            row = {
+                "epoch": epoch + 1,
+                "loss": float(np.mean(losses)),
+                "dev_acc": dev_acc,
+                "dev_acc_10db_babble": dev_noisy_acc,
+                "seconds": round(time.monotonic() - t0, 1),
+            }
             history["epochs"].append(row)  # type: ignore[union-attr]
-            log(f"epoch {epoch + 1}/{config.epochs}: loss {row['loss']:.3f}, dev frame accuracy "
-                f"{dev_acc:.3f} clean, {dev_noisy_acc:.3f} at 10 dB babble ({row['seconds']} s)")
+            log(
+                f"epoch {epoch + 1}/{config.epochs}: loss {row['loss']:.3f}, dev frame accuracy "
+                f"{dev_acc:.3f} clean, {dev_noisy_acc:.3f} at 10 dB babble ({row['seconds']} s)"
+            )
             if dev_acc > best:
                 best = dev_acc
                 net.save(out / "best.npz")
             net.save(out / "last.npz")
-            torch.save({"model": model.state_dict(), "optimizer": opt.state_dict(),  # type: ignore[attr-defined]
-                        "scheduler": sched.state_dict(), "epoch": epoch, "history": history,
-                        "torch_rng": torch.get_rng_state()}, out / "checkpoint.tmp")
+            torch.save(
+                {
+                    "model": model.state_dict(),
+                    "optimizer": opt.state_dict(),  # type: ignore[attr-defined]
+                    "scheduler": sched.state_dict(),
+                    "epoch": epoch,
+                    "history": history,
+                    "torch_rng": torch.get_rng_state(),
+                },
+                out / "checkpoint.tmp",
+            )
             (out / "checkpoint.tmp").replace(checkpoint)
             (out / "history.json").write_text(json.dumps(history, indent=2) + "\n", encoding="utf-8")
     return history
@@ -282,4 +317,3 @@ def train(train_clips: Sequence[LabelledClip], dev_clips: Sequence[LabelledClip]
 
 def _jsonable(d: dict[str, object]) -> dict[str, object]:
     return json.loads(json.dumps(d, default=lambda o: list(o) if isinstance(o, tuple) else str(o)))
-
