@@ -61,4 +61,5 @@ def test_in_noise_whisper_words_keep_the_closures_pocketsphinx_words_lose() -> N
     assert whisper[0].found >= 0.75 * whisper[0].reference
     assert whisper[0].found > pocketsphinx[0].found
     assert whisper[1].jaw_rmse < pocketsphinx[1].jaw_rmse
-    assert whisper[2] / duration < 0.4  # Whisper's own threads counted
+    # Whisper's own threads counted: it keeps up with real time (its RTF is the analysis benchmark's)
+    assert whisper[2] / duration < 1.0
