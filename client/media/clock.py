@@ -192,7 +192,7 @@ class DeviceAudioClock:
 
     def start(self) -> None:
         try:
-            import sounddevice as sd  # type: ignore[import-untyped]
+            import sounddevice as sd
         except OSError as exc:  # the PortAudio library itself is missing
             raise DeviceError(f"no audio output: {exc}") from None
         try:

@@ -134,7 +134,7 @@ class OpusDecoder:
         return self._decimate(wide)
 
     def _decimate(self, wide: npt.NDArray[np.float64]) -> Int16Array:
-        padded = np.concatenate([self._history, wide])
+        padded: npt.NDArray[np.float64] = np.concatenate([self._history, wide])
         filtered = np.convolve(padded, self._taps, mode="valid")
         self._history = padded[len(padded) - (len(self._taps) - 1) :]
         out = filtered[self._phase :: self._factor]

@@ -13,9 +13,12 @@ import os
 from fractions import Fraction
 from pathlib import Path
 from types import TracebackType
+from typing import cast
 
 import av
 import numpy as np
+from av.audio.stream import AudioStream
+from av.video.stream import VideoStream
 
 from lipsynch.common.errors import InvalidInput, RenderError
 
@@ -55,7 +58,8 @@ class Mp4Writer:
         except OSError as exc:
             raise InvalidInput(f"cannot write {self.path}: {exc.strerror or exc}") from exc
         codec = _pick("libx264", "mpeg4")
-        self._video = self._container.add_stream(codec, rate=self.rate)
+        # the codec name is chosen at run time, so the stubs cannot tell it is a video codec
+        self._video = cast(VideoStream, self._container.add_stream(codec, rate=self.rate))
         self._video.width, self._video.height = self.width, self.height
         self._video.pix_fmt = "yuv420p"
         if codec == "libx264":
@@ -64,11 +68,12 @@ class Mp4Writer:
             self._video.options = {"crf": str(crf), "preset": "veryfast", "threads": "1"}
         else:
             self._video.bit_rate = 2_000_000
-        self._audio = None
+        self._audio: AudioStream | None = None
         if audio_rate:
             audio_codec = _pick("aac", "libopus")
             rate = audio_rate if audio_codec == "aac" else 48000
-            self._audio = self._container.add_stream(audio_codec, rate=rate, layout="mono")
+            # as for the video stream: the stubs cannot tell the name is an audio codec
+            self._audio = cast(AudioStream, self._container.add_stream(audio_codec, rate=rate, layout="mono"))
         self._frames = 0
         self._samples = 0
         self._closed = False
