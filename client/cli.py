@@ -25,7 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "analyst": ("lipsynch.client.commands.analyst", "make FUs for browser parties (the analysis service)"),
     "loopback": ("lipsynch.client.commands.loopback", "a two-party call through a local server, recorded"),
     "server": ("lipsynch.server.cli", "run the call relay (websockets)"),
-    "token": ("lipsynch.server.token_cli", "mint the token for a room"),
+    "token": ("lipsynch.server.auth.cli", "mint the token for a room"),
     "analyze": ("lipsynch.client.commands.analyze", "stream a recording through the phoneme analysis"),
     "eval": ("lipsynch.client.commands.eval", "score the analysis against reference alignments"),
     "label": ("lipsynch.client.commands.label", "label speech with phone times (forced alignment)"),

@@ -297,7 +297,7 @@ async def _run_load(
     import msgpack
 
     from lipsynch.common.wire import SERVER_RX_PING, Hello, Ping, encode
-    from lipsynch.server.tokens import mint_token
+    from lipsynch.server.auth.tokens import mint_token
 
     loop = asyncio.get_running_loop()
     audio_t, fu_t, expr_t = _templates()

@@ -20,8 +20,8 @@ import sys
 import time
 import timeit
 
-from lipsynch.server.keys import KeyRing, SigningKey
-from lipsynch.server.tokens import TokenRefused, TokenVerifier, mint_token
+from lipsynch.server.auth.keys import KeyRing, SigningKey
+from lipsynch.server.auth.tokens import TokenRefused, TokenVerifier, mint_token
 
 TARGET_US = 50.0
 

@@ -9,10 +9,10 @@ audio or recognition packages. `RelayCore` is the logic without sockets;
         server.url, server.token_for("room1")
 """
 
+from .auth.keys import KeyRing, SigningKey, load_key_source
+from .auth.tokens import TokenRefused, TokenVerifier, mint_token
 from .config import ServerConfig
-from .keys import KeyRing, SigningKey, load_key_source
 from .relay import RelayServer, serve
-from .tokens import TokenRefused, TokenVerifier, mint_token
 
 __all__ = [
     "KeyRing", "RelayServer", "ServerConfig", "SigningKey", "TokenRefused", "TokenVerifier",

@@ -57,10 +57,10 @@ from typing import Any
 
 from lipsynch.common.errors import ClusterUnavailable, InvalidInput, LipsynchError, ListenFailed
 
+from .auth.keys import load_key_source
+from .auth.tokens import CLOCK_SKEW
 from .config import DEFAULT_PORT, ServerConfig
-from .keys import load_key_source
 from .relay import RelayServer
-from .tokens import CLOCK_SKEW
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

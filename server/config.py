@@ -10,8 +10,8 @@ from pathlib import Path
 from lipsynch.common.errors import InvalidInput
 from lipsynch.common.wire import MAX_MESSAGE_BYTES
 
-from .keys import MIN_KEY_BYTES, generate_secret
-from .tokens import CLOCK_SKEW
+from .auth.keys import MIN_KEY_BYTES, generate_secret
+from .auth.tokens import CLOCK_SKEW
 
 DEFAULT_PORT = 8765
 WS_PATH = "/ws"
@@ -31,10 +31,10 @@ class ServerConfig:
     #: The key access tokens are signed with, when there is no key file. Default: a fresh random one
     #: (use `RelayServer.token_for`).
     secret: bytes = field(default_factory=generate_secret, repr=False)
-    #: A key file (`keys.py`): `RelayServer` reads it instead of `secret`, and rereads it when it
+    #: A key file (`auth/keys.py`): `RelayServer` reads it instead of `secret`, and rereads it when it
     #: changes (rotation).
     key_file: Path | None = None
-    #: A file of revoked jtis (`denylist.py`), which `RelayServer` rereads when it changes.
+    #: A file of revoked jtis (`auth/denylist.py`), which `RelayServer` rereads when it changes.
     denylist_file: Path | None = None
     #: Admit old-style room tokens (an HMAC of the room name) for a transition period.
     accept_room_tokens: bool = False

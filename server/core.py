@@ -11,7 +11,7 @@ which judges a token's time window by the system clock. Key changes and
 revocations come in as events too (`tokens.keys = ...`, `revoke(jtis)`).
 
 On a node of a cluster (`node` set: relays sharing rooms through Redis,
-see `cluster.py`) a room's seats are held in Redis, so a hello returns a
+see `cluster/protocol.py`) a room's seats are held in Redis, so a hello returns a
 `Claim` for the adapter to carry out and the party joins when `claimed`
 hands back the outcome; its peer may sit on another node, and then the
 frames it sends leave as `Forward` records for that node (validated, rate
@@ -65,13 +65,13 @@ from lipsynch.common.wire import (
 )  # fmt: skip
 
 from . import close_codes
-from .cluster import FRAME, JOINED, LEFT, ClaimOutcome, Granted, Member, Record, RoomBusy, RoomFull
+from .auth.keys import KeyRing
+from .auth.tokens import DEFAULT_TTL, TokenRefused, TokenVerifier
+from .cluster.protocol import FRAME, JOINED, LEFT, ClaimOutcome, Granted, Member, Record, RoomBusy, RoomFull
 from .config import ServerConfig
-from .keys import KeyRing
 from .metrics import RelayMetrics
 from .rate_limit import RateLimiter, Verdict
 from .send_queue import QUEUED, QueuedFrame, SendQueue
-from .tokens import DEFAULT_TTL, TokenRefused, TokenVerifier
 
 log = logging.getLogger("lipsynch.server")
 

@@ -13,7 +13,7 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from .cluster import RedisLink
+from .cluster.protocol import RedisLink
 
 #: Relay-latency bucket upper bounds, seconds (server receive -> written to the peer's socket).
 LATENCY_BUCKETS: tuple[float, ...] = (

@@ -12,7 +12,7 @@ stopping, or once the cluster's Redis has been unreachable for longer than
 `ServerConfig.redis_grace`) and ``GET /metrics`` (Prometheus text); every
 other GET is the web participant (`web.static_files`: the page at ``/``).
 The websocket endpoint is ``/ws``. With `ServerConfig.redis_url` the relay
-is one node of a cluster (`redis_cluster.RedisCluster` carries the core's
+is one node of a cluster (`cluster.redis_adapter.RedisCluster` carries the core's
 claims, releases and forwards).
 
     async with RelayServer(ServerConfig(port=0)) as server:
@@ -42,14 +42,14 @@ from lipsynch.common.errors import InvalidInput
 from lipsynch.common.wire import Error, encode
 
 from . import close_codes
+from .auth.denylist import Denylist, FileDenylist, NoDenylist
+from .auth.keys import KeyRing
+from .auth.tokens import DEFAULT_TTL, TokenVerifier
 from .config import WS_PATH, ServerConfig
 from .connection import RelayConnection
 from .core import Action, Claim, Close, Forward, RelayCore, Release, Wake
-from .denylist import Denylist, FileDenylist, NoDenylist
-from .keys import KeyRing
 from .metrics import RelayMetrics
 from .send_queue import QueuedFrame, SendQueue
-from .tokens import DEFAULT_TTL, TokenVerifier
 from .watched_file import WatchedFile
 from .web import static_files
 
@@ -94,7 +94,7 @@ class RelayServer:
         keys = self._read_keys() if self._key_file is not None else None
         self._redis_denylist: Any = None
         if denylist is None and cfg.redis_denylist and cfg.redis_url:
-            from .redis_denylist import RedisDenylist
+            from .auth.redis_denylist import RedisDenylist
 
             denylist = self._redis_denylist = RedisDenylist(cfg.redis_url)
         if denylist is None:
@@ -108,7 +108,7 @@ class RelayServer:
         self.core = RelayCore(self.config, self.metrics, wall_clock, tokens, node=self.node)
         self.cluster: Any = None
         if cfg.redis_url and self.node is not None:
-            from .redis_cluster import RedisCluster  # only a cluster node needs redis-py
+            from .cluster.redis_adapter import RedisCluster  # only a cluster node needs redis-py
 
             self.metrics.cluster.enabled = True
             self.metrics.cluster.link.grace = cfg.redis_grace

@@ -24,7 +24,8 @@ from lipsynch.common.wire import (
     parse,
 )
 from lipsynch.server import close_codes
-from lipsynch.server.cluster import (
+from lipsynch.server.auth.tokens import mint_token
+from lipsynch.server.cluster.protocol import (
     FRAME,
     JOINED,
     LEFT,
@@ -39,7 +40,6 @@ from lipsynch.server.cluster import (
 )
 from lipsynch.server.config import ServerConfig
 from lipsynch.server.core import Claim, Close, Forward, RelayCore, Release
-from lipsynch.server.tokens import mint_token
 
 SECRET = b"0123456789abcdef0123456789abcdef"
 

@@ -8,9 +8,9 @@ from pathlib import Path
 
 from lipsynch.client.call.loopback import LoopbackOptions, sender_command
 from lipsynch.client.cli import command_parser
+from lipsynch.server.auth.tokens import mint_room_token
 from lipsynch.server.config import ServerConfig
 from lipsynch.server.core import RelayCore
-from lipsynch.server.tokens import mint_room_token
 
 
 def test_every_room_and_token_parse_back() -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from lipsynch.common.errors import MalformedMessage
-from lipsynch.server.resp import RespError, RespReader, command
+from lipsynch.server.cluster.resp import RespError, RespReader, command
 
 
 def test_a_command_is_an_array_of_bulk_strings():
@@ -37,7 +37,7 @@ async def test_a_publish_reaches_a_subscriber_through_a_real_redis_that_wants_a_
 
     import redis.asyncio as redis
 
-    from lipsynch.server.redis_pubsub import connect
+    from lipsynch.server.cluster.pubsub import connect
 
     from .processes import RedisProcess
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from lipsynch.common.wire import Audio, FuBatch, Hello, PeerJoined, PeerLeft, Ping, Welcome, encode, parse
 from lipsynch.server import close_codes
+from lipsynch.server.auth.tokens import mint_token
 from lipsynch.server.config import ServerConfig
 from lipsynch.server.core import ANALYST, WANTS_ANALYST, Close, RelayCore
-from lipsynch.server.tokens import mint_token
 
 SECRET = b"0123456789abcdef0123456789abcdef"
 

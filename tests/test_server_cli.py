@@ -77,7 +77,7 @@ async def test_the_server_needs_none_of_the_client_packages():
     script = (
         "import sys\n"
         f"for name in {blocked!r}: sys.modules[name] = None\n"
-        "import lipsynch.server.cli, lipsynch.server.token_cli, lipsynch.server\n"
+        "import lipsynch.server.cli, lipsynch.server.auth.cli, lipsynch.server\n"
         "from lipsynch.client.cli import available_commands\n"
         "assert {'server', 'token'} <= set(available_commands())\n"
         "print('ok')\n"

@@ -22,11 +22,11 @@ from lipsynch.common.wire import (
     parse,
 )
 from lipsynch.server import close_codes
+from lipsynch.server.auth.tokens import mint_token
 from lipsynch.server.config import ServerConfig
 from lipsynch.server.core import Close, RelayCore, Wake
 from lipsynch.server.rate_limit import RateLimiter, TokenBucket, Verdict
 from lipsynch.server.send_queue import QueuedFrame, SendQueue
-from lipsynch.server.tokens import mint_token
 
 SECRET = b"0123456789abcdef0123456789abcdef"
 

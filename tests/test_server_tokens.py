@@ -17,9 +17,9 @@ from websockets.asyncio.client import ClientConnection, connect
 
 from lipsynch.common.wire import Fu, PeerJoined, PeerLeft, Welcome, encode, parse
 from lipsynch.server import RelayServer, ServerConfig, close_codes
-from lipsynch.server.denylist import MemoryDenylist
-from lipsynch.server.keys import SigningKey
-from lipsynch.server.tokens import CLOCK_SKEW, mint_room_token, mint_token
+from lipsynch.server.auth.denylist import MemoryDenylist
+from lipsynch.server.auth.keys import SigningKey
+from lipsynch.server.auth.tokens import CLOCK_SKEW, mint_room_token, mint_token
 
 WAIT = 5.0
 K1 = SigningKey("k1", b"relay-key-one-0123456789abcdef0123456789")

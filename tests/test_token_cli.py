@@ -18,7 +18,7 @@ from lipsynch.client.cli import main
 from lipsynch.common.errors import InvalidInput, InvalidSpec
 from lipsynch.common.wire import Hello, PeerJoined, Welcome, encode, parse
 from lipsynch.server import RelayServer, ServerConfig, close_codes
-from lipsynch.server.tokens import mint_token
+from lipsynch.server.auth.tokens import mint_token
 
 REPO = Path(__file__).resolve().parent.parent
 CLI = [sys.executable, "-m", "lipsynch.client.cli"]
@@ -169,7 +169,7 @@ async def test_the_server_flags_reach_the_relay(tmp_path):
             assert line, "the server exited before listening"
             if "lipsynch relay on " in line:
                 url = line.split("lipsynch relay on ", 1)[1].split()[0]
-        from lipsynch.server.tokens import mint_room_token
+        from lipsynch.server.auth.tokens import mint_room_token
 
         a, welcome = await join(url, "room1", mint_room_token(SECRET_A.encode(), "room1"), "alice")
         assert isinstance(welcome, Welcome)  # --accept-room-tokens

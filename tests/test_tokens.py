@@ -14,18 +14,18 @@ import pytest
 from lipsynch.common.errors import InvalidInput, InvalidToken
 from lipsynch.common.wire import MAX_TOKEN_CHARS, Hello, encode, parse
 from lipsynch.server import close_codes
-from lipsynch.server.config import ServerConfig
-from lipsynch.server.core import Close, RelayCore
-from lipsynch.server.denylist import FileDenylist, parse_denylist
-from lipsynch.server.keys import SECRET_ENV, KeyRing, SigningKey, load_key_source
-from lipsynch.server.token_cli import parse_ttl
-from lipsynch.server.tokens import (
+from lipsynch.server.auth.cli import parse_ttl
+from lipsynch.server.auth.denylist import FileDenylist, parse_denylist
+from lipsynch.server.auth.keys import SECRET_ENV, KeyRing, SigningKey, load_key_source
+from lipsynch.server.auth.tokens import (
     CLOCK_SKEW,
     TokenRefused,
     TokenVerifier,
     mint_room_token,
     mint_token,
 )
+from lipsynch.server.config import ServerConfig
+from lipsynch.server.core import Close, RelayCore
 
 K1 = SigningKey("k1", b"first-key-0123456789abcdef0123456789")
 K2 = SigningKey("k2", b"second-key-0123456789abcdef012345678")

@@ -110,8 +110,8 @@ class RelayProcess:
         return f"http://127.0.0.1:{self.port}"
 
     def token_for(self, room: str) -> str:
-        from lipsynch.server.keys import load_key_source
-        from lipsynch.server.tokens import mint_token
+        from lipsynch.server.auth.keys import load_key_source
+        from lipsynch.server.auth.tokens import mint_token
 
         return mint_token(load_key_source(self.secret_file).ring.signing_key(), room)
 

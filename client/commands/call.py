@@ -217,7 +217,7 @@ def _check_writable(path: Path) -> None:
 
 def _party_for_token(token: str, room: str, party: str | None) -> str:
     """The party name to join as; a token for another room or party fails here, not at the server."""
-    from lipsynch.server.tokens import ANY_PARTY, unverified_claims
+    from lipsynch.server.auth.tokens import ANY_PARTY, unverified_claims
 
     claims = unverified_claims(token) or {}
     sub, token_room = claims.get("sub"), claims.get("room")

@@ -1,4 +1,4 @@
-"""A relay node's asyncio adapter to its cluster's Redis (redis-py; the frames: `redis_pubsub`).
+"""A relay node's asyncio adapter to its cluster's Redis (redis-py; the frames: `pubsub`).
 
 Three tasks, each with one job:
 
@@ -10,7 +10,7 @@ Three tasks, each with one job:
   peers are on still beat, and tells those parties when one does not;
 - **membership**: carries out `Claim`s (one Lua script: drop members whose
   node is gone, refuse a full room, take the seat) and `Release`s in order;
-- **channels**: keeps two raw RESP connections (`redis_pubsub`) open, one
+- **channels**: keeps two raw RESP connections (`pubsub`) open, one
   that publishes and one subscribed to this node's channel, and opens them
   again after any failure.
 
@@ -42,7 +42,9 @@ from redis.exceptions import RedisError
 
 from lipsynch.common.errors import ClusterUnavailable, MalformedMessage
 
-from .cluster import (
+from ..core import Action, Claim, Forward, RelayCore, Release
+from ..metrics import ClusterMetrics
+from .protocol import (
     FRAME,
     Granted,
     Keys,
@@ -54,10 +56,8 @@ from .cluster import (
     decode_batch,
     encode_batch,
 )
-from .core import Action, Claim, Forward, RelayCore, Release
-from .metrics import ClusterMetrics
-from .redis_pubsub import RespConnection
-from .redis_pubsub import connect as resp_connect
+from .pubsub import RespConnection
+from .pubsub import connect as resp_connect
 from .resp import Reply, RespError, command
 
 log = logging.getLogger("lipsynch.server.cluster")

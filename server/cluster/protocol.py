@@ -1,7 +1,7 @@
 """What relay nodes sharing one Redis say to each other, and when a node counts as gone; no I/O.
 
 Several relay processes (nodes) share their rooms through Redis
-(`redis_cluster.RedisCluster` is the asyncio adapter). This module is the
+(`redis_adapter.RedisCluster` is the asyncio adapter). This module is the
 part that needs no socket:
 
 - **Keys.** ``PREFIX:node:ID`` exists while node ID beats (it is set with a
