@@ -67,7 +67,21 @@ from lipsynch.common.wire import (
 from . import close_codes
 from .auth.keys import KeyRing
 from .auth.tokens import DEFAULT_TTL, TokenRefused, TokenVerifier
-from .cluster.protocol import FRAME, JOINED, LEFT, ClaimOutcome, Granted, Member, Record, RoomBusy, RoomFull
+from .cluster.protocol import (
+    FRAME,
+    JOINED,
+    LEFT,
+    Claim,
+    ClaimOutcome,
+    Forward,
+    Granted,
+    Member,
+    Record,
+    Release,
+    RemotePeer,
+    RoomBusy,
+    RoomFull,
+)
 from .config import ServerConfig
 from .metrics import RelayMetrics
 from .rate_limit import RateLimiter, Verdict
@@ -104,40 +118,7 @@ class Close:
     reason: str
 
 
-@dataclass(frozen=True)
-class Claim:
-    """Take a seat in `room` across the cluster for `member` (then call `RelayCore.claimed`)."""
-
-    conn_id: int
-    room: str
-    member: Member
-
-
-@dataclass(frozen=True)
-class Release:
-    """Give back `party_id`'s seat in `room` across the cluster."""
-
-    room: str
-    party_id: str
-
-
-@dataclass(frozen=True)
-class Forward:
-    """Send `record` to the node `node` (a frame, a join or a leave for a party there)."""
-
-    node: str
-    record: Record
-
-
 Action = Wake | Close | Claim | Release | Forward
-
-
-@dataclass(frozen=True)
-class RemotePeer:
-    """The other party of a room when it is connected to another node."""
-
-    node: str
-    party_id: str
 
 
 @dataclass(eq=False)

@@ -45,12 +45,13 @@ from . import close_codes
 from .auth.denylist import Denylist, FileDenylist, NoDenylist
 from .auth.keys import KeyRing
 from .auth.tokens import DEFAULT_TTL, TokenVerifier
+from .auth.watched_file import WatchedFile
+from .cluster.protocol import Claim, Forward, Release
 from .config import WS_PATH, ServerConfig
 from .connection import RelayConnection
-from .core import Action, Claim, Close, Forward, RelayCore, Release, Wake
+from .core import Action, Close, RelayCore, Wake
 from .metrics import RelayMetrics
 from .send_queue import QueuedFrame, SendQueue
-from .watched_file import WatchedFile
 from .web import static_files
 
 log = logging.getLogger("lipsynch.server")

@@ -22,7 +22,7 @@ from typing import Protocol
 
 from lipsynch.common.errors import InvalidInput
 
-from ..watched_file import WatchedFile
+from .watched_file import WatchedFile
 
 log = logging.getLogger("lipsynch.server")
 

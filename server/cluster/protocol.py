@@ -88,6 +88,42 @@ class Member:
         return cls(node.decode("utf-8", "replace"), party_id, introduction)
 
 
+@dataclass(frozen=True)
+class RemotePeer:
+    """The other party of a room when it is connected to another node."""
+
+    node: str
+    party_id: str
+
+
+# ------------------------------------------------------------------------------ the core's requests
+
+
+@dataclass(frozen=True)
+class Claim:
+    """Take a seat in `room` across the cluster for `member` (then call `RelayCore.claimed`)."""
+
+    conn_id: int
+    room: str
+    member: Member
+
+
+@dataclass(frozen=True)
+class Release:
+    """Give back `party_id`'s seat in `room` across the cluster."""
+
+    room: str
+    party_id: str
+
+
+@dataclass(frozen=True)
+class Forward:
+    """Send `record` to the node `node` (a frame, a join or a leave for a party there)."""
+
+    node: str
+    record: Record
+
+
 # ------------------------------------------------------------------------------ claim outcomes
 
 

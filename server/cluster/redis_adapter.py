@@ -32,8 +32,9 @@ import asyncio
 import contextlib
 import logging
 import time
+from collections import Counter
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Generic, Protocol, TypeVar
 
 import redis.asyncio as redis
 from redis.asyncio.retry import Retry
@@ -42,14 +43,18 @@ from redis.exceptions import RedisError
 
 from lipsynch.common.errors import ClusterUnavailable, MalformedMessage
 
-from ..core import Action, Claim, Forward, RelayCore, Release
-from ..metrics import ClusterMetrics
 from .protocol import (
     FRAME,
+    Claim,
+    ClaimOutcome,
+    Forward,
     Granted,
     Keys,
     Member,
     Record,
+    RedisLink,
+    Release,
+    RemotePeer,
     RoomBusy,
     RoomFull,
     Unavailable,
@@ -103,17 +108,72 @@ MAX_HOLD = 0.0005
 RECONNECT_INTERVAL = 0.1
 _FAILURES = (RedisError, OSError, asyncio.TimeoutError)
 
+#: What the core's events return; the adapter hands them to `apply` unread.
+ActionT = TypeVar("ActionT")
 
-class RedisCluster:
+
+class Drops(Protocol):
+    def drop(self, kind: str, reason: str) -> None: ...
+
+
+class NodeCore(Protocol[ActionT]):
+    """What the adapter asks of the relay's core (`core.RelayCore`, which imports this folder)."""
+
+    @property
+    def metrics(self) -> Drops: ...
+
+    def members(self) -> list[tuple[str, Member, RemotePeer | None]]: ...
+
+    def remote_nodes(self) -> set[str]: ...
+
+    def claimed(self, claim: Claim, outcome: ClaimOutcome) -> list[ActionT]: ...
+
+    def remote_record(self, node: str, record: Record, now: float) -> list[ActionT]: ...
+
+    def node_lost(self, node: str) -> list[ActionT]: ...
+
+    def remote_gone(self, party_id: str, remote_party_id: str, reason: str) -> list[ActionT]: ...
+
+
+class Observes(Protocol):
+    def observe(self, value: float) -> None: ...
+
+
+class NodeMetrics(Protocol):
+    """What the adapter counts (`metrics.ClusterMetrics`)."""
+
+    publishes: int
+    nodes_lost: int
+
+    @property
+    def link(self) -> RedisLink: ...
+
+    @property
+    def messages(self) -> Counter[str]: ...
+
+    @property
+    def bytes(self) -> Counter[str]: ...
+
+    @property
+    def roundtrip(self) -> Observes: ...
+
+    @property
+    def publish(self) -> Observes: ...
+
+    @property
+    def transit(self) -> Observes: ...
+
+
+class RedisCluster(Generic[ActionT]):
     """This node's membership, heartbeat and cross-node traffic through one Redis."""
 
     def __init__(
         self,
         url: str,
         node: str,
-        core: RelayCore,
-        apply: Callable[[list[Action]], None],
-        metrics: ClusterMetrics,
+        core: NodeCore[ActionT],
+        apply: Callable[[list[ActionT]], None],
+        metrics: NodeMetrics,
         *,
         heartbeat: float = 0.5,
         node_ttl: float = 2.0,
