@@ -9,6 +9,7 @@ are where the lips are in the mesh.
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 #: Height of the lip parting line, and half the mouth's width (lip corners).
 MOUTH_Y = -0.50
@@ -80,24 +81,32 @@ def upper_lip_outline(x: np.ndarray) -> np.ndarray:
     """Height above the parting line of the upper lip's outline (with a Cupid's bow)."""
     r = np.clip(np.abs(x) / MOUTH_HALF_WIDTH, 0.0, 1.0)
     bow = 0.018 * np.exp(-((np.abs(x) - 0.055) ** 2) / 0.0009) - 0.012 * np.exp(-(x**2) / 0.0006)
-    return (UPPER_LIP_HEIGHT * (1 - r**2.2) ** 0.6 + bow * (1 - r)).astype(np.float32)
+    height: npt.NDArray[np.float32] = (UPPER_LIP_HEIGHT * (1 - r**2.2) ** 0.6 + bow * (1 - r)).astype(
+        np.float32
+    )
+    return height
 
 
 def lower_lip_outline(x: np.ndarray) -> np.ndarray:
     """Depth below the parting line of the lower lip's outline."""
     r = np.clip(np.abs(x) / MOUTH_HALF_WIDTH, 0.0, 1.0)
-    return (LOWER_LIP_HEIGHT * (1 - r**2.0) ** 0.7).astype(np.float32)
+    depth: npt.NDArray[np.float32] = (LOWER_LIP_HEIGHT * (1 - r**2.0) ** 0.7).astype(np.float32)
+    return depth
 
 
 def smoothstep(e0: float | np.ndarray, e1: float | np.ndarray, x: np.ndarray) -> np.ndarray:
     t = np.clip((x - e0) / (e1 - e0), 0.0, 1.0)
-    return t * t * (3 - 2 * t)
+    step: np.ndarray = t * t * (3 - 2 * t)
+    return step
 
 
 def hairline(x: np.ndarray) -> np.ndarray:
     """Height of the front hairline over model x (it recedes at the temples)."""
     ax = np.abs(x)
-    return (0.80 + 0.04 * np.cos(x * 3.0) - 1.1 * np.clip(ax - 0.45, 0.0, None) ** 1.2).astype(np.float32)
+    height: npt.NDArray[np.float32] = (
+        0.80 + 0.04 * np.cos(x * 3.0) - 1.1 * np.clip(ax - 0.45, 0.0, None) ** 1.2
+    ).astype(np.float32)
+    return height
 
 
 def hair_amount(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -106,4 +115,5 @@ def hair_amount(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     top = smoothstep(-0.018, 0.018, y - hairline(x))
     front_edge = 0.67 - 0.25 * np.clip(y, 0.0, 0.5)  # sideburns narrow toward the ears
     sides = smoothstep(front_edge - 0.02, front_edge + 0.02, ax) * smoothstep(-0.12, -0.02, y)
-    return np.clip(np.maximum(top, sides), 0.0, 1.0).astype(np.float32)
+    amount: npt.NDArray[np.float32] = np.clip(np.maximum(top, sides), 0.0, 1.0).astype(np.float32)
+    return amount

@@ -40,7 +40,8 @@ def _field(name: str, displacement: np.ndarray, threshold: float = 1e-5) -> Musc
 
 def _lateral(x: np.ndarray, half_width: float) -> np.ndarray:
     """1 at the middle of the mouth, 0 from `half_width` out (smooth)."""
-    return np.clip(1.0 - (x / half_width) ** 2, 0.0, 1.0) ** 1.5
+    weight: np.ndarray = np.clip(1.0 - (x / half_width) ** 2, 0.0, 1.0) ** 1.5
+    return weight
 
 
 def tongue_field(mesh: FaceMesh) -> MuscleField:

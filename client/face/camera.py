@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+import numpy.typing as npt
 
 
 @dataclass(frozen=True)
@@ -30,12 +31,13 @@ class Camera:
     def zoom(self, factor: float) -> Camera:
         return replace(self, distance=min(max(self.distance * factor, 2.5), 15.0))
 
-    def eye(self) -> np.ndarray:
+    def eye(self) -> npt.NDArray[np.float64]:
         yaw, pitch = math.radians(self.yaw_deg), math.radians(self.pitch_deg)
         offset = np.array([math.sin(yaw) * math.cos(pitch), math.sin(pitch), math.cos(yaw) * math.cos(pitch)])
-        return np.asarray(self.target) + self.distance * offset
+        position: npt.NDArray[np.float64] = np.asarray(self.target) + self.distance * offset
+        return position
 
-    def view(self) -> np.ndarray:
+    def view(self) -> npt.NDArray[np.float64]:
         eye = self.eye()
         f = np.asarray(self.target) - eye
         f /= np.linalg.norm(f)
@@ -47,7 +49,7 @@ class Camera:
         m[:3, 3] = -m[:3, :3] @ eye
         return m
 
-    def projection(self, aspect: float) -> np.ndarray:
+    def projection(self, aspect: float) -> npt.NDArray[np.float64]:
         t = 1.0 / math.tan(math.radians(self.fov_deg) / 2)
         n, f = self.near, self.far
         m = np.zeros((4, 4))
@@ -58,12 +60,13 @@ class Camera:
         m[3, 2] = -1.0
         return m
 
-    def view_projection(self, aspect: float) -> np.ndarray:
+    def view_projection(self, aspect: float) -> npt.NDArray[np.float64]:
         return self.projection(aspect) @ self.view()
 
-    def project(self, points: np.ndarray, width: int, height: int) -> np.ndarray:
+    def project(self, points: np.ndarray, width: int, height: int) -> npt.NDArray[np.float64]:
         """(N, 2) pixel coordinates (x right, y down) of model points."""
         pts = np.atleast_2d(np.asarray(points, np.float64))
         clip = np.c_[pts, np.ones(len(pts))] @ self.view_projection(width / height).T
         ndc = clip[:, :2] / clip[:, 3:4]
-        return np.c_[(ndc[:, 0] + 1) * 0.5 * width, (1 - ndc[:, 1]) * 0.5 * height]
+        pixels: npt.NDArray[np.float64] = np.c_[(ndc[:, 0] + 1) * 0.5 * width, (1 - ndc[:, 1]) * 0.5 * height]
+        return pixels

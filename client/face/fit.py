@@ -26,6 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 from PIL import Image, ImageDraw, ImageFilter
 
 from lipsynch.common.errors import InvalidInput
@@ -91,7 +92,8 @@ def compose_atlas(
     for tile in ("lid", "neck"):  # the lids, neck and ears are skin too
         u0, v0, u1, v1 = A.TILES[tile]
         atlas[int(v0 * SIZE) : int(v1 * SIZE), int(u0 * SIZE) : int(u1 * SIZE)] *= gain
-    return (np.clip(atlas, 0.0, 1.0) * 255 + 0.5).astype(np.uint8)
+    pixels: npt.NDArray[np.uint8] = (np.clip(atlas, 0.0, 1.0) * 255 + 0.5).astype(np.uint8)
+    return pixels
 
 
 #: Rows (atlas pixels) over which the hair above the photo's forehead fades in.
@@ -118,7 +120,8 @@ def _hair_above(
     rows = np.arange(alpha.shape[0], dtype=np.float32)[:, None]
     above = A.smoothstep(top + 0.5 * HAIR_FADE_ROWS, top - 0.5 * HAIR_FADE_ROWS, rows)
     columns = A.smoothstep(0.5, 0.9, alpha.max(axis=0))[None, :]  # no hard edge where the photo ends
-    return (strength * above * columns).astype(np.float32)
+    hair: npt.NDArray[np.float32] = (strength * above * columns).astype(np.float32)
+    return hair
 
 
 def _head_grid(step: int) -> tuple[np.ndarray, np.ndarray]:
@@ -213,7 +216,8 @@ class MouthClosing:
     def jaw_at(self, x: np.ndarray) -> np.ndarray:
         """The jaw's drop at columns x (pixels)."""
         taper = np.clip(1.0 - ((x - self.centre_x) / self.jaw_half_width) ** 2, 0.0, 1.0)
-        return self.jaw * taper
+        drop: np.ndarray = self.jaw * taper
+        return drop
 
     def _lines(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """At columns x: the split line, the lips' gap, the jaw's drop, the lower lip's closed outline,
@@ -270,7 +274,8 @@ def _increasing(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _complex(points: np.ndarray) -> np.ndarray:
-    return points[:, 0] + 1j * points[:, 1]
+    z: np.ndarray = points[:, 0] + 1j * points[:, 1]
+    return z
 
 
 @dataclass(frozen=True)
@@ -291,11 +296,13 @@ class Similarity:
 
     def to_model(self, points: np.ndarray) -> np.ndarray:
         z = self.a * (points[:, 0] - 1j * points[:, 1]) + self.b
-        return np.c_[z.real, z.imag]
+        xy: np.ndarray = np.c_[z.real, z.imag]
+        return xy
 
     def to_photo(self, points: np.ndarray) -> np.ndarray:
         q = (_complex(points) - self.b) / self.a
-        return np.c_[q.real, -q.imag]
+        xy: np.ndarray = np.c_[q.real, -q.imag]
+        return xy
 
 
 def _anchors(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -422,7 +429,8 @@ def delight(colour: np.ndarray, alpha: np.ndarray, tone: tuple[float, float, flo
     cast = np.where((w > 1e-3)[..., None], cast, tone_chroma)
     shift = np.stack([_upsample(tone_chroma[k] - cast[..., k], luminance.shape) for k in range(3)], axis=-1)
     rgb = rgb + (CAST_REMOVED * shift * alpha[..., None]) * rgb.sum(axis=-1, keepdims=True)
-    return np.maximum(rgb, 0.0) * gain[..., None].astype(np.float32)
+    delit: np.ndarray = np.maximum(rgb, 0.0) * gain[..., None].astype(np.float32)
+    return delit
 
 
 def _blur(values: np.ndarray, sigma: float) -> np.ndarray:
@@ -487,7 +495,8 @@ def _upsample(values: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     fy, fx = (ys - y0)[:, None], (xs - x0)[None, :]
     top = values[y0][:, x0] * (1 - fx) + values[y0][:, x1] * fx
     bottom = values[y1][:, x0] * (1 - fx) + values[y1][:, x1] * fx
-    return top * (1 - fy) + bottom * fy
+    resampled: np.ndarray = top * (1 - fy) + bottom * fy
+    return resampled
 
 
 def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -497,12 +506,13 @@ def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     x0, y0 = np.floor(xi).astype(int), np.floor(yi).astype(int)
     x1, y1 = np.minimum(x0 + 1, w - 1), np.minimum(y0 + 1, h - 1)
     fx, fy = (xi - x0)[..., None], (yi - y0)[..., None]
-    return (
+    sampled: np.ndarray = (
         img[y0, x0] * (1 - fx) * (1 - fy)
         + img[y0, x1] * fx * (1 - fy)
         + img[y1, x0] * (1 - fx) * fy
         + img[y1, x1] * fx * fy
     )
+    return sampled
 
 
 # ------------------------------------------------- the default head's landmarks

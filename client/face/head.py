@@ -57,7 +57,8 @@ def _profile(y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _gauss(x: np.ndarray, y: np.ndarray, x0: float, y0: float, sx: float, sy: float) -> np.ndarray:
-    return np.exp(-((x - x0) ** 2) / (2 * sx * sx) - ((y - y0) ** 2) / (2 * sy * sy))
+    bump: np.ndarray = np.exp(-((x - x0) ** 2) / (2 * sx * sx) - ((y - y0) ** 2) / (2 * sy * sy))
+    return bump
 
 
 def _lip_profile(u: np.ndarray, fullness: float) -> np.ndarray:
@@ -66,7 +67,10 @@ def _lip_profile(u: np.ndarray, fullness: float) -> np.ndarray:
     Rolled in at the parting line, fullest about a third of the way out.
     """
     u = np.maximum(u, 0.0)
-    return fullness * (1 - np.exp(-u / 0.12)) * np.exp(-((u / 0.95) ** 2)) - 0.022 * np.exp(-u / 0.06)
+    bulge: np.ndarray = fullness * (1 - np.exp(-u / 0.12)) * np.exp(-((u / 0.95) ** 2)) - 0.022 * np.exp(
+        -u / 0.06
+    )
+    return bulge
 
 
 def sculpt(x: np.ndarray, y: np.ndarray) -> np.ndarray:

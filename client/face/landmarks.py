@@ -92,7 +92,7 @@ def eye_centres(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 @lru_cache(maxsize=2)
 def _mesh(checker: bool) -> Any:
     with _quiet_stderr():
-        import mediapipe as mp  # type: ignore[import-untyped]
+        import mediapipe as mp
 
         return mp.solutions.face_mesh.FaceMesh(
             static_image_mode=True, max_num_faces=3, refine_landmarks=checker, min_detection_confidence=0.5
@@ -120,7 +120,7 @@ def _quiet_stderr() -> Any:
 def available() -> bool:
     """Whether the detector's package (the `photo` extra) is installed."""
     try:
-        import mediapipe  # type: ignore[import-untyped]  # noqa: F401
+        import mediapipe  # noqa: F401
     except ImportError:
         return False
     return True

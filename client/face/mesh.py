@@ -151,7 +151,8 @@ def assemble(parts: Sequence[MeshPart]) -> FaceMesh:
 def _normal_z(positions: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     p0, p1, p2 = (positions[triangles[:, k]] for k in range(3))
     n = np.cross(p1 - p0, p2 - p0)
-    return n[:, 2] / np.maximum(np.linalg.norm(n, axis=1), 1e-12)
+    normal_z: np.ndarray = n[:, 2] / np.maximum(np.linalg.norm(n, axis=1), 1e-12)
+    return normal_z
 
 
 def outward(positions: np.ndarray, triangles: np.ndarray) -> np.ndarray:

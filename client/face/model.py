@@ -264,7 +264,7 @@ class FaceModel:
     def deform(self, pose: Mapping[str, float]) -> np.ndarray:
         """(V, 3) float32 vertex positions for `pose` (keys from `PARAMETERS`; missing = relaxed)."""
         p = _clean(pose)
-        out = self._rest + combine(self.fields, p, self._rest.shape[0])
+        out: np.ndarray = self._rest + combine(self.fields, p, self._rest.shape[0])
         add_articulators(out, self.articulators, p)
         angle = math.radians(A.model_jaw_degrees(p[JAW]))
         if angle > 0.0:

@@ -20,7 +20,7 @@ import os
 import struct
 from typing import Any
 
-import msgpack  # type: ignore[import-untyped]
+import msgpack  # type: ignore[import-untyped]  # msgpack ships neither stubs nor py.typed
 import numpy as np
 from PIL import Image
 
@@ -48,7 +48,7 @@ def encode(fit: FaceFit) -> bytes:
     for quality in QUALITIES:
         buf = io.BytesIO()
         Image.fromarray(fit.crop, "RGBA").save(buf, format="WEBP", quality=quality, method=4)
-        body = msgpack.packb(
+        body: bytes = msgpack.packb(
             {
                 "shape": np.asarray(fit.shape, "<f4").tobytes(),
                 "tone": [float(v) for v in fit.tone],

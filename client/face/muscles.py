@@ -34,6 +34,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+import numpy.typing as npt
 
 Side = Literal["both", "upper", "lower"]
 
@@ -50,7 +51,7 @@ class LinearMuscle:
     side: Side = "both"
     bulge: float = 0.0  # outward bulge per unit of sliding (volume kept, see `build_fields`)
 
-    def field(self, rest: np.ndarray) -> np.ndarray:
+    def field(self, rest: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         a = np.asarray(self.attachment, np.float64)
         axis = np.asarray(self.insertion, np.float64) - a
         length = float(np.linalg.norm(axis))
@@ -69,7 +70,8 @@ class LinearMuscle:
             np.where(dist <= rf, np.cos((dist - rs) / (rf - rs) * np.pi / 2), 0.0),
         )
         toward = -rel / safe[:, None]
-        return toward * (self.strength * angular * radial)[:, None]
+        pull: npt.NDArray[np.float64] = toward * (self.strength * angular * radial)[:, None]
+        return pull
 
 
 @dataclass(frozen=True)
@@ -82,7 +84,7 @@ class SheetMuscle:
     side: Side = "both"
     bulge: float = 0.0
 
-    def field(self, rest: np.ndarray) -> np.ndarray:
+    def field(self, rest: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         o = np.asarray(self.origin, np.float64)
         axis = np.asarray(self.insertion, np.float64) - o
         length = float(np.linalg.norm(axis))
@@ -113,7 +115,7 @@ class SphincterMuscle:
     side: Side = "both"
     bulge: float = 0.0
 
-    def field(self, rest: np.ndarray) -> np.ndarray:
+    def field(self, rest: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         c = np.asarray(self.centre, np.float64)
         dx = (rest[:, 0] - c[0]) / self.semi_axes[0]
         dy = (rest[:, 1] - c[1]) / self.semi_axes[1]
@@ -125,7 +127,7 @@ class SphincterMuscle:
         toward[:, 0] = -(rest[:, 0] - c[0])
         toward[:, 1] = -(rest[:, 1] - c[1]) * 0.35
         norm = np.maximum(np.linalg.norm(toward, axis=1, keepdims=True), 1e-9)
-        out = toward / norm * (self.strength * fall)[:, None]
+        out: npt.NDArray[np.float64] = toward / norm * (self.strength * fall)[:, None]
         out[:, 2] += self.forward * fall_z
         return out
 

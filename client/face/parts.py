@@ -17,14 +17,16 @@ def lid_edge_deg(azimuth_deg: np.ndarray, upper: bool) -> np.ndarray:
     """Elevation of a lid's edge across the eye: arched in the middle, meeting at the corners."""
     s = np.clip(np.abs(azimuth_deg) / LID_SPAN_DEG, 0.0, 1.0)
     middle = UPPER_LID_OPEN_DEG if upper else LOWER_LID_EDGE_DEG
-    return LID_CORNER_DEG + (middle - LID_CORNER_DEG) * (1 - s**2) ** 0.7
+    edge: np.ndarray = LID_CORNER_DEG + (middle - LID_CORNER_DEG) * (1 - s**2) ** 0.7
+    return edge
 
 
 def _shell(centre: np.ndarray, radius: float, elevations: np.ndarray, azimuths: np.ndarray) -> np.ndarray:
     """Points of a sphere patch: elevation about the x axis (0 = facing +z), azimuth about y."""
     E, Z = np.meshgrid(elevations, azimuths, indexing="ij")
     d = np.stack([np.cos(E) * np.sin(Z), np.sin(E), np.cos(E) * np.cos(Z)], -1)
-    return (centre + radius * d).reshape(-1, 3)
+    points: np.ndarray = (centre + radius * d).reshape(-1, 3)
+    return points
 
 
 def eye_centres(skin_z_at_eye: float) -> np.ndarray:
@@ -172,7 +174,7 @@ def ear_relief(u: np.ndarray, v: np.ndarray, r: np.ndarray) -> np.ndarray:
     """
     lobe = A.smoothstep(-0.10, -0.18, v)  # the lobe: soft, no rim
     back = 0.5 - 0.5 * u / 0.15  # the ear stands off the head more at its back
-    h = 0.012 + 0.045 * back * np.clip(r, 0.0, 1.0)
+    h: np.ndarray = 0.012 + 0.045 * back * np.clip(r, 0.0, 1.0)
     h += 0.026 * np.exp(-(((r - 0.86) / 0.07) ** 2)) * (1 - lobe)  # helix
     h -= 0.012 * np.exp(-(((r - 0.70) / 0.05) ** 2)) * (1 - lobe)  # scapha
     h += 0.014 * np.exp(-(((r - 0.52) / 0.07) ** 2)) * A.smoothstep(-0.1, 0.05, v)  # antihelix

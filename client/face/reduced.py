@@ -16,7 +16,7 @@ from collections.abc import Callable
 
 import moderngl
 
-from .scene import load_shader
+from .scene import load_shader, uniform
 
 #: The smallest share of each side a face is drawn at (a 640x480 frame: 320x240).
 MIN_SCALE = 0.5
@@ -73,7 +73,7 @@ class ReducedDraw:
         self.ctx.viewport = (0, 0, size[0], size[1])
         self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
         self._color.use(0)
-        self.program["u_image"].value = 0
+        uniform(self.program, "u_image").value = 0
         self.vao.render(moderngl.TRIANGLES, vertices=3)
         self.ctx.enable(moderngl.DEPTH_TEST)
 

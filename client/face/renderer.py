@@ -27,7 +27,8 @@ Backend = Literal["headless", "glfw"]
 def create_headless_context() -> moderngl.Context:
     """A standalone OpenGL 3.3+ context through EGL (no display needed)."""
     try:
-        return moderngl.create_standalone_context(backend="egl", require=330)
+        # the stubs type every keyword setting as a dict; the backend is a name
+        return moderngl.create_standalone_context(backend="egl", require=330)  # type: ignore[arg-type]
     except Exception as exc:  # moderngl raises plain Exception for a missing EGL/driver
         raise DeviceError(f"cannot create a headless OpenGL context through EGL: {exc}") from exc
 
@@ -64,7 +65,9 @@ class FaceRenderer:
         self._reduced: ReducedDraw | None = None
         if backend == "headless":
             self.ctx = create_headless_context()
-            self._fbo = self.ctx.simple_framebuffer((self.width, self.height), components=3)
+            self._fbo: moderngl.Framebuffer | None = self.ctx.simple_framebuffer(
+                (self.width, self.height), components=3
+            )
             size = (self.width, self.height)
             self._msaa = (
                 self.ctx.simple_framebuffer(size, components=3, samples=samples) if samples > 1 else None
@@ -164,7 +167,7 @@ class FaceRenderer:
                     if fbo is not None:
                         fbo.release()
             self.ctx.release()
-            self.ctx = None  # type: ignore[assignment]
+            self.ctx = None  # type: ignore[assignment]  # closed: only an open renderer uses its context
 
     def __enter__(self) -> FaceRenderer:
         return self

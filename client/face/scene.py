@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from importlib import resources
+from typing import cast
 
 import moderngl
 import numpy as np
@@ -25,6 +26,13 @@ KEY_LIGHT_DIR = (0.0, 0.55, 1.0)
 def load_shader(name: str) -> str:
     folder = resources.files("lipsynch.client.face").joinpath("shaders")
     return folder.joinpath(name).read_text(encoding="utf-8")
+
+
+def uniform(program: moderngl.Program, name: str) -> moderngl.Uniform:
+    """The uniform `name` of `program`."""
+    # a program's members are typed as any kind (uniform, block, attribute, varying); the shaders
+    # here declare every name looked up this way as a plain uniform
+    return cast(moderngl.Uniform, program[name])
 
 
 class FaceScene:
@@ -88,18 +96,20 @@ class FaceScene:
         framebuffer.use()
         framebuffer.clear(depth=1.0)
         ctx.viewport = (0, 0, width, height)
-        ctx.depth_mask = True
+        # a moderngl Context has no depth_mask (a Framebuffer has): these three assignments only set a
+        # Python attribute, and GL keeps writing depth
+        ctx.depth_mask = True  # type: ignore[attr-defined]  # see above
         ctx.depth_func = "<"
         ctx.enable(moderngl.DEPTH_TEST)
         self.positions.write(np.ascontiguousarray(positions, dtype="f4").tobytes())
         self.normals.write(np.ascontiguousarray(normals, dtype="f4").tobytes())
         vp = camera.view_projection(width / height)
-        self.program["u_view_projection"].write(vp.T.astype("f4").tobytes())
-        self.program["u_eye"].value = tuple(float(v) for v in camera.eye())
-        self.program["u_key_dir"].value = KEY_LIGHT_DIR
+        uniform(self.program, "u_view_projection").write(vp.T.astype("f4").tobytes())
+        uniform(self.program, "u_eye").value = tuple(float(v) for v in camera.eye())
+        uniform(self.program, "u_key_dir").value = KEY_LIGHT_DIR
         assert self.texture is not None
         self.texture.use(0)
-        self.program["u_texture"].value = 0
+        uniform(self.program, "u_texture").value = 0
         mesh = self.model.mesh
         closed = mesh.closed_triangles
         ctx.enable(moderngl.CULL_FACE)
@@ -112,9 +122,9 @@ class FaceScene:
         self.vao.render(moderngl.TRIANGLES, vertices=3 * (self._triangle_count - closed), first=3 * closed)
         # the background last, on the far plane: only the pixels the face left empty are shaded
         ctx.depth_func = "<="
-        ctx.depth_mask = False
+        ctx.depth_mask = False  # type: ignore[attr-defined]  # not a Context property (see above)
         self.background_vao.render(moderngl.TRIANGLES, vertices=3)
-        ctx.depth_mask = True
+        ctx.depth_mask = True  # type: ignore[attr-defined]  # not a Context property (see above)
         ctx.depth_func = "<"
 
     def release(self) -> None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
+import numpy.typing as npt
 
 from . import anatomy as A
 
@@ -38,7 +39,8 @@ def smooth_noise(
     spectrum = np.fft.rfft2(white) * np.exp(-((fx**2 + (fy * stretch) ** 2) * (scale**2) * 4))
     out = np.fft.irfft2(spectrum, s=shape)
     out = out + out[:, ::-1]
-    return ((out - out.mean()) / (out.std() + 1e-9)).astype(np.float32)
+    noise: npt.NDArray[np.float32] = ((out - out.mean()) / (out.std() + 1e-9)).astype(np.float32)
+    return noise
 
 
 def _soft(edge_distance: np.ndarray, width: float) -> np.ndarray:
@@ -47,7 +49,8 @@ def _soft(edge_distance: np.ndarray, width: float) -> np.ndarray:
 
 
 def _mix(base: np.ndarray, colour: np.ndarray, amount: np.ndarray) -> np.ndarray:
-    return base * (1 - amount[..., None]) + colour * amount[..., None]
+    mixed: np.ndarray = base * (1 - amount[..., None]) + colour * amount[..., None]
+    return mixed
 
 
 def _paint_head(h: int, w: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -173,7 +176,8 @@ def _paint_teeth(S: np.ndarray, T: np.ndarray) -> np.ndarray:
     gum_low = A.smoothstep(0.88, 0.92, T)
     img = _mix(img, np.array([0.74, 0.40, 0.42], np.float32), np.maximum(gum_up, gum_low))
     darker_sides = A.smoothstep(0.3, 0.0, np.minimum(S, 1 - S))
-    return img * (1 - 0.35 * darker_sides)[..., None]
+    shaded: np.ndarray = img * (1 - 0.35 * darker_sides)[..., None]
+    return shaded
 
 
 def _paint_tongue(S: np.ndarray, T: np.ndarray, rng: np.random.Generator) -> np.ndarray:

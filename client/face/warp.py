@@ -13,6 +13,7 @@ same map at both ends of a call.
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 #: Reach of one landmark's pull, in model units (1 = 10 cm).
 SIGMA = 0.14
@@ -35,8 +36,8 @@ class LandmarkWarp:
         kernel = self._kernel(src)
         self.weights = np.linalg.solve(kernel + ridge * np.eye(len(src)), residual)
 
-    def _kernel(self, points: np.ndarray) -> np.ndarray:
-        d2 = ((points[:, None, :] - self.sources[None, :, :]) ** 2).sum(axis=-1)
+    def _kernel(self, points: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        d2: npt.NDArray[np.float64] = ((points[:, None, :] - self.sources[None, :, :]) ** 2).sum(axis=-1)
         return np.exp(-d2 / (2 * self.sigma * self.sigma))
 
     def __call__(self, points: np.ndarray) -> np.ndarray:

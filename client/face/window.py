@@ -193,7 +193,7 @@ class FaceWindow:
             self._reduced.release()
         self.ctx.release()
         glfw.destroy_window(self._window)
-        self._window = None
+        self._window = None  # type: ignore[assignment]  # closed: only an open window uses it
         glfw.terminate()
 
     def __enter__(self) -> FaceWindow:
