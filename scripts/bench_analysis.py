@@ -38,10 +38,13 @@ from pathlib import Path
 
 import numpy as np
 
-from lipsynch.client.analysis.evaluation import NoiseSpec, find_clips, score, stream_events, total
 from lipsynch.client.analysis.frontend import FrontEndConfig
-from lipsynch.client.analysis.measures import final_spans, open_mouth_seconds
-from lipsynch.client.analysis.noise import (
+from lipsynch.client.analysis.offline import analyze_offline
+from lipsynch.client.analysis.recognizer import SearchSettings
+from lipsynch.client.analysis.streaming import LIVE_CALL, PHONE_SEARCH_CALL, AnalyzerConfig
+from lipsynch.client.audio.files import read_audio_file
+from lipsynch.client.measurement.evaluation import NoiseSpec, find_clips, score, stream_events, total
+from lipsynch.client.measurement.noise import (
     at_dbfs,
     clipped,
     dc_offset,
@@ -50,10 +53,7 @@ from lipsynch.client.analysis.noise import (
     peak_dbfs,
     telephone,
 )
-from lipsynch.client.analysis.offline import analyze_offline
-from lipsynch.client.analysis.recognizer import SearchSettings
-from lipsynch.client.analysis.streaming import LIVE_CALL, PHONE_SEARCH_CALL, AnalyzerConfig
-from lipsynch.client.audio.files import read_audio_file
+from lipsynch.client.measurement.scores import final_spans, open_mouth_seconds
 
 VARIANTS = {
     "stream allphone": AnalyzerConfig(search="allphone"),
@@ -163,14 +163,14 @@ def confusions(args: argparse.Namespace) -> int:
     """The recogniser's FUs against the reference's, frame by frame: the most frequent confusions."""
     from collections import Counter
 
-    from lipsynch.client.analysis.training.data import read_splits
+    from lipsynch.client.training.data import read_splits
 
     if args.labels:
         wanted = {f"{c}:{s}" for (c, s), split in read_splits().items() if split == "test"}
         clips = [c for c in find_clips([args.labels], args.audio) if c.speaker in wanted]
     else:
         clips = find_clips(args.paths)
-    from lipsynch.client.analysis.reference import load_reference
+    from lipsynch.client.measurement.reference import load_reference
     from lipsynch.common.fu import CLOSED_FUS as closed
 
     def fu_at(spans: list, t: float) -> str:
@@ -211,7 +211,7 @@ def confusions(args: argparse.Namespace) -> int:
 
 
 def recogniser_table(args: argparse.Namespace) -> int:
-    from lipsynch.client.analysis.training.data import read_splits
+    from lipsynch.client.training.data import read_splits
 
     sets = {"librivox": find_clips(args.paths)}
     if args.labels:

@@ -24,10 +24,11 @@ DEFAULT_PHOTO = REPO / "tests" / "data" / "photos" / "astronaut.jpg"
 
 
 def measure(photo_path: Path, frames: int) -> dict[str, object]:
-    from lipsynch.client.face import FaceRenderer, mouth_opening_px
-    from lipsynch.client.face.benchmark import run_benchmark
+    from lipsynch.client.face import FaceRenderer
     from lipsynch.client.face.photo import face_from_photo, load_photo
     from lipsynch.client.face.proportions import PROPORTIONS, check_fit
+    from lipsynch.client.measurement.mouth_pixels import mouth_opening_px
+    from lipsynch.client.measurement.render_benchmark import run_benchmark
     from lipsynch.common.fu import key_positions
 
     t0 = time.perf_counter()

@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, metavar="PATH", help="also write every row as JSON")
     args = parser.parse_args(argv)
 
-    from lipsynch.client.receiver import simulate as sim
+    from lipsynch.client.measurement import simulate as sim
 
     clips = sorted(args.clips.glob("*.wav"))
     if not clips:

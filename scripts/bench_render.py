@@ -15,7 +15,7 @@ import json
 import sys
 
 from lipsynch.client.commands.face import parse_size
-from lipsynch.client.face.benchmark import run_benchmark
+from lipsynch.client.measurement.render_benchmark import run_benchmark
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -107,7 +107,7 @@ async def python_to_browser(
 async def browser_to_python(
     folder: Path, clip: Path, pw: object, webgl: str | None, extra: str = ""
 ) -> dict[str, object]:
-    from lipsynch.client.call.sync_check import check_recording
+    from lipsynch.client.measurement.sync_check import check_recording
 
     mp4, figures = folder / "peer.mp4", folder / "peer.json"
     async with RelayProcess(folder) as relay:

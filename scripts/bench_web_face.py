@@ -25,7 +25,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from lipsynch.client.commands.face import parse_size  # noqa: E402
-from lipsynch.client.face.benchmark import benchmark_poses  # noqa: E402
+from lipsynch.client.measurement.render_benchmark import benchmark_poses  # noqa: E402
 from tests.browser import WEBGL_ARGS, launch_chromium  # noqa: E402
 from tests.static_server import serve_static  # noqa: E402
 

@@ -23,14 +23,14 @@ from pathlib import Path
 
 import numpy as np
 
-from lipsynch.client.analysis.evaluation import NoiseSpec, find_clips, score, total
 from lipsynch.client.analysis.features import log_mel
 from lipsynch.client.analysis.fu_decoder import DecoderSettings, FixedLagDecoder
 from lipsynch.client.analysis.net_analyzer import FRAME_S
 from lipsynch.client.analysis.phone_net import BUNDLED, PhoneNet, load
-from lipsynch.client.analysis.training.data import read_splits
 from lipsynch.client.audio.blocks import RATE
 from lipsynch.client.audio.files import read_audio_file
+from lipsynch.client.measurement.evaluation import NoiseSpec, find_clips, score, total
+from lipsynch.client.training.data import read_splits
 from lipsynch.common.events import FuEvent
 from lipsynch.common.fu import CLOSED_FUS
 

@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lipsynch.client.analysis import load_reference
-from lipsynch.client.analysis.evaluation import NoiseSpec, find_clips, speaker_totals, stream_events
 from lipsynch.client.analysis.frontend import WEBRTC_DELAY, FrontEnd, FrontEndConfig
-from lipsynch.client.analysis.measures import final_spans, open_mouth_seconds, trajectory_error
-from lipsynch.client.analysis.noise import (
+from lipsynch.client.audio import read_audio_file
+from lipsynch.client.cli import main
+from lipsynch.client.measurement.evaluation import NoiseSpec, find_clips, speaker_totals, stream_events
+from lipsynch.client.measurement.noise import (
     active_power,
     at_dbfs,
     clipped,
@@ -24,9 +24,8 @@ from lipsynch.client.analysis.noise import (
     peak_dbfs,
     telephone,
 )
-from lipsynch.client.analysis.reference import lab_phones
-from lipsynch.client.audio import read_audio_file
-from lipsynch.client.cli import main
+from lipsynch.client.measurement.reference import lab_phones, load_reference
+from lipsynch.client.measurement.scores import final_spans, open_mouth_seconds, trajectory_error
 from lipsynch.common.errors import InvalidInput
 
 DATA = Path(__file__).parent / "data" / "librivox"

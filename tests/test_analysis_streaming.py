@@ -10,11 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lipsynch.client.analysis import StreamingAnalyzer, analyze_offline, load_reference
-from lipsynch.client.analysis.measures import emit_latencies, final_spans, percentile, trajectory_error
+from lipsynch.client.analysis import StreamingAnalyzer, analyze_offline
 from lipsynch.client.analysis.worker import AnalysisWorker
 from lipsynch.client.audio import blocks_of, read_audio_file
+from lipsynch.client.call.latency import percentile
 from lipsynch.client.cli import main
+from lipsynch.client.measurement.reference import load_reference
+from lipsynch.client.measurement.scores import emit_latencies, final_spans, trajectory_error
 from lipsynch.common.errors import AudioFormatError
 
 DATA = Path(__file__).parent / "data" / "librivox"

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from lipsynch.client.analysis.measures import final_spans
 from lipsynch.client.analysis.track import FuTrack, is_retired
 from lipsynch.client.analysis.track import Proposal as P
+from lipsynch.client.measurement.scores import final_spans
 from lipsynch.common.timeline import FuSpan, Timeline
 
 

@@ -7,14 +7,14 @@ from pathlib import Path
 
 import pytest
 
-from lipsynch.client.analysis import load_reference
-from lipsynch.client.analysis.evaluation import NoiseSpec, stream_events
-from lipsynch.client.analysis.measures import closure_counts, final_spans, trajectory_error
 from lipsynch.client.analysis.recognizer import SearchSettings
 from lipsynch.client.analysis.streaming import AnalyzerConfig
 from lipsynch.client.analysis.transcriber import WhisperTranscriber, dictionary_words
 from lipsynch.client.analysis.utterances import UtteranceDecoder, UtteranceJob
 from lipsynch.client.audio import read_audio_file
+from lipsynch.client.measurement.evaluation import NoiseSpec, stream_events
+from lipsynch.client.measurement.reference import load_reference
+from lipsynch.client.measurement.scores import closure_counts, final_spans, trajectory_error
 
 DATA = Path(__file__).parent / "data" / "librivox"
 CLIP = DATA / "sense_and_sensibility_01_austen_64kb-0920"

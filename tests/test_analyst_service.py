@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import websockets
 
-from lipsynch.client.analysis.reference import load_reference
 from lipsynch.client.audio.files import read_audio_file
+from lipsynch.client.measurement.reference import load_reference
 from lipsynch.client.media.opus import OpusEncoder
 from lipsynch.common import wire
 from lipsynch.common.events import FuEvent

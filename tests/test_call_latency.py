@@ -11,8 +11,8 @@ import pytest
 from PIL import Image
 
 from lipsynch.client.call.latency import LatencyLog, percentile
-from lipsynch.client.call.latency_plot import write_latency_png
-from lipsynch.client.call.sync_check import audio_envelope, best_lag
+from lipsynch.client.measurement.latency_plot import write_latency_png
+from lipsynch.client.measurement.sync_check import audio_envelope, best_lag
 
 
 def test_percentiles() -> None:

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from lipsynch.client.analysis import load_reference
-from lipsynch.client.analysis.evaluation import find_clips
-from lipsynch.client.analysis.measures import closure_counts, emit_latencies, trajectory_error
 from lipsynch.client.cli import main
+from lipsynch.client.measurement.evaluation import find_clips
+from lipsynch.client.measurement.reference import load_reference
+from lipsynch.client.measurement.scores import closure_counts, emit_latencies, trajectory_error
 from lipsynch.common.errors import InvalidInput
 from lipsynch.common.events import FuEvent
 from lipsynch.common.timeline import FuSpan

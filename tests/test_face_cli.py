@@ -10,7 +10,7 @@ import pytest
 from PIL import Image
 
 from lipsynch.client.cli import main
-from lipsynch.client.face import mouth_opening_px
+from lipsynch.client.measurement.mouth_pixels import mouth_opening_px
 
 
 def load(path: Path) -> np.ndarray:

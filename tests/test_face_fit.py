@@ -9,11 +9,12 @@ import pytest
 from PIL import Image
 
 from lipsynch.client.cli import main
-from lipsynch.client.face import Camera, FaceRenderer, mouth_opening_px
+from lipsynch.client.face import Camera, FaceRenderer
 from lipsynch.client.face.fit import fit_photo, measure_generic_landmarks
 from lipsynch.client.face.photo import OwnFace, load_photo
 from lipsynch.client.face.proportions import PROPORTIONS, check_fit
 from lipsynch.client.face.shape import generic_landmarks
+from lipsynch.client.measurement.mouth_pixels import mouth_opening_px
 from lipsynch.common.fu import CLOSED_FUS, key_positions
 from lipsynch.common.wire import MAX_FACE_MODEL_BYTES
 

@@ -10,9 +10,9 @@ import pytest
 from PIL import Image
 
 from lipsynch.client.audio.files import read_audio_file
-from lipsynch.client.call.sync_check import read_mp4, scan_mp4
 from lipsynch.client.cli import main
-from lipsynch.client.face import mouth_opening_px
+from lipsynch.client.measurement.mouth_pixels import mouth_opening_px
+from lipsynch.client.measurement.sync_check import read_mp4, scan_mp4
 
 CLIP = Path(__file__).parent / "data" / "librivox" / "sense_and_sensibility_01_austen_64kb-0890.wav"
 

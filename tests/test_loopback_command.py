@@ -6,8 +6,8 @@ import random
 import string
 from pathlib import Path
 
-from lipsynch.client.call.loopback import LoopbackOptions, sender_command
 from lipsynch.client.cli import command_parser
+from lipsynch.client.measurement.loopback import LoopbackOptions, sender_command
 from lipsynch.server.auth.tokens import mint_room_token
 from lipsynch.server.config import ServerConfig
 from lipsynch.server.core import RelayCore

@@ -7,14 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lipsynch.client.analysis.evaluation import evaluate, find_clips, stream_events, total
-from lipsynch.client.analysis.measures import final_spans, trajectory
 from lipsynch.client.analysis.net_analyzer import NetAnalyzer
-from lipsynch.client.analysis.noise import clipped, dc_offset, noise_signal, peak_dbfs, to_int16
 from lipsynch.client.analysis.streaming import LIVE_CALL, AnalyzerConfig
 from lipsynch.client.audio.blocks import RATE, blocks_of
 from lipsynch.client.audio.files import read_audio_file
-from lipsynch.client.receiver.shown import shown_trajectory
+from lipsynch.client.measurement.evaluation import evaluate, find_clips, stream_events, total
+from lipsynch.client.measurement.noise import clipped, dc_offset, noise_signal, peak_dbfs, to_int16
+from lipsynch.client.measurement.scores import final_spans, trajectory
+from lipsynch.client.measurement.shown import shown_trajectory
 from lipsynch.common.errors import AudioFormatError, InvalidInput
 from lipsynch.common.fu import CLOSED_FUS, REST
 

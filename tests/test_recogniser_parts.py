@@ -12,7 +12,7 @@ import pytest
 from lipsynch.client.analysis.features import BANDS, HOP, LogMelStream, log_mel
 from lipsynch.client.analysis.fu_decoder import DecoderSettings, FixedLagDecoder
 from lipsynch.client.analysis.phone_net import BUNDLED, NetMeta, PhoneNet, load
-from lipsynch.client.analysis.training.data import PHONES
+from lipsynch.client.training.data import PHONES
 from lipsynch.common.errors import ModelError
 
 

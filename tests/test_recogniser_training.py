@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from lipsynch.client.analysis.labelling import Labeller, phone_json, read_lexicon, transcript_words
-from lipsynch.client.analysis.reference import load_reference, spans_from_doc
-from lipsynch.client.analysis.training.data import PHONES, LabelledClip, frame_targets, make_splits
 from lipsynch.client.audio.blocks import RATE
 from lipsynch.client.audio.files import read_audio_file
+from lipsynch.client.measurement.reference import load_reference, spans_from_doc
+from lipsynch.client.training.data import PHONES, LabelledClip, frame_targets, make_splits
 
 from .conftest import LIBRIVOX
 
@@ -104,7 +104,7 @@ def test_splits_keep_every_speaker_in_one_split_and_draw_from_both_sets() -> Non
 
 
 def test_the_committed_splits_have_at_least_30_test_speakers_from_both_sets() -> None:
-    from lipsynch.client.analysis.training.data import read_splits
+    from lipsynch.client.training.data import read_splits
 
     splits = read_splits()
     test = [k for k, v in splits.items() if v == "test"]
@@ -117,8 +117,8 @@ def test_a_short_training_run_lowers_its_loss_and_is_reproduced_by_its_seed_and_
 ) -> None:
     pytest.importorskip("torch")
     from lipsynch.client.analysis.phone_net import load
-    from lipsynch.client.analysis.training.augment import AugmentConfig
-    from lipsynch.client.analysis.training.train import TrainConfig, train
+    from lipsynch.client.training.augment import AugmentConfig
+    from lipsynch.client.training.train import TrainConfig, train
 
     clips = [
         LabelledClip(w.stem, "librivox", "librivox", w, w.with_name(w.stem + ".phone.json"))

@@ -7,8 +7,8 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from lipsynch.client.face import Camera, FaceRenderer, mouth_opening_px, mouth_width_px
-from lipsynch.client.face.measure import LIP_Z, mouth_window
+from lipsynch.client.face import Camera, FaceRenderer
+from lipsynch.client.measurement.mouth_pixels import LIP_Z, mouth_opening_px, mouth_width_px, mouth_window
 from lipsynch.common.errors import InvalidInput
 from lipsynch.common.fu import CLOSED_FUS, key_positions
 from lipsynch.common.muscles import JAW

@@ -6,8 +6,9 @@ import glfw
 import numpy as np
 import pytest
 
-from lipsynch.client.face import FaceModel, FaceRenderer, FaceWindow, mouth_opening_px
+from lipsynch.client.face import FaceModel, FaceRenderer, FaceWindow
 from lipsynch.client.face.window import EXPRESSION_KEYS
+from lipsynch.client.measurement.mouth_pixels import mouth_opening_px
 
 
 @pytest.fixture(scope="module")

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lipsynch.client.analysis.measures import final_spans, trajectory
-from lipsynch.client.receiver.shown import mouth_error, shown_trajectory
+from lipsynch.client.measurement.scores import final_spans, trajectory
+from lipsynch.client.measurement.shown import mouth_error, shown_trajectory
 from lipsynch.common.events import FuEvent
 
 SPEECH = [
@@ -62,8 +62,8 @@ def test_eval_reports_the_face_as_shown(tmp_path: Path) -> None:
 
 def test_what_a_call_sends_shows_the_viewer_at_least_as_good_a_face_as_the_settled_analysis() -> None:
     """A call's analysis has no settling pass: its corrections would land after the face was shown."""
-    from lipsynch.client.analysis.evaluation import evaluate, find_clips, total
     from lipsynch.client.analysis.streaming import LIVE_CALL, AnalyzerConfig
+    from lipsynch.client.measurement.evaluation import evaluate, find_clips, total
 
     clip = Path(__file__).parent / "data/librivox/sense_and_sensibility_01_austen_64kb-0870.phone.json"
     clips = find_clips([clip])

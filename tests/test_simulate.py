@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from lipsynch.client.cli import main
-from lipsynch.client.receiver import simulate as sim
+from lipsynch.client.measurement import simulate as sim
 from lipsynch.common.errors import InvalidInput
 
 CLIP = Path(__file__).parent / "data" / "librivox" / "sense_and_sensibility_01_austen_64kb-0880.wav"

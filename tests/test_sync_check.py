@@ -9,9 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lipsynch.client.call.sync_check import scan_mp4
-from lipsynch.client.face import mouth_opening_px
-from lipsynch.client.face.measure import mouth_window
+from lipsynch.client.measurement.mouth_pixels import mouth_opening_px, mouth_window
+from lipsynch.client.measurement.sync_check import scan_mp4
 from lipsynch.client.video import Mp4Writer
 
 WIDTH, HEIGHT, FPS = 320, 240, 30.0
@@ -38,7 +37,7 @@ def talking_mp4(path: Path, seconds: float) -> Path:
 #: Checks each file named in argv in turn and prints the process's peak resident set (kB) after each.
 PEAKS = """
 import resource, sys
-from lipsynch.client.call.sync_check import check_recording
+from lipsynch.client.measurement.sync_check import check_recording
 for path in sys.argv[1:]:
     check_recording(path)
     print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
@@ -71,7 +70,7 @@ def test_the_check_memory_does_not_grow_with_the_recording(tmp_path: Path) -> No
 
 
 def test_long_audio_is_cut_in_its_quiet_moments() -> None:
-    from lipsynch.client.call.sync_check import quiet_cuts
+    from lipsynch.client.measurement.sync_check import quiet_cuts
 
     rate = 16000
     rng = np.random.default_rng(2)

@@ -92,7 +92,8 @@ def test_png_round_trip(tmp_path: Path) -> None:
 
 def test_mouth_measure_survives_h264(tmp_path: Path) -> None:
     """The lead's sync check measures the mouth on decoded MP4 frames: compression must not change it."""
-    from lipsynch.client.face import FaceRenderer, mouth_opening_px
+    from lipsynch.client.face import FaceRenderer
+    from lipsynch.client.measurement.mouth_pixels import mouth_opening_px
 
     jaws = [90.0, 91.0, 92.0, 94.0, 96.0, 93.0, 90.0]
     path = tmp_path / "jaw.mp4"
@@ -111,7 +112,8 @@ def test_mouth_measure_survives_h264(tmp_path: Path) -> None:
 
 def test_smaller_frames_are_scaled_up_as_they_are_encoded(tmp_path: Path) -> None:
     """A face drawn at reduced size (a slow machine) is written at the video's size."""
-    from lipsynch.client.face import FaceRenderer, mouth_opening_px
+    from lipsynch.client.face import FaceRenderer
+    from lipsynch.client.measurement.mouth_pixels import mouth_opening_px
 
     path = tmp_path / "small.mp4"
     with FaceRenderer() as renderer, Mp4Writer(path, audio_rate=None) as writer:

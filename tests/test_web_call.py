@@ -11,7 +11,7 @@ from urllib.request import urlopen
 import numpy as np
 import pytest
 
-from lipsynch.client.analysis.reference import load_reference
+from lipsynch.client.measurement.reference import load_reference
 from lipsynch.common.fu import jaw_opening
 from lipsynch.common.timeline import Timeline
 
@@ -210,7 +210,7 @@ async def test_a_browser_party_talks_to_a_python_party_that_records(tmp_path: Pa
     assert 0 <= probes["send_after_capture_ms"][0] <= 250, probes
     assert probes["distinct"] >= 3, probes  # the values move (measured 164-169 ms, 17 distinct in 80)
     assert report["fu"]["emit_latency_ms"]["count"] >= 10, report["fu"]  # about 100 on an idle machine
-    from lipsynch.client.call.sync_check import check_recording
+    from lipsynch.client.measurement.sync_check import check_recording
 
     check = check_recording(mp4)
     print("Python party's recording:", check)

@@ -23,8 +23,9 @@ import numpy as np
 import pytest
 
 from lipsynch.client.cli import main
-from lipsynch.client.face import FaceModel, FaceRenderer, mouth_opening_px, web_export
-from lipsynch.client.face.benchmark import benchmark_poses
+from lipsynch.client.face import FaceModel, FaceRenderer, web_export
+from lipsynch.client.measurement.mouth_pixels import mouth_opening_px
+from lipsynch.client.measurement.render_benchmark import benchmark_poses
 from lipsynch.common.expressions import combine, expression_pose
 from lipsynch.common.fu import key_positions
 from lipsynch.common.muscles import Pose, full_pose, rest_pose

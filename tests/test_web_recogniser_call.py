@@ -135,7 +135,7 @@ async def peer(url: str, room: str, token: str, got: dict[str, Any], ready: asyn
 def compare(page: list[FuEvent], python: list[FuEvent], start: float, end: float) -> dict[str, float]:
     """Jaw and lip RMSE between the faces shown from two FU streams over [start, end) of media time, and
     their FU sequences' edit similarity there."""
-    from lipsynch.client.receiver.shown import SAMPLE_RATE_HZ, mouth_error, shown_trajectory
+    from lipsynch.client.measurement.shown import SAMPLE_RATE_HZ, mouth_error, shown_trajectory
 
     skip = int(start * SAMPLE_RATE_HZ)
     error = mouth_error(shown_trajectory(page, end)[skip:], shown_trajectory(python, end)[skip:])

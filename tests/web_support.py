@@ -38,7 +38,7 @@ def opening_of_png(png: bytes) -> float:
     """The mouth opening in pixels of a face image (the measure `lipsynch face` frames get)."""
     from PIL import Image
 
-    from lipsynch.client.face import mouth_opening_px
+    from lipsynch.client.measurement.mouth_pixels import mouth_opening_px
 
     return mouth_opening_px(np.asarray(Image.open(io.BytesIO(png)).convert("RGB")))
 
@@ -173,7 +173,7 @@ def page_sync(path: Path, recorded_at: float, patterns: list[dict[str, Any]]) ->
     """(each known pattern's check, the call's check) from one recording of the page that played the
     patterns and then the call: a pattern's lag (its tones against its mouth) shows the method's own
     error; the call's is the picture's lag behind the sound."""
-    from lipsynch.client.call.sync_check import check_page_recording
+    from lipsynch.client.measurement.sync_check import check_page_recording
 
     known, end = [], 0.0
     for pattern in patterns:

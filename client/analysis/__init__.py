@@ -2,11 +2,12 @@
 
 `StreamingAnalyzer` (pure, block by block), `AnalysisWorker` (its asyncio
 adapter, a worker thread), `analyze_offline` (whole-file decoding, for
-comparison), `load_reference` and the measures of DESIGN.md section 5.
+comparison). Reference alignments, noise mixing and the measures of
+DESIGN.md section 5 are in `lipsynch.client.measurement`; training the
+recogniser in `lipsynch.client.training`.
 """
 
 from .offline import analyze_offline
-from .reference import load_reference
 from .streaming import AnalyzerConfig, StreamingAnalyzer
 from .track import FuTrack, Proposal, is_retired
 
@@ -17,5 +18,4 @@ __all__ = [
     "StreamingAnalyzer",
     "analyze_offline",
     "is_retired",
-    "load_reference",
 ]

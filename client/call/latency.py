@@ -21,10 +21,11 @@ media time was due to play an FU's first revision arrived.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
-from lipsynch.client.analysis.measures import percentile
+import numpy as np
 
 #: Media seconds per audio packet: a packet's seq times this is its media time.
 FRAME_SECONDS = 0.02
@@ -37,6 +38,11 @@ STAGE_INTERVALS: tuple[tuple[str, str, str], ...] = (
     ("network", "send", "receive"),
     ("jitter_buffer", "receive", "playout"),
 )
+
+
+def percentile(values: Sequence[float], q: float) -> float:
+    """The q-th percentile of `values` (NaN for none)."""
+    return float(np.percentile(np.asarray(values, dtype=float), q)) if len(values) else math.nan
 
 
 def summarise(values: Sequence[float], qs: Iterable[int] = (50, 95, 99)) -> dict[str, float | int | None]:

@@ -20,14 +20,15 @@ import json
 import sys
 from dataclasses import replace
 
-from lipsynch.client.analysis.evaluation import stream_events
 from lipsynch.client.analysis.frontend import MEASURED
-from lipsynch.client.analysis.measures import emit_latencies, percentile
 from lipsynch.client.analysis.offline import analyze_offline
 from lipsynch.client.analysis.streaming import LIVE_CALL, AnalyzerConfig
 from lipsynch.client.analysis.track import is_retired
 from lipsynch.client.analysis.worker import AnalysisWorker
 from lipsynch.client.audio.sources import FileAudioSource
+from lipsynch.client.call.latency import percentile
+from lipsynch.client.measurement.evaluation import stream_events
+from lipsynch.client.measurement.scores import emit_latencies
 from lipsynch.common.events import FuEvent
 
 

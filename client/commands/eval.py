@@ -39,7 +39,10 @@ import sys
 from dataclasses import asdict, replace
 from pathlib import Path
 
-from lipsynch.client.analysis.evaluation import (
+from lipsynch.client.analysis.frontend import MEASURED, FrontEndConfig
+from lipsynch.client.analysis.streaming import LIVE_CALL, AnalyzerConfig
+from lipsynch.client.audio.files import read_audio_file
+from lipsynch.client.measurement.evaluation import (
     Clip,
     ClipScore,
     NoiseSpec,
@@ -47,10 +50,7 @@ from lipsynch.client.analysis.evaluation import (
     find_clips,
     speaker_totals,
 )
-from lipsynch.client.analysis.frontend import MEASURED, FrontEndConfig
-from lipsynch.client.analysis.noise import NOISE_KINDS
-from lipsynch.client.analysis.streaming import LIVE_CALL, AnalyzerConfig
-from lipsynch.client.audio.files import read_audio_file
+from lipsynch.client.measurement.noise import NOISE_KINDS
 from lipsynch.common.errors import InvalidInput
 
 
@@ -127,7 +127,7 @@ def _deg(x: float, width: int) -> str:
 
 def clips_of_split(clips: list[Clip], split: str) -> list[Clip]:
     """The clips whose speaker the committed split list puts in `split`."""
-    from lipsynch.client.analysis.training.data import read_splits
+    from lipsynch.client.training.data import read_splits
 
     if split not in ("train", "dev", "test"):
         raise InvalidInput(f"--speakers {split}: one of train, dev, test")

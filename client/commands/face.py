@@ -180,7 +180,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _benchmark(args: argparse.Namespace, width: int, height: int) -> int:
-    from lipsynch.client.face.benchmark import run_benchmark
+    from lipsynch.client.measurement.render_benchmark import run_benchmark
 
     if args.frames < 10:
         raise InvalidSpec("--frames must be at least 10")

@@ -26,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from lipsynch.client.receiver.golden import write_golden
+    from lipsynch.client.measurement.golden import write_golden
 
     if args.out.exists() and args.out.is_dir():
         raise InvalidSpec(f"--out {args.out} is a folder: give a file name, e.g. {args.out / 'golden.json'}")

@@ -143,8 +143,8 @@ def _label_one(item: Item) -> dict[str, object]:
 
 def _compare(doc: object, reference: Path, duration: float) -> dict[str, float]:
     """How far a new label is from an existing alignment of the same clip."""
-    from lipsynch.client.analysis.measures import trajectory_error
-    from lipsynch.client.analysis.reference import load_reference, spans_from_doc
+    from lipsynch.client.measurement.reference import load_reference, spans_from_doc
+    from lipsynch.client.measurement.scores import trajectory_error
 
     ref = load_reference(reference)
     new = spans_from_doc(doc, "new label")

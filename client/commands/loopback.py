@@ -72,7 +72,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from lipsynch.client.call.expression_sources import load_expression_script
-    from lipsynch.client.call.loopback import LoopbackOptions, run_loopback
+    from lipsynch.client.measurement.loopback import LoopbackOptions, run_loopback
 
     if not args.headless:
         raise InvalidSpec(

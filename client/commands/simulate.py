@@ -135,7 +135,7 @@ def _check(args: argparse.Namespace) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from lipsynch.client.receiver import simulate as sim
+    from lipsynch.client.measurement import simulate as sim
 
     _check(args)
     samples = sim.read_audio(args.audio)

@@ -63,7 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from lipsynch.client.analysis.phone_net import BUNDLED
-    from lipsynch.client.analysis.training.data import (
+    from lipsynch.client.training.data import (
         SPLITS_FILE,
         labelled_clips,
         make_splits,
@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
         split_of,
         write_splits,
     )
-    from lipsynch.client.analysis.training.train import TrainConfig, train
+    from lipsynch.client.training.train import TrainConfig, train
 
     if args.epochs < 1:
         raise InvalidInput("--epochs must be 1 or more")

@@ -151,7 +151,7 @@ def epoch_data(
 def noisy_data(
     clips: Sequence[LabelledClip], snr_db: float, kind: str = "babble", seed: int = 7
 ) -> list[tuple[np.ndarray, np.ndarray]]:
-    from lipsynch.client.analysis.noise import mix_at_snr, noise_signal
+    from lipsynch.client.measurement.noise import mix_at_snr, noise_signal
 
     babble = [_samples(c.audio) for c in clips]
     out = []

@@ -141,7 +141,7 @@ def trajectory_error(
 
 
 def is_retired(event: FuEvent) -> bool:
-    from .track import is_retired as retired
+    from lipsynch.client.analysis.track import is_retired as retired
 
     return retired(event)
 
@@ -181,10 +181,6 @@ def emit_latencies(events: Iterable[FuEvent]) -> list[float]:
         if ev.seq not in latest or ev.revision >= latest[ev.seq].revision:
             latest[ev.seq] = ev
     return [first[s] - latest[s].start for s in sorted(latest) if s in first and not is_retired(latest[s])]
-
-
-def percentile(values: Sequence[float], q: float) -> float:
-    return float(np.percentile(np.asarray(values, dtype=float), q)) if len(values) else math.nan
 
 
 def open_mouth_seconds(

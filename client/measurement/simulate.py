@@ -54,14 +54,13 @@ import numpy.typing as npt
 from lipsynch.client.media.clock import ManualClock, PlayedFrame
 from lipsynch.client.media.jitter import AudioPacket, JitterBuffer
 from lipsynch.client.media.opus import FRAME_SAMPLES, SAMPLE_RATE, OpusDecoder, OpusEncoder
+from lipsynch.client.receiver.playout import ReceiverPlayout
+from lipsynch.client.receiver.scheduler import LookAheadScheduler
 from lipsynch.common.errors import AudioFormatError, InvalidInput
 from lipsynch.common.events import FuEvent
 from lipsynch.common.fu import fu_from_arpabet
 from lipsynch.common.muscles import JAW, MOUTH_MUSCLES
 from lipsynch.common.timeline import FuSpan
-
-from .playout import ReceiverPlayout
-from .scheduler import LookAheadScheduler
 
 FRAME = FRAME_SAMPLES / SAMPLE_RATE
 Int16Array = npt.NDArray[np.int16]

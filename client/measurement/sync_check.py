@@ -174,10 +174,11 @@ def model_opening(
     `fps`; sampled every 1 / `step_hz` s when given, else at each frame)."""
     from dataclasses import replace
 
-    from lipsynch.client.analysis.measures import final_spans
     from lipsynch.client.analysis.offline import analyze_offline
     from lipsynch.common.muscles import JAW, JAW_CLOSED
     from lipsynch.common.timeline import Timeline
+
+    from .scores import final_spans
 
     spans = []
     cuts = quiet_cuts(samples, rate)
@@ -194,7 +195,7 @@ def model_opening(
 
 def check_recording(path: str | Path, max_lag: float = 0.3) -> SyncCheck:
     """Measure the picture's lag behind the sound in a recorded call (module docstring)."""
-    from lipsynch.client.face import mouth_opening_px
+    from .mouth_pixels import mouth_opening_px
 
     openings, fps, audio, rate = scan_mp4(path, mouth_opening_px)
     count = len(openings)
@@ -238,7 +239,7 @@ def check_page_recording(
     from the first frame on; the envelope and the model's opening are taken on the same grid (the
     model's key frames at `fps`, the page's rate). `model=False` skips the model (a pattern of tones).
     """
-    from lipsynch.client.face import mouth_opening_px
+    from .mouth_pixels import mouth_opening_px
 
     openings, times, _, audio, rate, audio_start = scan_timed(path, mouth_opening_px)
     order = np.argsort(times, kind="stable")

@@ -31,15 +31,15 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from lipsynch.client.analysis.measures import final_spans
+from lipsynch.client.call.latency import LatencyLog
+from lipsynch.client.call.participant import Participant, ParticipantOptions
+from lipsynch.client.call.render_process import ProcessSink, SinkSpec
+from lipsynch.client.call.report import call_report
 from lipsynch.common.errors import CallError
 
 from .bitrate import bitrate_report
-from .latency import LatencyLog
 from .latency_plot import write_latency_png
-from .participant import Participant, ParticipantOptions
-from .render_process import ProcessSink, SinkSpec
-from .report import call_report
+from .scores import final_spans
 
 
 @dataclass

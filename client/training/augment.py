@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lipsynch.client.analysis.noise import NOISE_KINDS, mix_at_snr, noise_signal, telephone, to_int16
 from lipsynch.client.audio.blocks import RATE
+from lipsynch.client.measurement.noise import NOISE_KINDS, mix_at_snr, noise_signal, telephone, to_int16
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """The face as a viewer sees it: streamed FU events replayed through a receiver's scheduler.
 
-The analysis measures (`analysis.measures`) score the *settled* answer, the
+The analysis measures (`scores`) score the *settled* answer, the
 newest revision of every FU known in advance. A viewer sees something else:
 each FU from the moment it arrives, revisions only if they come before
 their media time is shown, and the look-ahead scheduler's easing toward
@@ -9,7 +9,7 @@ order and at the times they were emitted (sender media time at emission,
 ``emitted_at``, plus a network delay) against a receiver that shows media
 time m at ``m + playout_delay``, with the scheduler choosing that delay as
 in a call. It samples the mouth at 100 Hz of media time, in the layout of
-`analysis.measures.trajectory` (jaw first, then the six lip muscles), so
+`scores.trajectory` (jaw first, then the six lip muscles), so
 the two compare sample by sample.
 """
 
@@ -21,10 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lipsynch.client.receiver.scheduler import LookAheadScheduler
 from lipsynch.common.events import FuEvent
 from lipsynch.common.muscles import JAW, MOUTH_MUSCLES
-
-from .scheduler import LookAheadScheduler
 
 SAMPLE_RATE_HZ = 100.0
 

@@ -12,12 +12,11 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from lipsynch.client.face.model import FaceModel
+from lipsynch.client.face.renderer import FaceRenderer
 from lipsynch.common.expressions import combine, expression_pose
 from lipsynch.common.muscles import Pose
 from lipsynch.common.timeline import Timeline, parse_fu_spec, spans_from_durations
-
-from .model import FaceModel
-from .renderer import FaceRenderer
 
 PHRASE = (
     "rest:0.2 n:0.1 AW:0.4 w:0.1 IY:0.25 m:0.12 UW:0.3 v:0.1 AA:0.3 l:0.1 OW:0.35 "

@@ -15,8 +15,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from . import anatomy as A
-from .camera import Camera
+from lipsynch.client.face import anatomy as A
+from lipsynch.client.face.camera import Camera
 
 #: Skin whose median max-min channel spread is below this is pale enough to pass for teeth.
 PALE_SKIN_SPREAD = 60

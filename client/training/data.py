@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from lipsynch.client.analysis.features import HOP
-from lipsynch.client.analysis.reference import phones_of_doc
 from lipsynch.client.audio.blocks import RATE
+from lipsynch.client.measurement.reference import phones_of_doc
 from lipsynch.common.errors import InvalidInput
 
 #: The phone classes: PocketSphinx's 39 CMU phones and silence, in output order.
@@ -34,7 +34,7 @@ PHONES: tuple[str, ...] = tuple(
     ).split()
 )
 SIL = 0
-SPLITS_FILE = Path(__file__).resolve().parent.parent / "model" / "splits.tsv"
+SPLITS_FILE = Path(__file__).resolve().parent.parent / "analysis" / "model" / "splits.tsv"
 
 
 @dataclass(frozen=True)

@@ -19,27 +19,27 @@ from pathlib import Path
 
 import numpy as np
 
+from lipsynch.client.analysis.frontend import FrontEnd
+from lipsynch.client.analysis.offline import analyze_offline
+from lipsynch.client.analysis.streaming import AnalyzerConfig, make_analyzer
+from lipsynch.client.analysis.track import RETIRED_S
 from lipsynch.client.audio.blocks import RATE, blocks_of
 from lipsynch.client.audio.files import read_audio_file
+from lipsynch.client.call.latency import percentile
 from lipsynch.common.errors import InvalidInput
 from lipsynch.common.events import FuEvent
 from lipsynch.common.fu import FOLLOWING_FU
 
-from .frontend import FrontEnd
-from .measures import (
+from .noise import mix_at_snr, noise_signal, seed_for
+from .reference import load_reference
+from .scores import (
     closure_counts,
     emit_latencies,
     final_spans,
-    percentile,
     trajectory,
     trajectory_error,
     vowels_closed,
 )
-from .noise import mix_at_snr, noise_signal, seed_for
-from .offline import analyze_offline
-from .reference import load_reference
-from .streaming import AnalyzerConfig, make_analyzer
-from .track import RETIRED_S
 
 REFERENCE_SUFFIX = ".phone.json"
 LAB_SUFFIX = ".lab"  # festival labels, as CMU ARCTIC ships them
@@ -90,14 +90,14 @@ class ClipScore:
     cpu: float
     samples: int = 0
     latencies: list[float] = field(default_factory=list, repr=False)
-    #: The face as a viewer sees it (streaming only; `receiver.shown`): against the reference,
+    #: The face as a viewer sees it (streaming only; `shown`): against the reference,
     #: and its jaw against the settled answer (the newest revisions known in advance).
     shown_jaw_rmse: float = math.nan
     shown_lip_rmse: float = math.nan
     shown_vs_settled_jaw_rmse: float = math.nan
     speaker: str = ""
     labels: str = ""  # where the reference came from (see `Clip.labels`)
-    #: reference vowel samples (open mouth) and how many of them the face showed closed (`measures`)
+    #: reference vowel samples (open mouth) and how many of them the face showed closed (`scores`)
     vowel_samples: int = 0
     vowels_shown_closed: int = 0
 
@@ -240,7 +240,7 @@ def score(
         lat,
     )
     if mode == "streaming":
-        from lipsynch.client.receiver.shown import mouth_error, shown_trajectory
+        from .shown import mouth_error, shown_trajectory
 
         shown = shown_trajectory(events, duration, fps=fps)
         ref_traj = trajectory(reference, duration, fps)
