@@ -15,6 +15,7 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
+import numpy.typing as npt
 
 from lipsynch.client.audio.blocks import RATE
 
@@ -27,11 +28,13 @@ FLOOR = 1e-7  # power floor, relative to a full-scale signal
 
 
 def _mel(hz: np.ndarray) -> np.ndarray:
-    return 2595.0 * np.log10(1.0 + hz / 700.0)
+    mel: np.ndarray = 2595.0 * np.log10(1.0 + hz / 700.0)
+    return mel
 
 
 def _hz(mel: np.ndarray) -> np.ndarray:
-    return 700.0 * (10.0 ** (mel / 2595.0) - 1.0)
+    hz: np.ndarray = 700.0 * (10.0 ** (mel / 2595.0) - 1.0)
+    return hz
 
 
 @lru_cache(maxsize=1)
@@ -73,7 +76,8 @@ def log_mel(samples: np.ndarray, history: np.ndarray | None = None) -> np.ndarra
     view = np.lib.stride_tricks.sliding_window_view(padded, WINDOW)[::HOP][:frames]
     spectrum = np.fft.rfft(view * _window(), n=FFT)
     power = (spectrum.real**2 + spectrum.imag**2) / WINDOW
-    return np.log(power @ mel_filters() + FLOOR).astype(np.float32)
+    log_frames: npt.NDArray[np.float32] = np.log(power @ mel_filters() + FLOOR).astype(np.float32)
+    return log_frames
 
 
 class LogMelStream:

@@ -160,8 +160,9 @@ def phone_json(result: LabelResult, duration: float, text: str = "") -> dict[str
 
     def close(label: str) -> None:
         if current:
-            b = float(current[0]["b"])  # type: ignore[arg-type]
-            e = float(current[-1]["b"]) + float(current[-1]["d"])  # type: ignore[arg-type]
+            # the phone entries appended below hold floats at "b" and "d"
+            b = float(current[0]["b"])  # type: ignore[arg-type]  # a float
+            e = float(current[-1]["b"]) + float(current[-1]["d"])  # type: ignore[arg-type]  # floats
             words.append({"b": round(b, 3), "d": round(e - b, 3), "t": label, "w": list(current)})
             current.clear()
 

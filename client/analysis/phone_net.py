@@ -137,7 +137,8 @@ class PhoneNet:
         arrays = dict(self.w)
         arrays["meta"] = np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8)
         with open(path, "wb") as f:
-            np.savez_compressed(f, **arrays)  # type: ignore[arg-type]
+            # the stubs check each keyword array against allow_pickle (a bool) too
+            np.savez_compressed(f, **arrays)  # type: ignore[arg-type]  # not allow_pickle
 
 
 class NetStream:

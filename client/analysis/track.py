@@ -133,8 +133,8 @@ class FuTrack:
             return []
         clipped = [p for p in self._clip(proposals) if p.start < until]
         if clipped:
-            last = clipped[-1]
-            clipped[-1] = Proposal(last.fu, last.start, until)
+            tail = clipped[-1]
+            clipped[-1] = Proposal(tail.fu, tail.start, until)
         else:
             clipped = [Proposal(REST, self.settled_until, until)]
         clipped = merge_proposals(clipped)

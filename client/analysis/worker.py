@@ -18,6 +18,7 @@ import asyncio
 import queue
 import threading
 from collections.abc import AsyncIterator
+from typing import cast
 
 from lipsynch.client.audio.blocks import AudioBlock
 from lipsynch.common.errors import InvalidInput
@@ -134,7 +135,8 @@ class AnalysisWorker(EventOutbox):
                     self._analyzer = analyzer
                 while True:
                     item = self._inbox.get()
-                    events = analyzer.finish() if item is END else analyzer.feed(item)  # type: ignore[arg-type]
+                    # the inbox holds audio blocks and, last, END (a bare object, which does not narrow)
+                    events = analyzer.finish() if item is END else analyzer.feed(cast(AudioBlock, item))
                     if events:
                         loop.call_soon_threadsafe(put_all, outbox, events)
                     if item is END:

@@ -27,8 +27,10 @@ Backend = Literal["headless", "glfw"]
 def create_headless_context() -> moderngl.Context:
     """A standalone OpenGL 3.3+ context through EGL (no display needed)."""
     try:
-        # the stubs type every keyword setting as a dict; the backend is a name
-        return moderngl.create_standalone_context(backend="egl", require=330)  # type: ignore[arg-type]
+        return moderngl.create_standalone_context(
+            backend="egl",  # type: ignore[arg-type]  # the stubs type every keyword setting as a dict
+            require=330,
+        )
     except Exception as exc:  # moderngl raises plain Exception for a missing EGL/driver
         raise DeviceError(f"cannot create a headless OpenGL context through EGL: {exc}") from exc
 
