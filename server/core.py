@@ -520,7 +520,7 @@ class RelayCore:
             self.metrics.calls_total += 1
             actions += self._deliver(party, PeerJoined.TYPE, remote.introduction, None)
             introduction = encode(PeerJoined(hello.party, party.party_id, hello.capabilities, hello.face))
-            record = (JOINED, room.name, remote.party_id, party.party_id, introduction)
+            record: Record = (JOINED, room.name, remote.party_id, party.party_id, introduction)
             actions.append(Forward(remote.node, record))
         return actions + self._pair(room)
 
@@ -557,28 +557,32 @@ class RelayCore:
 
     def remote_record(self, node: str, record: Record, now: float) -> list[Action]:
         """A record from node `node`. Only the sender's peer, in the sender's room, ever gets it."""
-        code, room, to, sender, payload = record
+        _, room, to, sender, payload = record
         party = self.by_party_id.get(to)
-        claiming = party.claiming if party is not None else None
-        if code == JOINED and claiming is not None and claiming.room == room:
-            party.early_join = (node, record)  # type: ignore[union-attr]  # the peer's claim was answered first
+        if party is None:
+            self.metrics.cluster.misaddressed += 1
             return []
-        if party is None or party.closing or party.room is None or party.room.name != room:
+        claiming = party.claiming
+        if record[0] == JOINED and claiming is not None and claiming.room == room:
+            party.early_join = (node, record)  # the peer's claim was answered first
+            return []
+        if party.closing or party.room is None or party.room.name != room:
             self.metrics.cluster.misaddressed += 1
             return []
         remote = party.remote
-        if code == FRAME:
-            kind, data = payload  # type: ignore[misc]
+        if record[0] == FRAME:
+            kind, data = record[4]
             if remote is None or remote.node != node or remote.party_id != sender:
                 self.metrics.cluster.misaddressed += 1
                 return []
             return self._deliver(party, kind, data, now)
-        if code == JOINED:
+        if record[0] == JOINED:
+            introduction = record[4]
             if party.peer is not None:  # a local peer holds the other seat
                 self.metrics.cluster.misaddressed += 1
                 return []
             try:
-                joined = parse(payload)  # type: ignore[arg-type]
+                joined = parse(introduction)
             except ProtocolError:
                 self.metrics.cluster.misaddressed += 1
                 return []
@@ -589,7 +593,7 @@ class RelayCore:
             self.metrics.calls_total += 1
             log.info("conn %d (%s) in room %s: peer %s joined on node %s",
                      party.conn_id, party.party_id, room, sender, node)  # fmt: skip
-            return self._deliver(party, PeerJoined.TYPE, payload, None)  # type: ignore[arg-type]
+            return self._deliver(party, PeerJoined.TYPE, introduction, None)
         if remote is None or remote.node != node or remote.party_id != sender:
             self.metrics.cluster.misaddressed += 1
             return []

@@ -29,7 +29,7 @@ import secrets
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from websockets.asyncio.server import Server, ServerConnection
 from websockets.asyncio.server import serve as ws_serve
@@ -53,6 +53,10 @@ from .core import Action, Close, RelayCore, Wake
 from .metrics import RelayMetrics
 from .send_queue import QueuedFrame, SendQueue
 from .web import static_files
+
+if TYPE_CHECKING:  # imported when needed: only a cluster node needs redis-py
+    from .auth.redis_denylist import RedisDenylist
+    from .cluster.redis_adapter import RedisCluster
 
 log = logging.getLogger("lipsynch.server")
 _ws_log = logging.getLogger("lipsynch.server.websockets")
@@ -93,7 +97,7 @@ class RelayServer:
         self.metrics = RelayMetrics()
         self._key_file = WatchedFile(cfg.key_file) if cfg.key_file is not None else None
         keys = self._read_keys() if self._key_file is not None else None
-        self._redis_denylist: Any = None
+        self._redis_denylist: RedisDenylist | None = None
         if denylist is None and cfg.redis_denylist and cfg.redis_url:
             from .auth.redis_denylist import RedisDenylist
 
@@ -107,7 +111,7 @@ class RelayServer:
         #: This relay's node id when it shares rooms through Redis.
         self.node = (cfg.node_id or secrets.token_hex(6)) if cfg.redis_url else None
         self.core = RelayCore(self.config, self.metrics, wall_clock, tokens, node=self.node)
-        self.cluster: Any = None
+        self.cluster: RedisCluster[Action] | None = None
         if cfg.redis_url and self.node is not None:
             from .cluster.redis_adapter import RedisCluster  # only a cluster node needs redis-py
 
@@ -142,7 +146,7 @@ class RelayServer:
             compression=None,
             ping_interval=cfg.ping_interval, ping_timeout=cfg.ping_timeout, close_timeout=cfg.close_timeout,
             logger=_ws_log, server_header="lipsynch",
-            create_connection=functools.partial(  # type: ignore[arg-type]
+            create_connection=functools.partial(  # type: ignore[arg-type]  # websockets only calls the class
                 RelayConnection, frame_sink=self._frame, touch=self._touch
             ),
         )  # fmt: skip
@@ -291,25 +295,25 @@ class RelayServer:
             self._apply(self.core.disconnect(conn_id, code, final.reason if final is not None else ""))
 
     def _apply(self, actions: list[Action]) -> None:
+        cluster = self.cluster
         for action in actions:
-            kind = type(action)
-            if kind is Forward:
-                self.cluster.forward(action)
-                continue
-            if kind is Release or kind is Claim:
-                self.cluster.submit(action)
-                if kind is Release:
-                    continue
-            conn = self._connections.get(action.conn_id)  # type: ignore[union-attr]
-            if conn is None:
-                continue
-            if kind is Wake:
-                self._flush(conn)
-            elif isinstance(action, Close) and not conn.closing:
-                conn.closing = True
-                task = asyncio.create_task(self._close(conn, action))
-                self._tasks.add(task)
-                task.add_done_callback(self._tasks.discard)
+            if type(action) is Wake:
+                conn = self._connections.get(action.conn_id)
+                if conn is not None:
+                    self._flush(conn)
+            elif type(action) is Close:
+                conn = self._connections.get(action.conn_id)
+                if conn is not None and not conn.closing:
+                    conn.closing = True
+                    task = asyncio.create_task(self._close(conn, action))
+                    self._tasks.add(task)
+                    task.add_done_callback(self._tasks.discard)
+            elif type(action) is Forward:
+                assert cluster is not None  # only a cluster node's core forwards, claims and releases
+                cluster.forward(action)
+            elif type(action) is Claim or type(action) is Release:
+                assert cluster is not None
+                cluster.submit(action)
 
     def _flush(self, conn: _Connection) -> None:
         """Write queued frames now while the socket takes them; else leave them to the writer task.

@@ -31,24 +31,29 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Final, Literal
 
-import msgpack
+import msgpack  # type: ignore[import-untyped]  # msgpack ships neither type hints nor stubs
 
 from lipsynch.common.errors import MalformedMessage
 
 DEFAULT_PREFIX = "lipsynch"
 #: Record codes.
-FRAME = 1
-JOINED = 2
-LEFT = 3
+FRAME: Final = 1
+JOINED: Final = 2
+LEFT: Final = 3
 _CODES = frozenset({FRAME, JOINED, LEFT})
 #: The longest room name or party id a record may carry (the wire limits are far below).
 _MAX_NAME = 256
 MAX_BATCH_RECORDS = 100_000
 
-#: [code, room, to_party, from_party, payload]; payload: (kind, data) for FRAME, bytes for JOINED,
-#: str for LEFT.
-Record = tuple[int, str, str, str, object]
+#: [code, room, to_party, from_party, payload]; the payload by code: a relayed frame's message type
+#: and bytes, the joiner's encoded `PeerJoined`, the reason a party left. `record[0] == FRAME` tells
+#: the type checker which one a record is.
+FrameRecord = tuple[Literal[1], str, str, str, tuple[str, bytes]]
+JoinRecord = tuple[Literal[2], str, str, str, bytes]
+LeaveRecord = tuple[Literal[3], str, str, str, str]
+Record = FrameRecord | JoinRecord | LeaveRecord
 
 
 @dataclass(frozen=True)
@@ -159,13 +164,13 @@ ClaimOutcome = Granted | RoomFull | RoomBusy | Unavailable
 
 def encode_batch(node: str, sent_wall: float, records: list[Record]) -> bytes:
     """One PUBLISH worth of records (FRAME payloads are (kind, data) pairs)."""
-    out = []
-    for code, room, to, sender, payload in records:
-        if code == FRAME:
-            kind, data = payload  # type: ignore[misc]
+    out: list[tuple[int | str | bytes, ...]] = []
+    for record in records:
+        if record[0] == FRAME:
+            code, room, to, sender, (kind, data) = record
             out.append((code, room, to, sender, kind, data))
         else:
-            out.append((code, room, to, sender, payload))
+            out.append(record)
     packed: bytes = msgpack.packb((node, sent_wall, out), use_bin_type=True)
     return packed
 

@@ -15,7 +15,6 @@ import ssl
 import time
 from collections import deque
 from collections.abc import Callable
-from typing import Any
 
 from redis.asyncio.connection import SSLConnection, UnixDomainSocketConnection, parse_url
 
@@ -110,7 +109,7 @@ async def connect(url: str, on_reply: OnReply, on_push: OnPush | None = None, *,
 
     Raises OSError or TimeoutError when Redis cannot be reached, `RespError` when it refuses the login.
     """
-    options: dict[str, Any] = parse_url(url)
+    options = parse_url(url)
     loop = asyncio.get_running_loop()
     factory: list[RespConnection] = []
 

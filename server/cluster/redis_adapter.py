@@ -276,9 +276,9 @@ class RedisCluster(Generic[ActionT]):
         record = action.record
         publisher = self._publisher
         up = self.link.up and publisher is not None and publisher.connected
-        if not up or publisher.buffered() >= BACKLOG_BYTES:  # type: ignore[union-attr]
+        if publisher is None or not up or publisher.buffered() >= BACKLOG_BYTES:
             if record[0] == FRAME:
-                kind = record[4][0]  # type: ignore[index]
+                kind = record[4][0]
                 self.core.metrics.drop(kind, "redis_down" if not up else "cluster_backlog")
             return
         batch = self._out.get(action.node)
@@ -305,7 +305,7 @@ class RedisCluster(Generic[ActionT]):
             for records in out.values():
                 for record in records:
                     if record[0] == FRAME:
-                        self.core.metrics.drop(record[4][0], "redis_down")  # type: ignore[index]
+                        self.core.metrics.drop(record[4][0], "redis_down")
             return
         size = 0
         commands = []
