@@ -14,9 +14,12 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-from typing import Any
+from typing import TYPE_CHECKING
 
 from lipsynch.common.errors import ClusterUnavailable
+
+if TYPE_CHECKING:  # redis-py is imported when the denylist starts
+    from redis.asyncio import Redis
 
 log = logging.getLogger("lipsynch.server.cluster")
 
@@ -30,7 +33,7 @@ class RedisDenylist:
         self.url, self.key, self.interval = url, key, interval
         self._revoked: frozenset[str] = frozenset()
         self._new: set[str] = set()
-        self._client: Any = None
+        self._client: Redis | None = None
         self._task: asyncio.Task[None] | None = None
 
     async def start(self) -> None:
@@ -63,6 +66,8 @@ class RedisDenylist:
         return new
 
     async def _read(self) -> None:
+        if self._client is None:
+            raise RuntimeError("the denylist has not started")
         members = await self._client.smembers(self.key)
         now = frozenset(m.decode("utf-8", "replace") if isinstance(m, bytes) else str(m) for m in members)
         self._new |= now - self._revoked

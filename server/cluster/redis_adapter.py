@@ -34,7 +34,7 @@ import logging
 import time
 from collections import Counter
 from collections.abc import Callable
-from typing import Any, Generic, Protocol, TypeVar
+from typing import TYPE_CHECKING, Generic, Protocol, TypeVar
 
 import redis.asyncio as redis
 from redis.asyncio.retry import Retry
@@ -64,6 +64,9 @@ from .protocol import (
 from .pubsub import RespConnection
 from .pubsub import connect as resp_connect
 from .resp import Reply, RespError, command
+
+if TYPE_CHECKING:
+    from redis.commands.core import AsyncScript
 
 log = logging.getLogger("lipsynch.server.cluster")
 
@@ -193,8 +196,8 @@ class RedisCluster(Generic[ActionT]):
         self.keys = keys or Keys()
         self.clock = clock
         self.wall = wall_clock
-        self._client: Any = None
-        self._claim_script: Any = None
+        self._client: redis.Redis | None = None
+        self._claim_script: AsyncScript | None = None
         self._ops: asyncio.Queue[Claim | Release] = asyncio.Queue()
         self._out: dict[str, list[Record]] = {}
         self._out_count = 0
@@ -266,6 +269,19 @@ class RedisCluster(Generic[ActionT]):
             self._client = None
 
     @property
+    def _redis(self) -> redis.Redis:
+        """The client, from `start()` until `stop()`: the tasks that use it run only in between."""
+        if self._client is None:
+            raise RuntimeError("the node has not joined its cluster")
+        return self._client
+
+    @property
+    def _claim(self) -> AsyncScript:
+        if self._claim_script is None:
+            raise RuntimeError("the node has not joined its cluster")
+        return self._claim_script
+
+    @property
     def healthy(self) -> bool:
         """False once Redis has been unreachable for longer than the link's grace."""
         return self.link.healthy(self.clock())
@@ -334,7 +350,7 @@ class RedisCluster(Generic[ActionT]):
 
     async def _beat(self) -> float:
         started = self.clock()
-        pipe = self._client.pipeline(transaction=False)
+        pipe = self._redis.pipeline(transaction=False)
         pipe.set(self.keys.node(self.node), b"1", px=int(self.node_ttl * 1000))
         pipe.ping()
         await pipe.execute()
@@ -359,7 +375,7 @@ class RedisCluster(Generic[ActionT]):
     async def _reseat(self) -> None:
         """After an outage: this node's parties back into their rooms, the failed releases done."""
         try:
-            pipe = self._client.pipeline(transaction=False)
+            pipe = self._redis.pipeline(transaction=False)
             for room, member, _ in self.core.members():
                 pipe.hset(self.keys.room(room), member.party_id, member.value())
             for room, party_id in self._failed_releases:
@@ -375,7 +391,7 @@ class RedisCluster(Generic[ActionT]):
         """Tell the parties whose peer's node stopped beating, or whose peer left during an outage."""
         nodes = sorted(self.core.remote_nodes())
         try:
-            pipe = self._client.pipeline(transaction=False)
+            pipe = self._redis.pipeline(transaction=False)
             for node in nodes:
                 pipe.exists(self.keys.node(node))
             alive = await pipe.execute() if nodes else []
@@ -383,7 +399,7 @@ class RedisCluster(Generic[ActionT]):
             if self._reconcile_due:
                 members = self.core.members()
                 seated = [(room, m.party_id, r.party_id) for room, m, r in members if r is not None]
-                pipe = self._client.pipeline(transaction=False)
+                pipe = self._redis.pipeline(transaction=False)
                 for room, _, peer in seated:
                     pipe.hexists(self.keys.room(room), peer)
                 present = await pipe.execute() if seated else []
@@ -409,7 +425,7 @@ class RedisCluster(Generic[ActionT]):
             room_key = self.keys.room(op.room)
             if isinstance(op, Release):
                 try:
-                    await self._client.hdel(room_key, op.party_id)
+                    await self._redis.hdel(room_key, op.party_id)
                 except _FAILURES as exc:
                     self._down(exc)
                     self._failed_releases.add((op.room, op.party_id))
@@ -419,8 +435,13 @@ class RedisCluster(Generic[ActionT]):
                 continue
             suspect_below = int(1000 * (self.node_ttl - 1.5 * self.heartbeat))
             try:
-                args = [self.keys.node(""), op.member.party_id, op.member.value(), suspect_below]
-                reply = await self._claim_script(keys=[room_key], args=args)
+                args: list[str | bytes | int] = [
+                    self.keys.node(""),
+                    op.member.party_id,
+                    op.member.value(),
+                    suspect_below,
+                ]
+                reply = await self._claim(keys=[room_key], args=args)
             except _FAILURES as exc:
                 self._down(exc)
                 self.apply(self.core.claimed(op, Unavailable("Redis did not answer")))
