@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from lipsynch.client.audio.blocks import RATE
 from lipsynch.client.measurement.noise import NOISE_KINDS, mix_at_snr, noise_signal, telephone, to_int16
@@ -114,7 +115,9 @@ class Augmenter:
         if rng.random() < c.noise and np.any(x):
             kinds = [k for k in NOISE_KINDS if k != "babble" or self.babble]
             kind = kinds[int(rng.integers(len(kinds)))]
-            picks = rng.integers(0, len(self.babble), 5) if kind == "babble" else []
+            picks: npt.NDArray[np.int64] | list[int] = (
+                rng.integers(0, len(self.babble), 5) if kind == "babble" else []
+            )
             sources = [self.babble[int(i)] for i in picks]
             noise = noise_signal(kind, len(x), int(rng.integers(2**31)), sources)
             try:

@@ -22,6 +22,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -32,6 +33,12 @@ from lipsynch.common.errors import InvalidInput
 
 from .augment import AugmentConfig, Augmenter
 from .data import PHONES, LabelledClip, frame_targets, load_doc
+
+if TYPE_CHECKING:
+    import torch
+
+#: the history's "epochs", one row of numbers an epoch (the history is a JSON document, typed as such)
+EpochRows = list[dict[str, float]]
 
 
 @dataclass(frozen=True)
@@ -61,7 +68,7 @@ def _require_torch() -> object:
     return torch
 
 
-def build_model(config: TrainConfig, classes: int) -> object:
+def build_model(config: TrainConfig, classes: int) -> torch.nn.Module:
     import torch
     from torch import nn
 
@@ -82,39 +89,41 @@ def build_model(config: TrainConfig, classes: int) -> object:
             for conv, bn, proj, d in zip(self.convs, self.bns, self.projs, config.dilations, strict=True):
                 h = torch.relu(bn(conv(nn.functional.pad(x, ((KERNEL - 1) * d, 0)))))
                 x = x + proj(self.drop(h))
-            return self.out(torch.relu(x))
+            logits: torch.Tensor = self.out(torch.relu(x))
+            return logits
 
     return TorchNet()
 
 
 def export(
-    model: object, config: TrainConfig, mean: np.ndarray, std: np.ndarray, prior: np.ndarray
+    model: torch.nn.Module, config: TrainConfig, mean: np.ndarray, std: np.ndarray, prior: np.ndarray
 ) -> PhoneNet:
     """The numpy network: batch norm folded into the convolutions, taps reversed to numpy's order."""
-    m = model  # a TorchNet
+    # a TorchNet, whose class is local to build_model: its layers are reached by name, untyped
+    m: Any = model
     w: dict[str, np.ndarray] = {
         "mean": mean.astype(np.float32),
         "std": std.astype(np.float32),
         "prior": prior.astype(np.float32),
     }
 
-    def fold(conv: object, bn: object) -> tuple[np.ndarray, np.ndarray]:
-        weight = conv.weight.detach().double().numpy()  # type: ignore[attr-defined]
-        bias = conv.bias.detach().double().numpy()  # type: ignore[attr-defined]
-        scale = (bn.weight.detach().double() / (bn.running_var.double() + bn.eps).sqrt()).numpy()  # type: ignore[attr-defined]
-        shift = bn.bias.detach().double().numpy() - bn.running_mean.double().numpy() * scale  # type: ignore[attr-defined]
+    def fold(conv: Any, bn: Any) -> tuple[np.ndarray, np.ndarray]:  # a Conv1d and its BatchNorm1d
+        weight = conv.weight.detach().double().numpy()
+        bias = conv.bias.detach().double().numpy()
+        scale = (bn.weight.detach().double() / (bn.running_var.double() + bn.eps).sqrt()).numpy()
+        shift = bn.bias.detach().double().numpy() - bn.running_mean.double().numpy() * scale
         weight = weight * scale[:, None, None]
         taps = np.stack([weight[:, :, KERNEL - 1 - j].T for j in range(KERNEL)])  # (K, in, out)
         return taps, bias * scale + shift
 
-    w["in_w"], w["in_b"] = fold(m.inp, m.inp_bn)  # type: ignore[attr-defined]
+    w["in_w"], w["in_b"] = fold(m.inp, m.inp_bn)
     for i in range(len(config.dilations)):
-        w[f"b{i}_w"], w[f"b{i}_b"] = fold(m.convs[i], m.bns[i])  # type: ignore[attr-defined]
-        proj = m.projs[i]  # type: ignore[attr-defined]
+        w[f"b{i}_w"], w[f"b{i}_b"] = fold(m.convs[i], m.bns[i])
+        proj = m.projs[i]
         w[f"b{i}_pw"] = proj.weight.detach().double().numpy()[:, :, 0].T
         w[f"b{i}_pb"] = proj.bias.detach().double().numpy()
-    w["out_w"] = m.out.weight.detach().double().numpy()[:, :, 0].T  # type: ignore[attr-defined]
-    w["out_b"] = m.out.bias.detach().double().numpy()  # type: ignore[attr-defined]
+    w["out_w"] = m.out.weight.detach().double().numpy()[:, :, 0].T
+    w["out_b"] = m.out.bias.detach().double().numpy()
     meta = NetMeta(PHONES, config.channels, tuple(config.dilations), config.lookahead, BANDS)
     return PhoneNet(meta, w)
 
@@ -212,13 +221,13 @@ def train(
     out.mkdir(parents=True, exist_ok=True)
     checkpoint = out / "checkpoint.pt"
     model = build_model(config, len(PHONES))
-    opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)  # type: ignore[attr-defined]
+    opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     history: dict[str, object] = {"config": _jsonable(asdict(config)), "epochs": []}
     start_epoch = 0
     log(
         f"{len(train_clips)} training clips, {len(dev_clips)} development clips; "
         f"{sum(p.numel() for p in model.parameters())} parameters"
-    )  # type: ignore[attr-defined]
+    )
     clean = epoch_data(train_clips, config.seed, -1, None)
     feats_all = np.concatenate([f for f, _ in clean])
     mean, std = feats_all.mean(axis=0), feats_all.std(axis=0) + 1e-3
@@ -227,7 +236,7 @@ def train(
     prior = counts / counts.sum()
     if resume and checkpoint.exists():
         state = torch.load(checkpoint, weights_only=False)
-        model.load_state_dict(state["model"])  # type: ignore[attr-defined]
+        model.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
         history = state["history"]
         start_epoch = int(state["epoch"]) + 1
@@ -249,7 +258,7 @@ def train(
     mean_t, std_t = torch.tensor(mean), torch.tensor(std)
     loss_fn = torch.nn.CrossEntropyLoss(label_smoothing=config.label_smoothing)
     a = config.lookahead
-    best = max((e["dev_acc"] for e in history["epochs"]), default=-1.0)  # type: ignore[union-attr]
+    best = max((e["dev_acc"] for e in cast(EpochRows, history["epochs"])), default=-1.0)
     with ProcessPoolExecutor(max_workers=1) as pool:
         pending: Future[list[tuple[np.ndarray, np.ndarray]]] | None = None
         if start_epoch < config.epochs:
@@ -265,22 +274,22 @@ def train(
             rng = np.random.default_rng([config.seed, epoch, 99])
             x_all, y_all = _chunks(data, rng.permutation(len(data)), config.chunk)
             batches = rng.permutation(len(x_all))
-            model.train()  # type: ignore[attr-defined]
+            model.train()
             losses = []
             for s in range(min(steps_per_epoch, len(batches) // config.batch)):
                 idx = batches[s * config.batch : (s + 1) * config.batch]
                 x = (torch.from_numpy(x_all[idx]) - mean_t) / std_t
                 y = torch.from_numpy(y_all[idx])
-                logits = model(x.transpose(1, 2).float())  # type: ignore[operator]
+                logits = model(x.transpose(1, 2).float())
                 loss = loss_fn(logits[:, :, a:], y[:, : y.shape[1] - a])
                 opt.zero_grad()
                 loss.backward()
-                torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)  # type: ignore[attr-defined]
+                torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)
                 opt.step()
                 if sched.last_epoch + 1 < total_steps:
                     sched.step()
                 losses.append(float(loss.detach()))
-            model.eval()  # type: ignore[attr-defined]
+            model.eval()
             net = export(model, config, mean, std, prior)
             dev_acc, dev_noisy_acc = frame_accuracy(net, dev), frame_accuracy(net, dev_noisy)
             row = {
@@ -290,7 +299,7 @@ def train(
                 "dev_acc_10db_babble": dev_noisy_acc,
                 "seconds": round(time.monotonic() - t0, 1),
             }
-            history["epochs"].append(row)  # type: ignore[union-attr]
+            cast(EpochRows, history["epochs"]).append(row)
             log(
                 f"epoch {epoch + 1}/{config.epochs}: loss {row['loss']:.3f}, dev frame accuracy "
                 f"{dev_acc:.3f} clean, {dev_noisy_acc:.3f} at 10 dB babble ({row['seconds']} s)"
@@ -302,7 +311,7 @@ def train(
             torch.save(
                 {
                     "model": model.state_dict(),
-                    "optimizer": opt.state_dict(),  # type: ignore[attr-defined]
+                    "optimizer": opt.state_dict(),
                     "scheduler": sched.state_dict(),
                     "epoch": epoch,
                     "history": history,
@@ -316,4 +325,7 @@ def train(
 
 
 def _jsonable(d: dict[str, object]) -> dict[str, object]:
-    return json.loads(json.dumps(d, default=lambda o: list(o) if isinstance(o, tuple) else str(o)))
+    plain: dict[str, object] = json.loads(
+        json.dumps(d, default=lambda o: list(o) if isinstance(o, tuple) else str(o))
+    )
+    return plain
