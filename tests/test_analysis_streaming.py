@@ -13,10 +13,10 @@ import pytest
 from lipsynch.client.analysis import StreamingAnalyzer, analyze_offline
 from lipsynch.client.analysis.worker import AnalysisWorker
 from lipsynch.client.audio import blocks_of, read_audio_file
-from lipsynch.client.call.latency import percentile
 from lipsynch.client.cli import main
 from lipsynch.client.measurement.reference import load_reference
 from lipsynch.client.measurement.scores import emit_latencies, final_spans, trajectory_error
+from lipsynch.client.receiver.latency import percentile
 from lipsynch.common.errors import AudioFormatError
 
 DATA = Path(__file__).parent / "data" / "librivox"

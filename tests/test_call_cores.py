@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from lipsynch.client.audio.blocks import AudioBlock
-from lipsynch.client.call.latency import LatencyLog
-from lipsynch.client.call.receiver import ReceiverCore
 from lipsynch.client.call.sender import RevisionFilter, SenderCore
 from lipsynch.client.media.clock import ManualClock
+from lipsynch.client.receiver.core import ReceiverCore, Reply
+from lipsynch.client.receiver.latency import LatencyLog
 from lipsynch.common import wire
 from lipsynch.common.events import FuEvent
 
@@ -80,7 +80,9 @@ def test_probes_are_answered_and_logged() -> None:
     clock = ManualClock(10.0)
     receiver = ReceiverCore(log, now=clock, wall_offset=1000.0)
     stamps = {"seq": 3.0, "capture": 1009.0, "send": 1009.001, wire.SERVER_RX_PING: 1009.002}
-    (reply,) = receiver.on_message(wire.Ping(1, stamps), 10.0)
+    (report,) = receiver.on_message(wire.Ping(1, stamps), 10.0)
+    assert isinstance(report, Reply)
+    reply = report.message
     assert isinstance(reply, wire.Pong) and reply.stamps["peer_rx"] == pytest.approx(1010.0)
     receiver.on_message(wire.Audio(3, 0.06, b"\xf8\xff\xfe"), 10.003)
     assert log.audio[3] == {"capture": 1009.0, "send": 1009.001, "server": 1009.002, "receive": 1010.003}

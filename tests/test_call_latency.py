@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from lipsynch.client.call.latency import LatencyLog, percentile
 from lipsynch.client.measurement.latency_plot import write_latency_png
 from lipsynch.client.measurement.sync_check import audio_envelope, best_lag
+from lipsynch.client.receiver.latency import LatencyLog, percentile
 
 
 def test_percentiles() -> None:

@@ -3,7 +3,11 @@
     link (websocket, reconnecting) <- sender: source -> SenderCore -> Audio, Ping, Expr
                                    <- analysis worker thread -> SenderCore.fus -> Fu, Expr
                                    -> receiver: ReceiverCore (jitter buffer, scheduler)
-                                      -> Playout (audio clock, display slots) -> sink
+                                      -> PlayoutLoop (audio clock, display slots) -> sink
+
+Every message received goes to `ReceiverCore.on_message`, which dispatches it
+by type; this loop acts only on what the core reports (a reply to send, the
+peer joining or leaving, a chunk of the peer's face, the relay's errors).
 
 When it ends: sending is done when the source is exhausted and the last
 FUs are out (a microphone never is); receiving is done when the peer has
@@ -25,14 +29,24 @@ from collections.abc import AsyncIterator, Callable, Sequence
 from dataclasses import dataclass, field
 
 from lipsynch.client.audio.blocks import AudioBlock
+from lipsynch.client.receiver.core import (
+    FaceChunkArrived,
+    PeerArrived,
+    PeerGone,
+    ReceiverCore,
+    Reply,
+    Report,
+    ServerError,
+    Welcomed,
+)
+from lipsynch.client.receiver.latency import LatencyLog
 from lipsynch.common import wire
 from lipsynch.common.errors import CallError, InvalidField, PeerLeft
 from lipsynch.common.events import ExpressionEvent, FuEvent
 
 from .face_transfer import FaceAssembler, load_peer_face
-from .latency import LatencyLog
 from .link import CallLink, LinkClosed
-from .receiver import AudioOut, FrameSink, Playout, ReceiverCore
+from .playout_loop import AudioOut, FrameSink, PlayoutLoop
 from .sender import SenderCore
 
 log = logging.getLogger("lipsynch.call")
@@ -124,7 +138,7 @@ class Participant:
         )
         self.receiver = ReceiverCore(self.latency, fps=options.fps, now=now)
         self.playout = (
-            Playout(
+            PlayoutLoop(
                 self.receiver,
                 sink,
                 fps=options.fps,
@@ -139,7 +153,6 @@ class Participant:
         self._peer_present = asyncio.Event()
         self._sending_done = asyncio.Event()
         self._stop = asyncio.Event()
-        self._last_peer_audio: float | None = None
         self._peer_left_at = 0.0
         self._keys: asyncio.Queue[str] = asyncio.Queue()
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -182,37 +195,36 @@ class Participant:
             except LinkClosed:
                 return
             arrival = self.now()
-            if isinstance(msg, wire.Welcome):
-                if msg.peer_present:
+            for report in self.receiver.on_message(msg, arrival):
+                await self._act(report, arrival)
+
+    async def _act(self, report: Report, arrival: float) -> None:
+        """Do what the receiving core reported."""
+        match report:
+            case Reply(message):
+                await self.link.send(message)
+            case Welcomed(peer_present):
+                if peer_present:
                     self._peer_present.set()
-                continue
-            if isinstance(msg, wire.PeerJoined):
-                if self._face_chunks and self._face_sent_to != msg.party_id:
-                    self._face_sent_to = msg.party_id
+            case PeerArrived(party_id):
+                if self._face_chunks and self._face_sent_to != party_id:
+                    self._face_sent_to = party_id
                     for chunk in self._face_chunks:  # before any audio or FU reaches this peer
                         await self.link.send(chunk)
                 self._peer_present.set()
                 if self.sender is not None:  # a peer that (re)joined knows nothing of earlier FUs
                     self.sender.restart_stream()
-            if isinstance(msg, wire.PeerLeft):
+            case PeerGone(reason):
                 self._peer_present.clear()
-                self.result.peer_left = msg.reason
+                self.result.peer_left = reason
                 self._peer_left_at = arrival
                 self._face_in.reset()
                 self._cancel_face_builds()
                 self._show_peer_face(None)
-            if isinstance(msg, wire.FaceChunk):
-                self._face_chunk(msg)
-                continue
-            if isinstance(msg, wire.Audio):
-                self._last_peer_audio = arrival
-            if isinstance(msg, wire.Pong):
-                continue
-            if isinstance(msg, wire.Error):
-                log.warning("server: %s (%s)", msg.reason, msg.code)
-                continue
-            for reply in self.receiver.on_message(msg, arrival):
-                await self.link.send(reply)
+            case FaceChunkArrived(chunk):
+                self._face_chunk(chunk)
+            case ServerError(code, reason):
+                log.warning("server: %s (%s)", reason, code)
 
     def _face_chunk(self, chunk: wire.FaceChunk) -> None:
         try:
@@ -339,13 +351,14 @@ class Participant:
                     or self.now() - self._peer_left_at > self.options.peer_return
                 )
             )
+            last_audio = core.last_audio_arrival
             idle = (
-                self._last_peer_audio is not None
+                last_audio is not None
                 and self.link.connected
                 and self._peer_present.is_set()
-                and self.now() - self._last_peer_audio > self.options.idle_end
+                and self.now() - last_audio > self.options.idle_end
             )
-            nobody = self._last_peer_audio is None and self.source is not None
+            nobody = last_audio is None and self.source is not None
             if (left or idle or nobody) and core.drained:
                 self.result.ended_by = "peer left" if left else "peer stream ended"
                 break

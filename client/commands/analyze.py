@@ -26,9 +26,9 @@ from lipsynch.client.analysis.streaming import LIVE_CALL, AnalyzerConfig
 from lipsynch.client.analysis.track import is_retired
 from lipsynch.client.analysis.worker import AnalysisWorker
 from lipsynch.client.audio.sources import FileAudioSource
-from lipsynch.client.call.latency import percentile
 from lipsynch.client.measurement.evaluation import stream_events
 from lipsynch.client.measurement.scores import emit_latencies
+from lipsynch.client.receiver.latency import percentile
 from lipsynch.common.events import FuEvent
 
 

@@ -25,7 +25,7 @@ from lipsynch.client.analysis.streaming import AnalyzerConfig, make_analyzer
 from lipsynch.client.analysis.track import RETIRED_S
 from lipsynch.client.audio.blocks import RATE, blocks_of
 from lipsynch.client.audio.files import read_audio_file
-from lipsynch.client.call.latency import percentile
+from lipsynch.client.receiver.latency import percentile
 from lipsynch.common.errors import InvalidInput
 from lipsynch.common.events import FuEvent
 from lipsynch.common.fu import FOLLOWING_FU

@@ -25,11 +25,11 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from lipsynch.client.call.receiver import MAX_AUDIO_DELAY
 from lipsynch.client.media.clock import ManualClock
 from lipsynch.client.media.jitter import AudioPacket, JitterBuffer
 from lipsynch.client.receiver.playout import ReceiverPlayout
 from lipsynch.client.receiver.scheduler import LookAheadScheduler
+from lipsynch.client.receiver.settings import CALL_JITTER
 from lipsynch.common import wire
 from lipsynch.common.errors import ProtocolError
 from lipsynch.common.events import ExpressionEvent, FuEvent
@@ -313,7 +313,7 @@ def receiver_vectors(rng: random.Random) -> list[dict[str, Any]]:
         playout = ReceiverPlayout(
             clock,
             scheduler=LookAheadScheduler(30.0),
-            jitter_buffer=JitterBuffer(0.02, min_delay=0.10, max_delay=MAX_AUDIO_DELAY),
+            jitter_buffer=CALL_JITTER.buffer(),
             decoder=_NullDecoder(),  # type: ignore[arg-type]
         )
         encoder = FuStreamEncoder()
@@ -377,7 +377,7 @@ def receiver_vectors(rng: random.Random) -> list[dict[str, Any]]:
         out.append(
             {
                 "start": 500.0,
-                "max_delay": MAX_AUDIO_DELAY,
+                "max_delay": CALL_JITTER.max_delay,
                 "steps": timeline_out,
                 "scheduler_stats": asdict(playout.scheduler.stats),
                 "jitter_stats": asdict(playout.jitter_buffer.stats),

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from PIL import Image, ImageDraw, ImageFont
 
-from lipsynch.client.call.latency import LatencyLog, percentile
+from lipsynch.client.receiver.latency import LatencyLog, percentile
 
 WIDTH, PANEL_H, MARGIN = 900, 260, 60
 INK, GRID, BAR, MARK, WARN = (30, 30, 30), (215, 215, 215), (70, 120, 190), (200, 60, 40), (235, 160, 40)

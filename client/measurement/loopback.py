@@ -31,10 +31,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from lipsynch.client.call.latency import LatencyLog
 from lipsynch.client.call.participant import Participant, ParticipantOptions
 from lipsynch.client.call.render_process import ProcessSink, SinkSpec
 from lipsynch.client.call.report import call_report
+from lipsynch.client.receiver.latency import LatencyLog
 from lipsynch.common.errors import CallError
 
 from .bitrate import bitrate_report

@@ -8,7 +8,7 @@ import { JitterBuffer } from "./jitter.js";
 import { LookAheadScheduler } from "./scheduler.js";
 
 export const FRAME_DURATION = 0.02;
-/** The audio buffer's floor and ceiling in a call (client/call/receiver.py: min_delay, MAX_AUDIO_DELAY). */
+/** The audio buffer's floor and ceiling in a call (client/receiver/settings.py: CALL_JITTER.min_delay, .max_delay). */
 export const AUDIO_FLOOR = 0.10;
 export const MAX_AUDIO_DELAY = 0.30;
 

@@ -1,4 +1,4 @@
-// The receiving half of a browser party (client/call/receiver.py's ReceiverCore): messages in
+// The receiving half of a browser party (client/receiver/core.py's ReceiverCore): messages in
 // with their arrival time; audio to the audio output (whose worklet runs the jitter buffer),
 // FU and expression events to the look-ahead scheduler, whose playout delay sets the audio
 // buffer's floor as `ReceiverPlayout.syncDelay` does; probes answered and their capture

@@ -1,29 +1,25 @@
-"""The receiving half of a participant: messages in, audio out, the face posed on the audio clock.
+"""The asyncio playout of a received stream: audio out, the face posed on the audio clock.
 
-`ReceiverCore` is synchronous: it takes each parsed message with its
-arrival time and hands it to the stream's `ReceiverPlayout` (jitter buffer
-for audio, look-ahead scheduler for FU and expression events, the audio
-clock between them), answers probes, and stamps every stage for the
-latency log. `ReceiverCore.pose_for(media_time)` is what the face shows.
-
-`Playout` is the asyncio side. The audio output is a `VirtualAudioClock`
-paced in real time from an absolute start (no accumulated sleeps). The
-display shows frames at slots ``t0 + k / fps`` from the first audio heard;
-each frame is posed for the media time that will be heard at its slot (the
-audio clock now, plus the time to the slot) and rendered in the GL thread
-ahead of its slot by the render time measured so far. The AV sync error
-recorded is the posed media time minus the media time heard when the frame
-was shown (its slot, or later if it was not ready): DESIGN.md section 5.
+`PlayoutLoop` drives a `lipsynch.client.receiver.core.ReceiverCore` (the
+synchronous receiving core: messages in, the pose for any media time out)
+in real time. The audio output is the core's `VirtualAudioClock`, paced in
+real time from an absolute start (no accumulated sleeps). The display shows
+frames at slots ``t0 + k / fps`` from the first audio heard; each frame is
+posed for the media time that will be heard at its slot (the audio clock
+now, plus the time to the slot) and rendered in the GL thread ahead of its
+slot by the render time measured so far. The AV sync error recorded is the
+posed media time minus the media time heard when the frame was shown (its
+slot, or later if it was not ready): DESIGN.md section 5.
 A frame that misses its slot is shown late, and slots it overran are
 filled by repeating it, so a recording's frames stay on their time stamps.
 
 A machine too slow to draw every frame degrades the picture, never the
 sound: each frame is aimed at the first slot it can still make, at most
-half a slot late (`receiver.pacing.DisplayPace`), so the display draws as
-many frames as the machine allows; below 80 % of the rate it says so with
-the measured frame time and lateness (`on_warning`), and again once it keeps
-up. The audio clock is paced on its own, so the audio delay does not grow
-with the drawing's.
+half a slot late (`lipsynch.client.receiver.pacing.DisplayPace`), so the
+display draws as many frames as the machine allows; below 80 % of the rate
+it says so with the measured frame time and lateness (`on_warning`), and
+again once it keeps up. The audio clock is paced on its own, so the audio
+delay does not grow with the drawing's.
 """
 
 from __future__ import annotations
@@ -33,186 +29,17 @@ import logging
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
-from lipsynch.client.media.clock import PlayedFrame, VirtualAudioClock
-from lipsynch.client.media.jitter import AudioPacket, JitterBuffer
+from lipsynch.client.media.clock import PlayedFrame
+from lipsynch.client.receiver.core import ReceiverCore
 from lipsynch.client.receiver.pacing import DisplayPace
-from lipsynch.client.receiver.playout import ReceiverPlayout
 from lipsynch.client.receiver.render_scale import RenderScale
-from lipsynch.client.receiver.scheduler import LookAheadScheduler
-from lipsynch.common import wire
-from lipsynch.common.errors import ProtocolError
-from lipsynch.common.events import FuEvent
-from lipsynch.common.fu_stream import FuStreamDecoder
 from lipsynch.common.muscles import Pose
 
-from .latency import LatencyLog
-
 log = logging.getLogger("lipsynch.call")
-
-FRAME = 0.02  # seconds of audio per packet
-#: The most audio the receiver buffers against jitter (s): beyond it a late packet is concealed,
-#: so a machine or network too slow to keep up costs glitches, never a delay that keeps growing.
-MAX_AUDIO_DELAY = 0.30
-
-
-@dataclass
-class ReceiverStats:
-    audio: int = 0
-    fus: int = 0
-    expressions: int = 0
-    probes: int = 0
-    peer_left: str | None = None
-    peer_joined: int = 0
-    frames_shown: int = 0
-    frames_late: int = 0
-    frames_repeated: int = 0
-    fu_batches_refused: int = 0
-
-
-class ReceiverCore:
-    """The peer's stream (`ReceiverPlayout`: jitter buffer, decoder, clock, scheduler) fed by messages.
-
-    Arrival and playout instants are on the pacing clock `now`; latency
-    stamps on the wall clock the sender and the relay share, `wall_offset`
-    seconds ahead of it.
-    """
-
-    def __init__(
-        self,
-        latency: LatencyLog,
-        *,
-        fps: float = 30.0,
-        now: Callable[[], float] = time.monotonic,
-        wall_offset: float | None = None,
-    ) -> None:
-        self.latency = latency
-        self._wall_offset = time.time() - time.monotonic() if wall_offset is None else wall_offset
-        self.playout = ReceiverPlayout(
-            now,
-            scheduler=LookAheadScheduler(fps),
-            jitter_buffer=JitterBuffer(FRAME, min_delay=0.10, max_delay=MAX_AUDIO_DELAY),
-            on_audio=self._heard,
-        )
-        self.on_heard: Callable[[PlayedFrame, np.ndarray], None] | None = None
-        self.stats = ReceiverStats()
-        self._fu_seen: set[int] = set()
-        self.fu_latest: dict[int, FuEvent] = {}  # newest revision of every FU received
-        self.fu_stream = FuStreamDecoder()
-        self.stalls: list[float] = []  # media times at which the output stalled
-        self.first_media: float | None = None
-        self.last_media: float | None = None
-        self._fu_waiting: list[tuple[float, float]] = []  # (start, arrival) until heard
-
-    @property
-    def jitter(self) -> JitterBuffer:
-        return self.playout.jitter_buffer
-
-    @property
-    def scheduler(self) -> LookAheadScheduler:
-        return self.playout.scheduler
-
-    @property
-    def clock(self) -> VirtualAudioClock:
-        return self.playout.clock
-
-    def wall(self, pacing_time: float) -> float:
-        return pacing_time + self._wall_offset
-
-    def on_message(self, msg: wire.Message, arrival: float) -> list[wire.Message]:
-        """Take one message that arrived at `arrival` (pacing clock); return the replies to send."""
-        if isinstance(msg, wire.Audio):
-            self.stats.audio += 1
-            self.playout.on_audio_packet(AudioPacket(msg.seq, msg.media_time, msg.payload), arrival)
-            if self.first_media is None:
-                self.first_media = msg.media_time
-            self.last_media = max(self.last_media or 0.0, msg.media_time + FRAME)
-            self.latency.stamp(msg.seq, "receive", self.wall(arrival))
-        elif isinstance(msg, wire.FuBatch):
-            try:
-                events = self.fu_stream.decode(msg.records)
-            except ProtocolError as exc:  # out of step with the sender: wait for its next SYNC
-                log.warning("FU batch refused (%s); waiting for the sender to resynchronise", exc)
-                self.stats.fu_batches_refused += 1
-                self.fu_stream = FuStreamDecoder()
-                events = []
-            for event in events:
-                self._fu(event, arrival)
-        elif isinstance(msg, wire.Fu):
-            self._fu(msg.to_event(), arrival)
-        elif isinstance(msg, wire.Expr):
-            self.stats.expressions += 1
-            self.playout.on_expression(msg.to_event(), arrival)
-        elif isinstance(msg, wire.Ping):
-            self.stats.probes += 1
-            self._probe(msg.stamps)
-            return [wire.Pong(msg.id, dict(msg.stamps) | {"peer_rx": self.wall(arrival)})]
-        elif isinstance(msg, wire.PeerLeft):
-            self.stats.peer_left = msg.reason
-        elif isinstance(msg, wire.PeerJoined):
-            self.stats.peer_joined += 1
-            self.stats.peer_left = None
-        return []
-
-    def _fu(self, event: FuEvent, arrival: float) -> None:
-        self.stats.fus += 1
-        self.playout.on_fu(event, arrival)
-        self.fu_latest[event.seq] = event
-        if event.seq not in self._fu_seen:
-            self._fu_seen.add(event.seq)
-            emit = None if event.emitted_at is None else event.emitted_at - event.start
-            self.latency.add_fu(emit, None)
-            self._fu_waiting.append((event.start, arrival))
-
-    def restart_stream(self) -> None:
-        """This side reconnected: FU batches may have been lost, wait for the sender's SYNC."""
-        self.fu_stream = FuStreamDecoder()
-
-    def _probe(self, stamps: dict[str, float]) -> None:
-        seq = int(stamps.get("seq", -1))
-        if seq < 0:
-            return
-        for stage in ("capture", "send"):
-            if stage in stamps:
-                self.latency.stamp(seq, stage, stamps[stage])
-        if wire.SERVER_RX_PING in stamps:
-            self.latency.stamp(seq, "server", stamps[wire.SERVER_RX_PING])
-
-    def _heard(self, item: PlayedFrame, pcm: np.ndarray) -> None:
-        frame = item.frame
-        if frame is None:
-            return  # playout has not started: silence, not part of the call
-        if frame.kind == "audio":
-            self.latency.stamp(frame.seq, "playout", self.wall(item.at))
-        elif frame.kind == "stall":
-            self.stalls.append(frame.media_time)
-        waiting = []
-        for start, arrival in self._fu_waiting:
-            if start <= frame.media_time + FRAME:
-                heard_at = item.at + max(0.0, start - frame.media_time)
-                self.latency.add_fu(None, heard_at - arrival)
-            else:
-                waiting.append((start, arrival))
-        self._fu_waiting = waiting
-        if self.on_heard is not None:
-            self.on_heard(item, pcm)
-
-    def underruns_mid_stream(self) -> int:
-        """Stalls before the last audio received: the stream ending is not an underrun."""
-        end = (self.last_media or 0.0) - FRAME
-        return sum(1 for m in self.stalls if m < end)
-
-    @property
-    def drained(self) -> bool:
-        """Nothing left to play: the buffer is empty."""
-        return self.jitter.depth == 0
-
-    def pose_for(self, media_time: float) -> Pose:
-        return self.scheduler.pose(media_time)
 
 
 class AudioOut(Protocol):
@@ -237,7 +64,7 @@ class FrameSink(Protocol):
     def close(self) -> None: ...
 
 
-class Playout:
+class PlayoutLoop:
     """Paces the audio output and the display of one received stream in real time."""
 
     def __init__(
