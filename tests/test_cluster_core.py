@@ -29,9 +29,12 @@ from lipsynch.server.cluster.protocol import (
     FRAME,
     JOINED,
     LEFT,
+    Claim,
+    Forward,
     Granted,
     Member,
     RedisLink,
+    Release,
     RoomBusy,
     RoomFull,
     Unavailable,
@@ -39,7 +42,7 @@ from lipsynch.server.cluster.protocol import (
     encode_batch,
 )
 from lipsynch.server.config import ServerConfig
-from lipsynch.server.core import Claim, Close, Forward, RelayCore, Release
+from lipsynch.server.core import Close, RelayCore
 
 SECRET = b"0123456789abcdef0123456789abcdef"
 
