@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import shutil
 import statistics
@@ -106,6 +107,7 @@ def view_figures(folder: Path) -> dict[str, float | None]:
         figures["audio_bps"] = bitrate["audio_bps"]
         figures["fu_expr_bps"] = bitrate["fu_expr_bps"]
         figures["model_ready_s"] = bitrate.get("model_ready_s")
+        figures["model_bytes"] = bitrate.get("model_bytes")
     return figures
 
 
@@ -157,6 +159,17 @@ def _fig(call: str, key: str, view: str = "a_to_b") -> Callable[[Any], Any]:
     return figure
 
 
+def _face_ready(data: Any) -> Any:
+    """When B had A's face built; a face sent and never built in the call shows as never."""
+    ready = _fig("photo", "model_ready_s")(data)
+    if ready is None:
+        sent = _fig("photo", "model_bytes")(data)
+        if not sent:
+            raise NoFigure("A sent no face (model_bytes 0)")
+        return math.inf, "not in the call"
+    return ready
+
+
 #: (call, target): every target of the call benchmark; `scripts/bench.py` shows the same rows
 TARGETS: list[tuple[str, Target]] = [
     ("single", Target("single: mouth-to-ear p50", _fig("single", "m2e_p50_ms"), "<=", 250, "ms")),
@@ -178,7 +191,7 @@ TARGETS: list[tuple[str, Target]] = [
         "photo",
         Target(
             "photo: A's face ready at B",
-            _fig("photo", "model_ready_s"),
+            _face_ready,
             "report",
             unit="s",
             note="the README sets no target",

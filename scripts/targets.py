@@ -101,7 +101,7 @@ def evaluate(benchmark: str, target: Target, data: Any) -> dict[str, Any]:
     if isinstance(value, float):  # 0.1 * 1000 is 100.00000000000001: not over a limit of 100
         value = float(f"{value:.12g}")
     shown = shown or f"{number(value)}{' ' + target.unit if target.unit else ''}"
-    row |= {"figure": value, "shown": shown}
+    row |= {"figure": value if math.isfinite(value) else None, "shown": shown}  # JSON has no infinity
     if target.op == "report":
         return row | {"status": "report"}
     assert target.limit is not None
