@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lipsynch.client.analyst.core import PacketsToBlocks
+from lipsynch.client.analyst_service.core import PacketsToBlocks
 from lipsynch.client.media.opus import OpusDecoder, OpusEncoder
 
 

@@ -46,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from lipsynch.client.analysis.process import start_analysis
-    from lipsynch.client.analyst.service import AnalystService
+    from lipsynch.client.analyst_service.service import AnalystService
 
     if not args.token:
         raise InvalidSpec("no token: pass --token or set LIPSYNCH_TOKEN ('lipsynch token ROOM' mints one)")
