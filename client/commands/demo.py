@@ -41,7 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from lipsynch.client.cli import command_parser
+    from .registry import command_parser
 
     audio = args.audio or demo_clip()
     print(f"demo: loopback call on {audio.name}, results in {args.out}/", file=sys.stderr, flush=True)
