@@ -1,13 +1,13 @@
 """Every benchmark, one table: each performance target, today's figure, pass or short.
 
-    bash scripts/bench.sh                      # all of them (tens of minutes), out/bench.json
+    bash scripts/bench.sh                      # all of them (about ten minutes), out/bench.json
     bash scripts/bench.sh --only call,relay    # some
     bash scripts/bench.sh --list               # what there is, what each runs and its targets
 
 The tests assert behaviour and bound only what would be a bug at any speed;
 the rates, delays and sizes the project aims at are here. Each benchmark is a
-`scripts/bench_*.py` run as a process with `--json` to a temporary file and
-short but meaningful arguments; each target is a figure read from that JSON,
+`scripts/bench_*.py` (or a `lipsynch` command) run as a process with `--json`
+to a temporary file and short but meaningful arguments; each target is a figure read from that JSON,
 a comparison and a limit (from the README's "Measured" table, the script's own
 docstring or the project's issues). A benchmark that fails, times out or needs
 what is not installed (Chromium, redis-server, Playwright) makes its rows
@@ -42,10 +42,12 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 from bench_call import TARGETS as CALL_TARGETS  # noqa: E402
+from bench_call import lipsynch  # noqa: E402
 from targets import Target, evaluate, failed, table, totals  # noqa: E402
 
 ROOT = HERE.parent
 LIBRIVOX = "tests/data/librivox"
+MIB = 1024 * 1024
 
 
 @dataclass(frozen=True)
@@ -61,10 +63,18 @@ class Benchmark:
     programs: tuple[str, ...] = ()  # executables it needs on PATH
     modules: tuple[str, ...] = ()  # Python modules it needs
     timeout_s: float = 1800.0
-    wall_note: str = ""  # how long it takes on the 2-core machine
+    wall_note: str = ""  # how long it took on the 2-core machine (loaded by other work)
+
+    @property
+    def shown(self) -> str:
+        """How a person runs it."""
+        return self.script if self.script.startswith("lipsynch ") else f"scripts/{self.script}"
 
     def command(self, json_path: Path) -> list[str]:
-        argv = [sys.executable, str(HERE / self.script), *self.args]
+        if self.script.startswith("lipsynch "):  # a command of the CLI's own
+            argv = [*lipsynch(), *self.script.split()[1:], *self.args]
+        else:
+            argv = [sys.executable, str(HERE / self.script), *self.args]
         return argv + (["--json"] if self.json_to == "stdout" else ["--json", str(json_path)])
 
     def missing(self) -> str | None:
@@ -85,6 +95,10 @@ def _row(rows: list[dict[str, Any]], **match: str) -> dict[str, Any]:
 
 def _analysis(key: str, scale: float = 1.0) -> Callable[[Any], Any]:
     return lambda d: _row(d, set="librivox", analysis="model", condition="clean")[key] * scale
+
+
+def _eval(key: str, scale: float = 1.0) -> Callable[[Any], Any]:
+    return lambda d: d["total"]["streaming"][key] * scale
 
 
 def _closures(d: Any) -> tuple[int, str]:
@@ -158,7 +172,7 @@ REGISTRY: tuple[Benchmark, ...] = (
         (),
         tuple(t for _, t in CALL_TARGETS),
         "headless loopback calls: single, with a photo, duplex, 25 s long",
-        wall_note="about 2-3 min",
+        wall_note="about 2.5 min",
     ),
     Benchmark(
         "analysis",
@@ -173,6 +187,19 @@ REGISTRY: tuple[Benchmark, ...] = (
             T("recogniser: real-time factor", _analysis("rtf"), "<=", 0.1),
         ),
         "the recogniser a call runs, the face as shown, on the five LibriVox clips",
+        wall_note="about 5 s",
+    ),
+    Benchmark(
+        "eval",
+        "lipsynch eval",
+        (LIBRIVOX, "--no-offline"),
+        (
+            T("streaming: jaw RMSE", _eval("jaw_rmse"), "<=", 0.8, "deg"),
+            T("streaming: closures found", _eval("closure_recall", 100), ">=", 90, "%"),
+            T("streaming: emit latency p95", _eval("latency_p95", 1000), "<=", 150, "ms"),
+            T("streaming: real-time factor", _eval("rtf"), "<=", 0.3),
+        ),
+        "the default analysis (with the settling pass), streaming, on the five LibriVox clips",
         wall_note="about 30 s",
     ),
     Benchmark(
@@ -191,7 +218,7 @@ REGISTRY: tuple[Benchmark, ...] = (
             T(f"{TARGET_LINK}: underruns", _receiver("underruns", sum), "<=", 0),
         ),
         "every bundled clip through the receiver simulator, the call's analysis, 60 ms jitter +1000 ppm",
-        wall_note="about 1 min",
+        wall_note="about 25 s",
     ),
     Benchmark(
         "relay",
@@ -208,7 +235,7 @@ REGISTRY: tuple[Benchmark, ...] = (
             T("paced: drops", lambda d: d["summary"]["paced"]["drops"], "<=", 0),
         ),
         "50 calls on the relay beside a bare websockets relay, paced and saturated, 5 s each",
-        wall_note="about 1 min",
+        wall_note="about 40 s",
     ),
     Benchmark(
         "relay_cluster",
@@ -227,7 +254,7 @@ REGISTRY: tuple[Benchmark, ...] = (
         "50 paced calls, each call's parties on two relays sharing Redis, beside one relay",
         programs=("redis-server",),
         modules=("redis",),
-        wall_note="about 30 s",
+        wall_note="about 25 s",
     ),
     Benchmark(
         "cross_node_call",
@@ -240,7 +267,7 @@ REGISTRY: tuple[Benchmark, ...] = (
         "a call through one relay beside the same call across two relays sharing Redis, two rounds",
         programs=("redis-server",),
         modules=("redis",),
-        wall_note="about 1-2 min",
+        wall_note="about 75 s",
     ),
     Benchmark(
         "redis_client",
@@ -269,7 +296,7 @@ REGISTRY: tuple[Benchmark, ...] = (
         "the relay's Redis client's publish and pub/sub latency (a choice measured, no target)",
         programs=("redis-server",),
         modules=("redis",),
-        wall_note="about 10 s",
+        wall_note="about 5 s",
     ),
     Benchmark(
         "fit",
@@ -293,7 +320,7 @@ REGISTRY: tuple[Benchmark, ...] = (
         ("--frames", "200", "--sizes", "640x480"),
         (T("render 640x480", lambda d: d[0]["fps"], ">=", 60, "fps"),),
         "the face rendered headless: deformation, draw and read-back",
-        wall_note="about 10 s",
+        wall_note="about 20 s",
     ),
     Benchmark(
         "tokens",
@@ -304,7 +331,7 @@ REGISTRY: tuple[Benchmark, ...] = (
             T("token refusals, the dearest", _refusals, "<", 50, "us"),
         ),
         "CPU per access-token check, one core",
-        wall_note="about 10 s",
+        wall_note="about 20 s",
     ),
     Benchmark(
         "web",
@@ -340,12 +367,12 @@ REGISTRY: tuple[Benchmark, ...] = (
                 45,
                 "ms",
             ),
-            T("the page's first load", lambda d: _web_runs(d)["first_load_bytes"], "<", 2_000_000, "bytes"),
+            T("the page's first load", lambda d: _web_runs(d)["first_load_bytes"] / MIB, "<", 2, "MiB"),
         ),  # fmt: skip
         "a call between a headless Chromium page and a Python party, both directions",
         programs=("chromium",),
         modules=("playwright",),
-        wall_note="about 1-2 min",
+        wall_note="about 75 s",
     ),
     Benchmark(
         "web_face",
@@ -353,12 +380,12 @@ REGISTRY: tuple[Benchmark, ...] = (
         ("--seconds", "4"),
         (
             T("face in Chromium, 640x480", lambda d: d["fps"], ">=", 25, "fps"),
-            T("the face's first load", lambda d: d["face_bytes"], "<", 2_000_000, "bytes"),
+            T("the face's first load", lambda d: d["face_bytes"] / MIB, "<", 2, "MiB"),
         ),
         "the face in headless Chromium, a new pose every animation frame",
         programs=("chromium",),
         modules=("playwright",),
-        wall_note="about 20 s",
+        wall_note="about 15 s",
     ),
     Benchmark(
         "web_recogniser",
@@ -397,7 +424,7 @@ REGISTRY: tuple[Benchmark, ...] = (
         "two Chromium tabs in one room, one analyst serving both",
         programs=("chromium",),
         modules=("playwright",),
-        wall_note="about 1 min",
+        wall_note="about 30 s",
     ),
 )
 
@@ -488,7 +515,7 @@ def listing() -> str:
         lines.append(f"{b.name}  ({b.wall_note}{'; ' + missing if missing else ''})")
         lines.append(f"    {b.about}")
         json_arg = "--json" if b.json_to == "stdout" else "--json PATH"
-        lines.append(f"    $ {' '.join(['scripts/' + b.script, *b.args, json_arg])}")
+        lines.append(f"    $ {' '.join([b.shown, *b.args, json_arg])}")
         lines += [f"    - {t.text}" for t in b.targets]
     registered = {b.script for b in REGISTRY}
     for script in sorted(p.name for p in HERE.glob("bench_*.py")):

@@ -26,10 +26,12 @@ one row per target (pass or short) and writes every run's figures with `--json`.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
 import shutil
+import signal
 import statistics
 import subprocess
 import sys
@@ -121,13 +123,21 @@ def run_call(name: str, out: Path, long_clip: Path) -> dict[str, Any]:
         "long": [str(long_clip), "--no-check"],
     }[name]
     t0 = time.monotonic()
-    done = subprocess.run(argv, capture_output=True, text=True, timeout=TIMEOUT_S, stdin=subprocess.DEVNULL)
+    # its own process group: a call that hangs is ended with its relay and parties
+    proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)  # fmt: skip
+    try:
+        said, err = proc.communicate(timeout=TIMEOUT_S)
+    except BaseException:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        raise
     wall = time.monotonic() - t0
-    if done.returncode != 0:
-        lines = [line for line in (done.stderr or done.stdout).splitlines() if line.strip()]
-        raise RuntimeError(
-            f"{name}: lipsynch loopback exited {done.returncode}: {lines[-1] if lines else ''}"
-        )
+    if proc.returncode != 0:
+        lines = [line for line in (err or said).splitlines() if line.strip()]
+        last = lines[-1] if lines else ""
+        raise RuntimeError(f"{name}: lipsynch loopback exited {proc.returncode}: {last}")
     views = {"a_to_b": view_figures(out)}
     if name == "duplex":
         views["b_to_a"] = view_figures(out / "peer")
