@@ -29,7 +29,7 @@ import logging
 from collections.abc import Callable
 
 from lipsynch.client.call.link import ROOM_FULL, Backoff, CallLink, LinkClosed
-from lipsynch.client.call.sender import SenderCore
+from lipsynch.client.call.sender import Analysis, SenderCore
 from lipsynch.common import wire
 from lipsynch.common.errors import CallError, ConnectFailed, Refused
 from lipsynch.common.events import FuEvent
@@ -52,7 +52,7 @@ class AnalystSession:
         room: str,
         token: str,
         *,
-        analysis: Callable[[], object],
+        analysis: Callable[[], Analysis],
         on_paired: Callable[[AnalystSession], None] | None = None,
         name: str = "analyst",
         on_connected: Callable[[], None] | None = None,
@@ -66,7 +66,7 @@ class AnalystSession:
         self.sender = SenderCore()
         self.fus_sent = 0
         self.blocks: PacketsToBlocks | None = None
-        self._worker: object | None = None
+        self._worker: Analysis | None = None
         self._pending: list[FuEvent] = []
         self._wake = asyncio.Event()
 
@@ -108,22 +108,25 @@ class AnalystSession:
                     self._worker.terminate()  # stopping: the backlog is not worth waiting for
                 else:
                     with contextlib.suppress(Exception):
-                        await self._worker.close()  # type: ignore[attr-defined]
+                        await self._worker.close()
             if fu_task is not None:
                 fu_task.cancel()
                 await asyncio.gather(fu_task, return_exceptions=True)
             await self.link.close("analyst done")
 
-    async def _load(self) -> object:
+    async def _load(self) -> Analysis:
         """The analysis, loaded in a thread; if the session is cancelled meanwhile, ended once loaded."""
         load = asyncio.ensure_future(asyncio.to_thread(self.analysis_factory))
         try:
             return await asyncio.shield(load)
         except asyncio.CancelledError:
 
-            def end(done: asyncio.Future[object]) -> None:
-                if not done.cancelled() and done.exception() is None and hasattr(done.result(), "terminate"):
-                    done.result().terminate()  # type: ignore[attr-defined]
+            def end(done: asyncio.Future[Analysis]) -> None:
+                if done.cancelled() or done.exception() is not None:
+                    return
+                worker = done.result()
+                if hasattr(worker, "terminate"):
+                    worker.terminate()
 
             load.add_done_callback(end)
             raise
@@ -135,7 +138,7 @@ class AnalystSession:
             self.sender.media_time = block.end
             if self.sender.brows is not None:
                 self.sender.brows.add_audio(block.samples, block.start_sample)
-            await self._worker.put(block)  # type: ignore[attr-defined]
+            await self._worker.put(block)
         for out in self.sender.due_expressions():
             await self.link.send(out)
 
@@ -145,7 +148,7 @@ class AnalystSession:
 
         async def read() -> None:
             try:
-                async for event in worker:  # type: ignore[attr-defined]
+                async for event in worker:
                     self._pending.append(event)
                     self._wake.set()
             finally:
@@ -178,7 +181,7 @@ class AnalystService:
         room: str,
         token: str,
         *,
-        analysis: Callable[[], object],
+        analysis: Callable[[], Analysis],
         max_parties: int = 2,
         on_state: Callable[[str], None] | None = None,
     ) -> None:

@@ -15,11 +15,15 @@ import logging
 import pickle
 import sys
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from lipsynch.common import wire
 from lipsynch.common.errors import InvalidField, InvalidInput
+
+if TYPE_CHECKING:
+    from lipsynch.client.face.model import FaceModel
 
 log = logging.getLogger("lipsynch.call")
 
@@ -54,12 +58,12 @@ class FaceAssembler:
 class PeerFace:
     """What the sink draws for the peer: its fitted model and texture atlas."""
 
-    model: object  # a FaceModel
+    model: FaceModel
     texture: np.ndarray
     size: int  # bytes of the .face file
 
 
-def build_peer_model(data: bytes) -> object | str:
+def build_peer_model(data: bytes) -> FaceModel | str:
     """The peer's fitted `FaceModel` from its `.face` bytes, or the one-line reason it cannot be used.
 
     Runs in a child process (`load_peer_face`): building the fitted mesh and

@@ -45,7 +45,7 @@ ROOM_FULL = 4003
 def _refused(reason: str, code: int) -> Refused:
     """`Refused`, carrying the close code (a reconnect retries a room that is full of our old seat)."""
     exc = Refused(reason)
-    exc.close_code = code  # type: ignore[attr-defined]
+    exc.close_code = code  # type: ignore[attr-defined]  # read back by getattr: common.errors.Refused has no such field
     return exc
 
 

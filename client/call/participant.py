@@ -25,8 +25,9 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
-from collections.abc import AsyncIterator, Callable, Sequence
+from collections.abc import AsyncIterable, Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Literal
 
 from lipsynch.client.audio.blocks import AudioBlock
 from lipsynch.client.receiver.core import (
@@ -44,10 +45,10 @@ from lipsynch.common import wire
 from lipsynch.common.errors import CallError, InvalidField, PeerLeft
 from lipsynch.common.events import ExpressionEvent, FuEvent
 
-from .face_transfer import FaceAssembler, load_peer_face
+from .face_transfer import FaceAssembler, PeerFace, load_peer_face
 from .link import CallLink, LinkClosed
 from .playout_loop import AudioOut, FrameSink, PlayoutLoop
-from .sender import SenderCore
+from .sender import Analysis, SenderCore
 
 log = logging.getLogger("lipsynch.call")
 
@@ -102,8 +103,8 @@ class Participant:
         self,
         options: ParticipantOptions,
         *,
-        source: AsyncIterator[AudioBlock] | None,
-        analysis: Callable[[], object] | None = None,
+        source: AsyncIterable[AudioBlock] | None,
+        analysis: Callable[[], Analysis] | None = None,
         sink: FrameSink | None = None,
         latency: LatencyLog | None = None,
         receive: bool = True,
@@ -161,7 +162,7 @@ class Participant:
         self._face_chunks = wire.face_chunks(own_face) if own_face else []
         self._face_sent_to: str | None = None
         self._face_in = FaceAssembler()
-        self.peer_face: object | None = None
+        self.peer_face: PeerFace | None = None
         self._face_tasks: set[asyncio.Task[None]] = set()
         self._run_started = now()
 
@@ -248,7 +249,7 @@ class Participant:
         for task in self._face_tasks:
             task.cancel()
 
-    def _show_peer_face(self, face: object | None) -> None:
+    def _show_peer_face(self, face: PeerFace | None) -> None:
         self.peer_face = face
         setter = getattr(self.sink, "set_face", None)
         if setter is not None:
@@ -285,20 +286,20 @@ class Participant:
                     for msg in sender.key(self._keys.get_nowait()):
                         await self.link.send(msg)
                 if worker is not None:
-                    await worker.put(block)  # type: ignore[attr-defined]
+                    await worker.put(block)
                 self.result.sent_blocks += 1
                 self.result.media_seconds_sent = block.end
         finally:
             if worker is not None:
-                await worker.close()  # type: ignore[attr-defined]
+                await worker.close()
             if fu_task is not None:
                 await fu_task
         self._sending_done.set()
 
-    def _start_analysis(self) -> object | None:
+    def _start_analysis(self) -> Analysis | None:
         return self.analysis_factory() if self.analysis_factory is not None else None
 
-    async def _fu_loop(self, worker: object) -> None:
+    async def _fu_loop(self, worker: Analysis) -> None:
         """Send the analysis's events, one message per analysis step (they arrive together)."""
         assert self.sender is not None
         pending: list[FuEvent] = []
@@ -306,7 +307,7 @@ class Participant:
 
         async def read() -> None:
             try:
-                async for event in worker:  # type: ignore[attr-defined]
+                async for event in worker:
                     pending.append(event)
                     wake.set()
             finally:
@@ -385,7 +386,7 @@ class Participant:
             tasks.append(asyncio.create_task(self.playout.run(self._stop), name="playout"))
         stopper = asyncio.create_task(self._stop.wait())
         try:
-            pending = set(tasks)
+            pending: set[asyncio.Task[None] | asyncio.Task[Literal[True]]] = {*tasks}
             while not self._stop.is_set():
                 done, pending = await asyncio.wait(pending | {stopper}, return_when=asyncio.FIRST_COMPLETED)
                 for task in done:

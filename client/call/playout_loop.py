@@ -29,7 +29,7 @@ import logging
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -49,6 +49,13 @@ class AudioOut(Protocol):
 
     def write(self, pcm: np.ndarray) -> None: ...
     def close(self) -> None: ...
+
+
+@runtime_checkable
+class ScalableSink(Protocol):
+    """A sink that can draw the face smaller to keep up (`set_render_scale` runs in the GL thread)."""
+
+    def set_render_scale(self, scale: float) -> None: ...
 
 
 class FrameSink(Protocol):
@@ -101,7 +108,7 @@ class PlayoutLoop:
         self.pace = DisplayPace(fps)  # which slot to draw next, and whether drawing keeps up
         #: how large the face is drawn, so that drawing keeps up (only for sinks that can draw smaller)
         self.render_scale = RenderScale(fps)
-        self._scalable = sink is not None and hasattr(sink, "set_render_scale")
+        self._scalable = sink if isinstance(sink, ScalableSink) else None
 
     @property
     def slowdowns(self) -> int:
@@ -174,10 +181,10 @@ class PlayoutLoop:
             self.core.stats.frames_repeated += nxt - k - 1
             for text in self.pace.warnings():
                 self.on_warning(text)
-            if self._scalable:
+            if self._scalable is not None:
                 scale = self.render_scale.drawn(ready - began)
                 if scale is not None:
-                    await loop.run_in_executor(self._gl, sink.set_render_scale, scale)  # type: ignore[attr-defined]
+                    await loop.run_in_executor(self._gl, self._scalable.set_render_scale, scale)
                 for text in self.render_scale.warnings():
                     self.on_warning(text)
             self._last_image = image

@@ -30,12 +30,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 from lipsynch.common.errors import RenderError
 from lipsynch.common.muscles import Pose
+
+if TYPE_CHECKING:
+    from .face_transfer import PeerFace
 
 #: Frames drawn and not yet shown that the child keeps (the writer runs a little behind the drawing).
 KEEP_FRAMES = 8
@@ -237,7 +240,7 @@ class ProcessSink:
         """Draw at `scale` of each side from the next frame (`face.reduced`)."""
         self._send("scale", float(scale))
 
-    def set_face(self, face: object | None) -> None:
+    def set_face(self, face: PeerFace | None) -> None:
         """Show the peer's own face (a `PeerFace`, pickled across) or the default head, from the next
         frame on."""
         self._send("face", face)

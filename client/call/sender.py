@@ -14,8 +14,9 @@ the asyncio adapter (`participant.py`) moves messages to the link.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import AsyncIterator, Iterable, Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -33,6 +34,18 @@ FRAME_SAMPLES = 320
 #: Scripted expressions are sent this long before they start: early enough to arrive
 #: ahead of playout, late enough to keep the stream a stream.
 SCRIPT_LEAD = 0.5
+
+
+class Analysis(Protocol):
+    """The sender's analysis as the participant drives it: blocks in, FU events out, in order.
+
+    `lipsynch.client.analysis.process.AnalysisProcess` (a call's) and
+    `lipsynch.client.analysis.worker.AnalysisWorker` (in this process) are both.
+    """
+
+    async def put(self, block: AudioBlock) -> None: ...
+    async def close(self) -> None: ...
+    def __aiter__(self) -> AsyncIterator[FuEvent]: ...
 
 
 def _mouth(fu: str) -> tuple[Pose, ...] | None:

@@ -10,10 +10,42 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from lipsynch.common.muscles import Pose
+
+if TYPE_CHECKING:
+    from lipsynch.client.face.model import FaceModel
+
+    from .face_transfer import PeerFace
+
+
+class FaceTarget(Protocol):
+    """What draws the peer's own face: the renderer or the window."""
+
+    def set_face(self, model: FaceModel | None, texture: np.ndarray | None) -> None: ...
+
+
+class Renderer(FaceTarget, Protocol):
+    """The headless renderer the recording draws with (`lipsynch.client.face.renderer.FaceRenderer`)."""
+
+    def render(self, pose: Pose, *, stretch: bool = ...) -> np.ndarray: ...
+    def set_scale(self, scale: float) -> None: ...
+    def close(self) -> None: ...
+
+
+class Window(FaceTarget, Protocol):
+    """The window a live call shows the face in (`lipsynch.client.face.window.FaceWindow`)."""
+
+    scale: float
+
+    @property
+    def should_close(self) -> bool: ...
+    def show(self, pose: Pose) -> None: ...
+    def poll_expression_keys(self) -> list[str]: ...
+    def close(self) -> None: ...
 
 
 class RecordingSink:
@@ -38,38 +70,39 @@ class RecordingSink:
         self.path = Path(path)
         self.width, self.height, self.fps = width, height, fps
         self._writer = Mp4Writer(self.path, fps=fps, width=width, height=height, audio_rate=audio_rate)
-        self._renderer: object | None = None
-        self._pending_face: list[object | None] = []
+        self._renderer: Renderer | None = None
+        self._pending_face: list[PeerFace | None] = []
         self._scale = 1.0
         self.frames = 0
 
-    def set_face(self, face: object | None) -> None:
+    def set_face(self, face: PeerFace | None) -> None:
         """Show the peer's own face (a `PeerFace`), or None for the default head, from the next frame."""
         self._pending_face.append(face)
 
-    def _face(self) -> object:
+    def _face(self) -> Renderer:
         if self._renderer is None:
             from lipsynch.client.face.renderer import FaceRenderer
 
             self._renderer = FaceRenderer(self.width, self.height, backend="headless")
             self._renderer.set_scale(self._scale)
+        renderer = self._renderer
         if self._pending_face:
             face = self._pending_face.pop()
             self._pending_face.clear()
-            _set_face(self._renderer, face)
-        return self._renderer
+            _set_face(renderer, face)
+        return renderer
 
     def prepare(self) -> None:
-        self._face().render({})  # type: ignore[attr-defined]
+        self._face().render({})
 
     def set_render_scale(self, scale: float) -> None:
         """Draw at `scale` of each side from the next frame; the writer scales frames up as it encodes."""
         self._scale = scale
         if self._renderer is not None:
-            self._renderer.set_scale(scale)  # type: ignore[attr-defined]
+            self._renderer.set_scale(scale)
 
     def render(self, pose: Pose) -> object:
-        return self._face().render(pose, stretch=False)  # type: ignore[attr-defined]
+        return self._face().render(pose, stretch=False)
 
     def show(self, frame: object) -> None:
         assert isinstance(frame, np.ndarray)
@@ -82,15 +115,15 @@ class RecordingSink:
     def close(self) -> None:
         self._writer.close()
         if self._renderer is not None:
-            self._renderer.close()  # type: ignore[attr-defined]
+            self._renderer.close()
 
 
-def _set_face(renderer: object, face: object | None) -> None:
+def _set_face(target: FaceTarget, face: PeerFace | None) -> None:
     """Give a renderer or window the peer's face: a `PeerFace` (model and texture), or None."""
     if face is None:
-        renderer.set_face(None, None)  # type: ignore[attr-defined]
+        target.set_face(None, None)
     else:
-        renderer.set_face(face.model, face.texture)  # type: ignore[attr-defined]
+        target.set_face(face.model, face.texture)
 
 
 class WindowSink:
@@ -112,39 +145,40 @@ class WindowSink:
         self.width, self.height, self.title = width, height, title
         self.on_key = on_key or (lambda key: None)
         self.on_close = on_close or (lambda: None)
-        self._window: object | None = None
-        self._pending_face: list[object | None] = []
+        self._window: Window | None = None
+        self._pending_face: list[PeerFace | None] = []
         self._scale = 1.0
 
     def set_render_scale(self, scale: float) -> None:
         """Draw at `scale` of each side from the next frame, stretched over the window."""
         self._scale = scale
 
-    def set_face(self, face: object | None) -> None:
+    def set_face(self, face: PeerFace | None) -> None:
         """Show the peer's own face (a `PeerFace`), or None for the default head, from the next frame."""
         self._pending_face.append(face)
 
-    def _open(self) -> object:
+    def _open(self) -> Window:
         if self._window is None:
             from lipsynch.client.face.window import FaceWindow
 
             self._window = FaceWindow(self.width, self.height, title=self.title)
+        window = self._window
         if self._pending_face:
             face = self._pending_face.pop()
             self._pending_face.clear()
-            _set_face(self._window, face)
-        return self._window
+            _set_face(window, face)
+        return window
 
     def prepare(self) -> None:
         self._open()
 
     def render(self, pose: Pose) -> object:
         window = self._open()
-        window.scale = self._scale  # type: ignore[attr-defined]
-        window.show(pose)  # type: ignore[attr-defined]
-        for name in window.poll_expression_keys():  # type: ignore[attr-defined]
+        window.scale = self._scale
+        window.show(pose)
+        for name in window.poll_expression_keys():
             self.on_key(name)
-        if window.should_close:  # type: ignore[attr-defined]
+        if window.should_close:
             self.on_close()
         return window
 
@@ -156,4 +190,4 @@ class WindowSink:
 
     def close(self) -> None:
         if self._window is not None:
-            self._window.close()  # type: ignore[attr-defined]
+            self._window.close()
