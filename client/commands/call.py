@@ -37,10 +37,16 @@ import asyncio
 import json
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import AsyncIterable, Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from lipsynch.common.errors import DeviceError, InvalidSpec
+
+if TYPE_CHECKING:  # the call's packages load only once the command runs
+    from lipsynch.client.audio.blocks import AudioBlock
+    from lipsynch.client.call.playout_loop import FrameSink
+    from lipsynch.client.call.sender import Analysis
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -249,7 +255,9 @@ def _own_face(args: argparse.Namespace, say: Callable[[str], None]) -> bytes | N
     return face.data
 
 
-def _source(args: argparse.Namespace) -> tuple[object | None, object | None]:
+def _source(
+    args: argparse.Namespace,
+) -> tuple[AsyncIterable[AudioBlock] | None, Callable[[], Analysis] | None]:
     if not (args.audio or args.mic):
         return None, None
     from lipsynch.client.audio.files import read_audio_file
@@ -257,7 +265,7 @@ def _source(args: argparse.Namespace) -> tuple[object | None, object | None]:
 
     if args.audio:
         read_audio_file(args.audio)  # a clear error now, naming the file, rather than mid-call
-        source: object = FileAudioSource(args.audio, realtime=True)
+        source: AsyncIterable[AudioBlock] = FileAudioSource(args.audio, realtime=True)
     else:
         source = MicrophoneSource()
     from lipsynch.client.analysis.process import start_analysis
@@ -267,7 +275,7 @@ def _source(args: argparse.Namespace) -> tuple[object | None, object | None]:
 
 def _sink(
     args: argparse.Namespace, width: int, height: int, key: Callable[[str], None], closed: Callable[[], None]
-) -> object | None:
+) -> FrameSink | None:
     from lipsynch.client.call.render_process import ProcessSink, SinkSpec
 
     # The face is drawn in a process of its own: moderngl holds the GIL while it draws.

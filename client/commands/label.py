@@ -30,6 +30,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 from lipsynch.common.errors import InvalidInput
 
@@ -187,7 +188,7 @@ def run(args: argparse.Namespace) -> int:
             else:
                 aside[item.clip] = {"clip": item.clip, "speaker": item.speaker, "reason": str(res["status"])}
             if "check" in res:
-                checks.append(res["check"])  # type: ignore[arg-type]
+                checks.append(cast(dict[str, float], res["check"]))  # the worker's check: numbers by name
             if done % 10 == 0 or done == len(todo):
                 _write(speakers_path, ["clip", "speaker", "labels"], speakers)
                 _write(aside_path, ["clip", "speaker", "reason"], aside)
@@ -212,12 +213,12 @@ def run(args: argparse.Namespace) -> int:
         if not checks:
             print("check: no clip had a *.phone.json beside it")
         else:
-            n = sum(c["boundaries"] for c in checks)
+            boundaries = sum(c["boundaries"] for c in checks)
             within = sum(c["within_20ms"] for c in checks)
             jaw = math.sqrt(sum(c["jaw_rmse"] ** 2 for c in checks) / len(checks))
             print(
                 f"check against the alignments beside {len(checks)} clips: boundaries within 20 ms "
-                f"{within}/{n} ({100 * within / max(1, n):.0f} %), jaw RMSE {jaw:.3f} deg"
+                f"{within}/{boundaries} ({100 * within / max(1, boundaries):.0f} %), jaw RMSE {jaw:.3f} deg"
             )
     return 0
 

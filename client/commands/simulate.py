@@ -190,9 +190,9 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(data))
         return 0
-    source = f"analysis ({args.search})" if data["fu_source"] == "analysis" else data["fu_source"]
+    source_name = f"analysis ({args.search})" if data["fu_source"] == "analysis" else data["fu_source"]
     print(
-        f"{args.audio}: {data['duration_s']:.1f} s, FUs from {source}, "
+        f"{args.audio}: {data['duration_s']:.1f} s, FUs from {source_name}, "
         f"jitter {args.jitter_ms:g} ms, loss {args.loss:g}, drift {args.drift_ppm:+g} ppm"
     )
     for key, title, unit in FIELDS:

@@ -23,6 +23,7 @@ import shutil
 import sys
 from dataclasses import replace
 from pathlib import Path
+from typing import cast
 
 from lipsynch.common.errors import InvalidInput
 
@@ -72,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
         split_of,
         write_splits,
     )
-    from lipsynch.client.training.train import TrainConfig, train
+    from lipsynch.client.training.train import EpochRows, TrainConfig, train
 
     if args.epochs < 1:
         raise InvalidInput("--epochs must be 1 or more")
@@ -96,12 +97,12 @@ def run(args: argparse.Namespace) -> int:
             raise InvalidInput("--lookahead: 0 to 9 frames (an FU must be out within 100 ms)")
         config = replace(config, lookahead=args.lookahead)
     history = train(train_clips, dev_clips, Path(args.out), config, resume=args.resume)
-    epochs = history["epochs"]
-    best = max(epochs, key=lambda e: e["dev_acc"])  # type: ignore[arg-type,index,return-value]
+    epochs = cast(EpochRows, history["epochs"])
+    best = max(epochs, key=lambda e: e["dev_acc"])
     print(
-        f"best epoch {best['epoch']}: development frame accuracy {best['dev_acc']:.3f} clean, "  # type: ignore[index]
+        f"best epoch {best['epoch']}: development frame accuracy {best['dev_acc']:.3f} clean, "
         f"{best['dev_acc_10db_babble']:.3f} at 10 dB babble; weights in {Path(args.out) / 'best.npz'}"
-    )  # type: ignore[index]
+    )
     if args.install:
         BUNDLED.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(Path(args.out) / "best.npz", BUNDLED)

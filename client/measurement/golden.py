@@ -45,7 +45,7 @@ class _NullDecoder:
 
     rate = 16000
 
-    def decode(self, payload: bytes | None) -> Any:
+    def decode(self, packet: bytes | None) -> Any:
         import numpy as np
 
         return np.zeros(320, dtype=np.int16)
@@ -114,7 +114,7 @@ def wire_vectors(rng: random.Random) -> dict[str, Any]:
         )
     frames = [{"hex": wire.encode(m).hex(), "fields": _fields(m)} for m in messages]
     # The map forms of the compact messages parse too.
-    import msgpack  # type: ignore[import-untyped]
+    import msgpack  # type: ignore[import-untyped]  # msgpack ships no type information
 
     map_forms = [
         {"v": 1, "t": "fus", "r": [96, 0, 5, 3, 4, 2]},
@@ -199,7 +199,7 @@ def _random_fu_events(rng: random.Random, count: int, start: float = 0.0) -> lis
 
 
 def fu_stream_vectors(rng: random.Random) -> list[dict[str, Any]]:
-    streams = []
+    streams: list[dict[str, Any]] = []
     for k in range(6):
         encoder = FuStreamEncoder()
         decoder = FuStreamDecoder()
@@ -314,14 +314,16 @@ def receiver_vectors(rng: random.Random) -> list[dict[str, Any]]:
             clock,
             scheduler=LookAheadScheduler(30.0),
             jitter_buffer=CALL_JITTER.buffer(),
-            decoder=_NullDecoder(),  # type: ignore[arg-type]
+            decoder=_NullDecoder(),
         )
         encoder = FuStreamEncoder()
         decoder = FuStreamDecoder()
         offset = 500.0 + 0.05 * k
         steps = _random_fu_events(rng, 60)
+        last_end = steps[-1][0].end  # the closing step: the last FU's end
+        assert last_end is not None
         inputs: list[tuple[float, dict[str, Any]]] = []
-        for seq in range(int(steps[-1][0].end / 0.02) + 40):  # type: ignore[operator]
+        for seq in range(int(last_end / 0.02) + 40):
             if k == 2 and rng.random() < 0.03:
                 continue
             arrival = offset + seq * 0.02 + 0.02 + rng.random() * 0.03 * k
@@ -338,10 +340,10 @@ def receiver_vectors(rng: random.Random) -> list[dict[str, Any]]:
                 ((t0, 0.0), (t0 + 0.2, 0.8), (t0 + 0.9, 0.8), (t0 + 1.3, 0.0)),
                 seq=n,
             )
-            item = {"expr": [expr.seq, expr.name, [list(p) for p in expr.points]]}
+            item: dict[str, Any] = {"expr": [expr.seq, expr.name, [list(p) for p in expr.points]]}
             inputs.append((offset + t0 - 0.4, item))
         inputs.sort(key=lambda x: x[0])
-        end = offset + steps[-1][0].end + 1.0  # type: ignore[operator]
+        end = offset + last_end + 1.0
         timeline_out: list[dict[str, Any]] = []
         i = 0
         now = offset
@@ -357,8 +359,8 @@ def receiver_vectors(rng: random.Random) -> list[dict[str, Any]]:
                         playout.on_fu(event, arrival)
                 else:
                     seq, name, points = item["expr"]
-                    event = ExpressionEvent(name, tuple((t, v) for t, v in points), seq)
-                    playout.on_expression(event, arrival)
+                    expression = ExpressionEvent(name, tuple((t, v) for t, v in points), seq)
+                    playout.on_expression(expression, arrival)
                 timeline_out.append({"in": item, "at": arrival})
                 i += 1
             clock.set(now)

@@ -32,7 +32,7 @@ def _font() -> ImageFont.ImageFont | ImageFont.FreeTypeFont:
 
 def _nice_step(raw: float) -> float:
     """1, 2 or 5 times a power of ten, the nearest above `raw`: ticks a person reads at a glance."""
-    power = 10 ** math.floor(math.log10(max(raw, 1e-9)))
+    power: float = 10 ** math.floor(math.log10(max(raw, 1e-9)))
     for m in (1, 2, 5, 10):
         if m * power >= raw:
             return m * power

@@ -219,11 +219,12 @@ async def _wait_sender(sender: asyncio.subprocess.Process, receiving: asyncio.Ta
     assert sender.stderr is not None
     reading = asyncio.create_task(sender.stderr.read())
     done, _ = await asyncio.wait([reading, receiving], return_when=asyncio.FIRST_COMPLETED)
-    if receiving in done and receiving.exception() is not None:
+    failed = receiving.exception() if receiving in done else None
+    if failed is not None:
         sender.kill()
         await sender.wait()
         reading.cancel()
-        raise receiving.exception()  # type: ignore[misc]
+        raise failed
     data = (await reading).decode("utf-8", "replace")
     await sender.wait()
     if sender.returncode != 0:

@@ -80,13 +80,15 @@ def interior_mask(rgb: np.ndarray) -> np.ndarray:
     teeth = (spread < 45) & (luma > 95)
     if spread.size and float(np.median(spread)) < PALE_SKIN_SPREAD:
         teeth &= r - g < 16
-    return dark | teeth
+    mask: np.ndarray = dark | teeth
+    return mask
 
 
 def lip_mask(rgb: np.ndarray) -> np.ndarray:
     """Lip-coloured pixels: red well above green and blue, neither dark nor skin-pale."""
     r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
-    return (r - g > 55) & (r - b > 45) & (r > 90) & (g < 0.62 * r)
+    lips: np.ndarray = (r - g > 55) & (r - b > 45) & (r > 90) & (g < 0.62 * r)
+    return lips
 
 
 def mouth_opening_px(image: np.ndarray) -> float:

@@ -126,7 +126,8 @@ def active_power(samples: np.ndarray) -> float:
 
 
 def to_int16(x: np.ndarray) -> np.ndarray:
-    return np.clip(np.round(x), -32768, 32767).astype(np.int16)
+    out: np.ndarray = np.clip(np.round(x), -32768, 32767).astype(np.int16)
+    return out
 
 
 def mix_at_snr(speech: np.ndarray, noise: np.ndarray, snr_db: float) -> np.ndarray:

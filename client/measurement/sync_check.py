@@ -112,7 +112,7 @@ def scan_timed(
 
     try:
         container = av.open(str(path))
-    except (OSError, av.error.FFmpegError) as exc:  # type: ignore[attr-defined]
+    except (OSError, av.error.FFmpegError) as exc:
         raise AudioFormatError(f"cannot read {path}: {exc}") from None
     measures: list[T] = []
     times: list[float] = []
@@ -126,7 +126,7 @@ def scan_timed(
             if isinstance(frame, av.VideoFrame):
                 measures.append(measure(frame.to_ndarray(format="rgb24")))
                 times.append(float(frame.time or 0.0))
-            else:
+            elif isinstance(frame, av.AudioFrame):  # the two streams decoded: video or audio
                 if audio_start is None:
                     audio_start = float(frame.time or 0.0)
                 chunks.extend(out.to_ndarray().reshape(-1) for out in resampler.resample(frame))

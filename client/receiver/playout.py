@@ -19,6 +19,7 @@ arrival, so frames due before it are pulled first.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -33,6 +34,14 @@ from .scheduler import LookAheadScheduler
 AudioSink = Callable[[PlayedFrame, npt.NDArray[np.int16]], None]
 
 
+class AudioDecoder(Protocol):
+    """What turns a packet's payload into samples at `rate` (`OpusDecoder`; None: conceal a lost one)."""
+
+    rate: int
+
+    def decode(self, packet: bytes | None) -> npt.NDArray[np.int16]: ...
+
+
 class ReceiverPlayout:
     """The receiving half of a call, driven by arrivals and a wall clock."""
 
@@ -42,7 +51,7 @@ class ReceiverPlayout:
         *,
         scheduler: LookAheadScheduler | None = None,
         jitter_buffer: JitterBuffer | None = None,
-        decoder: OpusDecoder | None = None,
+        decoder: AudioDecoder | None = None,
         frame_duration: float = FRAME_DURATION,
         on_audio: AudioSink | None = None,
         start: float | None = None,
@@ -51,7 +60,7 @@ class ReceiverPlayout:
         self.scheduler = scheduler if scheduler is not None else LookAheadScheduler()
         self.jitter_buffer = jitter_buffer if jitter_buffer is not None else JitterBuffer(frame_duration)
         self.audio_floor = self.jitter_buffer.min_delay
-        self.decoder = decoder if decoder is not None else OpusDecoder()
+        self.decoder: AudioDecoder = decoder if decoder is not None else OpusDecoder()
         self.on_audio = on_audio
         self.clock = VirtualAudioClock(
             self.jitter_buffer, now, frame_duration=frame_duration, start=start, on_frame=self._played
