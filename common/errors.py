@@ -92,7 +92,15 @@ class ConnectFailed(CallError):
 
 
 class Refused(CallError):
-    """The server refused the connection (bad token, room full, bad hello)."""
+    """The server refused the connection (bad token, room full, bad hello).
+
+    `close_code` is the websocket close code the relay gave, where it gave one: a full room (4003)
+    is worth waiting for, a bad token is not.
+    """
+
+    def __init__(self, message: str, close_code: int | None = None) -> None:
+        super().__init__(message)
+        self.close_code = close_code
 
 
 class PeerLeft(CallError):

@@ -9,4 +9,4 @@ mkdir -p "$view/lipsynch"
 for folder in common server client; do
     ln -sfn "$here/$folder" "$view/lipsynch/$folder"
 done
-MYPYPATH="$view" .venv/bin/mypy --cache-dir .venv/mypy-cache --namespace-packages --explicit-package-bases -p lipsynch.common
+MYPYPATH="$view" .venv/bin/mypy --cache-dir .venv/mypy-cache --namespace-packages --explicit-package-bases -p lipsynch.common -p lipsynch.server -p lipsynch.client

@@ -227,8 +227,8 @@ class AnalystService:
                 for task in [t for t in self.sessions if t.done()]:
                     self.sessions.discard(task)
                     exc = task.exception()
-                    seats_taken = getattr(exc, "close_code", None) == ROOM_FULL
-                    if isinstance(exc, Refused) and self.connected and seats_taken:
+                    seats_taken = isinstance(exc, Refused) and exc.close_code == ROOM_FULL
+                    if seats_taken and self.connected:
                         # the room's analyst seats are taken (an old connection not yet gone, or
                         # another service): not this service's fault, so wait and try again
                         log.warning("analyst: %s; trying again", exc)

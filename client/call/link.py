@@ -44,9 +44,7 @@ ROOM_FULL = 4003
 
 def _refused(reason: str, code: int) -> Refused:
     """`Refused`, carrying the close code (a reconnect retries a room that is full of our old seat)."""
-    exc = Refused(reason)
-    exc.close_code = code  # type: ignore[attr-defined]  # read back by getattr: common.errors.Refused has no such field
-    return exc
+    return Refused(reason, close_code=code)
 
 
 #: Messages not worth keeping for after a reconnect.
@@ -213,7 +211,7 @@ class CallLink:
             try:
                 self._ws = await self._open(2.0)
             except Refused as exc:
-                if getattr(exc, "close_code", None) != ROOM_FULL or loop.time() >= deadline:
+                if exc.close_code != ROOM_FULL or loop.time() >= deadline:
                     log.warning("reconnect refused: %s", exc)
                     self._fatal = exc
                     break

@@ -20,7 +20,7 @@ import os
 import struct
 from typing import Any
 
-import msgpack  # type: ignore[import-untyped]  # msgpack ships neither stubs nor py.typed
+import msgpack
 import numpy as np
 from PIL import Image
 

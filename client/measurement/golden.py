@@ -114,7 +114,7 @@ def wire_vectors(rng: random.Random) -> dict[str, Any]:
         )
     frames = [{"hex": wire.encode(m).hex(), "fields": _fields(m)} for m in messages]
     # The map forms of the compact messages parse too.
-    import msgpack  # type: ignore[import-untyped]  # msgpack ships no type information
+    import msgpack
 
     map_forms = [
         {"v": 1, "t": "fus", "r": [96, 0, 5, 3, 4, 2]},

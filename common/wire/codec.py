@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Any, Final
 
-import msgpack  # type: ignore[import-untyped]
+import msgpack
 
 from ..errors import InvalidField, MalformedMessage, UnsupportedVersion
 from ..expressions import EXPRESSIONS
