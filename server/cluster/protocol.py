@@ -33,7 +33,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Final, Literal
 
-import msgpack  # type: ignore[import-untyped]  # msgpack ships neither type hints nor stubs
+import msgpack
 
 from lipsynch.common.errors import MalformedMessage
 
