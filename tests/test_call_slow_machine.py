@@ -56,7 +56,7 @@ async def test_a_machine_too_slow_to_draw_shows_fewer_frames_and_keeps_the_sound
     assert any("size to keep 30 frames a second" in w for w in warnings), warnings
     assert party.playout.render_scale.scale <= 0.64
     # every second slot of 30 on a quiet machine (15 fps); fewer when others take the CPU, never more
-    assert 5.0 <= party.playout.display_fps <= 17.0
+    assert 2.0 <= party.playout.display_fps <= 17.0
     m2e = np.array(party.latency.mouth_to_ear()) * 1000
     # the drawing never delays the sound: within the jitter buffer's cap (300 ms) and the stages
     assert len(m2e) >= 100 and np.percentile(m2e, 95) <= 400
