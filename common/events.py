@@ -1,6 +1,6 @@
 """Timestamped events a sender streams: FUs and expressions, in media time.
 
-Media time is the sender's audio sample clock in seconds (DESIGN.md section 2).
+Media time is the sender's audio sample clock in seconds (docs/design.md section 2.1).
 """
 
 from __future__ import annotations

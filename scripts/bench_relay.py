@@ -7,7 +7,7 @@ N two-party calls; each party sends 50 audio packets/s (realistic Opus size)
 plus about 15 FU/expression events/s, paced from an absolute schedule, for a
 bounded time. Two phases per relay, each relay in its own process:
 
-- **paced**: the realistic load above. Reports the relay latency as DESIGN.md
+- **paced**: the realistic load above. Reports the relay latency as docs/design.md section 5.4
   defines it, server receive -> peer receive (from probes the relay stamps
   on receipt, one per party a second), beside client send -> peer receive
   (which adds the time a frame waits in front of a busy relay), the server's
@@ -62,7 +62,7 @@ TICK = 0.002  # the pacing loop's period; parties are spread over the 20 ms pack
 
 
 #: Paced senders add a probe after every PROBE_EVERY-th frame (about one a second); the lipsynch
-#: relay stamps its receive time into probes, which gives the relay latency of DESIGN.md:
+#: relay stamps its receive time into probes, which gives the relay latency of docs/design.md section 5.4:
 #: server receive to peer receive.
 PROBE_EVERY = 65
 PROBE_MARK = b"\xa4ping"

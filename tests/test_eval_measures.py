@@ -1,4 +1,4 @@
-"""The measures of DESIGN.md section 5 on spans whose answers are known, and lipsynch eval."""
+"""The measures of docs/design.md section 5.1 on spans whose answers are known, and lipsynch eval."""
 
 from __future__ import annotations
 

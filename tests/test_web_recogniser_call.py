@@ -54,7 +54,7 @@ EXACT_SIMILARITY_BOUND = 0.95
 #: compared span was 0.99 in most runs and 0.67-0.87 in others. The edit similarity hardly cares (measured
 #: 0.98-1.0 with the trained weights); the jaw RMSE does: 0.05-0.24 where the capture was faithful
 #: (correlation at least FAITHFUL_CAPTURE), 0.55-0.58 where it was not. A mouth that never opens scores
-#: 2.44 (DESIGN.md).
+#: 2.44 (docs/design.md section 5.1).
 SIMILARITY_BOUND = 0.9
 FAITHFUL_CAPTURE = 0.98
 JAW_BOUND_FAITHFUL = 0.3

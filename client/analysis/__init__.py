@@ -3,7 +3,7 @@
 `StreamingAnalyzer` (pure, block by block), `AnalysisWorker` (its asyncio
 adapter, a worker thread), `analyze_offline` (whole-file decoding, for
 comparison). Reference alignments, noise mixing and the measures of
-DESIGN.md section 5 are in `lipsynch.client.measurement`; training the
+docs/design.md section 5.1 are in `lipsynch.client.measurement`; training the
 recogniser in `lipsynch.client.training`.
 """
 

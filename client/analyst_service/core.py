@@ -1,7 +1,7 @@
 """A served party's audio packets back to audio blocks on its own sample clock (pure).
 
 Packet `seq` holds samples ``seq * 320 ..`` of the party's capture, so a
-block's media time is the party's (DESIGN.md section 2) whatever the
+block's media time is the party's (docs/design.md section 2.1) whatever the
 network did. Packets come in order over one websocket; a gap (a reconnect)
 is filled with the decoder's concealment, so the analysis sees a
 continuous stream; a gap longer than `max_gap` frames, or a packet from

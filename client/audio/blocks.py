@@ -1,4 +1,4 @@
-"""`AudioBlock`: a block of captured audio stamped with media time (DESIGN.md section 2).
+"""`AudioBlock`: a block of captured audio stamped with media time (docs/design.md section 2.1).
 
 Media time is an integer sample index with a rate, never a float clock:
 ``start_sample / rate`` is when the block's first sample was captured,

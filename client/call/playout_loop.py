@@ -9,7 +9,7 @@ posed for the media time that will be heard at its slot (the audio clock
 now, plus the time to the slot) and rendered in the GL thread ahead of its
 slot by the render time measured so far. The AV sync error recorded is the
 posed media time minus the media time heard when the frame was shown (its
-slot, or later if it was not ready): DESIGN.md section 5.
+slot, or later if it was not ready): docs/design.md section 5.2.
 A frame that misses its slot is shown late, and slots it overran are
 filled by repeating it, so a recording's frames stay on their time stamps.
 

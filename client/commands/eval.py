@@ -1,4 +1,4 @@
-"""Score the phoneme analysis against reference alignments (DESIGN.md section 5).
+"""Score the phoneme analysis against reference alignments (docs/design.md section 5.1).
 
   lipsynch eval tests/data/librivox
   lipsynch eval clips/ other.wav --json scores.json

@@ -7,7 +7,7 @@ run a loopback call); the run-time folders never use it.
 - `simulate`: sender, lossy link and receiver in one process, faster than
   real time; `golden`: the receiver's golden vectors for the web participant;
   `shown`: the face the receiver shows, replayed on the audio clock.
-- `evaluation`, `scores` (the measures of DESIGN.md section 5), `reference`
+- `evaluation`, `scores` (the measures of docs/design.md section 5.1), `reference`
   (reference alignments), `noise` (seeded noise mixed at an SNR): scoring the
   phoneme analysis against references.
 - `loopback`: a two-party call through a local relay, recorded;

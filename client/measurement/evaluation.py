@@ -71,7 +71,7 @@ class NoiseSpec:
 
 @dataclass
 class ClipScore:
-    """The measures of DESIGN.md section 5 for one clip (or pooled, see `total`)."""
+    """The measures of docs/design.md section 5.1 for one clip (or pooled, see `total`)."""
 
     name: str
     mode: str  # "streaming" or "offline"

@@ -1,4 +1,4 @@
-"""The analysis quality measures of DESIGN.md section 5, computed from FU spans.
+"""The analysis quality measures of docs/design.md section 5.1, computed from FU spans.
 
 Both trajectories go through the same `Timeline(spans, fps).pose_at(t)` the
 receiver uses, sampled at 100 Hz from 0 to the end of the clip, so the

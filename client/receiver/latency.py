@@ -1,4 +1,4 @@
-"""Stage stamps of a call, and the latency figures they give (DESIGN.md section 5).
+"""Stage stamps of a call, and the latency figures they give (docs/design.md section 5.2).
 
 Every audio packet is stamped at each stage it passes, in wall-clock seconds
 of the machine that runs the stage:
@@ -57,7 +57,7 @@ def summarise(values: Sequence[float], qs: Iterable[int] = (50, 95, 99)) -> dict
 
 
 def latency_growth(values: Sequence[float]) -> float | None:
-    """p95 over the last third of a call minus p95 over the first third (DESIGN.md section 5)."""
+    """p95 over the last third of a call minus p95 over the first third (docs/design.md section 5.2)."""
     third = len(values) // 3
     if third < 5:
         return None

@@ -1,5 +1,5 @@
 // The microphone's samples in 20 ms blocks, each with the index of its first sample: the
-// sender's media time is that sample count over the rate (DESIGN.md section 2). Given a port
+// sender's media time is that sample count over the rate (docs/design.md section 2.1). Given a port
 // ({type: "analysis", port}), a copy of each block goes there too (the page's recogniser).
 
 class LipsynchCapture extends AudioWorkletProcessor {
