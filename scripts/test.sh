@@ -9,7 +9,7 @@ bash scripts/bootstrap.sh
 echo "== ruff"
 .venv/bin/ruff check common server client tests scripts
 .venv/bin/ruff format --check common server client tests scripts
-echo "== mypy --strict (common/)"
+echo "== mypy --strict (common/, server/, client/)"
 bash scripts/typecheck.sh
 echo "== pytest"
 status=0
