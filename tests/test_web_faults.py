@@ -31,10 +31,13 @@ async def test_refusals_and_an_unreachable_relay_are_told_on_the_page(tmp_path: 
             s = await wait_for(page, "s.state === 'failed'")
             assert "server refused the call: token is not a JWT" in s["detail"] and "(4001)" in s["detail"]
             assert "token is not a JWT" in await messages(page)
+            assert s["notice"]["kind"] == "token_refused" and "copy the whole link" in s["notice"]["text"]
+            assert await page.get_by_role("alert").inner_text() == s["notice"]["text"]
             wrong_room = relay.token_for("another")
             await page.goto(f"{relay.http}/?room=r1&token={wrong_room}&name=tab&mic=0")
             s = await wait_for(page, "s.state === 'failed'")
             assert "(4001)" in s["detail"] and "room" in s["detail"], s
+            assert s["notice"]["kind"] == "token_refused" and "for a different room" in s["notice"]["text"]
 
             token = relay.token_for("full")
             hello = wire.Hello("full", token, "python")
@@ -45,12 +48,14 @@ async def test_refusals_and_an_unreachable_relay_are_told_on_the_page(tmp_path: 
                 await page.goto(f"{relay.http}/?room=full&token={token}&name=tab&mic=0")
                 s = await wait_for(page, "s.state === 'failed'")
             assert "already has two parties" in s["detail"] and "(4003)" in s["detail"], s
+            assert s["notice"]["kind"] == "room_full", s
 
             down = f"ws://127.0.0.1:{free_port()}/ws"
             await page.goto(f"{relay.http}/?room=r1&token={token}&name=tab&mic=0&server={down}")
             await wait_for(page, "s.state === 'connecting' && s.detail.includes('trying again')", 5)
             s = await wait_for(page, "s.state === 'failed'", 15)
             assert f"cannot reach the relay at {down}" in s["detail"], s
+            assert s["notice"]["kind"] == "relay_unreachable", s
         finally:
             await browser.close()
 
@@ -67,7 +72,7 @@ async def test_a_relay_restart_mid_call_reconnects_the_page(tmp_path: Path) -> N
             await wait_for(page, "s.state === 'reconnecting'", 10)
             relay = await RelayProcess(tmp_path, relay.port).start()  # same port, same secret
             s = await wait_for(page, "s.state === 'waiting for the peer' && s.reconnects === 1", 15)
-            assert s["errors"] == []
+            assert s["errors"] == [] and s["notice"] is None
         finally:
             await browser.close()
             await relay.stop()

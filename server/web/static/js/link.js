@@ -6,7 +6,7 @@
 import { encode, parse, WireError } from "./wire.js";
 
 /** Close codes after which trying again cannot help (the Python client's list). */
-export const PERMANENT_CLOSE_CODES = new Set([4001, 4002, 4003, 4004, 4400, 4503, 1002, 1003, 1007, 1008, 1009]);
+export const PERMANENT_CLOSE_CODES = new Set([4001, 4002, 4003, 4004, 4011, 4400, 4503, 1002, 1003, 1007, 1008, 1009]);
 const NOT_QUEUED = new Set(["audio", "fus", "ping", "pong"]);
 
 /** Reconnect delays: initial, initial * factor, ... capped at maximum, each +-jitter. */
@@ -20,8 +20,11 @@ export function* backoff({ initial = 0.2, factor = 2, maximum = 3, jitter = 0.2,
 
 export class Link {
   /**
-   * `handlers`: onMessage(msg), onState(state, detail) with states "connecting", "connected",
-   * "reconnecting", "failed", "closed"; onReconnected().
+   * `handlers`: onMessage(msg), onState(state, detail, why) with states "connecting", "connected",
+   * "reconnecting", "failed", "closed"; onReconnected(). With "failed", `why` is {phase, code, reason}:
+   * phase "refused" (closed before the welcome), "closed" (closed during the call with a code after
+   * which trying again cannot help), "unreachable" or "lost" (retried and given up); code and reason
+   * are the last close's (js/notices.js turns them into words).
    */
   constructor(url, hello, handlers, { firstConnectTimeout = 5, giveUpAfter = 30, pendingLimit = 512 } = {}) {
     this.url = url;
@@ -42,16 +45,18 @@ export class Link {
 
   get connected() { return this.ws !== null && this.ws.readyState === WebSocket.OPEN && this.welcome !== null; }
 
-  state(state, detail = "") { this.handlers.onState?.(state, detail); }
+  state(state, detail = "", why = null) { this.handlers.onState?.(state, detail, why); }
 
-  /** One attempt: resolves with the welcome, rejects with {permanent, message}. */
+  /** One attempt: resolves with the welcome, rejects with {permanent, message, code, reason}. */
   open() {
+    this.refusal = null; // the error message that preceded this attempt's close, if any
+    this.refusalReason = null;
     return new Promise((resolve, reject) => {
       let ws;
-      try { ws = new WebSocket(this.url); } catch (e) { reject({ permanent: true, message: `${this.url} is not a websocket URL (${e.message})` }); return; }
+      try { ws = new WebSocket(this.url); } catch (e) { reject({ permanent: true, message: `${this.url} is not a websocket URL (${e.message})`, code: null, reason: "" }); return; }
       ws.binaryType = "arraybuffer";
       let welcomed = false;
-      const timer = setTimeout(() => { if (!welcomed) { ws.close(); reject({ permanent: false, message: `${this.url} did not welcome us in time` }); } }, 5000);
+      const timer = setTimeout(() => { if (!welcomed) { ws.close(); reject({ permanent: false, message: `${this.url} did not welcome us in time`, code: null, reason: "" }); } }, 5000);
       ws.onopen = () => ws.send(encode(this.hello));
       ws.onmessage = (e) => {
         if (typeof e.data === "string") return;
@@ -61,8 +66,8 @@ export class Link {
           throw err;
         }
         if (!welcomed) {
-          if (msg.type === "error") { this.refusal = `${msg.reason} (${msg.code})`; return; }
-          if (msg.type !== "welcome") { clearTimeout(timer); ws.close(); reject({ permanent: false, message: `the server answered the hello with ${msg.type}` }); return; }
+          if (msg.type === "error") { this.refusal = `${msg.reason} (${msg.code})`; this.refusalReason = msg.reason; return; }
+          if (msg.type !== "welcome") { clearTimeout(timer); ws.close(); reject({ permanent: false, message: `the server answered the hello with ${msg.type}`, code: null, reason: "" }); return; }
           welcomed = true;
           clearTimeout(timer);
           this.welcome = msg;
@@ -76,8 +81,9 @@ export class Link {
         clearTimeout(timer);
         if (!welcomed) {
           const reason = e.reason || this.refusal;
-          if (PERMANENT_CLOSE_CODES.has(e.code)) reject({ permanent: true, message: `the server refused the call: ${reason || "no reason given"} (${e.code})` });
-          else reject({ permanent: false, message: e.code === 1006 ? `cannot reach the relay at ${this.url}` : `${this.url} closed the connection: ${reason || e.code}` });
+          const why = { code: e.code, reason: e.reason || this.refusalReason || "" };
+          if (PERMANENT_CLOSE_CODES.has(e.code)) reject({ permanent: true, message: `the server refused the call: ${reason || "no reason given"} (${e.code})`, ...why });
+          else reject({ permanent: false, message: e.code === 1006 ? `cannot reach the relay at ${this.url}` : `${this.url} closed the connection: ${reason || e.code}`, ...why });
           return;
         }
         if (this.ws === ws) this.lost(e);
@@ -102,11 +108,12 @@ export class Link {
         this.state("connected", `room ${this.welcome.room}`);
         return;
       } catch (err) {
-        if (err.permanent) { this.state("failed", err.message); throw new Error(err.message); }
+        const why = { code: err.code ?? null, reason: err.reason ?? "" };
+        if (err.permanent) { this.state("failed", err.message, { phase: "refused", ...why }); throw new Error(err.message); }
         const delay = delays.next().value;
         if (performance.now() / 1000 + delay >= deadline) {
           const message = `${err.message}; gave up after ${window.toFixed(0)} s`;
-          this.state("failed", message);
+          this.state("failed", message, { phase: this.everConnected ? "lost" : "unreachable", ...why });
           throw new Error(message);
         }
         this.state(this.everConnected ? "reconnecting" : "connecting", `${err.message}; trying again in ${delay.toFixed(1)} s`);
@@ -119,7 +126,10 @@ export class Link {
     this.ws = null;
     this.welcome = null;
     if (this.closing) { this.state("closed", e.reason || ""); return; }
-    if (PERMANENT_CLOSE_CODES.has(e.code)) { this.state("failed", `the server closed the call: ${e.reason || "no reason given"} (${e.code})`); return; }
+    if (PERMANENT_CLOSE_CODES.has(e.code)) {
+      this.state("failed", `the server closed the call: ${e.reason || "no reason given"} (${e.code})`, { phase: "closed", code: e.code, reason: e.reason || "" });
+      return;
+    }
     this.state("reconnecting", `connection lost (${e.reason || `code ${e.code}`})`);
     this.retry(this.giveUpAfter, "lost the connection").then(() => {
       if (this.connected) { this.reconnects++; this.handlers.onReconnected?.(); }

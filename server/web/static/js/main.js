@@ -1,12 +1,15 @@
-// The web participant's page: joins with ?room=&token=&name= (or asks for them), shows and
-// plays the peer, sends the microphone and the FUs its own recogniser finds in it (or, where that
-// cannot run, asks the relay for an analyst), and reports its state. Everything with timing or
-// meaning lives in the pure modules; this file wires them to the browser.
+// The web participant's page: joins with ?room=&token=&name= (an invite link; or asks for them),
+// takes the token out of the address bar (js/invite.js), shows and plays the peer, sends the
+// microphone and the FUs its own recogniser finds in it (or, where that cannot run, asks the relay for
+// an analyst), and reports its state, in plain words when the call cannot go on (js/notices.js).
+// Everything with timing or meaning lives in the pure modules; this file wires them to the browser.
 
 import { AudioOut } from "./audio_out.js";
 import { Capture, MicrophoneError, wallNow } from "./capture.js";
+import { forgetToken, keepToken, sessionStorageOrNull, takeInvite } from "./invite.js";
 import { Link } from "./link.js";
 import { loadModel } from "./model.js";
+import { explain, tokenUseless } from "./notices.js";
 import { FramePace } from "./pacing.js";
 import { ReceiverCore } from "./receiver.js";
 import { RecogniserWorker } from "./recogniser.js";
@@ -70,6 +73,7 @@ class Call {
     this.mic = "not started";
     this.faceStatus = "";
     this.errors = [];
+    this.notice = null; // {kind, text}: what the page's alert region tells the person, or null
     this.m2e = new Samples();
     this.avSync = new Samples();
     this.fps = new RateMeter();
@@ -91,6 +95,14 @@ class Call {
     this.show();
   }
 
+  /** Tell the person, in the alert region a screen reader announces; null clears it. */
+  notify(notice) {
+    this.notice = notice;
+    const box = $("notice");
+    box.textContent = notice ? notice.text : "";
+    box.dataset.kind = notice ? notice.kind : "";
+  }
+
   message(text, kind = "info") {
     const box = $("messages");
     const line = document.createElement("div");
@@ -104,6 +116,7 @@ class Call {
     const missing = missingFeatures();
     if (missing.length) {
       this.setState("unsupported", `this browser lacks ${missing.join(", ")}`);
+      this.notify({ kind: "unsupported", text: `This browser cannot join the call: it lacks ${missing.join(", ")}. Open the link in a recent Chrome, Edge or Safari.` });
       this.message(`This browser cannot join: it lacks ${missing.join(", ")}. Chromium 94 or newer, Edge or Safari 16.4 have them.`, "error");
       return;
     }
@@ -129,7 +142,7 @@ class Call {
     const hello = { type: "hello", room: p.get("room"), token: p.get("token"), party: (p.get("name") || "browser").slice(0, 64), capabilities };
     this.link = new Link(relayUrl(p), hello, {
       onMessage: (msg) => this.received(msg),
-      onState: (state, detail) => this.linkState(state, detail),
+      onState: (state, detail, why) => this.linkState(state, detail, why),
       onReconnected: () => { this.receiver.restartStream(); this.sender.restartStream(); },
     });
     addEventListener("keydown", (e) => this.key(e.key));
@@ -138,7 +151,7 @@ class Call {
     try {
       await this.link.connect();
     } catch (e) {
-      this.message(e.message, "error");
+      if (this.state !== "failed") this.message(e.message, "error"); // else linkState has told it
       return;
     }
     if (this.link.welcome && !this.link.welcome.peer_present) this.setState("waiting for the peer", `room ${hello.room}`);
@@ -219,14 +232,19 @@ class Call {
     this.show();
   }
 
-  linkState(state, detail) {
+  linkState(state, detail, why) {
     if (state === "connected") {
       const present = this.link.welcome && this.link.welcome.peer_present;
       this.setState(present ? "in call" : "waiting for the peer", detail);
+      if (this.notice) this.notify(null);
       return;
     }
     this.setState(state, detail);
-    if (state === "failed") this.message(detail, "error");
+    if (state !== "failed") return;
+    const notice = explain(why ?? {});
+    this.notify(notice);
+    if (tokenUseless(notice.kind)) forgetToken(sessionStorageOrNull(), this.params.get("room")); // a reload asks for a new one
+    this.message(detail, "error"); // the technical line: the relay's reason and code
   }
 
   received(msg) {
@@ -379,6 +397,7 @@ class Call {
       jitter: jb ? { underruns: jb.underruns, concealed: jb.concealed, late_drops: jb.late_drops, target_delay_ms: Math.round(1000 * jb.target_delay) } : null,
       reconnects: this.link ? this.link.reconnects : 0,
       errors: this.errors.slice(),
+      notice: this.notice ? { ...this.notice } : null,
     };
   }
 
@@ -407,11 +426,14 @@ function askForRoom(params) {
       const value = form.elements[name].value.trim();
       if (value) next.set(name, value); else next.delete(name);
     }
+    // The token goes to this tab's storage, not into the address (nor the browser's history), when it can.
+    const storage = sessionStorageOrNull();
+    if (storage && keepToken(storage, next.get("room"), next.get("token"))) next.delete("token");
     location.search = next.toString();
   });
 }
 
-const params = new URLSearchParams(location.search);
+const params = takeInvite(location, history, sessionStorageOrNull());
 const api = { stats: () => ({ state: "asking for the room", mouth_to_ear_ms: { p50: null, p95: null }, display_fps: 0, audio_packets: 0, fu_events: 0, av_sync_ms: { p50: null, p95: null } }) };
 window.lipsynch = api;
 if (!params.get("room") || !params.get("token")) {
