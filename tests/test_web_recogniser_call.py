@@ -199,21 +199,29 @@ async def test_a_browser_party_sends_its_own_fus(tmp_path: Path) -> None:
     duration = min(len(analysed) / 16000, max(e.start for e in got["fus"])) - 0.2
     exact = compare(got["fus"], python_sender_events(net, analysed), 0.1, duration)
     print("page against a Python sender on the samples the page analysed:", json.dumps(exact))
-    # The WAV on the page's clock: what a Python sender sends for it. Compared from WAV_FROM (Chromium's fake
-    # device settles in its first 0.3 s: a few tens of samples' jitter) to where its loop begins again.
+    # The WAV on the page's clock: what a Python sender sends for it. Compared from WAV_FROM (Chromium's
+    # fake device settles in its first 0.3 s: a few tens of samples' jitter) to where its loop begins
+    # again, or over the next loop where the first is too short.
     phase = clip_phase(analysed, clip)
     heard = np.resize(np.roll(clip, -phase), len(analysed))
-    seam = (len(clip) - phase) / 16000
-    window = slice(int(WAV_FROM * 16000), int(seam * 16000))
+    begin, seam = WAV_FROM, (len(clip) - phase) / 16000
+    if seam - begin < 2.0:
+        # The capture began near the end of the clip's loop: compare the next loop instead, placed anew
+        # (the device may slip where the loop begins again).
+        offset = int(seam * 16000)
+        again = clip_phase(analysed[offset:], clip)
+        heard[offset:] = np.resize(np.roll(clip, -again), len(analysed) - offset)
+        begin, seam = seam + WAV_FROM, min(len(analysed) / 16000, seam + (len(clip) - again) / 16000)
+    window = slice(int(begin * 16000), int(seam * 16000))
     x, y = analysed[window].astype(np.float64), heard[window].astype(np.float64)
     level, fit = float(x @ y / (y @ y)), float(np.corrcoef(x, y)[0, 1])
     print(
         f"the page's capture began {phase} samples ({phase / 16:.1f} ms) into the clip; over "
-        f"{WAV_FROM}-{seam:.2f} s its level is {level:.3f} of the WAV's, correlation {fit:.4f}"
+        f"{begin:.2f}-{seam:.2f} s its level is {level:.3f} of the WAV's, correlation {fit:.4f}"
     )
     figures = {
-        "seconds": [WAV_FROM, round(seam, 2)],
-        **compare(got["fus"], python_sender_events(net, heard), WAV_FROM, seam),
+        "seconds": [round(begin, 2), round(seam, 2)],
+        **compare(got["fus"], python_sender_events(net, heard), begin, seam),
         "batches": got["batches"],
         "blinks": got["expr"],
         "rtf": s["analysis"].get("rtf"),
