@@ -126,9 +126,27 @@ def _default() -> tuple[FaceMesh, Landmarks]:
     return _build()
 
 
+@lru_cache(maxsize=1)
+def _default_smoother() -> SurfaceSmoother:
+    mesh = _default()[0]
+    return SurfaceSmoother(mesh.triangles, mesh.mask("skin"))
+
+
+def warm_fitted_build() -> None:
+    """Build what every fitted face starts from: the default head, its skin's neighbours and the
+    warp's radial functions at its skin, so that a fitted face costs only its own part."""
+    from .shape import build_warp, generic_points, skin_kernel
+
+    _default_smoother()
+    skin_kernel(_default()[0], build_warp(generic_points()))
+
+
 def _fields(mesh: FaceMesh, muscles: list[Muscle]) -> list[MuscleField]:
     skin = mesh.mask("skin")
-    smoother = SurfaceSmoother(mesh.triangles, skin)
+    default = _default()[0]
+    # a fitted mesh is the default one moved: the same triangles and skin, so the same neighbours
+    same = mesh.triangles is default.triangles and np.array_equal(skin, default.mask("skin"))
+    smoother = _default_smoother() if same else SurfaceSmoother(mesh.triangles, skin)
     rest_normals = vertex_normals(mesh.positions, mesh.triangles)
     fields = build_fields(
         muscles, mesh.positions, skin.astype(np.float32), mesh.lower, smoother, rest_normals

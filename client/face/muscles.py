@@ -178,20 +178,34 @@ class SurfaceSmoother:
         self.degree = np.maximum(np.bincount(self.a, minlength=self.n), 1).astype(np.float64)
 
     def smooth(self, field: np.ndarray, passes: int = 3) -> np.ndarray:
-        out = field.copy()
+        """`passes` Jacobi passes over a (V, C) field (float64).
+
+        Only where the field can reach in `passes` passes (where it is not zero, grown by a ring of
+        neighbours a pass) is computed: a muscle's field covers a few hundred of the mesh's vertices,
+        and everywhere else stays exactly zero. There each vertex's neighbours are added in the order
+        a `bincount` over the whole mesh adds them, so the result is the same to the last bit.
+        """
+        out = np.array(field, np.float64)
+        if out.ndim != 2 or out.shape[0] != self.n:
+            raise ValueError(f"a field to smooth is ({self.n}, C), got {out.shape}")
+        reach = np.any(out != 0.0, axis=1)
         for _ in range(passes):
-            mean = (
-                np.stack(
-                    [
-                        np.bincount(self.a, weights=out[self.b, k], minlength=self.n)
-                        for k in range(out.shape[1])
-                    ],
-                    axis=1,
-                )
-                / self.degree[:, None]
-            )
-            has = self.degree[:, None] > 0
-            out = np.where(has, 0.5 * out + 0.5 * mean, out)
+            grown = reach.copy()
+            grown[self.a[reach[self.b]]] = True
+            reach = grown
+        rows = np.nonzero(reach)[0]
+        if rows.size == 0:
+            return out
+        local = np.full(self.n, -1, np.int64)
+        local[rows] = np.arange(rows.size)
+        near = reach[self.a]  # the edges into the region, in their order
+        a, b = local[self.a[near]], self.b[near]
+        columns = out.shape[1]
+        bins = (a[:, None] * columns + np.arange(columns)).ravel()
+        degree = self.degree[rows, None]
+        for _ in range(passes):
+            sums = np.bincount(bins, weights=out[b].ravel(), minlength=rows.size * columns)
+            out[rows] = 0.5 * out[rows] + 0.5 * sums.reshape(rows.size, columns) / degree
         return out
 
 
@@ -213,17 +227,20 @@ def build_fields(
     """
     fields = []
     rest64 = rest.astype(np.float64)
+    n = None if normals is None else normals.astype(np.float64)
+    raw = []
     for m in muscles:
         f = m.field(rest64)
         f *= movable[:, None]
-        if normals is not None:
-            n = normals.astype(np.float64)
+        if n is not None:
             along = (f * n).sum(axis=1)
             f -= np.minimum(along, 0.0)[:, None] * n
             if m.bulge:
                 f += m.bulge * np.linalg.norm(f, axis=1)[:, None] * n
-        if smoother is not None:
-            f = smoother.smooth(f, passes=6) * movable[:, None]
+        raw.append(f)
+    if smoother is not None:
+        raw = [smoother.smooth(f, passes=6) * movable[:, None] for f in raw]
+    for m, f in zip(muscles, raw, strict=True):
         if m.side == "upper":
             f *= (1.0 - lower)[:, None]
         elif m.side == "lower":

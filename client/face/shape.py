@@ -84,12 +84,28 @@ def _moved(warp: LandmarkWarp, xy: np.ndarray) -> np.ndarray:
     return warp(np.asarray(xy, np.float64).reshape(-1, 2))
 
 
+#: The warp's radial functions at the skin of the last mesh warped: (its rest positions, the warp's
+#: sources and reach, the kernel). Every fitted face bends the same default head from the same points.
+_SKIN_KERNEL: list[tuple[np.ndarray, np.ndarray, float, np.ndarray]] = []
+
+
+def skin_kernel(mesh: FaceMesh, warp: LandmarkWarp) -> np.ndarray:
+    """`warp.kernel` at `mesh`'s skin vertices, computed once for a mesh and a warp's sources."""
+    for rest, sources, sigma, kernel in _SKIN_KERNEL:
+        if rest is mesh.positions and sigma == warp.sigma and np.array_equal(sources, warp.sources):
+            return kernel
+    kernel = warp.kernel(mesh.positions[mesh.mask("skin"), :2].astype(np.float64))
+    kernel.setflags(write=False)
+    _SKIN_KERNEL[:] = [(mesh.positions, warp.sources.copy(), warp.sigma, kernel)]
+    return kernel
+
+
 def warp_mesh(mesh: FaceMesh, warp: LandmarkWarp, eye_centres: np.ndarray) -> tuple[FaceMesh, np.ndarray]:
     """A copy of `mesh` bent by `warp`, and the moved eye centres."""
     p = mesh.positions.astype(np.float64).copy()
     skin = mesh.mask("skin")
     xy = p[skin, :2]
-    full = _moved(warp, xy)
+    full = warp(xy, skin_kernel(mesh, warp)) if len(xy) <= 20000 else _moved(warp, xy)
     affine = np.c_[xy, np.ones(len(xy))] @ warp.affine
     behind = A.smoothstep(-0.35, 0.25, p[skin, 2])[:, None]  # the back of the head: affine only
     p[skin, :2] = affine + (full - affine) * behind

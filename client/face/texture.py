@@ -123,9 +123,16 @@ def hair_cover(x: np.ndarray, y: np.ndarray, strands: np.ndarray) -> np.ndarray:
     return A.smoothstep(-0.045, 0.05, inside + 0.03 * np.clip(strands, -1.5, 1.5)).astype(np.float32)
 
 
-@lru_cache(maxsize=1)
 def head_layers(seed: int = 7) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The painted head's skin, hair colour and hair cover (float32, the atlas's head region)."""
+    """The painted head's skin, hair colour and hair cover (float32, the atlas's head region).
+
+    Painted once per seed however it is asked for (`head_layers()` and `head_layers(7)` are one
+    painting: half a second of FFTs that a fitted face's texture would otherwise repeat)."""
+    return _head_layers(seed)
+
+
+@lru_cache(maxsize=1)
+def _head_layers(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
     layers = _paint_head(SIZE, int(A.HEAD_U_SPAN * SIZE), rng)
     for layer in layers:

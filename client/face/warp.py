@@ -40,9 +40,20 @@ class LandmarkWarp:
         d2: npt.NDArray[np.float64] = ((points[:, None, :] - self.sources[None, :, :]) ** 2).sum(axis=-1)
         return np.exp(-d2 / (2 * self.sigma * self.sigma))
 
-    def __call__(self, points: np.ndarray) -> np.ndarray:
-        """Warped (N, 2) points (float64)."""
+    def kernel(self, points: np.ndarray) -> np.ndarray:
+        """The radial functions at (N, 2) `points`: (N, sources), what `__call__` may be given back for
+        points it warps again and again (a mesh's rest positions: the sources are the same every time)."""
+        return self._kernel(np.atleast_2d(np.asarray(points, np.float64)))
+
+    def __call__(self, points: np.ndarray, kernel: np.ndarray | None = None) -> np.ndarray:
+        """Warped (N, 2) points (float64); `kernel`, if given, is `self.kernel(points)` (for up to
+        20,000 points: the same numbers, without computing it)."""
         pts = np.atleast_2d(np.asarray(points, np.float64))
+        if kernel is not None:
+            if kernel.shape != (len(pts), len(self.sources)) or len(pts) > 20000:
+                raise ValueError(f"a kernel for {len(pts)} points is ({len(pts)}, {len(self.sources)})")
+            warped: np.ndarray = np.c_[pts, np.ones(len(pts))] @ self.affine + kernel @ self.weights
+            return warped
         out = np.empty_like(pts)
         for start in range(0, len(pts), 20000):  # bounded memory for texture-sized grids
             chunk = pts[start : start + 20000]
