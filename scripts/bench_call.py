@@ -10,8 +10,11 @@ parties on 127.0.0.1); its `latency.json` and `bitrate.json` give the figures:
   <= 2 underruns, the picture's lag behind the sound in `call.mp4` (from its
   pixels and samples) within 45 ms and within 33 ms of what `latency.json`
   says (`av_sync_signed_ms` p50), audio <= 24 kbit/s, FU + expressions <= 1 kbit/s;
-- **photo**: the same call with A's face fitted to the test photo: when B had
-  A's face built (`model_ready_s`; the README sets no target: report only);
+- **photo**: the same call with A's face fitted to the test photo: A's face
+  ready at B before B's first frame (`first_audio_s - model_ready_s` >= 0);
+  reported: when B had it (`model_ready_s`, from the start of B's call), what
+  building it took in B's render process (`model_build_s`) and how long B's
+  start waited for it past its time (`start_held_s`, at most 1 s);
 - **duplex**: both parties talk (5.3 s against 6.05 s): each side's
   mouth-to-ear p50 and p95 <= 250 ms and display >= 27 fps;
 - **long**: the five LibriVox clips joined (24.7 s, `--no-check`): mouth-to-ear
@@ -110,6 +113,11 @@ def view_figures(folder: Path) -> dict[str, float | None]:
         figures["fu_expr_bps"] = bitrate["fu_expr_bps"]
         figures["model_ready_s"] = bitrate.get("model_ready_s")
         figures["model_bytes"] = bitrate.get("model_bytes")
+        figures["model_build_s"] = bitrate.get("model_build_s")
+        figures["start_held_s"] = bitrate.get("start_held_s")
+        ready, first = bitrate.get("model_ready_s"), bitrate.get("first_audio_s")
+        if ready is not None and first is not None:
+            figures["model_lead_s"] = round(first - ready, 3)  # ready this long before B's first frame
     return figures
 
 
@@ -204,9 +212,34 @@ TARGETS: list[tuple[str, Target]] = [
             _face_ready,
             "report",
             unit="s",
-            note="the README sets no target",
+            note="from the start of B's call",
         ),
     ),  # fmt: skip
+    (
+        "photo",
+        Target(
+            "photo: A's face ready before B's first frame by", _fig("photo", "model_lead_s"), ">=", 0, "s"
+        ),
+    ),
+    (
+        "photo",
+        Target(
+            "photo: A's face built in B's render process in",
+            _fig("photo", "model_build_s"),
+            "report",
+            unit="s",
+        ),
+    ),
+    (
+        "photo",
+        Target(
+            "photo: B's start waited for A's face",
+            _fig("photo", "start_held_s"),
+            "report",
+            unit="s",
+            note="at most 1 s",
+        ),
+    ),
 ]
 for _side, _view in (("A->B", "a_to_b"), ("B->A", "b_to_a")):
     TARGETS += [

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import asyncio
 import logging
+from pathlib import Path
 
 import pytest
 
 from lipsynch.client.call.face_transfer import FaceAssembler, PeerFace, load_peer_face
 from lipsynch.client.call.participant import Participant, ParticipantOptions
 from lipsynch.client.face.photo import OwnFace
+from lipsynch.client.measurement.sync_check import read_mp4
 from lipsynch.common import wire
 from lipsynch.common.errors import InvalidField
 from lipsynch.server.config import ServerConfig
@@ -124,3 +126,38 @@ def test_the_relay_relays_a_model_and_refuses_a_party_that_sends_faces_without_e
     assert close is not None and close.conn_id == a and "face model sent too often" in close.reason
     assert sent > FACE_BYTES_PER_CONNECTION >= sent - wire.FACE_CHUNK_BYTES  # closed at the first byte over
     assert core.metrics.errors["face_limit"] == 1
+
+
+def test_the_render_process_builds_the_peers_face_and_draws_it(fitted_face: OwnFace, tmp_path: Path) -> None:
+    """`ProcessSink.load_face`: the .face bytes built beside the drawing, shown from the frame after;
+    a file that cannot be used is answered with its reason, and the default head stays."""
+    import queue
+
+    import numpy as np
+
+    from lipsynch.client.call.render_process import ProcessSink, SinkSpec
+    from lipsynch.client.face import FaceRenderer
+
+    answers: queue.Queue[tuple[str | None, float]] = queue.Queue()
+    sink = ProcessSink(SinkSpec("recording", 320, 240, path=str(tmp_path / "faces.mp4")))
+    try:
+        sink.prepare()
+        broken = bytearray(fitted_face.data)
+        broken[100] ^= 1
+        sink.load_face(bytes(broken), lambda failure, seconds: answers.put((failure, seconds)))
+        failure, _ = answers.get(timeout=120)
+        assert failure is not None and "checksum mismatch" in failure
+        sink.load_face(fitted_face.data, lambda failure, seconds: answers.put((failure, seconds)))
+        failure, seconds = answers.get(timeout=120)
+        assert failure is None and seconds > 0
+        sink.show(sink.render({}))  # the frame after: the fitted face
+        sink.audio(np.zeros(1600, np.int16))  # (a recording has its sound)
+    finally:
+        sink.close()
+    frames, _, _, _ = read_mp4(tmp_path / "faces.mp4")
+    with FaceRenderer(320, 240) as r:
+        default = r.render({}).astype(int)
+    with FaceRenderer(320, 240, model=fitted_face.model(), texture=fitted_face.texture()) as r:
+        own = r.render({}).astype(int)
+    seen = frames[-1].astype(int)
+    assert np.abs(seen - own).mean() + 3 < np.abs(seen - default).mean()

@@ -222,3 +222,37 @@ def test_stalls_that_recur_are_covered() -> None:
     late = jb.stats.late_drops
     drive.run_until(23.5)
     assert jb.stats.late_drops - late <= 4  # so the next one costs a few packets, not all 20
+
+
+def test_a_held_start_waits_for_its_release_and_plays_everything() -> None:
+    """The peer's face is being built: playout starts when it is released, from the first packet, and
+    the delay the wait left is caught up."""
+    jb = JitterBuffer(F, min_delay=0.06, initial_delay=0.0)
+    jb.hold_start(1.0)
+    assert jb.held
+    drive = Driver(jb, [(k * F + F + 0.01, packet(k)) for k in range(100)])
+    assert drive.run_until(0.5) == []  # due at 0.1, held
+    jb.release_start()
+    frames = drive.run_until(3.0)
+    assert not jb.held and not jb.stats.hold_expired
+    assert jb.stats.start_held == pytest.approx(0.4)
+    assert frames[0].seq == 0 and frames[0].kind == "audio"
+    played = [f.seq for f in frames if f.kind == "audio"]
+    assert played == sorted(played) and len(played) + jb.stats.skipped == 100
+    # caught up by skipping, as after a stall: the 0.4 s it waited, down to the target's band
+    assert 17 <= jb.stats.skipped <= 22
+
+
+def test_a_hold_runs_out_at_its_limit_and_does_nothing_once_playing() -> None:
+    jb = JitterBuffer(F, min_delay=0.06, initial_delay=0.0)
+    jb.hold_start(0.3)
+    drive = Driver(jb, [(k * F + F + 0.01, packet(k)) for k in range(100)])
+    frames = drive.run_until(1.0)
+    assert frames and jb.stats.hold_expired
+    assert jb.stats.start_held == pytest.approx(0.3)  # due at 0.1, started at 0.4
+    assert drive.frames[0].seq == 0
+    jb.hold_start(5.0)  # mid-call: no effect
+    assert not jb.held
+    assert len([f for f in drive.run_until(1.5) if f.advances]) == 25
+    with pytest.raises(InvalidInput):
+        JitterBuffer(F).hold_start(-1.0)

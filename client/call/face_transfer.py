@@ -2,10 +2,13 @@
 
 `FaceAssembler` is pure: `add(chunk)` returns the whole `.face` file's
 bytes once every chunk of it is in, and raises `InvalidField` for chunks
-that disagree (another total, a repeated index). `load_peer_face` checks the
-file itself (version, checksum, fields) and builds the model in a worker
-process; any failure is one line in the log, and the call goes on with the
-default head.
+that disagree (another total, a repeated index). `build_peer_face` checks
+the file itself (version, checksum, fields) and builds the model and its
+texture; a participant whose sink draws in a render process has it run
+there (`render_process.ProcessSink.load_face`), where the default head's
+mesh, fields and painted atlas are already built, and other sinks get it
+from a worker process (`load_peer_face`). Any failure is one line in the
+log, and the call goes on with the default head.
 """
 
 from __future__ import annotations
@@ -50,6 +53,11 @@ class FaceAssembler:
         self._parts = {}
         return data
 
+    @property
+    def empty(self) -> bool:
+        """No model is part-way in (the next chunk starts one)."""
+        return not self._parts
+
     def reset(self) -> None:
         self._parts = {}
 
@@ -77,6 +85,33 @@ def build_peer_model(data: bytes) -> FaceModel | str:
         return OwnFace.from_bytes(data, what="the peer's face model").model()
     except InvalidInput as exc:
         return str(exc)
+
+
+def build_peer_face(data: bytes) -> PeerFace | str:
+    """The peer's fitted model and texture from its `.face` bytes, or the one-line reason they cannot be
+    used; in the process that draws them (the default head's caches are reused)."""
+    try:
+        from lipsynch.client.face.photo import OwnFace
+
+        face = OwnFace.from_bytes(data, what="the peer's face model")
+        return PeerFace(face.model(), face.texture(), len(data))
+    except InvalidInput as exc:
+        return str(exc)
+
+
+def warm_face_builds() -> None:
+    """Do once, ahead, what building any peer's face starts with (the image decoders, the default
+    head's parts a fitted one reuses), in the process that will build it."""
+    from PIL import Image
+
+    from lipsynch.client.face import model_file  # noqa: F401 - imported ahead: what a build imports
+    from lipsynch.client.face.model import warm_fitted_build
+    from lipsynch.client.face.texture import face_texture, head_layers
+
+    Image.init()
+    face_texture()
+    head_layers()
+    warm_fitted_build()
 
 
 def _texture(data: bytes) -> np.ndarray:

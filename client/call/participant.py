@@ -18,6 +18,16 @@ has been played. A participant with a source
 waits for its peer up to `wait_peer` seconds before it starts sending, so
 nothing it says is lost to an empty room. Ctrl-C, or closing the window,
 ends the call at once, with a bye.
+
+The caller's own face (a `.face` file) goes to each peer as it joins,
+before any audio. The peer's face is built as soon as its last chunk is in
+(in the render process, when the sink has one), and the start of playout
+waits for it: from its first chunk until it is shown, at most `face_wait`
+(`FACE_WAIT`, 1 s) past the moment playout would have started, so the first frame of
+the call shows the peer's own face. Once playout has started nothing waits
+(a peer that comes back mid-call is shown with the default head until its
+face is built); a face that cannot be built, or is not ready in time, leaves
+the default head, and the participant says so.
 """
 
 from __future__ import annotations
@@ -57,6 +67,8 @@ CAPABILITIES = ("audio:opus", "fu", "expr", "probe")
 _ABRUPT = ("peer disconnected", "peer's relay")
 #: The shortest time between two FU batches (two or three analysis steps).
 FU_BATCH_GAP = 0.05
+#: How long past its time the start of playout waits for the peer's face being built (never mid-call).
+FACE_WAIT = 1.0
 
 
 @dataclass
@@ -76,6 +88,8 @@ class ParticipantOptions:
     reconnect_give_up: float = 30.0
     seed: int = 7
     probe_every: int = 5
+    #: How long past its time the start of playout may wait for the peer's face (`FACE_WAIT`).
+    face_wait: float = FACE_WAIT
 
 
 @dataclass
@@ -92,8 +106,18 @@ class ParticipantResult:
     ended_by: str = ""
     #: bytes of the face model the peer sent (0: none came)
     peer_face_bytes: int = 0
+    #: seconds from the start of `run` until the last chunk of the peer's face was in
+    peer_face_arrived_after: float | None = None
     #: seconds from the start of `run` until the peer's face was built and handed to the sink
     peer_face_ready_after: float | None = None
+    #: seconds the build of the peer's face took where it was built (the render process, or a worker)
+    peer_face_build_s: float | None = None
+    #: whether the peer's face was shown before playout started (None: no face was built)
+    peer_face_from_start: bool | None = None
+    #: seconds from the start of `run` until the first audio of the peer was played (None: none was)
+    first_audio_after: float | None = None
+    #: how long the start of playout waited for the peer's face past its time
+    start_held_s: float = 0.0
 
 
 class Participant:
@@ -205,7 +229,7 @@ class Participant:
             case Reply(message):
                 await self.link.send(message)
             case Welcomed(peer_present):
-                if peer_present:
+                if peer_present and not self._face_chunks:  # with a face: once it is sent (PeerArrived)
                     self._peer_present.set()
             case PeerArrived(party_id):
                 if self._face_chunks and self._face_sent_to != party_id:
@@ -227,27 +251,77 @@ class Participant:
             case ServerError(code, reason):
                 log.warning("server: %s (%s)", reason, code)
 
+    @property
+    def _shows_faces(self) -> bool:
+        return self.receive and (hasattr(self.sink, "load_face") or hasattr(self.sink, "set_face"))
+
     def _face_chunk(self, chunk: wire.FaceChunk) -> None:
+        if self._shows_faces and self._face_in.empty:
+            self.receiver.jitter.hold_start(self.options.face_wait)  # a face is coming: playout waits
         try:
             data = self._face_in.add(chunk)
         except InvalidField as exc:
-            log.warning("the peer's face model: %s; showing the default head", exc)
+            self._face_failed(f"the peer's face model: {exc}")
             return
         if data is None:
             return
         self.result.peer_face_bytes = len(data)
+        self.result.peer_face_arrived_after = round(self.now() - self._run_started, 3)
+        if not self._shows_faces:
+            return  # nothing here draws the peer
         # built beside the call: the receive loop goes on reading the peer's audio meanwhile
         self._face_tasks.add(asyncio.create_task(self._build_peer_face(data)))
 
     async def _build_peer_face(self, data: bytes) -> None:
-        face = await load_peer_face(data)
-        if face is not None:
-            self.result.peer_face_ready_after = round(self.now() - self._run_started, 3)
-        self._show_peer_face(face)
+        loader = getattr(self.sink, "load_face", None)
+        began = self.now()
+        if loader is not None:  # built and shown by the render process
+            loop = asyncio.get_running_loop()
+            built: asyncio.Future[tuple[str | None, float]] = loop.create_future()
+
+            def arrived(answer: tuple[str | None, float]) -> None:
+                if not built.done():  # not cancelled meanwhile
+                    built.set_result(answer)
+
+            def done(failure: str | None, seconds: float) -> None:
+                loop.call_soon_threadsafe(arrived, (failure, seconds))
+
+            loader(data, done)
+            failure, seconds = await built
+        else:
+            face = await load_peer_face(data)  # logs why, when it cannot be built
+            failure, seconds = (None, self.now() - began) if face is not None else ("", 0.0)
+            if face is not None:
+                self._show_peer_face(face)
+        if failure is not None:
+            self._face_failed(failure)
+            return
+        self.result.peer_face_ready_after = round(self.now() - self._run_started, 3)
+        self.result.peer_face_build_s = round(seconds, 3)
+        jitter = self.receiver.jitter
+        self.result.peer_face_from_start = not jitter.started
+        if jitter.started and jitter.stats.hold_expired:
+            self._face_warning(
+                f"the peer's face took {self.now() - began:.1f} s to build; "
+                "the default head was shown until now"
+            )
+        jitter.release_start()
+
+    def _face_failed(self, reason: str) -> None:
+        """The peer's face cannot be shown: the default head stays, and playout need not wait."""
+        if reason:
+            self._face_warning(f"{reason}; showing the default head")
+        self._face_in.reset()
+        self.receiver.jitter.release_start()
+
+    def _face_warning(self, text: str) -> None:
+        log.warning("%s", text)
+        self.on_state(f"warning: {text}")
 
     def _cancel_face_builds(self) -> None:
         for task in self._face_tasks:
             task.cancel()
+        self.receiver.jitter.release_start()
 
     def _show_peer_face(self, face: PeerFace | None) -> None:
         self.peer_face = face
@@ -373,7 +447,7 @@ class Participant:
         if self.playout is not None:
             await self.playout.prepare()
         welcome = await self.link.connect()
-        if welcome.peer_present:
+        if welcome.peer_present and not self._face_chunks:  # with a face: once it is sent (PeerArrived)
             self._peer_present.set()
         self.on_state("connected")
         tasks = [
@@ -416,6 +490,9 @@ class Participant:
         r.received_audio = self.receiver.stats.audio
         r.frames_shown = self.receiver.stats.frames_shown
         r.reconnects = self.link.reconnects
+        if self.playout is not None and self.playout.t0 is not None:
+            r.first_audio_after = round(self.playout.t0 - self._run_started, 3)
+        r.start_held_s = round(self.receiver.jitter.stats.start_held, 3)
         r.bytes_sent = dict(self.link.bytes_sent)
         r.messages_sent = dict(self.link.messages_sent)
         r.bytes_received = dict(self.link.bytes_received)

@@ -11,22 +11,32 @@ The child builds the real sink from a `SinkSpec` (an MP4 `RecordingSink`
 or a GLFW `WindowSink`) and obeys commands in order: ``prepare``,
 ``render`` (answered with ``rendered`` once drawn, so the parent still
 measures when a frame was ready), ``show`` (write or present a frame drawn
-earlier), ``audio`` (heard PCM, for the recording), ``face`` (the peer's
-own face model, once it has arrived), ``scale`` (the drawing's size),
-``close``. A window's
+earlier), ``audio`` (heard PCM, for the recording), ``face_data`` (the
+peer's `.face` bytes: built here, beside the drawing, and shown from the
+frame after; answered with ``face_ready``), ``face`` (a built face, or None:
+the default head), ``scale`` (the drawing's size), ``close``. A window's
 keys and its close button travel back as messages. The parent's
 `ProcessSink` has the `FrameSink` interface, so the playout is unchanged.
+
+Why the peer's face is built here: this process has already built the
+default head (its mesh, muscle fields and painted atlas, which the fitted
+one starts from) to draw it, and the fitted model, a few megabytes of
+arrays, would otherwise cross a pipe to get here. It is built in a thread,
+so frames go on being drawn meanwhile; it is handed to the sink between two
+frames, in the thread that draws.
 """
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import queue
 import signal
 import threading
+import time
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -81,6 +91,66 @@ def _same_pose(a: Pose | None, b: Pose) -> bool:
     return a is not None and a.keys() == b.keys() and all(abs(a[k] - b[k]) < 1e-4 for k in b)
 
 
+#: OpenBLAS threads in the child. Its numpy work is small (a fitted face's 113-point warp, the
+#: drawing's matrices); measured on two busy cores, a threaded 113 x 113 solve took 110-190 ms
+#: waiting for its second thread, against 0.1-0.4 ms on one. Read when the child loads numpy,
+#: so it is set in its environment as it starts.
+BLAS_THREADS = "1"
+
+
+@contextlib.contextmanager
+def _blas_threads_for_the_child() -> Iterator[None]:
+    names = ("OPENBLAS_NUM_THREADS",)
+    kept = {name: os.environ.get(name) for name in names}
+    for name in names:
+        os.environ.setdefault(name, BLAS_THREADS)
+    try:
+        yield
+    finally:
+        for name, value in kept.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
+class _FaceBuilds:
+    """The peer's faces being built in a thread of the child; the newest asked for is the one kept."""
+
+    def __init__(self) -> None:
+        self.wanted: int | None = None  # the build whose result is shown (None: no build wanted)
+        self.done: queue.Queue[tuple[int, object, float]] = queue.Queue()
+
+    @staticmethod
+    def warm() -> None:
+        """What any peer's face is built from (a tenth of a second or two, once): done before the
+        call connects, it is not done beside the first build, where it would double that build."""
+        from .face_transfer import warm_face_builds
+
+        try:
+            warm_face_builds()
+        except Exception:  # noqa: BLE001, S110 - only a head start: a build does the same and reports
+            pass
+
+    def start(self, gen: int, data: bytes) -> None:
+        self.wanted = gen
+        threading.Thread(target=self._build, args=(gen, data), name="lipsynch-face", daemon=True).start()
+
+    def _build(self, gen: int, data: bytes) -> None:
+        from .face_transfer import build_peer_face
+
+        began = time.perf_counter()
+        try:
+            result: object = build_peer_face(data)
+        except Exception as exc:  # noqa: BLE001 - any failure leaves the default head, reported in one line
+            result = f"the peer's face model could not be built ({type(exc).__name__}: {exc})"
+        self.done.put((gen, result, time.perf_counter() - began))
+
+    @property
+    def pending(self) -> bool:
+        return self.wanted is not None
+
+
 def _child(conn: Connection, spec: SinkSpec) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     # One llvmpipe thread: measured 15 ms of one core a frame at 640x480, against 13 ms of wall
@@ -108,9 +178,34 @@ def _child(conn: Connection, spec: SinkSpec) -> None:
 
     writer = threading.Thread(target=write, name="lipsynch-encode", daemon=True)
     writer.start()
+    builds = _FaceBuilds()
+
+    def built() -> None:
+        """Show a face the thread has built (if it is still the one wanted), between two frames."""
+        nonlocal last
+        while True:
+            try:
+                gen, result, seconds = builds.done.get_nowait()
+            except queue.Empty:
+                return
+            if gen != builds.wanted:
+                continue  # replaced or withdrawn meanwhile
+            builds.wanted = None
+            if isinstance(result, str):
+                conn.send(("face_ready", (gen, result, seconds)))
+                continue
+            sink.set_face(result)
+            sink.prepare()  # the face's GL objects made now, not in the next frame's time
+            last = None
+            conn.send(("face_ready", (gen, None, seconds)))
+
     try:
         sink = _build(spec, conn.send)
         while True:
+            if builds.pending:
+                while not conn.poll(0.01):
+                    built()
+                built()
             op, arg = conn.recv()
             if op == "render":
                 fid, pose = arg
@@ -128,11 +223,15 @@ def _child(conn: Connection, spec: SinkSpec) -> None:
                 writes.put((sink.audio, np.frombuffer(arg, dtype=np.int16)))
             elif op == "scale":  # draw at this share of each side from the next frame
                 sink.set_render_scale(arg)
+            elif op == "face_data":  # the peer's .face bytes: built beside the drawing
+                builds.start(*arg)
             elif op == "face":  # the peer's own face (or None: the default head), from the next frame
+                builds.wanted = None
                 sink.set_face(arg)
                 last = None
             elif op == "prepare":
                 sink.prepare()
+                builds.warm()
                 conn.send(("prepared", None))
             elif op == "close":
                 writes.put(None)
@@ -178,7 +277,8 @@ class ProcessSink:
         self._process = ctx.Process(
             target=_child, args=(child_conn, spec), name="lipsynch-render", daemon=True
         )
-        self._process.start()
+        with _blas_threads_for_the_child():
+            self._process.start()
         child_conn.close()
         self._send_lock = threading.Lock()
         self._replies: queue.Queue[tuple[str, Any]] = queue.Queue()
@@ -187,6 +287,8 @@ class ProcessSink:
         self._next_id = 0
         self._closed = False
         self.frames = 0
+        self._face_gen = 0
+        self._face_done: dict[int, Callable[[str | None, float], None]] = {}
 
     def _read(self) -> None:
         try:
@@ -196,6 +298,11 @@ class ProcessSink:
                     self.on_key(arg)
                 elif kind == "closed":
                     self.on_close()
+                elif kind == "face_ready":
+                    gen, failure, seconds = arg
+                    done = self._face_done.pop(gen, None)
+                    if done is not None:
+                        done(failure, seconds)
                 else:
                     self._replies.put((kind, arg))
         except (EOFError, OSError):
@@ -242,8 +349,18 @@ class ProcessSink:
 
     def set_face(self, face: PeerFace | None) -> None:
         """Show the peer's own face (a `PeerFace`, pickled across) or the default head, from the next
-        frame on."""
+        frame on; a face being built (`load_face`) is dropped."""
+        self._face_done.clear()
         self._send("face", face)
+
+    def load_face(self, data: bytes, done: Callable[[str | None, float], None]) -> None:
+        """Build the peer's face from its `.face` bytes in the render process and show it from the
+        frame after; `done(failure, seconds)` is called (from a thread of this sink) once it is shown,
+        failure None, or with the one-line reason the default head stays. Replaces a build under way."""
+        self._face_gen += 1
+        self._face_done.clear()
+        self._face_done[self._face_gen] = done
+        self._send("face_data", (self._face_gen, bytes(data)))
 
     def audio(self, samples: np.ndarray) -> None:
         self._send("audio", np.ascontiguousarray(samples, dtype=np.int16).tobytes())

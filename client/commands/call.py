@@ -37,6 +37,7 @@ import asyncio
 import json
 import os
 import sys
+import time
 from collections.abc import AsyncIterable, Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -124,11 +125,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="send your own face, fitted to this frontal photo, once when the call starts",
     )
     face.add_argument("--model", metavar="FILE.face", help="send this fitted face ('lipsynch model') instead")
+    parser.add_argument(
+        "--face-wait",
+        type=float,
+        metavar="S",
+        help="at the start of the call, how much longer the peer's audio and face may wait for the "
+        "peer's own face to be built (default 1; never mid-call)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     from lipsynch.client.call.expression_sources import load_expression_script
-    from lipsynch.client.call.participant import Participant, ParticipantOptions
+    from lipsynch.client.call.participant import FACE_WAIT, Participant, ParticipantOptions
 
     if not args.token:
         raise InvalidSpec("no token: pass --token or set LIPSYNCH_TOKEN ('lipsynch token ROOM' mints one)")
@@ -144,6 +152,8 @@ def run(args: argparse.Namespace) -> int:
         raise InvalidSpec(f"--fps must be positive, got {args.fps}")
     if args.probe_every < 1:
         raise InvalidSpec(f"--probe-every must be at least 1, got {args.probe_every}")
+    if args.face_wait is not None and not args.face_wait >= 0:
+        raise InvalidSpec(f"--face-wait must be at least 0, got {args.face_wait}")
     width, height = parse_size(args.size)
     script = load_expression_script(args.expressions) if args.expressions else ()
     source, analysis = _source(args)
@@ -164,6 +174,7 @@ def run(args: argparse.Namespace) -> int:
         script=script,
         wait_peer=args.wait_peer,
         probe_every=args.probe_every,
+        face_wait=FACE_WAIT if args.face_wait is None else args.face_wait,
     )
     participant: Participant | None = None
 
@@ -243,15 +254,17 @@ def _own_face(args: argparse.Namespace, say: Callable[[str], None]) -> bytes | N
     from lipsynch.client.face.photo import own_face
     from lipsynch.common.errors import InvalidInput
 
+    began = time.perf_counter()
     try:
         if args.photo:
-            say(f"fitting your face to {args.photo}")
+            say(f"fitting your face to {args.photo} (before joining the call)")
         face = own_face(args.photo, args.model)
     except InvalidInput as exc:
         say(f"{exc}; the peer will see the default head")
         return None
     assert face is not None
-    say(f"your face model: {len(face.data)} bytes, sent once when the peer joins")
+    fitted = f", fitted in {time.perf_counter() - began:.1f} s" if args.photo else ""
+    say(f"your face model: {len(face.data)} bytes{fitted}; sent when the peer joins, before any audio")
     return face.data
 
 

@@ -63,10 +63,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="no automatic blinks and brow raises from the voice",
     )
     parser.add_argument("--no-check", action="store_true", help="skip the check of call.mp4 from its pixels")
-    parser.add_argument(
+    face = parser.add_mutually_exclusive_group()
+    face.add_argument(
         "--photo",
         metavar="IMAGE",
-        help="party A's own face, fitted to this photo and sent to B when the call starts",
+        help="party A's own face, fitted to this photo (before the call) and sent to B when A joins",
+    )
+    face.add_argument("--model", type=Path, metavar="FILE.face", help="party A's own face from this file")
+    parser.add_argument(
+        "--face-wait",
+        type=float,
+        metavar="S",
+        help="how much longer B's playout may wait at the start for A's face to be built (default 1)",
     )
 
 
@@ -84,7 +92,13 @@ def run(args: argparse.Namespace) -> int:
     width, height = parse_size(args.size)
     if args.expressions:
         load_expression_script(args.expressions)  # refuse a bad script before the call starts
-    model_path = _fit_photo(args.photo, args.out) if args.photo else None
+    if args.face_wait is not None and not args.face_wait >= 0:
+        raise InvalidSpec(f"--face-wait must be at least 0, got {args.face_wait}")
+    if args.model:
+        from lipsynch.client.face import model_file
+
+        model_file.read(args.model)  # a file A could not send stops the loopback before it starts
+    model_path = _fit_photo(args.photo, args.out) if args.photo else args.model
     options = LoopbackOptions(
         args.audio,
         args.out,
@@ -96,6 +110,7 @@ def run(args: argparse.Namespace) -> int:
         check_mp4=not args.no_check,
         peer_audio=args.peer_audio,
         model_path=model_path,
+        face_wait=args.face_wait,
     )
     result = asyncio.run(
         run_loopback(options, progress=lambda line: print(f"loopback: {line}", file=sys.stderr, flush=True))

@@ -54,8 +54,10 @@ class LoopbackOptions:
     script_path: Path | None = None
     check_mp4: bool = True
     peer_audio: Path | None = None  # B's recording: both parties send and both render
-    #: party A's own face (a `.face` file), sent to B when the call starts
+    #: party A's own face (a `.face` file), sent to B when A joins
     model_path: Path | None = None
+    #: how much longer B's playout may wait at the start for A's face (None: the participant's default)
+    face_wait: float | None = None
 
 
 @dataclass
@@ -104,16 +106,19 @@ async def run_loopback(options: LoopbackOptions, progress: Progress | None = Non
             from lipsynch.client.audio.sources import FileAudioSource
 
             source, analysis = FileAudioSource(options.peer_audio, realtime=True), start_analysis
+        b_options = ParticipantOptions(
+            server.url,
+            options.room,
+            token,
+            party="B",
+            fps=options.fps,
+            probe_every=1,
+            auto_expressions=options.auto_expressions,
+        )
+        if options.face_wait is not None:
+            b_options.face_wait = options.face_wait
         receiver = Participant(
-            ParticipantOptions(
-                server.url,
-                options.room,
-                token,
-                party="B",
-                fps=options.fps,
-                probe_every=1,
-                auto_expressions=options.auto_expressions,
-            ),
+            b_options,
             source=source,
             analysis=analysis,
             sink=sink,
@@ -140,7 +145,13 @@ async def run_loopback(options: LoopbackOptions, progress: Progress | None = Non
         seconds,
         final_spans(core.fu_latest.values()),
     )
-    bitrate["model_ready_s"] = receiver.result.peer_face_ready_after  # when B could show A's own face
+    got = receiver.result
+    bitrate["model_arrived_s"] = got.peer_face_arrived_after  # when B had all of A's .face (from B's start)
+    bitrate["model_ready_s"] = got.peer_face_ready_after  # when B could show A's own face
+    bitrate["model_build_s"] = got.peer_face_build_s  # what building it took, in B's render process
+    bitrate["first_audio_s"] = got.first_audio_after  # when B played A's first audio (and drew a frame)
+    bitrate["model_from_start"] = got.peer_face_from_start  # A's face ready before that
+    bitrate["start_held_s"] = got.start_held_s  # how long B's playout waited for A's face past its time
     report = call_report(receiver)
     write_latency_png(files["latency.png"], latency)
     if options.check_mp4:

@@ -26,7 +26,10 @@ media_time`` (the sender's clock offset plus the network delay):
   `warmup` packets have been seen it is at least `initial_delay`: a handful
   of packets says little about the jitter to come.
 - **Playout start.** The first frame plays once ``now`` reaches its base
-  arrival time plus the target delay.
+  arrival time plus the target delay. A start on hold (`hold_start`: the
+  peer's face is being built) waits until `release_start`, or at most the
+  hold's limit past that moment; the delay it left is caught up as a
+  stall's is. A hold asked for once playout has started does nothing.
 - **Keeping the delay on target.** The *current delay* is ``now -
   (next media time + base)``. Above ``target + 1.25 frame`` one frame is
   skipped (at most one every `skip_spacing` frames; more than
@@ -104,6 +107,9 @@ class JitterStats:
     duplicates: int = 0
     overflow_drops: int = 0
     gap_jumps: int = 0
+    #: how long the start was held past its time (`JitterBuffer.hold_start`), and whether the hold ran out
+    start_held: float = 0.0
+    hold_expired: bool = False
     target_delay: float = 0.0
     current_delay: float = 0.0
     jitter: float = 0.0
@@ -165,6 +171,8 @@ class JitterBuffer:
         self._next_media = 0.0
         self._since_skip = skip_spacing
         self._capacity = max(8, int(round(4 * max_delay / frame_duration)))
+        self._hold: float | None = None  # the longest a held start waits past its time
+        self._held_from: float | None = None
         self.stats = JitterStats()
 
     # -- configuration -----------------------------------------------------------
@@ -181,6 +189,23 @@ class JitterBuffer:
     @property
     def started(self) -> bool:
         return self._next_seq is not None
+
+    @property
+    def held(self) -> bool:
+        """A hold is on (`hold_start`) and playout has not started."""
+        return self._hold is not None and not self.started
+
+    def hold_start(self, limit: float) -> None:
+        """Do not start playout before `release_start`, nor more than `limit` seconds after it
+        would have started; once playout has started, nothing."""
+        if not limit >= 0.0:
+            raise InvalidInput(f"a hold's limit must be >= 0, got {limit}")
+        if not self.started:
+            self._hold = limit
+
+    def release_start(self) -> None:
+        """End the hold: playout starts at its time (now, if that has passed)."""
+        self._hold = None
 
     @property
     def depth(self) -> int:
@@ -282,6 +307,16 @@ class JitterBuffer:
             first = self._packets[min(self._packets)]
             if now < first.media_time + self.base_transit + target:
                 return None
+            if self._hold is not None:
+                if self._held_from is None:
+                    self._held_from = now
+                if now < self._held_from + self._hold - 1e-9:
+                    return None
+                self._hold = None
+                self.stats.hold_expired = True
+            if self._held_from is not None:
+                self.stats.start_held = now - self._held_from
+                self._since_skip = 0  # the first packet is heard; the catching up starts after it
             self._next_seq = first.seq
             self._next_media = first.media_time
         return self._next_frame(now, target)
