@@ -43,6 +43,8 @@ sys.path.insert(0, str(HERE))
 
 from bench_call import TARGETS as CALL_TARGETS  # noqa: E402
 from bench_call import lipsynch  # noqa: E402
+from bench_faults import ROWS as FAULT_ROWS  # noqa: E402
+from bench_faults import targets as fault_targets  # noqa: E402
 from targets import Target, evaluate, failed, table, totals  # noqa: E402
 
 ROOT = HERE.parent
@@ -255,6 +257,15 @@ REGISTRY: tuple[Benchmark, ...] = (
         programs=("redis-server",),
         modules=("redis",),
         wall_note="about 25 s",
+    ),
+    Benchmark(
+        "faults",
+        "bench_faults.py",
+        (),
+        tuple(fault_targets(list(FAULT_ROWS))),
+        "calls with a fault on the receiver's link (stalls, jitter, a bandwidth cap, a drop): the sound and "
+        "the face after it",
+        wall_note="about 6 min",
     ),
     Benchmark(
         "cross_node_call",

@@ -462,6 +462,8 @@ class FaultProxy:
         self._tasks.add(task)
         try:
             await self._connection(reader, writer)
+        except asyncio.CancelledError:
+            pass  # the proxy is stopping (asyncio's streams would log a cancelled handler as failed)
         finally:
             self._tasks.discard(task)
 
