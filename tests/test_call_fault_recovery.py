@@ -1,0 +1,96 @@
+"""A call through the fault proxy recovers: the sound resumes and the face moves with the voice again.
+
+A relay on 127.0.0.1, party A a `lipsynch call` process sending two LibriVox
+clips joined (12.4 s), party B in the test recording its view; B's link
+through the fault proxy, the fault 3 s into A's speech. The bounds are what
+would be a bug on any machine, however busy: no sound after the link came
+back, a face that stopped following it, audio played twice.
+"""
+
+from __future__ import annotations
+
+import wave
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from lipsynch.client.measurement.fault_call import (
+    FaultCall,
+    FaultCallOptions,
+    fault_figures,
+    fault_window,
+    run_fault_call,
+)
+from lipsynch.client.measurement.fault_proxy import Drop, FaultPlan, Stall
+
+from .conftest import LIBRIVOX
+
+CLIPS = [LIBRIVOX / f"sense_and_sensibility_01_austen_64kb-{n}.wav" for n in ("0870", "0890")]
+FAULT_AT = 3.0
+#: the mouth's correlation with the sound's envelope below which the face does not follow the voice
+#: (a frozen or unrelated mouth scores about 0)
+FOLLOWS = 0.2
+
+
+def joined(out: Path) -> Path:
+    frames = []
+    for path in CLIPS:
+        with wave.open(str(path), "rb") as w:
+            assert (w.getnchannels(), w.getsampwidth(), w.getframerate()) == (1, 2, 16000)
+            frames.append(w.readframes(w.getnframes()))
+    with wave.open(str(out), "wb") as w:
+        w.setnchannels(1)
+        w.setsampwidth(2)
+        w.setframerate(16000)
+        w.writeframes(b"".join(frames))
+    return out
+
+
+async def call_with(tmp_path: Path, plan: FaultPlan) -> tuple[FaultCall, dict[str, Any]]:
+    options = FaultCallOptions(
+        joined(tmp_path / "speech.wav"), tmp_path / "call", plan, width=320, height=240
+    )
+    call = await run_fault_call(options)
+    return call, fault_figures(call)
+
+
+def audio_after(call: FaultCall, back: float) -> float:
+    """Seconds of audio B played after the link came back."""
+    return sum(0.02 for at, kind, _, _ in call.frames if kind == "audio" and at >= call.origin + back)
+
+
+SUMMARY = ("longest_gap_ms", "media_lost_ms", "mouth_corr_before", "mouth_corr_after", "face_follows_after_s")
+
+
+def assert_recovered(call: FaultCall, figures: dict[str, Any]) -> None:
+    _, back = fault_window(call)
+    summary = {key: figures[key] for key in SUMMARY}
+    assert call.ended_by in ("peer left", "peer stream ended")
+    assert audio_after(call, back) > 4.0, f"the sound did not resume after the fault: {summary}"  # 9 s of it
+    assert figures["played_twice"] == 0 and figures["duplicates_received"] == 0
+    assert figures["mouth_corr_before"] is not None and figures["mouth_corr_before"] > FOLLOWS, summary
+    assert figures["mouth_corr_after"] is not None and figures["mouth_corr_after"] > FOLLOWS, summary
+    assert figures["face_follows_after_s"] is not None, (
+        f"no window after the fault where it follows: {summary}"
+    )
+
+
+@pytest.mark.slow
+async def test_a_stall_of_half_a_second_costs_some_sound_and_the_face_follows_the_voice_again(
+    tmp_path: Path,
+) -> None:
+    call, figures = await call_with(tmp_path, FaultPlan((Stall(FAULT_AT, 0.5),)))
+    assert_recovered(call, figures)
+    assert figures["reconnects"] == 0 and figures["proxy_drops"] == 0  # a stall is not a drop
+    assert figures["longest_gap_ms"] is not None and figures["longest_gap_ms"] < 2500
+
+
+@pytest.mark.slow
+async def test_a_dropped_connection_is_made_again_and_the_face_follows_the_voice_again(
+    tmp_path: Path,
+) -> None:
+    call, figures = await call_with(tmp_path, FaultPlan((Drop(FAULT_AT, refuse_for=1.0),)))  # down for 1 s
+    assert figures["proxy_drops"] == 1 and figures["reconnects"] >= 1
+    assert call.proxy.refused >= 1 and call.proxy.accepted_after(FAULT_AT + 1.0) is not None
+    assert_recovered(call, figures)
