@@ -226,21 +226,24 @@ def test_stalls_that_recur_are_covered() -> None:
 
 def test_a_held_start_waits_for_its_release_and_plays_everything() -> None:
     """The peer's face is being built: playout starts when it is released, from the first packet, and
-    the delay the wait left is caught up."""
+    the delay the wait left is given back gently, a frame in ten at most, never two in a row."""
     jb = JitterBuffer(F, min_delay=0.06, initial_delay=0.0)
     jb.hold_start(1.0)
     assert jb.held
-    drive = Driver(jb, [(k * F + F + 0.01, packet(k)) for k in range(100)])
+    drive = Driver(jb, [(k * F + F + 0.01, packet(k)) for k in range(550)])
     assert drive.run_until(0.5) == []  # due at 0.1, held
     jb.release_start()
-    frames = drive.run_until(3.0)
+    frames = drive.run_until(12.0)
     assert not jb.held and not jb.stats.hold_expired
     assert jb.stats.start_held == pytest.approx(0.4)
     assert frames[0].seq == 0 and frames[0].kind == "audio"
     played = [f.seq for f in frames if f.kind == "audio"]
-    assert played == sorted(played) and len(played) + jb.stats.skipped == 100
-    # caught up by skipping, as after a stall: the 0.4 s it waited, down to the target's band
+    assert played == sorted(played) and len(played) + jb.stats.skipped == 550
+    gaps = np.diff(played)
+    assert gaps.max() == 2 and np.diff(np.nonzero(gaps == 2)[0]).min() >= 9  # spread out
+    # what the 0.4 s wait left (down to the target's band) was given back, and the delay is on target
     assert 17 <= jb.stats.skipped <= 22
+    assert jb.target_delay == pytest.approx(0.06, abs=0.01)
 
 
 def test_a_hold_runs_out_at_its_limit_and_does_nothing_once_playing() -> None:

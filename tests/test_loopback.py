@@ -50,8 +50,10 @@ def test_latency_report(loopback: Path) -> None:
     report = json.loads((loopback / "latency.json").read_text())
     m2e, av = report["mouth_to_ear_ms"], report["av_sync_ms"]
     assert m2e["count"] >= 250  # every packet of the 5.3 s clip was probed and played
-    # Past the jitter buffer's cap (300 ms) and the encode and network stages a delay is a bug at any speed.
-    assert 20 <= m2e["p50"] <= m2e["p95"] <= m2e["p99"] <= 400
+    # Past the jitter buffer's cap (300 ms) and the encode and network stages a delay is a bug at any speed,
+    # but for what the start waited for A's face (caught up within a second or two).
+    held = json.loads((loopback / "bitrate.json").read_text())["start_held_s"]
+    assert 20 <= m2e["p50"] <= m2e["p95"] <= m2e["p99"] <= 400 + 1000 * held
     timeline = report["timeline"]
     assert len(timeline["media_s"]) == len(timeline["mouth_to_ear_ms"]) == m2e["count"]
     assert timeline["media_s"] == sorted(timeline["media_s"]) and timeline["media_s"][-1] > 5.0
@@ -90,33 +92,63 @@ def test_bitrate_report(loopback: Path) -> None:
 
 @pytest.mark.slow
 def test_the_peer_sees_the_callers_own_face(loopback: Path) -> None:
-    """By the end of the call B shows A's fitted face (built beside the call in a few seconds),
-    or the default head when A sent none."""
+    """B shows A's fitted face (built in B's render process while the call starts: from the first frame
+    when it was ready by then, else from when it was; never only after the call), or the default head
+    when A sent none."""
     from lipsynch.client.face import FaceRenderer
     from lipsynch.client.face.photo import OwnFace
 
     frames, fps, _, _ = read_mp4(loopback / "call.mp4")
     late = frames[-15].astype(int)
-    ready = json.loads((loopback / "bitrate.json").read_text())["model_ready_s"]
+    bitrate = json.loads((loopback / "bitrate.json").read_text())
+    ready = bitrate["model_ready_s"]
     with FaceRenderer(640, 480) as r:
         default = r.render({}).astype(int)
     eyes = (slice(150, 240), slice(200, 440))  # the eyes and brows: no speech moves them much
     if (loopback / "a.face").exists():
-        # B builds A's face beside the call (3-4 s of CPU); on a loaded machine the 5.3 s call can end
-        # first. That the face is built and shown is test_face_transfer's; here, what the video shows.
-        if ready is None or ready > len(frames) / fps - 1.0:
-            when = "not by the end" if ready is None else f"only {ready:.1f} s into"
-            pytest.skip(
-                f"A's face was ready {when} of a {len(frames) / fps:.1f} s call "
-                "(a loaded machine): nothing to see in the recording"
-            )
+        assert ready is not None and bitrate["model_from_start"] is not None
         face = OwnFace.from_bytes((loopback / "a.face").read_bytes())
         with FaceRenderer(640, 480, model=face.model(), texture=face.texture()) as r:
             own = r.render({}).astype(int)
-        assert np.abs(late[eyes] - own[eyes]).mean() + 5 < np.abs(late[eyes] - default[eyes]).mean()
+        shown = [late] + ([frames[0].astype(int)] if bitrate["model_from_start"] else [])
+        for frame in shown:
+            assert np.abs(frame[eyes] - own[eyes]).mean() + 5 < np.abs(frame[eyes] - default[eyes]).mean()
     else:
         assert ready is None
         assert np.abs(late[eyes] - default[eyes]).mean() < 6
+
+
+SHORT_CLIP = Path(__file__).parent / "data" / "librivox" / "sense_and_sensibility_01_austen_64kb-0880.wav"
+
+
+@pytest.mark.slow
+def test_the_peer_sees_the_callers_own_face_from_the_first_frame(face_file: Path, tmp_path: Path) -> None:
+    """A's face is sent as A joins and built in B's render process while the call starts; B's playout
+    waits for it (here up to 30 s, so that a loaded machine cannot change the outcome; the call's
+    default is 1 s: how long it takes is the benchmark's), and every frame of the call shows it."""
+    from lipsynch.client.face import FaceRenderer
+    from lipsynch.client.face.photo import OwnFace
+
+    argv = ["loopback", "--audio", str(SHORT_CLIP), "--headless", "--out", str(tmp_path)]
+    # no blinks or brow raises: the eyes and brows then stay as still as the renders compared with
+    argv += ["--model", str(face_file), "--face-wait", "30", "--no-auto-expressions", "--no-check"]
+    assert main(argv) == 0
+    bitrate = json.loads((tmp_path / "bitrate.json").read_text())
+    assert bitrate["model_bytes"] > 0 and bitrate["model_from_start"] is True
+    frames, fps, audio, rate = read_mp4(tmp_path / "call.mp4")
+    # the 3.0 s clip, less what the catching up after the wait skipped
+    assert len(frames) / fps == pytest.approx(len(audio) / rate, abs=0.15) and len(frames) >= 2.0 * fps
+    face = OwnFace.from_bytes(face_file.read_bytes())
+    with FaceRenderer(640, 480) as r:
+        default = r.render({}).astype(int)
+    with FaceRenderer(640, 480, model=face.model(), texture=face.texture()) as r:
+        own = r.render({}).astype(int)
+    eyes = (slice(150, 240), slice(200, 440))  # the eyes and brows: no speech moves them much
+    assert np.abs(own[eyes] - default[eyes]).mean() > 15  # the two heads are told apart here
+    for i, frame in enumerate(frames):
+        seen = frame.astype(int)[eyes]
+        to_own, to_default = np.abs(seen - own[eyes]).mean(), np.abs(seen - default[eyes]).mean()
+        assert to_own + 5 < to_default, f"frame {i} of {len(frames)} ({to_own:.1f} vs {to_default:.1f})"
 
 
 @pytest.mark.slow

@@ -69,6 +69,8 @@ _ABRUPT = ("peer disconnected", "peer's relay")
 FU_BATCH_GAP = 0.05
 #: How long past its time the start of playout waits for the peer's face being built (never mid-call).
 FACE_WAIT = 1.0
+#: How long after the last audio of a peer that left its face stays (the frames of that audio).
+FACE_AFTER_LAST_WORD = 0.25
 
 
 @dataclass
@@ -188,6 +190,7 @@ class Participant:
         self._face_in = FaceAssembler()
         self.peer_face: PeerFace | None = None
         self._face_tasks: set[asyncio.Task[None]] = set()
+        self._face_epoch = 0  # a face started to arrive (a later one replaces the default head's return)
         self._run_started = now()
 
     def _link_state(self, state: str) -> None:
@@ -245,7 +248,12 @@ class Participant:
                 self._peer_left_at = arrival
                 self._face_in.reset()
                 self._cancel_face_builds()
-                self._show_peer_face(None)
+                if self.receiver.drained:
+                    self._show_peer_face(None)
+                else:  # what it said last is still to be heard: its face stays until then
+                    self._face_tasks.add(
+                        asyncio.create_task(self._default_head_once_played(self._face_epoch))
+                    )
             case FaceChunkArrived(chunk):
                 self._face_chunk(chunk)
             case ServerError(code, reason):
@@ -255,7 +263,18 @@ class Participant:
     def _shows_faces(self) -> bool:
         return self.receive and (hasattr(self.sink, "load_face") or hasattr(self.sink, "set_face"))
 
+    async def _default_head_once_played(self, epoch: int) -> None:
+        """Back to the default head once the peer that left has been heard to the end (unless its
+        face, or another, started to arrive meanwhile)."""
+        while not self.receiver.drained and not self._stop.is_set():
+            await asyncio.sleep(0.02)
+        await asyncio.sleep(FACE_AFTER_LAST_WORD)  # the frames of what was heard last are drawn first
+        if epoch == self._face_epoch:
+            self._show_peer_face(None)
+
     def _face_chunk(self, chunk: wire.FaceChunk) -> None:
+        if self._face_in.empty:
+            self._face_epoch += 1
         if self._shows_faces and self._face_in.empty:
             self.receiver.jitter.hold_start(self.options.face_wait)  # a face is coming: playout waits
         try:

@@ -28,8 +28,10 @@ media_time`` (the sender's clock offset plus the network delay):
 - **Playout start.** The first frame plays once ``now`` reaches its base
   arrival time plus the target delay. A start on hold (`hold_start`: the
   peer's face is being built) waits until `release_start`, or at most the
-  hold's limit past that moment; the delay it left is caught up as a
-  stall's is. A hold asked for once playout has started does nothing.
+  hold's limit past that moment, and plays from the first packet; the
+  target starts at the delay the wait left and falls from there as any
+  target falls (below), so the frames it costs are skipped one in ten, not
+  one in two. A hold asked for once playout has started does nothing.
 - **Keeping the delay on target.** The *current delay* is ``now -
   (next media time + base)``. Above ``target + 1.25 frame`` one frame is
   skipped (at most one every `skip_spacing` frames; more than
@@ -315,8 +317,11 @@ class JitterBuffer:
                 self._hold = None
                 self.stats.hold_expired = True
             if self._held_from is not None:
+                # The wait raised the delay: the target starts there and falls as a target falls,
+                # so the few frames it costs are spread (one in ten) instead of every other one.
                 self.stats.start_held = now - self._held_from
-                self._since_skip = 0  # the first packet is heard; the catching up starts after it
+                target = max(target, now - (first.media_time + self.base_transit))
+                self._target = target
             self._next_seq = first.seq
             self._next_media = first.media_time
         return self._next_frame(now, target)
