@@ -69,7 +69,7 @@ def compose_atlas(
     box: tuple[int, int, int, int],
     crop: np.ndarray,
 ) -> np.ndarray:
-    atlas = face_texture().astype(np.float32) / 255.0
+    base = face_texture()
     skin, hair_colour, hair = head_layers()
     gain = np.asarray(tone, np.float32) / SKIN
     gain *= min(1.0, 1.6 / float(gain.max()))
@@ -88,12 +88,21 @@ def compose_atlas(
     cover = np.maximum(hair, _hair_above(placed, tone, hair_tone))
     head = skin * gain * (1 - cover[..., None]) + hair_colour * hair_gain * cover[..., None]
     head[y0:y1, x0:x1] = head[y0:y1, x0:x1] * (1 - alpha) + layer[..., :3] * alpha
-    atlas[:, :HEAD_WIDTH] = head
+    # Only the head and the skin's tiles change (they lie apart: the tiles are in the right column); the
+    # rest of the painted atlas is its own bytes (what scaling it to 0..1 and back would give).
+    pixels = base.copy()
+    pixels[:, :HEAD_WIDTH] = _bytes(head)
     for tile in ("lid", "neck"):  # the lids, neck and ears are skin too
         u0, v0, u1, v1 = A.TILES[tile]
-        atlas[int(v0 * SIZE) : int(v1 * SIZE), int(u0 * SIZE) : int(u1 * SIZE)] *= gain
-    pixels: npt.NDArray[np.uint8] = (np.clip(atlas, 0.0, 1.0) * 255 + 0.5).astype(np.uint8)
+        rows, cols = slice(int(v0 * SIZE), int(v1 * SIZE)), slice(int(u0 * SIZE), int(u1 * SIZE))
+        pixels[rows, cols] = _bytes(base[rows, cols].astype(np.float32) / 255.0 * gain)
     return pixels
+
+
+def _bytes(colour: np.ndarray) -> npt.NDArray[np.uint8]:
+    """0..1 colours as 0..255 bytes, rounded."""
+    out: npt.NDArray[np.uint8] = (np.clip(colour, 0.0, 1.0) * 255 + 0.5).astype(np.uint8)
+    return out
 
 
 #: Rows (atlas pixels) over which the hair above the photo's forehead fades in.
