@@ -292,6 +292,25 @@ class Participant:
         self._face_tasks.add(asyncio.create_task(self._build_peer_face(data)))
 
     async def _build_peer_face(self, data: bytes) -> None:
+        watch = asyncio.create_task(self._say_when_the_wait_runs_out())
+        try:
+            await self._build_and_show(data)
+        finally:
+            watch.cancel()
+
+    async def _say_when_the_wait_runs_out(self) -> None:
+        """The start stopped waiting for the peer's face: say that the default head is shown."""
+        jitter = self.receiver.jitter
+        while not (jitter.started and jitter.stats.hold_expired):
+            if jitter.started:
+                return  # it did not wait (mid-call), or the face was there in time
+            await asyncio.sleep(0.02)
+        self._face_warning(
+            f"the peer's face was not built within {self.options.face_wait:g} s of its first audio; "
+            "showing the default head until it is"
+        )
+
+    async def _build_and_show(self, data: bytes) -> None:
         loader = getattr(self.sink, "load_face", None)
         began = self.now()
         if loader is not None:  # built and shown by the render process
@@ -320,10 +339,7 @@ class Participant:
         jitter = self.receiver.jitter
         self.result.peer_face_from_start = not jitter.started
         if jitter.started and jitter.stats.hold_expired:
-            self._face_warning(
-                f"the peer's face took {self.now() - began:.1f} s to build; "
-                "the default head was shown until now"
-            )
+            self._face_warning(f"the peer's face is shown from now (it took {self.now() - began:.1f} s)")
         jitter.release_start()
 
     def _face_failed(self, reason: str) -> None:
