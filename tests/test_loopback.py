@@ -49,7 +49,8 @@ def test_latency_report(loopback: Path) -> None:
     """The report is whole and adds up. The figures against their targets are `scripts/bench.sh`'s."""
     report = json.loads((loopback / "latency.json").read_text())
     m2e, av = report["mouth_to_ear_ms"], report["av_sync_ms"]
-    assert m2e["count"] >= 250  # every packet of the 5.3 s clip was probed and played
+    # every packet of the 5.3 s clip was probed and played, but those skipped to give back the start's wait
+    assert m2e["count"] >= 250 - report["playout"]["skipped"]
     # Past the jitter buffer's cap (300 ms) and the encode and network stages a delay is a bug at any speed,
     # but for what the start waited for A's face (caught up within a second or two).
     held = json.loads((loopback / "bitrate.json").read_text())["start_held_s"]
@@ -157,11 +158,11 @@ def test_the_video_shows_the_face_talking_in_step_with_its_audio(loopback: Path)
     assert fps == 30
     seconds = len(openings) / fps
     assert seconds == pytest.approx(len(audio) / rate, abs=0.15)
-    assert seconds >= 5.0
+    report = json.loads((loopback / "latency.json").read_text())
+    assert seconds >= 5.0 - 0.02 * report["playout"]["skipped"]  # what giving back the start's wait skipped
     opening = np.array(openings)
     assert opening[:2].max() <= 1.0  # closed before the first word
     assert np.percentile(opening, 90) >= 5.0  # and open while it speaks
-    report = json.loads((loopback / "latency.json").read_text())
     check = report["mp4_check"]
     assert check["frames"] == len(openings)
     assert check["model_correlation"] > 0.3

@@ -25,6 +25,8 @@ def call_report(participant: Participant) -> dict[str, Any]:
         "underruns": core.underruns_mid_stream(),
         "underruns_total": core.jitter.stats.underruns,
         "concealed": core.jitter.stats.concealed,
+        "skipped": core.jitter.stats.skipped,  # frames dropped to bring the delay back to its target
+        "start_held_ms": round(core.jitter.stats.start_held * 1000, 1),  # waited for the peer's face
         "frames_shown": core.stats.frames_shown,
         "frames_late": core.stats.frames_late,
         "frames_repeated": core.stats.frames_repeated,
