@@ -34,46 +34,30 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-class Xvfb:
-    """An Xvfb server on a display it picks itself; -displayfd reports it once it accepts clients."""
-
-    def __init__(self) -> None:
-        read_fd, write_fd = os.pipe()
-        self.proc = subprocess.Popen(
-            ["Xvfb", "-displayfd", str(write_fd), "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
-            pass_fds=(write_fd,),
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        os.close(write_fd)
-        try:
-            ready, _, _ = select.select([read_fd], [], [], 20.0)
-            assert ready, "Xvfb did not report a display within 20 s"
-            number = os.read(read_fd, 64).decode().strip()
-            assert number.isdigit(), f"Xvfb reported {number!r}"
-            self.name = f":{number}"
-        finally:
-            os.close(read_fd)
-
-    def stop(self) -> None:
-        self.proc.terminate()
-        self.proc.wait(timeout=10)
-
-
 @pytest.fixture(scope="module")
-def xvfb_server() -> Iterator[list[Xvfb]]:
-    servers = [Xvfb()]
-    yield servers
-    servers[-1].stop()
+def xvfb() -> Iterator[str]:
+    """An Xvfb server on a display it picks itself; -displayfd reports it once it accepts clients.
 
-
-@pytest.fixture
-def xvfb(xvfb_server: list[Xvfb]) -> str:
-    """The module's display; a new one if its server has gone (on a shared machine another job's
-    clean-up can end it: that is not what a test here checks)."""
-    if xvfb_server[-1].proc.poll() is not None:
-        xvfb_server.append(Xvfb())
-    return xvfb_server[-1].name
+    -noreset: an X server otherwise resets when its last client leaves, and refuses the next test's
+    window while it does ("Failed to open display", one run in three)."""
+    read_fd, write_fd = os.pipe()
+    proc = subprocess.Popen(
+        ["Xvfb", "-displayfd", str(write_fd), "-screen", "0", "1024x768x24", "-nolisten", "tcp", "-noreset"],
+        pass_fds=(write_fd,),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    os.close(write_fd)
+    try:
+        ready, _, _ = select.select([read_fd], [], [], 20.0)
+        assert ready, "Xvfb did not report a display within 20 s"
+        number = os.read(read_fd, 64).decode().strip()
+        assert number.isdigit(), f"Xvfb reported {number!r}"
+        yield f":{number}"
+    finally:
+        os.close(read_fd)
+        proc.terminate()
+        proc.wait(timeout=10)
 
 
 @pytest.fixture
