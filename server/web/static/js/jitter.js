@@ -28,8 +28,11 @@ export class JitterBuffer {
     this.nextSeq = null;
     this.nextMedia = 0;
     this.capacity = Math.max(8, Math.round(4 * maxDelay / frameDuration));
+    // start_held and hold_expired: the Python buffer's wait for a peer's fitted face at the start. The page
+    // builds no fitted face yet, so it never holds its start and they stay at zero.
     this.stats = { received: 0, played: 0, concealed: 0, underruns: 0, stretched: 0, skipped: 0, late_drops: 0,
-      duplicates: 0, overflow_drops: 0, gap_jumps: 0, target_delay: 0, current_delay: 0, jitter: 0 };
+      duplicates: 0, overflow_drops: 0, gap_jumps: 0, start_held: 0, hold_expired: false, target_delay: 0,
+      current_delay: 0, jitter: 0 };
   }
 
   get minDelay() { return this._minDelay; }
