@@ -26,6 +26,7 @@ from lipsynch.common.wire import (
     Fu,
     FuBatch,
     Hello,
+    Mute,
     PeerJoined,
     PeerLeft,
     Ping,
@@ -59,6 +60,8 @@ MESSAGES = [
     Error(4001, "bad token for room r"),
     FaceChunk(0, 1, 3, b"abc"),
     FaceChunk(1, 2, 16384 + 5, b"tail!"),
+    Mute(True, 12.34),
+    Mute(False, 0.0),
 ]
 
 
@@ -208,6 +211,9 @@ BAD_FRAMES = {
     "face chunk short": (_frame(t="face", i=0, n=2, z=16390, d=b"x" * 10), InvalidField),
     "face data as str": (_frame(t="face", i=0, n=1, z=3, d="abc"), InvalidField),
     "face empty": (_frame(t="face", i=0, n=1, z=0, d=b""), InvalidField),
+    "mute as int": (_frame(t="mute", on=1, s=0), InvalidField),
+    "mute without start": (_frame(t="mute", on=True), InvalidField),
+    "mute start as float": (_frame(t="mute", on=False, s=1.5), InvalidField),
 }
 
 
@@ -235,6 +241,8 @@ def test_parse_refuses_text():
         lambda: Expr(1, "smile", ((1.0, 0.5), (0.5, 0.5))),
         lambda: Ping(1, {"bad key!": 1.0}),
         lambda: Error(5000, "x"),
+        lambda: Mute(1, 0.0),  # type: ignore[arg-type]
+        lambda: Mute(True, -1.0),
         lambda: Hello("room", "tok", "p", capabilities=["opus"]),  # a list, not a tuple
     ],
 )

@@ -99,6 +99,8 @@ def wire_vectors(rng: random.Random) -> dict[str, Any]:
         wire.Ping(3, {"seq": 25.0, "capture": 1.7e9 + 0.125, "send": 1.7e9 + 0.126}),
         wire.Pong(3, {"seq": 25.0, "peer_rx": 1.7e9 + 0.2}),
         wire.Bye("call ended"),
+        wire.Mute(True, 12.34),
+        wire.Mute(False, 0.0),
         wire.Error(4001, "bad token for room room-1"),
     ]
     for k in range(20):  # random FU batches and expressions within the bounds
@@ -147,6 +149,7 @@ def wire_vectors(rng: random.Random) -> dict[str, Any]:
         msgpack.packb({"v": 1, "t": "error", "code": 99, "reason": ""}),
         msgpack.packb("a string"),
         msgpack.packb({"v": 1, "t": "peer_left", "reason": "x" * 200}),
+        msgpack.packb({"v": 1, "t": "mute", "on": 1, "s": 0}),
     ]
     refused = []
     for data in bad:
@@ -159,7 +162,7 @@ def wire_vectors(rng: random.Random) -> dict[str, Any]:
     sent = [
         {"fields": _fields(m), "hex": wire.encode(m).hex()}
         for m in messages
-        if isinstance(m, wire.Audio | wire.Expr | wire.Hello | wire.Ping | wire.Pong | wire.Bye)
+        if isinstance(m, wire.Audio | wire.Expr | wire.Hello | wire.Ping | wire.Pong | wire.Bye | wire.Mute)
     ]
     return {"frames": frames, "refused": refused, "encoded": sent}
 

@@ -74,6 +74,7 @@ from .messages import (
     FuBatch,
     Hello,
     Message,
+    Mute,
     PeerJoined,
     PeerLeft,
     Ping,
@@ -88,7 +89,7 @@ __all__ = [
     "MAX_ENVELOPE_POINTS", "MAX_FU_RECORDS", "MAX_MEDIA_TIME", "MAX_MESSAGE_BYTES",
     "MAX_REASON_BYTES", "MAX_REVISION", "MAX_SEQ", "MAX_STAMPS", "MAX_TOKEN_CHARS", "MESSAGE_TYPES",
     "PROTOCOL_VERSION", "SERVER_RX_PING", "SERVER_RX_PONG", "SUPPORTED_VERSIONS",
-    "Audio", "Bye", "Error", "Expr", "Fu", "FuBatch", "Hello", "Message", "PeerJoined",
+    "Audio", "Bye", "Error", "Expr", "Fu", "FuBatch", "Hello", "Message", "Mute", "PeerJoined",
     "PeerLeft", "Ping", "Pong", "Welcome", "encode", "message_size", "parse",
     "FACE_CHUNK_BYTES", "MAX_FACE_CHUNKS", "MAX_FACE_MODEL_BYTES", "FaceChunk", "face_chunks",
 ]  # fmt: skip

@@ -39,6 +39,7 @@ from .messages import (
     FuBatch,
     Hello,
     Message,
+    Mute,
     PeerJoined,
     PeerLeft,
     Ping,
@@ -104,6 +105,8 @@ def _body(msg: Message) -> dict[str, Any]:
         return body
     if isinstance(msg, Ping | Pong):
         return {"id": msg.id, "st": dict(msg.stamps)}
+    if isinstance(msg, Mute):
+        return {"on": msg.muted, "s": _ms(msg.media_time)}
     if isinstance(msg, FaceChunk):
         return {"i": msg.index, "n": msg.count, "z": msg.total, "d": msg.data}
     if isinstance(msg, PeerLeft | Bye):
@@ -279,6 +282,11 @@ def _parse_face(f: dict[str, Any]) -> FaceChunk:
     return FaceChunk(f["i"], f["n"], f["z"], f["d"])
 
 
+def _parse_mute(f: dict[str, Any]) -> Mute:
+    _fields(f, "mute", ("on", "s"), ())
+    return Mute(f["on"], _int("mute start", f["s"], 0, MAX_SEQ) / 1000.0)
+
+
 def _parse_ping(f: dict[str, Any]) -> Ping:
     _fields(f, "ping", ("id", "st"), ())
     return Ping(f["id"], _stamps("ping stamps", f["st"]))
@@ -309,6 +317,7 @@ _PARSERS: Final[Mapping[str, Callable[[dict[str, Any]], Message]]] = {
     FuBatch.TYPE: _parse_fus,
     Expr.TYPE: _parse_expr,
     FaceChunk.TYPE: _parse_face,
+    Mute.TYPE: _parse_mute,
     Ping.TYPE: _parse_ping,
     Pong.TYPE: _parse_pong,
     Bye.TYPE: _parse_bye,

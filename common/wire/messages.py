@@ -302,6 +302,27 @@ def face_chunks(data: bytes) -> list[FaceChunk]:
 
 
 @dataclass(frozen=True)
+class Mute:
+    """Party -> peer: the microphone is muted (or unmuted) from `media_time` on.
+
+    A muted party sends no audio and no FUs; the peer shows a muted mark and
+    rests the mouth closed from `media_time` (the silence alone cannot tell a
+    muted microphone from a stalled link). Added within protocol 1: a peer that
+    does not know the type drops it, as any message it cannot parse; the state
+    is sent again whenever a peer joins.
+    """
+
+    muted: bool
+    media_time: float
+
+    TYPE: ClassVar[str] = "mute"
+
+    def __post_init__(self) -> None:
+        _bool("mute on", self.muted)
+        _media_time("mute media_time", self.media_time)
+
+
+@dataclass(frozen=True)
 class Ping:
     """A latency probe for the other party; it answers with a `Pong` echoing `id` and the stamps."""
 
@@ -365,6 +386,7 @@ Message: TypeAlias = (
     | FuBatch
     | Expr
     | FaceChunk
+    | Mute
     | Ping
     | Pong
     | Bye
@@ -374,5 +396,5 @@ Message: TypeAlias = (
 #: Every message type name, as it appears under "t".
 MESSAGE_TYPES: Final = (
     Hello.TYPE, Welcome.TYPE, PeerJoined.TYPE, PeerLeft.TYPE, Audio.TYPE, Fu.TYPE,
-    FuBatch.TYPE, Expr.TYPE, FaceChunk.TYPE, Ping.TYPE, Pong.TYPE, Bye.TYPE, Error.TYPE,
+    FuBatch.TYPE, Expr.TYPE, FaceChunk.TYPE, Mute.TYPE, Ping.TYPE, Pong.TYPE, Bye.TYPE, Error.TYPE,
 )  # fmt: skip

@@ -179,6 +179,7 @@ const PARSERS = {
     return checkFus(f.r);
   },
   expr(f) { fields(f, "expr", ["i", "n", "s", "p"], []); return exprFromSteps(f.i, f.n, f.s, f.p); },
+  mute(f) { fields(f, "mute", ["on", "s"], []); return { type: "mute", muted: bool("mute on", f.on), media_time: int("mute start", f.s, 0, MAX_SEQ) / 1000 }; },
   ping(f) { fields(f, "ping", ["id", "st"], []); return { type: "ping", id: int("ping id", f.id, 0, MAX_SEQ), stamps: stamps("ping stamps", f.st) }; },
   pong(f) { fields(f, "pong", ["id", "st"], []); return { type: "pong", id: int("pong id", f.id, 0, MAX_SEQ), stamps: stamps("pong stamps", f.st) }; },
   bye(f) { fields(f, "bye", ["reason"], []); return { type: "bye", reason: reason("bye reason", f.reason) }; },
@@ -288,6 +289,7 @@ export function encode(m) {
       value = { v: PROTOCOL_VERSION, t: m.type, id: m.id, st };
       break;
     }
+    case "mute": value = { v: PROTOCOL_VERSION, t: "mute", on: bool("mute on", m.muted), s: ms(mediaTime("mute media_time", m.media_time)) }; break;
     case "bye": value = { v: PROTOCOL_VERSION, t: "bye", reason: reason("bye reason", m.reason ?? "") }; break;
     default: throw new WireError(`a browser party does not send ${m.type} messages`);
   }
