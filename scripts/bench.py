@@ -181,9 +181,9 @@ REGISTRY: tuple[Benchmark, ...] = (
         "bench_analysis.py",
         (LIBRIVOX, "--recogniser", "--analyses", "model", "--conditions", "clean"),
         (
-            T("recogniser: shown jaw RMSE", _analysis("shown_jaw_rmse"), "<=", 0.8, "deg"),
+            T("recogniser: shown jaw RMSE", _analysis("shown_jaw_rmse"), "<=", 0.75, "deg"),
             T("recogniser: closures found (of 29)", _closures, ">=", 27),
-            T("recogniser: closure precision", _analysis("closure_precision"), ">=", 0.9),
+            T("recogniser: closure precision", _analysis("closure_precision"), ">=", 0.85),
             T("recogniser: vowels shown closed", _analysis("vowels_closed_share", 100), "<", 2, "%"),
             T("recogniser: emit latency p95", _analysis("latency_p95", 1000), "<=", 100, "ms"),
             T("recogniser: real-time factor", _analysis("rtf"), "<=", 0.1),

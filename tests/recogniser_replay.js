@@ -13,7 +13,8 @@ async (input) => {
 
   const samples = Int16Array.from(input.samples);
   const block = input.block;
-  const analyzer = new rec.NetAnalyzer(model, settings);
+  const simd = input.simd ?? true;
+  const analyzer = new rec.NetAnalyzer(model, settings, { simd });
   analyzer.logp = [];
   const features = [];
   const feed = analyzer.features.feed.bind(analyzer.features);
@@ -43,13 +44,14 @@ async (input) => {
   // Streaming speed on its own: the network and features for every frame, as the worker runs them.
   let speed = null;
   if (input.speed_seconds) {
-    const fresh = new rec.NetAnalyzer(model);
+    const fresh = new rec.NetAnalyzer(model, model.settings, { simd });
     const n = Math.round(input.speed_seconds * 16000);
     const t1 = performance.now();
     for (let s = 0; s < n; s += block) fresh.feed(samples.subarray(s % samples.length, Math.min(s % samples.length + block, samples.length)), s);
     speed = { seconds: fresh.now, ms: performance.now() - t1 };
   }
   return {
+    simd: analyzer.stream.simd,
     features: features.map((f) => Array.from(f)),
     logp: analyzer.logp.map((r) => Array.from(r)),
     per_block: perBlock,

@@ -152,8 +152,10 @@ def golden_input(
     recogniser: str,
     speed_seconds: float = 0,
     settings: DecoderSettings | None = None,
+    simd: bool = True,
 ) -> dict:
     return {
+        "simd": simd,
         "recogniser": recogniser,
         "samples": samples.tolist(),
         "block": BLOCK,
@@ -178,18 +180,24 @@ def node(tmp_path: Path, data: dict) -> subprocess.CompletedProcess[str]:
     )
 
 
-@pytest.mark.parametrize(("name", "pose_weight"), [("bundled", None), ("random", None), ("random", 0.5)])
+@pytest.mark.parametrize(
+    ("name", "pose_weight", "simd"),
+    [("bundled", None, True), ("bundled", None, False), ("random", None, True), ("random", 0.5, False)],
+)
 def test_node_runs_the_recogniser_as_python(
-    name: str, pose_weight: float | None, samples: np.ndarray, exports: dict, tmp_path: Path
+    name: str, pose_weight: float | None, simd: bool, samples: np.ndarray, exports: dict, tmp_path: Path
 ) -> None:
+    """Both ways the page multiplies (WebAssembly SIMD in float32, plain JS in double) agree with numpy."""
     net, folder = exports[name]
     settings = None if pose_weight is None else DecoderSettings(pose_weight=pose_weight)
     py = python_golden(net, samples, settings)
     where = folder.resolve().as_uri() + "/"
-    done = node(tmp_path, golden_input(samples, py["logp"], where, settings=settings))
+    done = node(tmp_path, golden_input(samples, py["logp"], where, settings=settings, simd=simd))
     assert done.returncode == 0, done.stderr
     js = json.loads((tmp_path / "out.json").read_text())
-    figures = compare(f"node, {name} weights" + (f", pose_weight {pose_weight}" if settings else ""), py, js)
+    assert js["simd"] is simd  # Node 18+ runs WebAssembly SIMD: the path asked for is the one measured
+    label = f"node, {name} weights, {'SIMD' if simd else 'plain JS'}"
+    figures = compare(label + (f", pose_weight {pose_weight}" if settings else ""), py, js)
     if name == "random":  # the comparison had something to compare
         assert figures["events"] >= 20, figures
 
@@ -267,6 +275,7 @@ async def test_chromium_runs_the_recogniser_as_python(samples: np.ndarray, expor
                 where = f"test-recogniser/{name}/"
                 py = python_golden(exports[name][0], samples)
                 js = await page.evaluate(REPLAY, golden_input(samples, py["logp"], where, speed))
+                assert js["simd"], "Chromium's page should multiply in WebAssembly SIMD"
                 results[name] = compare(f"chromium, {name} weights", py, js)
                 if js["speed"]:
                     took, audio = js["speed"]["ms"] / 1000, js["speed"]["seconds"]

@@ -5,8 +5,9 @@
 //   a 512-point FFT (radix 2, below), 40 HTK-mel bands, the natural log of their power plus a floor;
 //   computed in double precision and rounded to float32, as numpy's float64 and then `.astype(float32)`.
 // - `NetStream`: the causal TCN (phone_net.py), one frame at a time, each layer keeping its last
-//   (kernel - 1) * dilation inputs; products summed in double precision, every array numpy holds in
-//   float32 rounded to float32 where numpy rounds it.
+//   (kernel - 1) * dilation inputs; every array numpy holds in float32 rounded to float32 where numpy
+//   rounds it. Dot products run in WebAssembly SIMD, four float32 lanes (simd_dot.js), where the
+//   engine has it, else in plain JS in double precision; either stays within 1e-4 of numpy.
 // - `FixedLagDecoder`: the Viterbi loop over FU states with its fixed-lag traceback (fu_decoder.py), in
 //   double precision as numpy's.
 // - `NetAnalyzer`: audio blocks with their first sample's index in, FU events ({fu, start, end, seq,
@@ -14,6 +15,8 @@
 //
 // Plain ES module with no DOM: the page runs it in a Worker (recogniser_worker.js, through
 // `RecogniserWorker` below) and the tests in Node. Every size comes from the export's description.
+
+import { SimdArena, simdAvailable } from "./simd_dot.js";
 
 export class RecogniserError extends Error {}
 
@@ -234,6 +237,24 @@ export class LogMelStream {
 
 // -- the network ---------------------------------------------------------------------------------------
 
+/** y[o] = fround(sum_i x[xa + i] * w[o n + i]) for o < m, in plain JS (double-precision sums). */
+function matvec(x, xa, w, y, n, m) {
+  for (let o = 0; o < m; o++) y[o] = dot(x, xa, w, o * n, n);
+}
+
+/** Where the network's weights and inputs live: plain Float32Arrays and the JS `matvec`. */
+const PLAIN_ARENA = { alloc: (n) => new Float32Array(n), matvec };
+
+/** Floats a `SimdArena` needs for the network: every weight, each layer's ring, three vectors. */
+function arenaFloats(model) {
+  const { net, arrays } = model;
+  const span = (d) => ((net.kernel - 1) * d + 1) * net.channels;
+  let floats = Object.values(arrays).reduce((sum, array) => sum + array.length + 4, 0);
+  floats += (net.kernel * net.bands) + net.dilations.reduce((sum, d) => sum + span(d) + 4, 0);
+  floats += (net.dilations.length + 1) * (net.kernel * net.channels + 4) + net.classes.length + net.channels;
+  return floats + 3 * net.channels + net.bands + 64;
+}
+
 /** (rows, cols) row-major to (cols, rows): each output's weights contiguous, for dot products. */
 function transpose(w, rows, cols, into = new Float32Array(rows * cols), at = 0) {
   for (let r = 0; r < rows; r++) for (let c = 0; c < cols; c++) into[at + c * rows + r] = w[r * cols + c];
@@ -255,24 +276,24 @@ function dot(x, xa, w, wa, n) {
 
 /** One causal convolution (kernel K, dilation d) with its inputs' ring of the last (K - 1) d + 1 frames. */
 class CausalConv {
-  constructor(w, b, inputs, outputs, kernel, dilation) {
-    Object.assign(this, { b, inputs, outputs, kernel, dilation });
-    this.wt = new Float32Array(w.length); // w[j] transposed: (outputs, inputs) for each tap j
-    for (let j = 0; j < kernel; j++) transpose(w.subarray(j * inputs * outputs, (j + 1) * inputs * outputs), inputs, outputs, this.wt, j * inputs * outputs);
+  constructor(w, b, inputs, outputs, kernel, dilation, arena = PLAIN_ARENA) {
+    Object.assign(this, { b, inputs, outputs, kernel, dilation, matvec: arena.matvec });
+    // w[j] transposed: (outputs, inputs) for each tap j, each tap an array of its own
+    this.wt = Array.from({ length: kernel }, (_, j) => transpose(w.subarray(j * inputs * outputs, (j + 1) * inputs * outputs), inputs, outputs, arena.alloc(inputs * outputs)));
+    this.taps = Array.from({ length: kernel }, () => arena.alloc(outputs)); // each tap's product
     this.slots = (kernel - 1) * dilation + 1;
-    this.ring = new Float32Array(this.slots * inputs); // zeros: the stream's start, as phone_net's
-    this.rows = new Int32Array(kernel);
+    this.ring = arena.alloc(this.slots * inputs); // zeros: the stream's start, as phone_net's
     this.t = 0;
   }
 
   /** y = b + sum_j x[t - j d] @ w[j], each tap's product rounded to float32 and added in float32 as numpy's. */
   step(x, y) {
-    const { wt, inputs: cin, outputs: cout, ring, slots, rows, kernel } = this;
+    const { wt, taps, inputs: cin, outputs: cout, ring, slots, kernel, matvec } = this;
     ring.set(x, (this.t % slots) * cin);
-    for (let j = 0; j < kernel; j++) rows[j] = ((this.t - j * this.dilation) % slots + slots) % slots * cin;
+    for (let j = 0; j < kernel; j++) matvec(ring, ((this.t - j * this.dilation) % slots + slots) % slots * cin, wt[j], taps[j], cin, cout);
     for (let o = 0; o < cout; o++) {
       let v = this.b[o];
-      for (let j = 0; j < kernel; j++) v = fround(v + fround(dot(ring, rows[j], wt, (j * cout + o) * cin, cin)));
+      for (let j = 0; j < kernel; j++) v = fround(v + taps[j][o]);
       y[o] = v;
     }
     this.t++;
@@ -281,38 +302,47 @@ class CausalConv {
 
 /** Frames in, one row of log-posteriors out per frame (row t is about frame t - lookahead). */
 export class NetStream {
-  constructor(model) {
+  /** `simd`: false keeps to plain JS even where WebAssembly SIMD runs (tests compare the two). */
+  constructor(model, { simd = true } = {}) {
     const { net, arrays: a } = model;
     const c = net.channels, k = net.classes.length, kernel = net.kernel;
+    const arena = simd && net.bands % 4 === 0 && c % 4 === 0 && simdAvailable() ? new SimdArena(arenaFloats(model)) : PLAIN_ARENA;
     this.model = model;
+    this.simd = arena !== PLAIN_ARENA;
+    this.matvec = arena.matvec;
     this.mean = a.mean; this.std = a.std;
-    this.input = new CausalConv(a.in_w, a.in_b, net.bands, c, kernel, 1);
+    this.input = new CausalConv(a.in_w, a.in_b, net.bands, c, kernel, 1, arena);
     this.blocks = net.dilations.map((d, i) => ({
-      conv: new CausalConv(a[`b${i}_w`], a[`b${i}_b`], c, c, kernel, d), pwt: transpose(a[`b${i}_pw`], c, c), pb: a[`b${i}_pb`],
+      conv: new CausalConv(a[`b${i}_w`], a[`b${i}_b`], c, c, kernel, d, arena),
+      pwt: transpose(a[`b${i}_pw`], c, c, arena.alloc(c * c)), pb: a[`b${i}_pb`],
     }));
-    this.outWt = transpose(a.out_w, c, k); this.outB = a.out_b;
+    this.outWt = transpose(a.out_w, c, k, arena.alloc(c * k)); this.outB = a.out_b;
     this.channels = c; this.classes = k;
-    this.x = new Float32Array(c);
-    this.h = new Float32Array(c);
-    this.feat = new Float32Array(net.bands);
+    this.x = arena.alloc(c);
+    this.h = arena.alloc(c);
+    this.proj = arena.alloc(c); // a block's 1x1 projection
+    this.logits = arena.alloc(k);
+    this.feat = arena.alloc(net.bands);
     this.frames = 0;
   }
 
   /** One frame (Float32Array of bands) to its row of log-posteriors (a new Float32Array). */
   step(frame) {
-    const { x, h, feat, channels: c, classes: k } = this;
+    const { x, h, proj, logits, feat, channels: c, classes: k, matvec } = this;
     for (let i = 0; i < feat.length; i++) feat[i] = fround(fround(frame[i] - this.mean[i]) / this.std[i]);
     this.input.step(feat, x);
     for (let o = 0; o < c; o++) if (!(x[o] > 0)) x[o] = 0;
     for (const { conv, pwt, pb } of this.blocks) {
       conv.step(x, h);
       for (let o = 0; o < c; o++) if (!(h[o] > 0)) h[o] = 0;
-      for (let o = 0; o < c; o++) x[o] = fround(fround(x[o] + fround(dot(h, 0, pwt, o * c, c))) + pb[o]);
+      matvec(h, 0, pwt, proj, c, c);
+      for (let o = 0; o < c; o++) x[o] = fround(fround(x[o] + proj[o]) + pb[o]);
     }
     for (let o = 0; o < c; o++) h[o] = x[o] > 0 ? x[o] : 0;
     const out = new Float32Array(k);
     let top = -Infinity;
-    for (let j = 0; j < k; j++) { out[j] = fround(fround(dot(h, 0, this.outWt, j * c, c)) + this.outB[j]); if (out[j] > top) top = out[j]; }
+    matvec(h, 0, this.outWt, logits, c, k);
+    for (let j = 0; j < k; j++) { out[j] = fround(logits[j] + this.outB[j]); if (out[j] > top) top = out[j]; }
     let sum = 0;
     for (let j = 0; j < k; j++) { out[j] = fround(out[j] - top); sum += fround(Math.exp(out[j])); }
     const log = fround(Math.log(fround(sum)));
@@ -437,12 +467,12 @@ export class FixedLagDecoder {
 
 /** Audio blocks in order, FU events out, as net_analyzer.NetAnalyzer: never a revision, the last FU's end at finish. */
 export class NetAnalyzer {
-  constructor(model, settings = model.settings) {
+  constructor(model, settings = model.settings, { simd = true } = {}) {
     this.model = model;
     this.settings = settings;
     this.bank = new MelBank(model.features);
     this.features = new LogMelStream(this.bank);
-    this.stream = new NetStream(model);
+    this.stream = new NetStream(model, { simd });
     this.decoder = new FixedLagDecoder(model, settings);
     this.closed = new Set(model.closure.fus);
     this.frameS = model.frameSeconds;
