@@ -54,6 +54,7 @@ from lipsynch.common.wire import (
     FaceChunk,
     Fu,
     FuBatch,
+    HeadPose,
     Hello,
     PeerJoined,
     PeerLeft,
@@ -99,7 +100,7 @@ _SERVER_ONLY = frozenset({Welcome.TYPE, PeerJoined.TYPE, PeerLeft.TYPE, Error.TY
 #: Relayed byte for byte, no server stamps.
 #: A face model travels once per peer that joins: a connection may send this much of it in all.
 FACE_BYTES_PER_CONNECTION = 4 * MAX_FACE_MODEL_BYTES
-_MEDIA = frozenset({Audio.TYPE, Fu.TYPE, FuBatch.TYPE, Expr.TYPE})
+_MEDIA = frozenset({Audio.TYPE, Fu.TYPE, FuBatch.TYPE, Expr.TYPE, HeadPose.TYPE})
 
 
 @dataclass(frozen=True)

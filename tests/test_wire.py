@@ -14,6 +14,7 @@ from lipsynch.common.wire import (
     COMPACT_AUDIO,
     COMPACT_EXPR,
     COMPACT_FUS,
+    COMPACT_HEAD,
     MAX_AUDIO_PAYLOAD,
     MAX_MESSAGE_BYTES,
     MESSAGE_TYPES,
@@ -25,6 +26,7 @@ from lipsynch.common.wire import (
     FaceChunk,
     Fu,
     FuBatch,
+    HeadPose,
     Hello,
     Mute,
     PeerJoined,
@@ -60,6 +62,8 @@ MESSAGES = [
     Error(4001, "bad token for room r"),
     FaceChunk(0, 1, 3, b"abc"),
     FaceChunk(1, 2, 16384 + 5, b"tail!"),
+    HeadPose(((3.0, 12.25, -4.5, 1.0),)),
+    HeadPose(((61.2, 0.0, 0.0, 0.0), (61.233, -1.25, 0.75, 0.0), (70.0, 90.0, -90.0, 45.5))),
     Mute(True, 12.34),
     Mute(False, 0.0),
 ]
@@ -82,7 +86,7 @@ def test_frames_are_msgpack_maps_with_version_and_type():
         frame = msgpack.unpackb(encode(msg), raw=False)
         if isinstance(frame, list):  # the compact form of audio, FU batches and expressions
             assert frame[0] // 16 == PROTOCOL_VERSION
-            codes = {"audio": COMPACT_AUDIO, "fus": COMPACT_FUS, "expr": COMPACT_EXPR}
+            codes = {"audio": COMPACT_AUDIO, "fus": COMPACT_FUS, "expr": COMPACT_EXPR, "head": COMPACT_HEAD}
             assert frame[0] % 16 == codes[msg.TYPE]
             continue
         assert frame["v"] == PROTOCOL_VERSION

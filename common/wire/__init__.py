@@ -24,6 +24,10 @@ as `FaceChunk`s of at most `FACE_CHUNK_BYTES`, when the peer joins; the
 whole is at most `MAX_FACE_MODEL_BYTES`, and the relay refuses a party that
 sends more.
 
+Head pose. `HeadPose` carries a few (media time, yaw, pitch, roll)
+samples, compact like the expressions, and goes only to a peer that
+announced the `head` capability.
+
 Measurement probes. `Ping` and `Pong` carry a map of named wall-clock
 stamps. The server adds its receive wall time to every probe it relays,
 under `SERVER_RX_PING` or `SERVER_RX_PONG`; no other message type carries
@@ -34,6 +38,7 @@ from .codec import (
     COMPACT_AUDIO,
     COMPACT_EXPR,
     COMPACT_FUS,
+    COMPACT_HEAD,
     EXPR_NAMES,
     encode,
     message_size,
@@ -44,6 +49,7 @@ from .fields import (
     AUDIO_RATES,
     FACE_CHUNK_BYTES,
     FU_RECORD_LIMIT,
+    HEAD_STEPS_PER_DEGREE,
     INTENSITY_LEVELS,
     MAX_AUDIO_PAYLOAD,
     MAX_CAPABILITIES,
@@ -51,6 +57,8 @@ from .fields import (
     MAX_FACE_CHUNKS,
     MAX_FACE_MODEL_BYTES,
     MAX_FU_RECORDS,
+    MAX_HEAD_DEGREES,
+    MAX_HEAD_SAMPLES,
     MAX_MEDIA_TIME,
     MAX_MESSAGE_BYTES,
     MAX_REASON_BYTES,
@@ -72,6 +80,7 @@ from .messages import (
     FaceChunk,
     Fu,
     FuBatch,
+    HeadPose,
     Hello,
     Message,
     Mute,
@@ -92,4 +101,5 @@ __all__ = [
     "Audio", "Bye", "Error", "Expr", "Fu", "FuBatch", "Hello", "Message", "Mute", "PeerJoined",
     "PeerLeft", "Ping", "Pong", "Welcome", "encode", "message_size", "parse",
     "FACE_CHUNK_BYTES", "MAX_FACE_CHUNKS", "MAX_FACE_MODEL_BYTES", "FaceChunk", "face_chunks",
+    "COMPACT_HEAD", "HEAD_STEPS_PER_DEGREE", "MAX_HEAD_DEGREES", "MAX_HEAD_SAMPLES", "HeadPose",
 ]  # fmt: skip

@@ -17,9 +17,12 @@ from ..expressions import EXPRESSIONS
 from ..muscles import PARAMETERS
 from .fields import (
     _WORD_RE,
+    HEAD_STEPS_PER_DEGREE,
     INTENSITY_LEVELS,
     MAX_CAPABILITIES,
     MAX_ENVELOPE_POINTS,
+    MAX_HEAD_DEGREES,
+    MAX_HEAD_SAMPLES,
     MAX_MESSAGE_BYTES,
     MAX_SEQ,
     PROTOCOL_VERSION,
@@ -37,6 +40,7 @@ from .messages import (
     FaceChunk,
     Fu,
     FuBatch,
+    HeadPose,
     Hello,
     Message,
     Mute,
@@ -51,6 +55,7 @@ from .messages import (
 COMPACT_AUDIO: Final = 1
 COMPACT_FUS: Final = 2
 COMPACT_EXPR: Final = 3
+COMPACT_HEAD: Final = 4
 #: Expression and muscle names by their index in compact expr frames (append only).
 EXPR_NAMES: Final = tuple(EXPRESSIONS) + tuple(PARAMETERS)
 _EXPR_INDEX: Final = {name: i for i, name in enumerate(EXPR_NAMES)}
@@ -78,6 +83,9 @@ def _body(msg: Message) -> dict[str, Any]:
             steps.append([now - prev, int(round(v * INTENSITY_LEVELS))])
             prev = now
         return {"i": msg.seq, "n": msg.name, "s": start, "p": steps}
+    if isinstance(msg, HeadPose):
+        start, steps = _head_steps(msg)
+        return {"s": start, "p": steps}
     if isinstance(msg, Audio):
         body = {"i": msg.seq, "m": float(msg.media_time), "p": msg.payload}
         if msg.codec != "opus":
@@ -116,6 +124,25 @@ def _body(msg: Message) -> dict[str, Any]:
     return {"code": msg.code, "reason": msg.reason}
 
 
+def _head_steps(msg: HeadPose) -> tuple[int, list[list[int]]]:
+    """The start (ms) and [step ms, yaw, pitch, roll] steps, angles in 1/4 degree, each from the one before.
+
+    Steps, not values: a head that moves a little between samples costs one
+    msgpack byte an angle (a fixint), where absolute values would cost two.
+    """
+    start = _ms(msg.samples[0][0])
+    steps: list[list[int]] = []
+    prev_t, prev = start, (0, 0, 0)
+    for t, yaw, pitch, roll in msg.samples:
+        now = _ms(t)
+        if steps and now <= prev_t:
+            raise InvalidField("head samples closer than 1 ms cannot be sent")
+        q = tuple(int(round(a * HEAD_STEPS_PER_DEGREE)) for a in (yaw, pitch, roll))
+        steps.append([now - prev_t, q[0] - prev[0], q[1] - prev[1], q[2] - prev[2]])
+        prev_t, prev = now, (q[0], q[1], q[2])
+    return start, steps
+
+
 def _compact(msg: Message) -> list[Any] | None:
     """The array form of the two messages a call sends most, or None for the map form.
 
@@ -143,6 +170,12 @@ def _compact(msg: Message) -> list[Any] | None:
         body = _body(msg)
         flat: list[int] = [step for pair in body["p"] for step in pair]
         return [PROTOCOL_VERSION * 16 + COMPACT_EXPR, msg.seq, _EXPR_INDEX[msg.name], body["s"], *flat]
+    if isinstance(msg, HeadPose):
+        # [vt, start ms, yaw, pitch, roll, (step ms, d yaw, d pitch, d roll)...]: the map form's steps
+        # without the first step's 0.
+        start, steps = _head_steps(msg)
+        later = [v for step in steps[1:] for v in step]
+        return [PROTOCOL_VERSION * 16 + COMPACT_HEAD, start, *steps[0][1:], *later]
     return None
 
 
@@ -277,6 +310,32 @@ def _parse_expr(f: dict[str, Any]) -> Expr:
     return Expr(f["i"], f["n"], tuple(points))
 
 
+def _head_from_steps(start: object, steps: object) -> HeadPose:
+    now = _int("head start", start, 0, MAX_SEQ)
+    if type(steps) is not list or not 1 <= len(steps) <= MAX_HEAD_SAMPLES:
+        raise InvalidField(f"head needs 1..{MAX_HEAD_SAMPLES} samples")
+    limit = int(MAX_HEAD_DEGREES * HEAD_STEPS_PER_DEGREE)
+    q = [0, 0, 0]
+    samples: list[tuple[float, float, float, float]] = []
+    for k, step in enumerate(steps):
+        if type(step) is not list or len(step) != 4:
+            raise InvalidField("head samples must be [step ms, yaw, pitch, roll] steps")
+        now += _int("head sample step", step[0], 0 if k == 0 else 1, MAX_SEQ - now)
+        for i, name in enumerate(("yaw", "pitch", "roll")):
+            moved = q[i] + _int(f"head {name} step", step[i + 1], -2 * limit, 2 * limit)
+            q[i] = _int(f"head {name}", moved, -limit, limit)
+        d = float(HEAD_STEPS_PER_DEGREE)
+        samples.append((now / 1000.0, q[0] / d, q[1] / d, q[2] / d))
+    if steps[0][0] != 0:
+        raise InvalidField("head first step must be 0")
+    return HeadPose(tuple(samples))
+
+
+def _parse_head(f: dict[str, Any]) -> HeadPose:
+    _fields(f, "head", ("s", "p"), ())
+    return _head_from_steps(f["s"], f["p"])
+
+
 def _parse_face(f: dict[str, Any]) -> FaceChunk:
     _fields(f, "face", ("i", "n", "z", "d"), ())
     return FaceChunk(f["i"], f["n"], f["z"], f["d"])
@@ -316,6 +375,7 @@ _PARSERS: Final[Mapping[str, Callable[[dict[str, Any]], Message]]] = {
     Fu.TYPE: _parse_fu,
     FuBatch.TYPE: _parse_fus,
     Expr.TYPE: _parse_expr,
+    HeadPose.TYPE: _parse_head,
     FaceChunk.TYPE: _parse_face,
     Mute.TYPE: _parse_mute,
     Ping.TYPE: _parse_ping,
@@ -379,4 +439,9 @@ def _parse_compact(frame: list[Any]) -> Message:
         index = _int("expr name index", frame[2], 0, len(EXPR_NAMES) - 1)
         steps = [[frame[i], frame[i + 1]] for i in range(4, len(frame), 2)]
         return _parse_expr({"i": frame[1], "n": EXPR_NAMES[index], "s": frame[3], "p": steps})
+    if code == COMPACT_HEAD:
+        if len(frame) < 5 or (len(frame) - 5) % 4:
+            raise InvalidField("compact head needs start, yaw, pitch, roll, then 4-value steps")
+        steps = [[0, *frame[2:5]]] + [frame[i : i + 4] for i in range(5, len(frame), 4)]
+        return _head_from_steps(frame[1], steps)
     raise InvalidField(f"unknown compact message code {code}")

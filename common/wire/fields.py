@@ -42,6 +42,11 @@ INTENSITY_LEVELS: Final = 255
 #: An FU batch holds at most this many records, each within 40 bits.
 MAX_FU_RECORDS: Final = 512
 FU_RECORD_LIMIT: Final = 2**40
+#: A head-pose message holds at most this many samples; angles are within +-MAX_HEAD_DEGREES and
+#: travel in steps of 1/HEAD_STEPS_PER_DEGREE degree.
+MAX_HEAD_SAMPLES: Final = 32
+MAX_HEAD_DEGREES: Final = 90.0
+HEAD_STEPS_PER_DEGREE: Final = 4
 
 
 SERVER_RX_PING: Final = "server_rx_ping"

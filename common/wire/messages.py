@@ -26,6 +26,8 @@ from .fields import (
     MAX_FACE_CHUNKS,
     MAX_FACE_MODEL_BYTES,
     MAX_FU_RECORDS,
+    MAX_HEAD_DEGREES,
+    MAX_HEAD_SAMPLES,
     MAX_MEDIA_TIME,
     MAX_REVISION,
     MAX_SEQ,
@@ -263,6 +265,36 @@ class Expr:
 
 
 @dataclass(frozen=True)
+class HeadPose:
+    """Party -> peer: the head's rotation at a few media times, for the receiver to interpolate.
+
+    Each sample is (media time, yaw, pitch, roll), degrees within
+    +-`MAX_HEAD_DEGREES`, times strictly increasing (`common.head_pose` has
+    the axes and signs). Added within protocol 1 and sent only to a peer
+    whose hello announced the `head` capability, so an old peer never gets
+    one; one that does drops it as any message it cannot parse.
+    """
+
+    samples: tuple[tuple[float, float, float, float], ...]
+
+    TYPE: ClassVar[str] = "head"
+
+    def __post_init__(self) -> None:
+        if type(self.samples) is not tuple or not 1 <= len(self.samples) <= MAX_HEAD_SAMPLES:
+            raise InvalidField(f"head needs 1..{MAX_HEAD_SAMPLES} samples")
+        last = -1.0
+        for sample in self.samples:
+            if type(sample) is not tuple or len(sample) != 4:
+                raise InvalidField("head samples must be (time, yaw, pitch, roll)")
+            t = _media_time("head sample time", sample[0])
+            if t <= last:
+                raise InvalidField("head sample times must increase strictly")
+            last = t
+            for name, angle in zip(("yaw", "pitch", "roll"), sample[1:], strict=True):
+                _float(f"head {name}", angle, -MAX_HEAD_DEGREES, MAX_HEAD_DEGREES)
+
+
+@dataclass(frozen=True)
 class FaceChunk:
     """One piece of the sender's fitted face (a `.face` file), sent once when the call starts.
 
@@ -385,6 +417,7 @@ Message: TypeAlias = (
     | Fu
     | FuBatch
     | Expr
+    | HeadPose
     | FaceChunk
     | Mute
     | Ping
@@ -397,4 +430,5 @@ Message: TypeAlias = (
 MESSAGE_TYPES: Final = (
     Hello.TYPE, Welcome.TYPE, PeerJoined.TYPE, PeerLeft.TYPE, Audio.TYPE, Fu.TYPE,
     FuBatch.TYPE, Expr.TYPE, FaceChunk.TYPE, Mute.TYPE, Ping.TYPE, Pong.TYPE, Bye.TYPE, Error.TYPE,
+    HeadPose.TYPE,
 )  # fmt: skip
