@@ -102,6 +102,8 @@ def wire_vectors(rng: random.Random) -> dict[str, Any]:
         wire.Mute(True, 12.34),
         wire.Mute(False, 0.0),
         wire.Error(4001, "bad token for room room-1"),
+        wire.HeadPose(((3.0, 12.25, -4.5, 1.0),)),
+        wire.HeadPose(((61.2, 0.0, 0.0, 0.0), (61.233, -1.25, 0.75, 0.0), (70.0, 90.0, -90.0, 45.5))),
     ]
     for k in range(20):  # random FU batches and expressions within the bounds
         records = [96, k, rng.randrange(1000)] + [rng.randrange(64) for _ in range(rng.randrange(1, 12))]
@@ -114,7 +116,21 @@ def wire_vectors(rng: random.Random) -> dict[str, Any]:
                 ((t0, 0.0), (t0 + 0.08, round(rng.random() * 255) / 255), (t0 + 0.3, 0.0)),
             )
         )
-    frames = [{"hex": wire.encode(m).hex(), "fields": _fields(m)} for m in messages]
+    head_rng = random.Random(23)  # its own, so the vectors after it stay as they were
+    for _ in range(10):  # random head poses, off the quarter-degree grid (rounded as they are sent)
+        t0 = head_rng.randrange(100000) / 1000
+        samples = tuple(
+            (t0 + 0.033 * i, *(round(head_rng.uniform(-90, 90), 3) for _ in range(3)))
+            for i in range(head_rng.randrange(1, 6))
+        )
+        messages.append(wire.HeadPose(samples))  # type: ignore[arg-type]
+    frames = [
+        {
+            "hex": wire.encode(m).hex(),
+            "fields": _fields(wire.parse(wire.encode(m)) if isinstance(m, wire.HeadPose) else m),
+        }
+        for m in messages
+    ]
     # The map forms of the compact messages parse too.
     import msgpack
 
@@ -122,6 +138,7 @@ def wire_vectors(rng: random.Random) -> dict[str, Any]:
         {"v": 1, "t": "fus", "r": [96, 0, 5, 3, 4, 2]},
         {"v": 1, "t": "audio", "i": 4, "m": 0.08, "p": b"\x00\x01"},
         {"v": 1, "t": "expr", "i": 1, "n": "blink", "s": 100, "p": [[0, 0], [80, 255], [150, 0]]},
+        {"v": 1, "t": "head", "s": 100, "p": [[0, 4, -8, 0], [33, 1, 1, -1]]},
     ]
     for f in map_forms:
         data = msgpack.packb(f, use_bin_type=True)
@@ -143,6 +160,10 @@ def wire_vectors(rng: random.Random) -> dict[str, Any]:
         msgpack.packb([0x13, 0, 0, 0, 0, 0, 0, 0]),
         msgpack.packb([0x13, 0, 0, 0, 0, 256]),
         msgpack.packb([0x14, 1]),
+        msgpack.packb([0x14, 0, 361, 0, 0]),
+        msgpack.packb([0x14, 0, 300, 0, 0, 10, 100, 0, 0]),
+        msgpack.packb([0x14, 0, 0, 0, 0, 0, 1, 1, 1]),
+        msgpack.packb({"v": 1, "t": "head", "s": 0, "p": [[5, 0, 0, 0]]}),
         msgpack.packb({"v": 1, "t": "ping", "id": 1, "st": {"bad key!": 1.0}}),
         msgpack.packb({"v": 1, "t": "fu", "i": 0, "f": "XX", "s": 0}),
         msgpack.packb({"v": 1, "t": "audio", "i": 0, "m": 0.0, "p": b"", "r": 44100}),
@@ -162,7 +183,17 @@ def wire_vectors(rng: random.Random) -> dict[str, Any]:
     sent = [
         {"fields": _fields(m), "hex": wire.encode(m).hex()}
         for m in messages
-        if isinstance(m, wire.Audio | wire.Expr | wire.Hello | wire.Ping | wire.Pong | wire.Bye | wire.Mute)
+        if isinstance(
+            m,
+            wire.Audio
+            | wire.Expr
+            | wire.HeadPose
+            | wire.Hello
+            | wire.Ping
+            | wire.Pong
+            | wire.Bye
+            | wire.Mute,
+        )
     ]
     return {"frames": frames, "refused": refused, "encoded": sent}
 

@@ -22,7 +22,8 @@ const MAX_FU_RECORDS = 512;
 const FU_RECORD_LIMIT = 2 ** 40;
 const AUDIO_CODECS = new Set(["opus", "pcm16"]);
 const AUDIO_RATES = new Set([8000, 12000, 16000, 24000, 48000]);
-export const COMPACT_AUDIO = 1, COMPACT_FUS = 2, COMPACT_EXPR = 3;
+export const COMPACT_AUDIO = 1, COMPACT_FUS = 2, COMPACT_EXPR = 3, COMPACT_HEAD = 4;
+const MAX_HEAD_SAMPLES = 32, MAX_HEAD_DEGREES = 90, HEAD_STEPS_PER_DEGREE = 4;
 
 const ROOM_RE = /^[A-Za-z0-9._-]{1,64}$/;
 /** An access token (a JWT: three base64url segments joined by dots) or an old room token. */
@@ -129,6 +130,49 @@ function checkExpr(m) {
   }
   return m;
 }
+function checkHead(m) {
+  if (!Array.isArray(m.samples) || m.samples.length < 1 || m.samples.length > MAX_HEAD_SAMPLES) throw new WireError(`head needs 1..${MAX_HEAD_SAMPLES} samples`);
+  let last = -1;
+  for (const s of m.samples) {
+    if (!Array.isArray(s) || s.length !== 4) throw new WireError("head samples must be (time, yaw, pitch, roll)");
+    const t = mediaTime("head sample time", s[0]);
+    if (t <= last) throw new WireError("head sample times must increase strictly");
+    last = t;
+    ["yaw", "pitch", "roll"].forEach((name, i) => float(`head ${name}`, s[i + 1], -MAX_HEAD_DEGREES, MAX_HEAD_DEGREES));
+  }
+  return m;
+}
+/** The start (ms) and [step ms, yaw, pitch, roll] steps in quarter degrees, each from the one before (codec.py). */
+function headSteps(m) {
+  checkHead(m);
+  const start = ms(m.samples[0][0]);
+  const steps = [];
+  let prevT = start, prev = [0, 0, 0];
+  for (const [t, ...angles] of m.samples) {
+    const now = ms(t);
+    if (steps.length && now <= prevT) throw new WireError("head samples closer than 1 ms cannot be sent");
+    const q = angles.map((a) => pyRound(a * HEAD_STEPS_PER_DEGREE));
+    steps.push([now - prevT, q[0] - prev[0], q[1] - prev[1], q[2] - prev[2]]);
+    prevT = now; prev = q;
+  }
+  return [start, steps];
+}
+function headFromSteps(start, steps) {
+  let now = int("head start", start, 0, MAX_SEQ);
+  if (!Array.isArray(steps) || steps.length < 1 || steps.length > MAX_HEAD_SAMPLES) throw new WireError(`head needs 1..${MAX_HEAD_SAMPLES} samples`);
+  const limit = MAX_HEAD_DEGREES * HEAD_STEPS_PER_DEGREE;
+  const q = [0, 0, 0], samples = [];
+  steps.forEach((step, k) => {
+    if (!Array.isArray(step) || step.length !== 4) throw new WireError("head samples must be [step ms, yaw, pitch, roll] steps");
+    now += int("head sample step", step[0], k === 0 ? 0 : 1, MAX_SEQ - now);
+    ["yaw", "pitch", "roll"].forEach((name, i) => {
+      q[i] = int(`head ${name}`, q[i] + int(`head ${name} step`, step[i + 1], -2 * limit, 2 * limit), -limit, limit);
+    });
+    samples.push([now / 1000, q[0] / HEAD_STEPS_PER_DEGREE, q[1] / HEAD_STEPS_PER_DEGREE, q[2] / HEAD_STEPS_PER_DEGREE]);
+  });
+  if (steps[0][0] !== 0) throw new WireError("head first step must be 0");
+  return checkHead({ type: "head", samples });
+}
 function checkFus(records) {
   if (!Array.isArray(records) || records.length < 1 || records.length > MAX_FU_RECORDS) throw new WireError(`fus needs 1 to ${MAX_FU_RECORDS} records`);
   for (const r of records) if (!isInt(r) || r < -FU_RECORD_LIMIT || r > FU_RECORD_LIMIT) throw new WireError("fus records must be integers within 40 bits");
@@ -179,6 +223,7 @@ const PARSERS = {
     return checkFus(f.r);
   },
   expr(f) { fields(f, "expr", ["i", "n", "s", "p"], []); return exprFromSteps(f.i, f.n, f.s, f.p); },
+  head(f) { fields(f, "head", ["s", "p"], []); return headFromSteps(f.s, f.p); },
   mute(f) { fields(f, "mute", ["on", "s"], []); return { type: "mute", muted: bool("mute on", f.on), media_time: int("mute start", f.s, 0, MAX_SEQ) / 1000 }; },
   ping(f) { fields(f, "ping", ["id", "st"], []); return { type: "ping", id: int("ping id", f.id, 0, MAX_SEQ), stamps: stamps("ping stamps", f.st) }; },
   pong(f) { fields(f, "pong", ["id", "st"], []); return { type: "pong", id: int("pong id", f.id, 0, MAX_SEQ), stamps: stamps("pong stamps", f.st) }; },
@@ -217,6 +262,12 @@ function parseCompact(frame) {
     const steps = [];
     for (let i = 4; i < frame.length; i += 2) steps.push([frame[i], frame[i + 1]]);
     return exprFromSteps(frame[1], model.exprNames[index], frame[3], steps);
+  }
+  if (code === COMPACT_HEAD) {
+    if (frame.length < 5 || (frame.length - 5) % 4) throw new WireError("compact head needs start, yaw, pitch, roll, then 4-value steps");
+    const steps = [[0, ...frame.slice(2, 5)]];
+    for (let i = 5; i < frame.length; i += 4) steps.push(frame.slice(i, i + 4));
+    return headFromSteps(frame[1], steps);
   }
   throw new WireError(`unknown compact message code ${code}`);
 }
@@ -273,6 +324,11 @@ export function encode(m) {
         prev = now;
       });
       value = [vt(COMPACT_EXPR), m.seq, model.exprNames.indexOf(m.name), start, ...flat];
+      break;
+    }
+    case "head": {
+      const [start, steps] = headSteps(m);
+      value = [vt(COMPACT_HEAD), start, ...steps[0].slice(1), ...steps.slice(1).flat()];
       break;
     }
     case "hello": {
