@@ -9,7 +9,7 @@ set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$here"
 
-extras="client,photo,dev,redis,web,train"
+extras="client,photo,camera,dev,redis,web,train"
 system_packages=(
     libegl1 libegl-mesa0 libgl1-mesa-dri libgles2   # CPU rendering through EGL (Mesa llvmpipe)
     xvfb xauth                                       # a display for the GLFW window
@@ -23,7 +23,7 @@ if [[ "${1:-}" == "--server-only" ]]; then
     system_packages=(redis-server)
 elif [[ "${1:-}" == "--no-train" ]]; then
     # a participant's image: no PyTorch (a call runs the recogniser's weights on numpy)
-    extras="client,photo,dev,redis,web"
+    extras="client,photo,camera,dev,redis,web"
 fi
 
 log() { printf 'bootstrap: %s\n' "$*" >&2; }

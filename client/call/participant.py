@@ -37,7 +37,7 @@ import logging
 import time
 from collections.abc import AsyncIterable, Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from lipsynch.client.audio.blocks import AudioBlock
 from lipsynch.client.receiver.core import (
@@ -59,6 +59,9 @@ from .face_transfer import FaceAssembler, PeerFace, load_peer_face
 from .link import CallLink, LinkClosed
 from .playout_loop import AudioOut, FrameSink, PlayoutLoop
 from .sender import Analysis, SenderCore
+
+if TYPE_CHECKING:
+    from lipsynch.client.camera.source import CameraSource
 
 log = logging.getLogger("lipsynch.call")
 
@@ -139,8 +142,11 @@ class Participant:
         now: Callable[[], float] = time.monotonic,
         wall: Callable[[], float] = time.time,
         own_face: bytes | None = None,
+        camera: CameraSource | None = None,
     ) -> None:
         self.options = options
+        #: the caller's camera (expressions and head pose from the face; no picture is sent)
+        self.camera = camera
         self.source = source
         self.analysis_factory = analysis
         self.sink = sink
@@ -391,6 +397,9 @@ class Participant:
                     await self.link.send(probe)
                 for msg in sender.due_expressions():
                     await self.link.send(msg)
+                if self.camera is not None:  # never waits: takes what the camera's thread has
+                    for msg in sender.expressions(self.camera.advance(block.end)):
+                        await self.link.send(msg)
                 while not self._keys.empty():
                     for msg in sender.key(self._keys.get_nowait()):
                         await self.link.send(msg)
@@ -479,6 +488,8 @@ class Participant:
     async def run(self) -> ParticipantResult:
         self._loop = asyncio.get_running_loop()
         self._run_started = self.now()
+        if self.camera is not None and self.source is not None:
+            self.camera.start()  # its model loads while the call connects; frames wait for the audio
         if self.playout is not None:
             await self.playout.prepare()
         welcome = await self.link.connect()
@@ -509,6 +520,8 @@ class Participant:
                 pending.discard(stopper)
         finally:
             self._stop.set()
+            if self.camera is not None:
+                self.camera.close()
             for task in tasks:
                 if task.get_name() != "playout":
                     task.cancel()

@@ -257,6 +257,11 @@ class SenderCore:
         event = self.keys.press(key, self.media_time)
         return self._expressions([event] if event else [])
 
+    def expressions(self, events: Iterable[ExpressionEvent]) -> list[wire.Message]:
+        """Expr messages for another source's events (the camera's): an event re-sent under its
+        `seq` replaces the one before at the receiver."""
+        return self._expressions(events)
+
     def _expressions(self, events: Iterable[ExpressionEvent]) -> list[wire.Message]:
         """Expr messages, renumbered from 0 (each source numbers its own; small numbers are cheap)."""
         out: list[wire.Message] = []

@@ -48,6 +48,7 @@ if TYPE_CHECKING:  # the call's packages load only once the command runs
     from lipsynch.client.audio.blocks import AudioBlock
     from lipsynch.client.call.playout_loop import FrameSink
     from lipsynch.client.call.sender import Analysis
+    from lipsynch.client.camera.source import CameraSource
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -80,6 +81,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     source = parser.add_mutually_exclusive_group()
     source.add_argument("--audio", type=Path, metavar="FILE", help="send this recording (in real time)")
     source.add_argument("--mic", action="store_true", help="send the default microphone")
+    camera = parser.add_mutually_exclusive_group()
+    camera.add_argument(
+        "--camera",
+        nargs="?",
+        const="",
+        metavar="DEVICE",
+        help="send your expressions and head pose from this camera (default /dev/video0; a number "
+        "N is /dev/videoN); only the parameters go, never a picture (needs the camera extra)",
+    )
+    camera.add_argument(
+        "--video",
+        type=Path,
+        metavar="FILE",
+        help="the same from a recording (anything PyAV reads), its frames paced on the audio's media "
+        "time: its start is the audio's start",
+    )
     parser.add_argument("--headless", action="store_true", help="no window: render off screen")
     parser.add_argument(
         "--record",
@@ -161,6 +178,8 @@ def run(args: argparse.Namespace) -> int:
     def say(state: str) -> None:
         print(f"call: {state}", file=sys.stderr, flush=True)
 
+    camera = camera_source(args.camera, args.video, say, sending=source is not None)
+
     servers = [url.strip() for value in args.server for url in value.split(",") if url.strip()]
     if not servers:
         raise InvalidSpec("--server needs a relay URL, e.g. ws://127.0.0.1:8765/ws")
@@ -203,6 +222,7 @@ def run(args: argparse.Namespace) -> int:
         on_state=say,
         audio_out=audio_out,
         own_face=_own_face(args, say),
+        camera=camera,
     )
     if args.stats is not None:
         _check_writable(args.stats)
@@ -222,6 +242,29 @@ def run(args: argparse.Namespace) -> int:
         m2e.sort()
         say(f"mouth-to-ear p50 {1000 * m2e[len(m2e) // 2]:.0f} ms (stamps of the peer's probes)")
     return 0
+
+
+def camera_source(
+    device: str | None, video: Path | None, say: Callable[[str], None], sending: bool = True
+) -> CameraSource | None:
+    """The camera's source for `--camera`/`--video`, or None; the tracker's package missing, or a
+    video that is not there, stops here with one line. A camera that cannot be opened is said
+    once the call runs, and the call goes on from the voice."""
+    if device is None and video is None:
+        return None
+    from lipsynch.client.camera import tracker
+    from lipsynch.client.camera.frames import FrameSpec, device_path
+    from lipsynch.client.camera.source import CameraSource
+
+    what = "--video" if video is not None else "--camera"
+    if not sending:
+        raise InvalidSpec(f"{what} needs --audio or --mic: the camera's expressions go with your voice")
+    tracker.require()
+    if video is not None and not video.is_file():
+        raise InvalidSpec(f"--video {video}: no such file")
+    spec = FrameSpec(device=None if video is not None else device_path(device), video=video)
+    say(f"expressions and head pose from {spec.describe()} (landmarks only; no picture is sent)")
+    return CameraSource(spec, on_state=say)
 
 
 def _check_writable(path: Path) -> None:

@@ -63,6 +63,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="no automatic blinks and brow raises from the voice",
     )
     parser.add_argument("--no-check", action="store_true", help="skip the check of call.mp4 from its pixels")
+    parser.add_argument(
+        "--video",
+        type=Path,
+        metavar="FILE",
+        help="party A's camera: a recording (paced on A's audio) whose face gives A's expressions "
+        "and head pose (needs the camera extra)",
+    )
     face = parser.add_mutually_exclusive_group()
     face.add_argument(
         "--photo",
@@ -98,6 +105,12 @@ def run(args: argparse.Namespace) -> int:
         from lipsynch.client.face import model_file
 
         model_file.read(args.model)  # a file A could not send stops the loopback before it starts
+    if args.video is not None:
+        from lipsynch.client.camera import tracker
+
+        tracker.require()
+        if not args.video.is_file():
+            raise InvalidSpec(f"--video {args.video}: no such file")
     model_path = _fit_photo(args.photo, args.out) if args.photo else args.model
     options = LoopbackOptions(
         args.audio,
@@ -111,6 +124,7 @@ def run(args: argparse.Namespace) -> int:
         peer_audio=args.peer_audio,
         model_path=model_path,
         face_wait=args.face_wait,
+        video=args.video,
     )
     result = asyncio.run(
         run_loopback(options, progress=lambda line: print(f"loopback: {line}", file=sys.stderr, flush=True))

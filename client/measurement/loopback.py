@@ -58,6 +58,8 @@ class LoopbackOptions:
     model_path: Path | None = None
     #: how much longer B's playout may wait at the start for A's face (None: the participant's default)
     face_wait: float | None = None
+    #: party A's camera: a recording whose face gives A's expressions and head pose
+    video: Path | None = None
 
 
 @dataclass
@@ -208,6 +210,8 @@ def sender_command(options: LoopbackOptions, url: str, token: str) -> list[str]:
         ]
     if options.model_path is not None:
         args += ["--model", str(options.model_path)]
+    if options.video is not None:
+        args += ["--video", str(options.video)]
     return args
 
 

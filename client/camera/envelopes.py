@@ -1,0 +1,133 @@
+"""The camera's weights over time as expression events for the wire (sans I/O), change-only.
+
+The camera's estimate is a signal, not a gesture with an end known in
+advance; the wire's events are envelopes. Each channel (one name the wire
+knows) is one event, re-sent under the same sequence number whenever its
+signal moves, so the receiver replaces it (`LookAheadScheduler.add_expression`):
+
+    knots of the last `window` s  ->  now's value  ->  held `hold` s  ->  0 after `ease` s
+
+The window covers what the receiver has still to show (its playout runs
+about 0.2 s behind capture), so a replacement never cuts a stretch it has
+not shown yet; the held tail carries the value until the next frame, and a
+camera that stops (the video ended, the thread died) lets the face ease
+back to neutral by itself. A new knot goes when the value moved by `step`
+from the last one; a steady non-zero value is re-sent every `refresh` s to
+keep its tail ahead; zero sends nothing after the event that reached it.
+
+What each estimate drives (`CHANNELS`): the camera never moves the jaw or
+the lips that speak (the mouth stays the FUs'): of the mouth only the
+smile's corners (zygomatic major, risorius) and sadness's (depressor anguli
+oris), which the max rule sets against the FUs' as it does key 1's smile.
+Surprise is its brows (the preset's jaw is left out), anger its corrugator
+(the preset's raised upper lip and pursed lips are left out).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+
+from lipsynch.common.events import ExpressionEvent
+
+from .expression import Reading
+
+#: Estimate -> (wire name, share of the estimate) it drives; several estimates of one name max.
+CHANNELS: Mapping[str, tuple[tuple[str, float], ...]] = {
+    "smile": (("smile", 1.0),),
+    "surprise": (("FRONT_IN", 1.0), ("FRONT_LAT", 1.0)),
+    "frown": (("frown", 1.0),),
+    "sadness": (("sadness", 1.0),),
+    "anger": (("CORR", 1.0),),
+    "blink": (("blink", 1.0),),
+}
+#: Sequence numbers of the camera's events (the sender renumbers each source's own).
+SEQ_BASE = 5_000_000
+
+
+@dataclass
+class _Channel:
+    name: str
+    seq: int
+    #: the signal so far, piecewise linear (the last `window` s of it)
+    knots: deque[tuple[float, float]] = field(default_factory=deque)
+    sent_at: float | None = None
+
+
+def _ms(t: float) -> float:
+    return round(t, 3)
+
+
+class CameraExpressions:
+    """Readings in, the expression events to (re-)send out."""
+
+    def __init__(
+        self,
+        window: float = 0.6,
+        hold: float = 0.25,
+        ease: float = 0.3,
+        step: float = 0.06,
+        refresh: float = 0.12,
+    ) -> None:
+        self.window = window
+        self.hold = hold
+        self.ease = ease
+        self.step = step
+        self.refresh = refresh
+        names = sorted({name for outs in CHANNELS.values() for name, _ in outs})
+        self._channels = {name: _Channel(name, SEQ_BASE + i) for i, name in enumerate(names)}
+        self.events_made = 0
+
+    def channel_values(self, weights: Mapping[str, float]) -> dict[str, float]:
+        values = dict.fromkeys(self._channels, 0.0)
+        for estimate, outs in CHANNELS.items():
+            for name, share in outs:
+                values[name] = max(values[name], share * float(weights.get(estimate, 0.0)))
+        return values
+
+    def update(self, readings: Iterable[Reading]) -> list[ExpressionEvent]:
+        """The events to send after these readings (at most one per channel)."""
+        due: dict[str, ExpressionEvent] = {}
+        for reading in readings:
+            for name, value in self.channel_values(reading.weights).items():
+                event = self._advance(self._channels[name], _ms(reading.t), min(max(value, 0.0), 1.0))
+                if event is not None:
+                    due[name] = event
+        self.events_made += len(due)
+        return list(due.values())
+
+    def _advance(self, ch: _Channel, t: float, value: float) -> ExpressionEvent | None:
+        last_t, last = ch.knots[-1] if ch.knots else (None, 0.0)
+        if last_t is not None and t <= last_t:
+            return None  # not after the last frame: nothing new
+        changed = abs(value - last) >= self.step or (value == 0.0) != (last == 0.0)
+        stale = value > 0.0 and ch.sent_at is not None and t - ch.sent_at >= self.refresh
+        if not (changed or stale):
+            return None
+        if not changed:
+            ch.knots.append((t, last))  # held (within `step`): the tail moves on
+        else:
+            plateau = _ms(t - 0.034)
+            if plateau >= 0.0 and (last_t is None or plateau - last_t > 0.015):
+                ch.knots.append((plateau, last))  # the signal held `last` until the frame before this one
+            ch.knots.append((t, value))
+        while len(ch.knots) > 2 and ch.knots[1][0] < t - self.window:
+            ch.knots.popleft()
+        points = list(ch.knots)
+        if value > 0.0 or not changed:
+            held = ch.knots[-1][1]
+            points += [(_ms(t + self.hold), held), (_ms(t + self.hold + self.ease), 0.0)]
+            ch.sent_at = t
+        else:
+            ch.sent_at = None  # back at neutral: nothing more until it moves
+        return ExpressionEvent(ch.name, tuple(_strictly_increasing(points)), seq=ch.seq)
+
+
+def _strictly_increasing(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    out: list[tuple[float, float]] = []
+    for t, v in points:
+        if out and round(t * 1000) <= round(out[-1][0] * 1000):
+            continue  # the wire carries whole milliseconds
+        out.append((t, v))
+    return out

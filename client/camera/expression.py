@@ -1,0 +1,182 @@
+"""Expression weights from face landmarks, against the caller's own neutral face (sans I/O).
+
+Each frame's landmarks are aligned onto the caller's neutral face (a
+similarity fit on points expressions hardly move, `pose.RIGID_POINTS`), so
+the head's turn, distance and position drop out; what is left is how the
+brows, eyelids and mouth moved, in eye distances. That displacement is
+explained as a sum of the displacements each expression makes on the default
+head at full intensity (`camera_basis.json`, measured by the same tracker on
+our own renders by `scripts/make_camera_basis.py`), weights in [0, 1], by
+bounded least squares with a little ridge, so that an expression the tracker
+barely sees is not guessed at. The mouth's own motion in speech (the jaw,
+rounding, the lips) has columns of its own, whose weights are thrown away:
+the mouth stays the FUs', and speaking is not read as an expression. So
+has what a turned head leaves after the alignment (the default head seen
+12 degrees to each side, 8 up and down).
+
+- **Calibration**: the neutral face is the per-coordinate median over the
+  first `calibration_s` seconds of frames with a face; until then every
+  weight is 0.
+- **Smoothing**: an exponential filter that lags one frame (alpha 1/2),
+  blinks unfiltered (one lasts three or four frames); weights under
+  `dead_zone` read 0.
+- **No face** (none, two, a black frame): no new weight; the last ones ease
+  to 0 with time constant `ease_s`, so the face goes back to neutral.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from .pose import RIGID_POINTS, HeadPose, head_pose, similarity
+
+#: What the camera estimates (common/expressions' names).
+EXPRESSIONS: tuple[str, ...] = ("smile", "surprise", "frown", "sadness", "anger", "blink")
+#: The mouth's speech motion, explained but never sent (the FUs drive the mouth).
+SPEECH: tuple[str, ...] = ("jaw", "OO", "ILS", "ILI", "MENT", "LIPTUCK")
+#: What a turned head leaves after the alignment (perspective, the mesh's depth): explained, never sent.
+VIEW: tuple[str, ...] = ("yaw_left", "yaw_right", "pitch_up", "pitch_down")
+#: The mesh points whose motion is read: brows, eyelids, mouth, chin.
+FEATURE_POINTS: tuple[int, ...] = (
+    70, 63, 105, 66, 107, 46, 53, 52, 65, 55, 300, 293, 334, 296, 336, 276, 283, 282, 295, 285,
+    159, 145, 158, 153, 160, 144, 386, 374, 385, 380, 387, 373,
+    61, 291, 0, 17, 13, 14, 37, 267, 84, 314, 40, 270, 91, 321, 78, 308,
+    152,
+)  # fmt: skip
+BASIS_FILE = Path(__file__).with_name("camera_basis.json")
+
+
+@dataclass(frozen=True)
+class Basis:
+    """Each column's displacement of `FEATURE_POINTS` (x, y; eye distances) at full intensity."""
+
+    columns: tuple[str, ...]
+    matrix: np.ndarray  # (2 * len(FEATURE_POINTS), len(columns))
+    #: the default head's landmarks on its frontal render: the canonical face of `pose`
+    canonical: np.ndarray  # (468, 3)
+
+
+@lru_cache(maxsize=1)
+def default_basis() -> Basis:
+    data = json.loads(BASIS_FILE.read_text())
+    columns = tuple(data["columns"])
+    matrix = np.array([data["displacements"][c] for c in columns], np.float64).T
+    return Basis(columns, matrix, np.array(data["canonical"], np.float64))
+
+
+def eye_distance(points: np.ndarray) -> float:
+    return float(np.linalg.norm(points[263, :2] - points[33, :2]))
+
+
+def displacement(points: np.ndarray, neutral: np.ndarray) -> np.ndarray:
+    """How `FEATURE_POINTS` moved from `neutral`, in the neutral face's frame and eye distances."""
+    idx = list(RIGID_POINTS)
+    scale, rot, shift = similarity(points[idx], neutral[idx])
+    aligned = scale * points @ rot.T + shift
+    feat = list(FEATURE_POINTS)
+    moved: np.ndarray = (aligned[feat, :2] - neutral[feat, :2]) / max(eye_distance(neutral), 1e-6)
+    return moved.reshape(-1)
+
+
+def bounded_ridge(
+    a: np.ndarray, b: np.ndarray, ridge: float, upper: float = 1.0, sweeps: int = 40
+) -> np.ndarray:
+    """argmin |a w - b|^2 + ridge |w|^2 with 0 <= w <= upper, by coordinate descent (small sizes)."""
+    gram = a.T @ a + ridge * np.eye(a.shape[1])
+    rhs = a.T @ b
+    w = np.zeros(a.shape[1])
+    for _ in range(sweeps):
+        for k in range(len(w)):
+            rest = rhs[k] - gram[k] @ w + gram[k, k] * w[k]
+            w[k] = min(max(rest / gram[k, k], 0.0), upper)
+    return w
+
+
+@dataclass(frozen=True)
+class Reading:
+    """The estimate for one frame at media time `t`: weights in [0, 1], the pose when a face was seen."""
+
+    t: float
+    weights: Mapping[str, float]
+    pose: HeadPose | None
+    face: bool
+
+
+class ExpressionEstimator:
+    """Frames' landmarks (or None: no usable face) in, smoothed expression weights out."""
+
+    def __init__(
+        self,
+        basis: Basis | None = None,
+        calibration_s: float = 1.5,
+        ridge: float = 2e-4,
+        alpha: float = 0.5,
+        dead_zone: float = 0.08,
+        ease_s: float = 0.25,
+    ) -> None:
+        self.basis = basis or default_basis()
+        self.calibration_s = calibration_s
+        self.ridge = ridge
+        self.alpha = alpha
+        self.dead_zone = dead_zone
+        self.ease_s = ease_s
+        self.neutral: np.ndarray | None = None
+        self._calibrating: list[np.ndarray] = []
+        self._calibration_start: float | None = None
+        self._smooth = dict.fromkeys(EXPRESSIONS, 0.0)
+        self._last_t: float | None = None
+        self._cols = [self.basis.columns.index(c) for c in EXPRESSIONS]
+        self.frames = 0
+        self.faces = 0
+
+    def _calibrate(self, t: float, points: np.ndarray) -> None:
+        if self._calibration_start is None:
+            self._calibration_start = t
+        ref = self._calibrating[0] if self._calibrating else points
+        idx = list(RIGID_POINTS)
+        scale, rot, shift = similarity(points[idx], ref[idx])
+        self._calibrating.append(scale * points @ rot.T + shift)
+        if t - self._calibration_start >= self.calibration_s and len(self._calibrating) >= 3:
+            self.neutral = np.median(np.stack(self._calibrating), axis=0)
+            self._calibrating = []
+
+    def raw_weights(self, points: np.ndarray) -> dict[str, float]:
+        """The unsmoothed weights of one frame against the calibrated neutral face."""
+        assert self.neutral is not None
+        w = bounded_ridge(self.basis.matrix, displacement(points, self.neutral), self.ridge)
+        return {name: float(w[k]) for name, k in zip(EXPRESSIONS, self._cols, strict=True)}
+
+    def update(self, t: float, points: np.ndarray | None) -> Reading:
+        """The reading for a frame at media time `t` (frames in time order)."""
+        dt = 0.0 if self._last_t is None else max(0.0, t - self._last_t)
+        self._last_t = t
+        self.frames += 1
+        pose = None
+        if points is not None:
+            self.faces += 1
+            pose = head_pose(points, self.basis.canonical)
+            if self.neutral is None:
+                self._calibrate(t, points)
+        if points is None or self.neutral is None:
+            fade = math.exp(-dt / self.ease_s) if self.ease_s > 0 else 0.0
+            for name in EXPRESSIONS:
+                self._smooth[name] *= fade
+        else:
+            raw = self.raw_weights(points)
+            for name in EXPRESSIONS:
+                a = 1.0 if name == "blink" else self.alpha
+                self._smooth[name] += a * (raw[name] - self._smooth[name])
+        out = {n: (0.0 if v < self.dead_zone else min(v, 1.0)) for n, v in self._smooth.items()}
+        return Reading(t, out, pose, points is not None)
+
+
+def weights_table(readings: Sequence[Reading]) -> np.ndarray:
+    """(frames, expressions) weights of a run of readings."""
+    return np.array([[r.weights[n] for n in EXPRESSIONS] for r in readings], np.float64)
