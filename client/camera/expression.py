@@ -119,7 +119,7 @@ class ExpressionEstimator:
         ridge: float = 2e-4,
         alpha: float = 0.5,
         dead_zone: float = 0.08,
-        ease_s: float = 0.25,
+        ease_s: float = 0.15,
     ) -> None:
         self.basis = basis or default_basis()
         self.calibration_s = calibration_s

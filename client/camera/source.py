@@ -104,6 +104,8 @@ class CameraSource:
         #: (media time, pose) of every frame with a face, for whoever sends the head pose
         self.poses: deque[tuple[float, HeadPose]] = deque(maxlen=256)
         self.latest: Reading | None = None
+        #: (media time when taken, reading) of the last readings the call took: what was paced when
+        self.taken: deque[tuple[float, Reading]] = deque(maxlen=4096)
         #: called from the thread with (media time, yaw, pitch, roll) for every frame with a face
         #: (`SenderCore.head.put`); a lost face calls nothing, and the receiver eases the head back
         self.on_pose = on_pose
@@ -126,6 +128,7 @@ class CameraSource:
             return []
         self.latest = readings[-1]
         for r in readings:
+            self.taken.append((media_time, r))
             if r.pose is not None:
                 self.poses.append((r.t, r.pose))
         events = self.envelopes.update(readings)

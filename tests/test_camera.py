@@ -1,0 +1,353 @@
+"""The sender's camera: pacing, tracking our own rendered face, expressions, bad input, no pictures.
+
+Real parts throughout: MediaPipe's face mesh on frames of the project's own
+renderer (headless, Mesa EGL), videos written with PyAV standing in for a
+camera, a relay and a `lipsynch call` process for what goes on the wire.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import sys
+import time
+import wave
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lipsynch.client.camera import tracker as camera_tracker
+from lipsynch.client.camera.envelopes import CHANNELS, CameraExpressions
+from lipsynch.client.camera.expression import EXPRESSIONS, ExpressionEstimator, Reading
+from lipsynch.client.camera.pose import head_pose
+from lipsynch.common.expressions import expression_pose
+from lipsynch.common.head_pose import head_rotation
+from lipsynch.common.muscles import ARTICULATORS, JAW
+
+pytestmark = pytest.mark.skipif(not camera_tracker.available(), reason="needs the camera extra")
+
+FPS = 15.0
+SPEAKING = {JAW, "ILS", "ILI", "MENT", "OO", "LLS", *ARTICULATORS}
+
+
+def reading(t: float, **weights: float) -> Reading:
+    return Reading(t, {name: weights.get(name, 0.0) for name in EXPRESSIONS}, None, True)
+
+
+def intensity(points: tuple[tuple[float, float], ...], t: float) -> float:
+    if t < points[0][0] or t > points[-1][0]:
+        return 0.0
+    for (t0, v0), (t1, v1) in zip(points, points[1:], strict=False):
+        if t0 <= t <= t1:
+            return v0 + (v1 - v0) * (t - t0) / (t1 - t0)
+    return points[-1][1]
+
+
+# -- pure parts ---------------------------------------------------------------------------------
+
+
+def test_the_camera_never_drives_the_jaw_or_the_speaking_lips() -> None:
+    for outs in CHANNELS.values():
+        for name, _ in outs:
+            assert not set(expression_pose(name, 1.0)) & SPEAKING, name
+
+
+def test_envelopes_follow_the_signal_send_only_changes_and_ease_to_neutral() -> None:
+    env = CameraExpressions()
+    shown: dict[int, tuple[tuple[float, float], ...]] = {}
+    first: dict[int, float] = {}
+    sent = 0
+    for k in range(90):  # 3 s at 30 fps: nothing, a smile from 1 s to 2 s, nothing
+        t = k / 30
+        smile = 0.8 if 1.0 <= t < 2.0 else 0.0
+        for event in env.update([reading(t, smile=smile)]):
+            assert event.name == "smile"
+            sent += 1
+            # the receiver replaces the event: what it has not shown yet (0.2 s behind) stays in it
+            first.setdefault(event.seq, event.start)
+            assert event.start <= max(first[event.seq], t - 0.3)
+            shown[event.seq] = event.points
+        if 1.1 <= t < 1.95:
+            (points,) = shown.values()
+            assert intensity(points, t) == pytest.approx(0.8)
+    assert 5 <= sent <= 20  # a steady smile is refreshed, not re-sent every frame
+    assert not env.update([reading(3.5)])  # neutral stays unsent
+    # the camera stops during a smile: the face eases back to neutral on its own
+    env2 = CameraExpressions()
+    last = [e for k in range(10) for e in env2.update([reading(k / 30, smile=0.6)])][-1]
+    assert last.points[-1][1] == 0.0 and last.points[-1][0] - 9 / 30 < 1.0
+
+
+def test_head_pose_reads_a_turned_canonical_face() -> None:
+    canonical = ExpressionEstimator().basis.canonical
+    centre = canonical.mean(axis=0)
+    flip = np.array([1.0, -1.0, -1.0])  # image axes to the model's
+    for yaw, pitch, roll in ((20.0, 0.0, 0.0), (0.0, -12.0, 0.0), (0.0, 0.0, 15.0), (-15.0, 10.0, -8.0)):
+        rot = np.array(head_rotation(yaw, pitch, roll))
+        turned = ((canonical - centre) * flip) @ rot.T * flip + centre
+        got = head_pose(turned, canonical)
+        assert (got.yaw, got.pitch, got.roll) == pytest.approx((yaw, pitch, roll), abs=0.01)
+
+
+# -- our own rendered face ----------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def faces() -> dict[str, np.ndarray]:
+    """The default head at 640x480: neutral, smiling, eyes shut; two heads; a black frame."""
+    from lipsynch.client.face import FaceRenderer
+    from lipsynch.common.muscles import full_pose
+
+    with FaceRenderer(640, 480) as renderer:
+        out = {
+            "neutral": renderer.render(full_pose({})),
+            "smile": renderer.render(full_pose(expression_pose("smile", 0.9))),
+            "blink": renderer.render(full_pose(expression_pose("blink", 1.0))),
+        }
+    crop = out["neutral"][:, 160:480]
+    out["two"] = np.ascontiguousarray(np.concatenate([crop, crop], axis=1))
+    out["black"] = np.zeros_like(out["neutral"])
+    return out
+
+
+@pytest.fixture(scope="module")
+def tracker() -> Iterator[camera_tracker.FaceTracker]:
+    with camera_tracker.FaceTracker() as t:
+        yield t
+
+
+def shifted(img: np.ndarray, dx: int) -> np.ndarray:
+    """The frame with the head moved `dx` pixels right (the background's grey comes in)."""
+    out = np.empty_like(img)
+    out[:] = img[0, 0]
+    if dx < img.shape[1]:
+        out[:, dx:] = img[:, : img.shape[1] - dx]
+    return out
+
+
+def run(
+    estimator: ExpressionEstimator,
+    tracker: camera_tracker.FaceTracker,
+    frames: list[np.ndarray],
+    t0: float = 0.0,
+) -> list[Reading]:
+    return [estimator.update(t0 + k / FPS, tracker.track(f).points) for k, f in enumerate(frames)]
+
+
+def calibrated(
+    faces: dict[str, np.ndarray], tracker: camera_tracker.FaceTracker
+) -> tuple[ExpressionEstimator, float]:
+    estimator = ExpressionEstimator()
+    frames = [faces["neutral"]] * int(1.6 * FPS)
+    readings = run(estimator, tracker, frames)
+    assert estimator.neutral is not None
+    assert all(r.face for r in readings) and not any(any(r.weights.values()) for r in readings)
+    return estimator, len(frames) / FPS
+
+
+def test_our_rendered_face_is_tracked_and_its_smile_and_blink_found(
+    faces: dict[str, np.ndarray], tracker: camera_tracker.FaceTracker
+) -> None:
+    estimator, t = calibrated(faces, tracker)
+    smile = run(estimator, tracker, [faces["smile"]] * 8, t)
+    assert smile[-1].weights["smile"] > 0.6
+    assert all(v < 0.3 for name, v in smile[-1].weights.items() if name != "smile")
+    assert smile[-1].pose is not None and max(map(abs, (smile[-1].pose.yaw, smile[-1].pose.roll))) < 3
+    neutral = run(estimator, tracker, [faces["neutral"]] * 6, t + 8 / FPS)
+    assert max(neutral[-1].weights.values()) == 0.0
+    blink = run(estimator, tracker, [faces["blink"], faces["neutral"]], t + 14 / FPS)
+    assert blink[0].weights["blink"] > 0.6 and blink[1].weights["blink"] < 0.2
+
+
+def test_no_face_two_faces_a_face_leaving_and_black_frames_ease_to_neutral(
+    faces: dict[str, np.ndarray], tracker: camera_tracker.FaceTracker
+) -> None:
+    estimator, t = calibrated(faces, tracker)
+    for bad in ("two", "leaving", "black"):
+        run(estimator, tracker, [faces["neutral"]] * 2, t)  # the tracker finds the one face again
+        t += 2 / FPS
+        smiling = run(estimator, tracker, [faces["smile"]] * 6, t)
+        t += 6 / FPS
+        assert smiling[-1].weights["smile"] > 0.5
+        if bad == "leaving":
+            frames = [shifted(faces["smile"], 70 * k) for k in range(1, 11)]
+        else:
+            frames = [faces[bad]] * 10
+        readings = run(estimator, tracker, frames, t)
+        t += 10 / FPS
+        assert not readings[-1].face, bad
+        values = [r.weights["smile"] for r in readings if not r.face]
+        assert values[-1] == 0.0, bad  # back to neutral within half a second
+        assert all(b <= a for a, b in zip(values, values[1:], strict=False)), bad  # easing, not jumping
+
+
+def write_video(path: Path, frames: list[np.ndarray], fps: float) -> Path:
+    from lipsynch.client.video.mp4 import Mp4Writer
+
+    with Mp4Writer(path, fps=fps, width=frames[0].shape[1], height=frames[0].shape[0], audio_rate=None) as w:
+        for frame in frames:
+            w.write_frame(frame)
+    return path
+
+
+def test_a_5_fps_video_is_paced_on_the_media_clock_and_never_blocks_the_call(
+    faces: dict[str, np.ndarray], tmp_path: Path
+) -> None:
+    from lipsynch.client.camera.frames import FrameSpec
+    from lipsynch.client.camera.source import CameraSource
+
+    fps = 5.0  # a slow camera: the expression holds between its frames
+    frames = [faces["neutral"]] * 8 + [faces["smile"]] * 4 + [faces["black"]] * 4
+    video = write_video(tmp_path / "five.mp4", frames, fps)
+    said: list[str] = []
+    source = CameraSource(FrameSpec(video=video), on_state=said.append)
+    source.start()
+    try:
+        media, step, longest = 0.0, 0.02, 0.0
+        events = []
+        began = time.monotonic()
+        while media < len(frames) / fps + 0.3 and time.monotonic() - began < 60:
+            t0 = time.perf_counter()
+            events += source.advance(media)
+            longest = max(longest, time.perf_counter() - t0)
+            time.sleep(step / 2)  # the media clock runs at twice real time: the frames keep up
+            if source.stats.frames or source.stats.error:
+                media += step
+    finally:
+        source.close()
+    assert source.stats.error is None, said
+    assert longest < 0.01  # the sending loop only swaps a list
+    taken = list(source.taken)
+    assert len(taken) >= len(frames) - 3
+    for media_at, r in taken:
+        assert r.t <= media_at + 1e-6  # never tracked before its time on the call's clock
+    times = [r.t for _, r in taken]
+    assert all(
+        b - a == pytest.approx(1 / fps, abs=1e-3)
+        for a, b in zip(times, times[1:], strict=False)
+        if b - a < 0.3
+    )
+    smile = [e for e in events if e.name == "smile"]
+    assert smile and 1.6 - 0.05 <= smile[0].points[1][0] <= 2.4
+    assert smile[-1].points[-1][1] == 0.0  # the black frames took it back to neutral
+    assert any("ended" in line for line in said)
+
+
+def test_a_missing_camera_is_said_and_the_call_goes_on() -> None:
+    from lipsynch.client.camera.frames import FrameSpec
+    from lipsynch.client.camera.source import CameraSource
+
+    said: list[str] = []
+    source = CameraSource(FrameSpec(device="/dev/video-nonexistent"), on_state=said.append)
+    source.start()
+    deadline = time.monotonic() + 60
+    while source.running and time.monotonic() < deadline:
+        assert source.advance(0.1) == []
+        time.sleep(0.05)
+    source.close()
+    assert (
+        source.stats.error is not None
+        and "cannot open the camera /dev/video-nonexistent" in source.stats.error
+    )
+    assert said and said[0].endswith("the call goes on from the voice")
+
+
+def short_speech(path: Path, seconds: float) -> Path:
+    from lipsynch.client.audio.files import read_audio_file
+
+    clip = (
+        Path(__file__).resolve().parents[1]
+        / "client"
+        / "data"
+        / "sense_and_sensibility_01_austen_64kb-0920.wav"
+    )
+    samples = read_audio_file(clip)[: int(seconds * 16000)]
+    with wave.open(str(path), "wb") as w:
+        w.setnchannels(1)
+        w.setsampwidth(2)
+        w.setframerate(16000)
+        w.writeframes(samples.astype("<i2").tobytes())
+    return path
+
+
+#: What may reach the peer from a caller with a camera: parameters, never a picture.
+PARAMETER_MESSAGES = {
+    "welcome",
+    "peer_joined",
+    "peer_left",
+    "audio",
+    "fu",
+    "fus",
+    "expr",
+    "head",
+    "ping",
+    "bye",
+}
+
+
+async def test_a_call_with_a_video_sends_its_smile_and_no_image_bytes(
+    faces: dict[str, np.ndarray], tmp_path: Path
+) -> None:
+    """Party A calls with `--video`; party B is a bare websocket that keeps every frame the relay
+    forwards."""
+    import websockets
+
+    from lipsynch.common import wire
+    from lipsynch.server.config import ServerConfig
+    from lipsynch.server.relay import RelayServer
+
+    seconds = 3.2
+    audio = short_speech(tmp_path / "a.wav", seconds)
+    frames = [faces["neutral"]] * int(1.8 * FPS) + [faces["smile"]] * int((seconds - 1.8) * FPS)
+    video = write_video(tmp_path / "a.mp4", frames, FPS)
+    async with RelayServer(ServerConfig(host="127.0.0.1", port=0)) as server:
+        token = server.token_for("cam")
+        party_a = await asyncio.create_subprocess_exec(
+            *[sys.executable, "-m", "lipsynch.client.cli", "call", "--server", server.url, "--room=cam"],
+            *[f"--token={token}", "--party", "A", "--audio", str(audio), "--video", str(video)],
+            *["--headless", "--wait-peer", "60", "--no-auto-expressions"],
+            stdin=asyncio.subprocess.DEVNULL,
+            stdout=asyncio.subprocess.DEVNULL,
+            stderr=asyncio.subprocess.PIPE,
+        )
+        received: list[bytes] = []
+        async with websockets.connect(server.url) as ws:
+            await ws.send(
+                wire.encode(wire.Hello("cam", token, "B", capabilities=("audio:opus", "fu", "expr")))
+            )
+            ended = asyncio.create_task(party_a.wait())
+            while not ended.done():
+                recv = asyncio.create_task(ws.recv())
+                done, _ = await asyncio.wait({recv, ended}, timeout=90, return_when=asyncio.FIRST_COMPLETED)
+                assert done, "party A neither sent nor ended within 90 s"
+                if recv in done:
+                    data = recv.result()
+                    assert isinstance(data, bytes)
+                    received.append(data)
+                else:
+                    recv.cancel()
+        assert party_a.stderr is not None
+        said = (await party_a.stderr.read()).decode()
+    assert party_a.returncode == 0, said
+    assert "landmarks only; no picture is sent" in said
+    kinds: dict[str, int] = {}
+    exprs: list[wire.Expr] = []
+    for data in received:
+        msg = wire.parse(data)
+        kinds[msg.TYPE] = kinds.get(msg.TYPE, 0) + 1
+        assert msg.TYPE in PARAMETER_MESSAGES, msg.TYPE
+        assert len(data) < 400, (msg.TYPE, len(data))  # a 640x480 frame is 900 kB raw, kilobytes coded
+        if msg.TYPE != "audio":  # (Opus packets are noise-like: any three bytes turn up at times)
+            for magic in (b"\x89PNG", b"\xff\xd8\xff", b"ftyp", b"\x00\x00\x01\xb6"):
+                assert magic not in data
+        if isinstance(msg, wire.Expr):
+            exprs.append(msg)
+    assert kinds.get("audio", 0) > 100
+    smiles = [m for m in exprs if m.name == "smile"]
+    assert smiles, kinds
+    peak = max(v for m in smiles for _, v in m.points)
+    assert peak > 0.5
+    first = min(t for m in smiles for t, v in m.points if v > 0.3)
+    assert 1.8 - 0.1 <= first <= 2.5  # where the video smiled, on the audio's clock
+    assert not any(m.name in SPEAKING for m in exprs)
