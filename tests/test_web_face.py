@@ -59,6 +59,11 @@ POSES: dict[str, Pose] = {
     "blink": combine(rest_pose(), [expression_pose("blink", 1.0)]),
     "AW+smile": combine(fu_pose("AW"), [expression_pose("smile", 0.6)]),
 }
+#: Poses with the head turned (`common.head_pose`): the page turns it as the Python renderer does.
+HEAD_POSES: dict[str, Pose] = {
+    "AA yaw+25": {**fu_pose("AA"), "head_yaw": 25.0},
+    "smile pitch-15 roll+10": {**POSES["smile"], "head_pitch": -15.0, "head_roll": 10.0},
+}
 
 
 @pytest.fixture(scope="module")
@@ -185,12 +190,12 @@ def test_browser_deformation_equals_the_model(face_page: tuple[Any, dict[str, An
     assert float(np.abs(positions - expected).max()) < 1e-5
 
 
-@pytest.mark.parametrize("name", list(POSES))
+@pytest.mark.parametrize("name", [*POSES, *HEAD_POSES])
 def test_browser_image_matches_the_python_renderer(
     face_page: tuple[Any, dict[str, Any]], python_renderer: FaceRenderer, name: str, tmp_path: Path
 ) -> None:
     page, _ = face_page
-    pose = POSES[name]
+    pose = {**POSES, **HEAD_POSES}[name]
     web = capture(page, pose)
     python = python_renderer.render(pose)
     mean, outliers = compare(web, python)

@@ -15,8 +15,10 @@ import moderngl
 import numpy as np
 
 from lipsynch.common.errors import DeviceError, InvalidInput
+from lipsynch.common.head_pose import without_head
 
 from .camera import Camera
+from .head_turn import head_matrix
 from .model import FaceModel
 from .reduced import MIN_SCALE, ReducedDraw
 from .scene import FaceScene
@@ -95,11 +97,14 @@ class FaceRenderer:
 
         Drawn at a reduced `scale`, the frame is stretched to the full size,
         or with ``stretch=False`` returned as drawn (smaller), for a caller
-        that scales while it encodes.
+        that scales while it encodes. The head turns as the pose's
+        `common.head_pose.HEAD_KEYS` say (`head_turn`).
         """
-        key = tuple(sorted(pose.items()))
+        self.scene.head = head_matrix(pose)
+        muscles = without_head(pose)
+        key = tuple(sorted(muscles.items()))
         if key != self._last_key:  # a held pose (silence, a long vowel) is deformed once
-            positions = self.model.deform(pose)
+            positions = self.model.deform(muscles)
             self._last_mesh = (positions, self.model.normals(positions))
             self._last_key = key
         assert self._last_mesh is not None

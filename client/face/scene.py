@@ -15,6 +15,7 @@ import moderngl
 import numpy as np
 
 from .camera import Camera
+from .head_turn import head_pivot, head_weights
 from .mesh import BACK_SKIP_DEGREES
 from .model import FaceModel
 from .texture import face_texture
@@ -55,12 +56,17 @@ class FaceScene:
         static = np.hstack([mesh.uvs, mesh.material]).astype("f4")
         self.static = ctx.buffer(static.tobytes())
         self.indices = ctx.buffer(mesh.triangles.astype("i4").tobytes())
+        self.head_weight = ctx.buffer(head_weights(mesh, model.rest_positions).astype("f4").tobytes())
+        self.head_pivot = head_pivot(model.jaw_pivot)
+        #: the head's rotation (3x3) for the next draws, None facing the camera (`head_turn`)
+        self.head: np.ndarray | None = None
         self.vao = ctx.vertex_array(
             self.program,
             [
                 (self.positions, "3f", "in_position"),
                 (self.normals, "3f", "in_normal"),
                 (self.static, "2f 2f", "in_uv", "in_material"),
+                (self.head_weight, "1f", "in_head"),
             ],
             index_buffer=self.indices,
             index_element_size=4,
@@ -107,6 +113,10 @@ class FaceScene:
         uniform(self.program, "u_view_projection").write(vp.T.astype("f4").tobytes())
         uniform(self.program, "u_eye").value = tuple(float(v) for v in camera.eye())
         uniform(self.program, "u_key_dir").value = KEY_LIGHT_DIR
+        head = self.head
+        uniform(self.program, "u_head").write((np.eye(3) if head is None else head).T.astype("f4").tobytes())
+        uniform(self.program, "u_head_pivot").value = tuple(float(v) for v in self.head_pivot)
+        uniform(self.program, "u_head_on").value = 0.0 if head is None else 1.0
         assert self.texture is not None
         self.texture.use(0)
         uniform(self.program, "u_texture").value = 0
@@ -116,6 +126,8 @@ class FaceScene:
         # from near the front, the backward-facing triangles would all be culled: skip them early
         ahead = camera.eye() - np.asarray(camera.target)
         ahead /= np.linalg.norm(ahead)
+        if head is not None:  # the camera as the turned head sees it
+            ahead = head.T @ ahead
         frontal = self.skip_hidden_back and ahead[2] > math.cos(math.radians(BACK_SKIP_DEGREES))
         self.vao.render(moderngl.TRIANGLES, vertices=3 * (mesh.front_closed_triangles if frontal else closed))
         ctx.disable(moderngl.CULL_FACE)
@@ -135,6 +147,7 @@ class FaceScene:
             self.normals,
             self.static,
             self.indices,
+            self.head_weight,
             self.program,
             self.background,
             self.texture,

@@ -44,6 +44,7 @@ from lipsynch.common.muscles import (
 
 from . import anatomy as A
 from .camera import Camera
+from .head_turn import head_pivot, head_weights
 from .mesh import BACK_SKIP_DEGREES
 from .model import FaceModel
 from .scene import KEY_LIGHT_DIR, load_shader
@@ -116,6 +117,7 @@ def build(model: FaceModel | None = None, texture: np.ndarray | None = None) -> 
         ("lid_indices", lids.astype("<i4"), "delta"),
         ("lid_eyes", mesh.eye_index[lids].astype("<i4"), "delta"),
         ("lid_turns", np.radians(mesh.blink_turn[lids]).astype("<f4"), "planes"),
+        ("head_weights", head_weights(mesh, rest).astype("<f4"), "planes"),
     ]
     layout: dict[str, Any] = {}
     chunks: list[bytes] = []
@@ -163,6 +165,7 @@ def build(model: FaceModel | None = None, texture: np.ndarray | None = None) -> 
         "fields": [
             {"name": f.name, "count": int(f.indices.size), "additive": f.name in ARTICULATORS} for f in fields
         ],
+        "head": {"pivot": [float(v) for v in head_pivot(pivot)]},
         "eye_centres": [[float(v) for v in c] for c in model.landmarks.eye_centres],
         "camera": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(camera).items()},
         "light": {"key_dir": list(KEY_LIGHT_DIR)},

@@ -20,8 +20,10 @@ import moderngl
 import numpy as np
 
 from lipsynch.common.errors import DeviceError
+from lipsynch.common.head_pose import without_head
 
 from .camera import Camera
+from .head_turn import head_matrix
 from .model import FaceModel
 from .reduced import ReducedDraw
 from .scene import FaceScene
@@ -149,8 +151,9 @@ class FaceWindow:
         return int(w), int(h)
 
     def show(self, pose: Mapping[str, float]) -> None:
-        """Pose the face, draw it, present the frame and process window events."""
-        positions = self.model.deform(pose)
+        """Pose the face (and turn its head: `head_turn`), draw it, present the frame, process events."""
+        self.scene.head = head_matrix(pose)
+        positions = self.model.deform(without_head(pose))
         self.draw_positions(positions, self.model.normals(positions))
 
     def draw_positions(self, positions: np.ndarray, normals: np.ndarray, read: bool = False) -> np.ndarray:

@@ -49,6 +49,7 @@ class ReceiverStats:
     audio: int = 0
     fus: int = 0
     expressions: int = 0
+    head_poses: int = 0
     probes: int = 0
     peer_left: str | None = None
     peer_joined: int = 0
@@ -202,6 +203,12 @@ class ReceiverCore:
         return []
 
     @on_message.register
+    def _head(self, msg: wire.HeadPose, arrival: float) -> list[Report]:
+        self.stats.head_poses += 1
+        self.playout.on_head(msg.samples, arrival)
+        return []
+
+    @on_message.register
     def _ping(self, msg: wire.Ping, arrival: float) -> list[Report]:
         self.stats.probes += 1
         self._probe(msg.stamps)
@@ -290,4 +297,5 @@ class ReceiverCore:
         return self.jitter.depth == 0
 
     def pose_for(self, media_time: float) -> Pose:
-        return self.scheduler.pose(media_time)
+        """The muscles, and the head once the peer has sent one (`ReceiverPlayout.pose_at`)."""
+        return self.playout.pose_at(media_time)

@@ -1,8 +1,10 @@
 """One received stream kept in step: jitter buffer, Opus decoder, audio clock and scheduler.
 
 `ReceiverPlayout` is what a call's receiving side (or the simulation) drives:
-it is handed arrivals (`on_audio`, `on_fu`, `on_expression`) and asked for
-the pose to show now (`pose()`). It owns the one rule that ties the audio to
+it is handed arrivals (`on_audio`, `on_fu`, `on_expression`, `on_head`) and
+asked for the pose to show now (`pose()`): the muscles from the scheduler and,
+once the peer has sent one, its head pose (`head_track`) under
+`common.head_pose.HEAD_KEYS`, for the same media time. It owns the one rule that ties the audio to
 the face: the audio buffer's delay never goes below what the scheduler's
 look-ahead needs (``scheduler.playout_delay - frame``: the scheduler counts
 from capture, the buffer from the arrival of a complete frame), nor below
@@ -18,7 +20,7 @@ arrival, so frames due before it are pulled first.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import Protocol
 
 import numpy as np
@@ -28,7 +30,9 @@ from lipsynch.client.media.clock import PlayedFrame, VirtualAudioClock
 from lipsynch.client.media.jitter import AudioPacket, JitterBuffer
 from lipsynch.client.media.opus import FRAME_DURATION, OpusDecoder
 from lipsynch.common.events import ExpressionEvent, FuEvent
+from lipsynch.common.head_pose import HEAD_KEYS, Sample
 
+from .head_track import HeadPoseTrack
 from .scheduler import LookAheadScheduler
 
 AudioSink = Callable[[PlayedFrame, npt.NDArray[np.int16]], None]
@@ -62,6 +66,7 @@ class ReceiverPlayout:
         self.audio_floor = self.jitter_buffer.min_delay
         self.decoder: AudioDecoder = decoder if decoder is not None else OpusDecoder()
         self.on_audio = on_audio
+        self.head = HeadPoseTrack()
         self.clock = VirtualAudioClock(
             self.jitter_buffer, now, frame_duration=frame_duration, start=start, on_frame=self._played
         )
@@ -97,6 +102,10 @@ class ReceiverPlayout:
         self.clock.advance(arrival)
         self.scheduler.add_expression(event, arrival)
 
+    def on_head(self, samples: Iterable[Sample], arrival: float) -> None:
+        self.clock.advance(arrival)
+        self.head.add(samples)
+
     # -- output ------------------------------------------------------------------
 
     def advance(self, until: float | None = None) -> list[PlayedFrame]:
@@ -108,7 +117,14 @@ class ReceiverPlayout:
 
     def pose(self) -> dict[str, float]:
         """The pose for the media time reaching the speaker now."""
-        return self.scheduler.pose(self.clock.media_time())
+        return self.pose_at(self.clock.media_time())
+
+    def pose_at(self, media_time: float) -> dict[str, float]:
+        """The muscles for `media_time`, and the head once the peer has sent one."""
+        pose = self.scheduler.pose(media_time)
+        if self.head.active:
+            pose.update(zip(HEAD_KEYS, self.head.at(media_time), strict=True))
+        return pose
 
     @property
     def playout_delay(self) -> float:

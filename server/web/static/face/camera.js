@@ -27,10 +27,12 @@ export class Camera {
   }
 
   // Is the camera within `degrees` of straight ahead (+z)? Then the backward-facing triangles can be skipped.
-  isFrontal(degrees) {
+  // With `head` (a row-major 3x3 turn of the head, head.js), whether it is near the turned head's front.
+  isFrontal(degrees, head = null) {
     const e = this.eye();
     const ahead = normalize([e[0] - this.target[0], e[1] - this.target[1], e[2] - this.target[2]]);
-    return ahead[2] > Math.cos(degrees * DEG);
+    const z = head ? head[2] * ahead[0] + head[5] * ahead[1] + head[8] * ahead[2] : ahead[2];
+    return z > Math.cos(degrees * DEG);
   }
 
   // projection(aspect) @ view(), column-major, as uniformMatrix4fv takes it.

@@ -9,6 +9,7 @@
 //   face.info();                                       // { renderer, vertices, triangles }
 
 import { Camera } from "./camera.js";
+import { splitHead } from "./head.js";
 import { loadDescription, loadModel } from "./model.js";
 
 const GL_FEATURES = "WebGL2 is not available in this browser (the face needs it: is WebGL or hardware acceleration turned off?)";
@@ -77,6 +78,9 @@ export async function createFace(canvas, { baseUrl = "./face/" } = {}) {
       eye: gl.getUniformLocation(faceProgram, "u_eye"),
       keyDir: gl.getUniformLocation(faceProgram, "u_key_dir"),
       texture: gl.getUniformLocation(faceProgram, "u_texture"),
+      head: gl.getUniformLocation(faceProgram, "u_head"),
+      headPivot: gl.getUniformLocation(faceProgram, "u_head_pivot"),
+      headOn: gl.getUniformLocation(faceProgram, "u_head_on"),
     };
     const vao = gl.createVertexArray();
     gl.bindVertexArray(vao);
@@ -95,6 +99,7 @@ export async function createFace(canvas, { baseUrl = "./face/" } = {}) {
     const normalBuffer = attribute("in_normal", 3, model.restNormals, gl.DYNAMIC_DRAW);
     attribute("in_uv", 2, model.uvs, gl.STATIC_DRAW);
     attribute("in_material", 2, model.material, gl.STATIC_DRAW);
+    attribute("in_head", 1, model.headWeights, gl.STATIC_DRAW);
     gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, gl.createBuffer());
     gl.bufferData(gl.ELEMENT_ARRAY_BUFFER, indices, gl.STATIC_DRAW);
     gl.bindVertexArray(null);
@@ -135,9 +140,10 @@ export async function createFace(canvas, { baseUrl = "./face/" } = {}) {
     if (lost) return;  // nothing can be drawn until the context is restored
     const { faceProgram, backgroundProgram, uniforms, vao, positionBuffer, normalBuffer, backgroundVao, texture } =
       objects;
-    const key = poseKey(pose);
+    const { muscles, head } = splitHead(pose);  // the head turns in the vertex shader (head.js)
+    const key = poseKey(muscles);
     if (key !== lastKey) {  // a held pose (silence, a long vowel) is deformed once
-      const positions = model.deform(pose);
+      const positions = model.deform(muscles);
       const normals = model.computeNormals(positions);
       gl.bindBuffer(gl.ARRAY_BUFFER, positionBuffer);
       gl.bufferSubData(gl.ARRAY_BUFFER, 0, positions);
@@ -159,6 +165,9 @@ export async function createFace(canvas, { baseUrl = "./face/" } = {}) {
     gl.uniformMatrix4fv(uniforms.viewProjection, false, camera.viewProjection(width / height));
     gl.uniform3fv(uniforms.eye, new Float32Array(camera.eye()));
     gl.uniform3fv(uniforms.keyDir, keyDir);
+    gl.uniformMatrix3fv(uniforms.head, true, new Float32Array(head ?? [1, 0, 0, 0, 1, 0, 0, 0, 1]));
+    gl.uniform3fv(uniforms.headPivot, new Float32Array(model.headPivot));
+    gl.uniform1f(uniforms.headOn, head ? 1 : 0);
     gl.activeTexture(gl.TEXTURE0);
     gl.bindTexture(gl.TEXTURE_2D, texture);
     gl.uniform1i(uniforms.texture, 0);
@@ -166,7 +175,7 @@ export async function createFace(canvas, { baseUrl = "./face/" } = {}) {
     // closed parts with back faces culled (from near the front, the backward-facing ones are skipped
     // outright), then the open parts (lids, mouth) from both sides
     const closed = draw.closed_triangles;
-    const front = camera.isFrontal(draw.back_skip_degrees) ? draw.front_closed_triangles : closed;
+    const front = camera.isFrontal(draw.back_skip_degrees, head) ? draw.front_closed_triangles : closed;
     gl.enable(gl.CULL_FACE);
     gl.cullFace(gl.BACK);
     gl.frontFace(gl.CCW);

@@ -73,6 +73,9 @@ export class FaceModel {
     this.restNormals = arrays.normals;
     this.uvs = arrays.uvs;
     this.material = arrays.material;
+    // how much each vertex follows the head's turn, and the point on the neck it turns about
+    this.headWeights = arrays.head_weights;
+    this.headPivot = description.head.pivot;
     this.triangles = arrays.triangles;
     const pose = description.pose;
     this.parameters = new Set(pose.parameters);
