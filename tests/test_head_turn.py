@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy import ndimage
 
 from lipsynch.client.face import FaceModel, FaceRenderer, FaceWindow
 from lipsynch.client.media.clock import ManualClock
@@ -80,9 +79,20 @@ def renderer() -> FaceRenderer:
 def _lips(rgb: np.ndarray) -> tuple[float, float, float]:
     """The lips' centre (x, y pixels) and the tilt of their long axis (degrees, counter-clockwise)."""
     r, g, b = (rgb[..., i].astype(int) for i in range(3))
-    blobs, count = ndimage.label((r - g > 55) & (r > 120) & (b > 60))  # pink: lips, cheeks, ears
-    assert count > 0
-    ys, xs = np.nonzero(blobs == 1 + int(np.argmax(np.bincount(blobs.ravel())[1:])))  # the lips
+    pink = {(int(y), int(x)) for y, x in zip(*np.nonzero((r - g > 55) & (r > 120) & (b > 60)), strict=True)}
+    blobs: list[list[tuple[int, int]]] = []  # pink: the lips, and a little of the cheeks and ears
+    while pink:
+        todo, blob = [pink.pop()], []
+        while todo:
+            y, x = todo.pop()
+            blob.append((y, x))
+            for n in ((y + 1, x), (y - 1, x), (y, x + 1), (y, x - 1)):
+                if n in pink:
+                    pink.remove(n)
+                    todo.append(n)
+        blobs.append(blob)
+    lips = np.array(max(blobs, key=len))
+    ys, xs = lips[:, 0], lips[:, 1]
     assert len(xs) > 30
     cov = np.cov(np.vstack([xs, ys]))
     evals, evecs = np.linalg.eigh(cov)
