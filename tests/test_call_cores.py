@@ -154,3 +154,23 @@ def test_an_fu_revised_within_a_batch_travels_once_as_it_is_now() -> None:
     receiver.on_message(msg, 0.1)
     assert [(e.fu, e.start, e.revision) for e in receiver.fu_latest.values()] == [("UW", 0.01, 0)]
     assert len(msg.records) == 3 + 3  # SYNC and one NEW, no revision
+
+
+def test_a_muted_peer_rests_its_mouth_from_the_mute_until_the_unmute() -> None:
+    from lipsynch.client.receiver.core import PeerMuted
+    from lipsynch.common.muscles import JAW, rest_pose
+
+    receiver = ReceiverCore(LatencyLog(), now=ManualClock(0.0), wall_offset=0.0)
+    for msg in (wire.Fu(0, 0, "AA", 0.0), wire.Fu(1, 0, "AA", 1.0)):
+        receiver.on_message(msg, 0.0)
+    closed = rest_pose()[JAW]
+    assert receiver.pose_for(0.1)[JAW] > closed + 1  # the open vowel before the mute
+    reports = receiver.on_message(wire.parse(wire.encode(wire.Mute(True, 0.2))), 0.0)
+    assert reports == [PeerMuted(True, 0.2)] and receiver.peer_mute.muted
+    for media in (0.19, 0.2, 0.6):  # a frame's slack before it: the clock holds where the stream stopped
+        assert receiver.pose_for(media)[JAW] == closed
+    receiver.on_message(wire.Mute(False, 1.0), 0.0)
+    assert not receiver.peer_mute.muted
+    assert receiver.pose_for(1.05)[JAW] > closed + 1  # speaking again after the unmute
+    receiver.on_message(wire.PeerLeft("bye"), 0.0)
+    assert receiver.peer_mute.spans == []

@@ -44,6 +44,7 @@ from lipsynch.client.receiver.core import (
     FaceChunkArrived,
     PeerArrived,
     PeerGone,
+    PeerMuted,
     ReceiverCore,
     Reply,
     Report,
@@ -249,6 +250,8 @@ class Participant:
                 if self.sender is not None:  # a peer that (re)joined knows nothing of earlier FUs
                     self.sender.restart_stream()
             case PeerGone(reason):
+                self.on_state(f"peer left ({reason})")
+                self._mark(None)
                 self._peer_present.clear()
                 self.result.peer_left = reason
                 self._peer_left_at = arrival
@@ -260,6 +263,11 @@ class Participant:
                     self._face_tasks.add(
                         asyncio.create_task(self._default_head_once_played(self._face_epoch))
                     )
+            case PeerMuted(muted, media_time):
+                # said as the window's title says it (the recording shows the closed mouth only)
+                said = "muted" if muted else "unmuted"
+                self.on_state(f"peer {said} its microphone (at {media_time:.2f} s)")
+                self._mark("microphone muted" if muted else None)
             case FaceChunkArrived(chunk):
                 self._face_chunk(chunk)
             case ServerError(code, reason):
@@ -363,6 +371,11 @@ class Participant:
         for task in self._face_tasks:
             task.cancel()
         self.receiver.jitter.release_start()
+
+    def _mark(self, mark: str | None) -> None:
+        setter = getattr(self.sink, "set_mark", None)
+        if setter is not None:
+            setter(mark)
 
     def _show_peer_face(self, face: PeerFace | None) -> None:
         self.peer_face = face
@@ -475,6 +488,7 @@ class Participant:
                 last_audio is not None
                 and self.link.connected
                 and self._peer_present.is_set()
+                and not core.peer_mute.muted  # silent on purpose: the call goes on
                 and self.now() - last_audio > self.options.idle_end
             )
             nobody = last_audio is None and self.source is not None

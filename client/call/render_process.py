@@ -14,7 +14,8 @@ measures when a frame was ready), ``show`` (write or present a frame drawn
 earlier), ``audio`` (heard PCM, for the recording), ``face_data`` (the
 peer's `.face` bytes: built here, beside the drawing, and shown from the
 frame after; answered with ``face_ready``), ``face`` (a built face, or None:
-the default head), ``scale`` (the drawing's size), ``close``. A window's
+the default head), ``scale`` (the drawing's size), ``mark`` (a mark about the
+peer, "microphone muted": a window's title shows it), ``close``. A window's
 keys and its close button travel back as messages. The parent's
 `ProcessSink` has the `FrameSink` interface, so the playout is unchanged.
 
@@ -221,6 +222,9 @@ def _child(conn: Connection, spec: SinkSpec) -> None:
                 writes.put((sink.show, frames[arg]))
             elif op == "audio":
                 writes.put((sink.audio, np.frombuffer(arg, dtype=np.int16)))
+            elif op == "mark":  # a mark about the peer: a window shows it in its title
+                if hasattr(sink, "set_mark"):
+                    sink.set_mark(arg)
             elif op == "scale":  # draw at this share of each side from the next frame
                 sink.set_render_scale(arg)
             elif op == "face_data":  # the peer's .face bytes: built beside the drawing
@@ -346,6 +350,10 @@ class ProcessSink:
     def set_render_scale(self, scale: float) -> None:
         """Draw at `scale` of each side from the next frame (`face.reduced`)."""
         self._send("scale", float(scale))
+
+    def set_mark(self, mark: str | None) -> None:
+        """A mark about the peer ("microphone muted"), or None: a window's title shows it."""
+        self._send("mark", mark)
 
     def set_face(self, face: PeerFace | None) -> None:
         """Show the peer's own face (a `PeerFace`, pickled across) or the default head, from the next

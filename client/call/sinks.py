@@ -148,6 +148,8 @@ class WindowSink:
         self._window: Window | None = None
         self._pending_face: list[PeerFace | None] = []
         self._scale = 1.0
+        self._mark: str | None = None
+        self._mark_shown: str | None = None
 
     def set_render_scale(self, scale: float) -> None:
         """Draw at `scale` of each side from the next frame, stretched over the window."""
@@ -157,12 +159,19 @@ class WindowSink:
         """Show the peer's own face (a `PeerFace`), or None for the default head, from the next frame."""
         self._pending_face.append(face)
 
+    def set_mark(self, mark: str | None) -> None:
+        """A mark about the peer (e.g. "microphone muted") in the window's title, from the next frame."""
+        self._mark = mark
+
     def _open(self) -> Window:
         if self._window is None:
             from lipsynch.client.face.window import FaceWindow
 
             self._window = FaceWindow(self.width, self.height, title=self.title)
         window = self._window
+        if self._mark != self._mark_shown and hasattr(window, "set_title"):
+            window.set_title(self.title if self._mark is None else f"{self.title} - {self._mark}")
+            self._mark_shown = self._mark
         if self._pending_face:
             face = self._pending_face.pop()
             self._pending_face.clear()

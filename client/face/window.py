@@ -133,6 +133,9 @@ class FaceWindow:
     def _on_scroll(self, window: object, dx: float, dy: float) -> None:
         self.camera = self.camera.zoom(0.9**dy)
 
+    def set_title(self, title: str) -> None:
+        glfw.set_window_title(self._window, title)
+
     def poll_expression_keys(self) -> list[str]:
         """The expressions asked for (keys 1-6) since the last call, oldest first."""
         out = list(self._keys)

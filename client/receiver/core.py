@@ -91,6 +91,14 @@ class PeerGone:
 
 
 @dataclass(frozen=True)
+class PeerMuted:
+    """The peer muted (or unmuted) its microphone from `media_time` on."""
+
+    muted: bool
+    media_time: float
+
+
+@dataclass(frozen=True)
 class FaceChunkArrived:
     """A chunk of the peer's face model."""
 
@@ -105,7 +113,37 @@ class ServerError:
     reason: str
 
 
-Report: TypeAlias = Reply | Welcomed | PeerArrived | PeerGone | FaceChunkArrived | ServerError
+Report: TypeAlias = Reply | Welcomed | PeerArrived | PeerGone | PeerMuted | FaceChunkArrived | ServerError
+
+
+class PeerMute:
+    """When the peer's microphone was muted, in its media time: the mouth rests closed over those spans.
+
+    The peer's stream stops where it muted, so the audio clock holds there; a
+    frame's slack covers a clock read between two frames.
+    """
+
+    def __init__(self) -> None:
+        self.spans: list[tuple[float, float | None]] = []
+
+    @property
+    def muted(self) -> bool:
+        return bool(self.spans) and self.spans[-1][1] is None
+
+    def set(self, muted: bool, media_time: float) -> None:
+        if muted and not self.muted:
+            self.spans.append((media_time, None))
+        elif not muted and self.muted:
+            self.spans[-1] = (self.spans[-1][0], media_time)
+        del self.spans[:-16]
+
+    def covers(self, media_time: float) -> bool:
+        return any(
+            media_time >= start - FRAME and (end is None or media_time < end) for start, end in self.spans
+        )
+
+    def clear(self) -> None:
+        self.spans.clear()
 
 
 class ReceiverCore:
@@ -144,6 +182,7 @@ class ReceiverCore:
         #: pacing time the peer's last audio packet arrived (None: none yet)
         self.last_audio_arrival: float | None = None
         self._fu_waiting: list[tuple[float, float]] = []  # (start, arrival) until heard
+        self.peer_mute = PeerMute()
 
     @property
     def jitter(self) -> JitterBuffer:
@@ -226,12 +265,19 @@ class ReceiverCore:
     def _peer_joined(self, msg: wire.PeerJoined, arrival: float) -> list[Report]:
         self.stats.peer_joined += 1
         self.stats.peer_left = None
+        self.peer_mute.clear()
         return [PeerArrived(msg.party_id)]
 
     @on_message.register
     def _peer_left(self, msg: wire.PeerLeft, arrival: float) -> list[Report]:
         self.stats.peer_left = msg.reason
+        self.peer_mute.clear()
         return [PeerGone(msg.reason)]
+
+    @on_message.register
+    def _mute(self, msg: wire.Mute, arrival: float) -> list[Report]:
+        self.peer_mute.set(msg.muted, msg.media_time)
+        return [PeerMuted(msg.muted, msg.media_time)]
 
     @on_message.register
     def _face_chunk(self, msg: wire.FaceChunk, arrival: float) -> list[Report]:
@@ -297,5 +343,8 @@ class ReceiverCore:
         return self.jitter.depth == 0
 
     def pose_for(self, media_time: float) -> Pose:
-        """The muscles, and the head once the peer has sent one (`ReceiverPlayout.pose_at`)."""
-        return self.playout.pose_at(media_time)
+        """The pose to show for `media_time`: while the peer's microphone is muted, the mouth at rest."""
+        pose = self.playout.pose_at(media_time)  # the muscles, and the head once the peer sent one
+        if self.peer_mute.covers(media_time):
+            return pose | self.scheduler.at_rest(media_time)  # the head still turns
+        return pose

@@ -320,6 +320,10 @@ class LookAheadScheduler:
         self._last_mouth = mouth
         return combine(mouth, self._expression_overlays(t))
 
+    def at_rest(self, t: float) -> dict[str, float]:
+        """The mouth at rest with the expressions of `t` (a muted peer's face)."""
+        return combine(rest_pose(), self._expression_overlays(t))
+
     def _start_correction(self, t0: float) -> None:
         new = self._ideal(t0)
         residual = {k: self._last_mouth[k] - new[k] for k in PARAMETERS}
