@@ -13,6 +13,19 @@ export function wallNow() { return (performance.timeOrigin + performance.now()) 
 
 export class MicrophoneError extends Error {}
 
+const CONSTRAINTS = { channelCount: 1, echoCancellation: false, noiseSuppression: false, autoGainControl: false };
+
+async function openMicrophone(deviceId) {
+  if (!navigator.mediaDevices || !navigator.mediaDevices.getUserMedia) throw new MicrophoneError("this page cannot use a microphone here (it needs https:// or localhost)");
+  try {
+    return await navigator.mediaDevices.getUserMedia({ audio: deviceId ? { ...CONSTRAINTS, deviceId: { exact: deviceId } } : CONSTRAINTS });
+  } catch (e) {
+    const why = e.name === "NotAllowedError" ? "permission to use the microphone was refused"
+      : e.name === "NotFoundError" || e.name === "OverconstrainedError" ? "there is no such microphone" : `the microphone could not be opened (${e.name}: ${e.message})`;
+    throw new MicrophoneError(why);
+  }
+}
+
 export class Capture {
   constructor({ bitrate = 16000, onPacket, analysisPort = null }) {
     this.bitrate = bitrate;
@@ -22,20 +35,13 @@ export class Capture {
     this.stats = { blocks: 0, packets: 0, encode_errors: 0, unstamped: 0 };
   }
 
-  async start() {
-    if (!navigator.mediaDevices || !navigator.mediaDevices.getUserMedia) throw new MicrophoneError("this page cannot use a microphone here (it needs https:// or localhost)");
-    try {
-      this.stream = await navigator.mediaDevices.getUserMedia({
-        audio: { channelCount: 1, echoCancellation: false, noiseSuppression: false, autoGainControl: false },
-      });
-    } catch (e) {
-      const why = e.name === "NotAllowedError" ? "permission to use the microphone was refused"
-        : e.name === "NotFoundError" ? "there is no microphone" : `the microphone could not be opened (${e.name}: ${e.message})`;
-      throw new MicrophoneError(why);
-    }
+  /** `deviceId`: a microphone from `enumerateDevices` (default: the browser's default one). */
+  async start(deviceId = null) {
+    this.stream = await openMicrophone(deviceId);
     this.ctx = new AudioContext({ sampleRate: RATE, latencyHint: "interactive" });
     await this.ctx.audioWorklet.addModule(new URL("./worklets/capture.js", import.meta.url));
-    const source = this.ctx.createMediaStreamSource(this.stream);
+    this.source = this.ctx.createMediaStreamSource(this.stream);
+    const source = this.source;
     this.node = new AudioWorkletNode(this.ctx, "lipsynch-capture", { processorOptions: { blockSamples: BLOCK }, numberOfOutputs: 0 });
     if (this.analysisPort) this.node.port.postMessage({ type: "analysis", port: this.analysisPort }, [this.analysisPort]);
     source.connect(this.node);
@@ -73,6 +79,31 @@ export class Capture {
     this.captured.delete(chunk.timestamp);
     this.onPacket(payload, startSample, wall);
   }
+
+  /**
+   * Capture from another microphone (null: the default) mid-call: the worklet, its sample count (the media
+   * time) and the encoder stay; only the source before them changes.
+   */
+  async useDevice(deviceId) {
+    const stream = await openMicrophone(deviceId);
+    const source = this.ctx.createMediaStreamSource(stream);
+    source.connect(this.node);
+    this.release();
+    this.stream = stream;
+    this.source = source;
+    this.track = stream.getAudioTracks()[0];
+  }
+
+  /** Let go of the microphone (after leaving the call): the browser's recording mark goes off. */
+  release() {
+    try { this.source?.disconnect(); } catch (e) { /* not connected */ }
+    this.stream?.getTracks().forEach((t) => t.stop());
+    this.source = null;
+    this.stream = null;
+  }
+
+  /** The microphone in use: its `deviceId` as `enumerateDevices` lists it (null: none). */
+  get deviceId() { return this.track && this.stream ? this.track.getSettings().deviceId ?? null : null; }
 
   /** Media time of the newest captured sample. */
   get mediaTime() { return this.ctx ? this.stats.blocks * BLOCK / RATE : 0; }

@@ -123,6 +123,7 @@ export class Link {
   }
 
   lost(e) {
+    this.lastClose = { code: e.code, reason: e.reason || "" };
     this.ws = null;
     this.welcome = null;
     if (this.closing) { this.state("closed", e.reason || ""); return; }
@@ -153,6 +154,13 @@ export class Link {
   }
 
   get bufferedAmount() { return this.ws ? this.ws.bufferedAmount : 0; }
+
+  /** Join the same room again after `close` (the same hello: the same token, while it is valid). */
+  async rejoin() {
+    this.closing = false;
+    this.pending = [];
+    await this.connect();
+  }
 
   close(reason = "call ended") {
     this.closing = true;

@@ -6,6 +6,7 @@
 
 import { AudioOut } from "./audio_out.js";
 import { Capture, MicrophoneError, wallNow } from "./capture.js";
+import { Controls } from "./controls.js";
 import { forgetToken, keepToken, sessionStorageOrNull, takeInvite } from "./invite.js";
 import { Link } from "./link.js";
 import { loadModel } from "./model.js";
@@ -145,6 +146,7 @@ class Call {
       onState: (state, detail, why) => this.linkState(state, detail, why),
       onReconnected: () => { this.receiver.restartStream(); this.sender.restartStream(); },
     });
+    this.controls = new Controls(this); // mute, leave, devices, expression buttons (js/controls.js)
     addEventListener("keydown", (e) => this.key(e.key));
     requestAnimationFrame((t) => this.frame(t));
     setInterval(() => this.show(), 250);
@@ -203,6 +205,7 @@ class Call {
   }
 
   fuEvents(events) {
+    if (this.controls && !(events = this.controls.fusAllowed(events)).length) return; // none while muted
     this.pendingFus.push(...events);
     if (this.fuTimer !== null) return;
     this.fuTimer = setTimeout(() => this.flushFus(), Math.max(0, this.lastFuBatch + FU_BATCH_GAP_MS - performance.now()));
@@ -262,6 +265,7 @@ class Call {
   }
 
   packet(payload, startSample, capturedWall) {
+    if (this.controls && !this.controls.audioAllowed(startSample)) return; // muted, or left
     const msg = this.sender.audio(payload, startSample);
     this.link.send(msg);
     const probe = this.sender.probe(msg.seq, capturedWall, wallNow());

@@ -9,6 +9,28 @@ import { FuStreamDecoder } from "./fu_stream.js";
 import { AUDIO_FLOOR, FRAME_DURATION } from "./playout.js";
 import { LookAheadScheduler } from "./scheduler.js";
 
+/**
+ * When the peer's microphone was muted, in its media time (client/receiver/core.py's PeerMute): the
+ * mouth rests closed over those spans. The stream stops there, so the audio clock holds at the mute's
+ * start (a frame's slack: a clock read between frames is a little before it).
+ */
+export class PeerMute {
+  constructor() { this.spans = []; }
+
+  get muted() { const last = this.spans[this.spans.length - 1]; return last !== undefined && last[1] === null; }
+
+  set(muted, mediaTime) {
+    if (muted && !this.muted) this.spans.push([mediaTime, null]);
+    else if (!muted && this.muted) this.spans[this.spans.length - 1][1] = mediaTime;
+    if (this.spans.length > 16) this.spans.shift();
+  }
+
+  covers(mediaTime) {
+    return this.spans.some(([start, end]) => mediaTime >= start - FRAME_DURATION && (end === null || mediaTime < end));
+  }
+
+  clear() { this.spans = []; }
+}
 
 export class ReceiverCore {
   /** `audio`: {add(packet), setMinDelay(seconds), outputLatency, networkJitter}. */
@@ -19,6 +41,7 @@ export class ReceiverCore {
     this.fuStream = new FuStreamDecoder(model.inventory.fu_names);
     this.captures = new Map(); // audio seq -> capture wall time (from the sender's probes)
     this.stats = { audio_packets: 0, fu_events: 0, fu_batches_refused: 0, expressions: 0, probes: 0, peer_joined: 0, peer_left: null };
+    this.peerMute = new PeerMute();
     this.syncDelay();
   }
 
@@ -67,8 +90,9 @@ export class ReceiverCore {
         }
         return [{ type: "pong", id: msg.id, stamps: { ...msg.stamps, peer_rx: wall } }];
       }
-      case "peer_left": this.stats.peer_left = msg.reason; break;
-      case "peer_joined": this.stats.peer_joined++; this.stats.peer_left = null; break;
+      case "mute": this.peerMute.set(msg.muted, msg.media_time); break;
+      case "peer_left": this.stats.peer_left = msg.reason; this.peerMute.clear(); break;
+      case "peer_joined": this.stats.peer_joined++; this.stats.peer_left = null; this.peerMute.clear(); break;
       default: break;
     }
     return [];
@@ -83,5 +107,9 @@ export class ReceiverCore {
   /** This side reconnected: FU batches may have been lost, wait for the sender's SYNC. */
   restartStream() { this.fuStream = new FuStreamDecoder(this.model.inventory.fu_names); }
 
-  poseFor(mediaTime) { return this.scheduler.pose(mediaTime); }
+  /** The pose to show for `mediaTime`: while the peer's microphone is muted, the mouth at rest. */
+  poseFor(mediaTime) {
+    const pose = this.scheduler.pose(mediaTime);
+    return this.peerMute.covers(mediaTime) ? this.scheduler.atRest(mediaTime) : pose;
+  }
 }

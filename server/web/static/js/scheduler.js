@@ -153,6 +153,9 @@ export class LookAheadScheduler {
     return index === null ? null : timeline.spans[index].end;
   }
 
+  /** The mouth at rest with the expressions of `t` (a muted peer's face). */
+  atRest(t) { return combine(this.model.restPose(), this.overlays(t)); }
+
   /** The full pose (every parameter) to show for `mediaTime`. */
   pose(mediaTime) {
     if (!Number.isFinite(mediaTime)) throw new Error(`media time must be finite, got ${mediaTime}`);
