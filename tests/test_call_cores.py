@@ -75,6 +75,23 @@ def test_fu_batches_reach_the_receivers_scheduler_intact() -> None:
     assert first.emitted_at == pytest.approx(0.08)
 
 
+STREAM_ENDS = [[], [FuEvent("AA", 0.1, None, 0, 0, 0.2)], [FuEvent("m", 0.1, 0.3, 0, 1, 0.3)]]
+
+
+@pytest.mark.parametrize("fus", STREAM_ENDS)
+def test_the_end_of_a_stream_always_reaches_the_receiver(fus: list[FuEvent]) -> None:
+    # silence ends a call only after it (the participant's end watch): with no FU, or an open one, too
+    sender = SenderCore(auto_expressions=False)
+    receiver = ReceiverCore(LatencyLog(), now=ManualClock(0.0), wall_offset=0.0)
+    for i in range(20):
+        sender.audio(tone_block(i))
+    for msg in [*sender.fus(fus), *sender.close_stream()]:
+        receiver.on_message(wire.parse(wire.encode(msg)), 0.0)
+    assert receiver.stream_end is not None and receiver.stream_end >= (0.3 if fus else 0.39)
+    receiver.on_message(wire.PeerJoined("A", "a1", ()), 0.1)
+    assert receiver.stream_end is None  # a peer that (re)joins starts a new stream
+
+
 def test_probes_are_answered_and_logged() -> None:
     log = LatencyLog()
     clock = ManualClock(10.0)

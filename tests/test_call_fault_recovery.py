@@ -87,6 +87,21 @@ async def test_a_stall_of_half_a_second_costs_some_sound_and_the_face_follows_th
 
 
 @pytest.mark.slow
+async def test_a_stall_of_3_s_does_not_end_the_call_and_the_sound_resumes(tmp_path: Path) -> None:
+    # B keeps the default idle_end (1.5 s): a live link silent for longer is stalled, not ended
+    call, figures = await call_with(tmp_path, FaultPlan((Stall(FAULT_AT, 3.0),)))
+    _, back = fault_window(call)
+    summary = {key: figures[key] for key in SUMMARY}
+    assert call.ended_by in ("peer left", "peer stream ended")  # once A had sent everything
+    assert audio_after(call, back) > 4.0, f"the sound did not resume after the stall: {summary}"
+    heard = max(m for _, kind, _, m in call.frames if kind == "audio")
+    assert heard > 12.0, f"the call ended at {heard:.1f} s of A's 12.4 s"
+    assert figures["played_twice"] == 0 and figures["duplicates_received"] == 0
+    assert figures["face_follows_after_s"] is not None, f"the face never followed the voice again: {summary}"
+    assert figures["reconnects"] == 0 and figures["proxy_drops"] == 0
+
+
+@pytest.mark.slow
 async def test_a_dropped_connection_is_made_again_and_the_face_follows_the_voice_again(
     tmp_path: Path,
 ) -> None:

@@ -13,8 +13,11 @@ When it ends: sending is done when the source is exhausted and the last
 FUs are out (a microphone never is); receiving is done when the peer has
 left (said bye, or went away and did not come back within `peer_return`
 seconds: it may be reconnecting through another relay), or its stream has
-been silent on a live link for `idle_end` seconds, and everything received
-has been played. A participant with a source
+ended (its last FU came with its end, which a sender sends once its source
+is exhausted) and nothing more came for `idle_end` seconds, and everything
+received has been played. A live link that merely goes silent (a stalled
+TCP connection, a peer starved of CPU) never ends the call: the silence
+alone cannot tell a stall from an end. A participant with a source
 waits for its peer up to `wait_peer` seconds before it starts sending, so
 nothing it says is lost to an empty room. Ctrl-C, or closing the window,
 ends the call at once, with a bye.
@@ -425,6 +428,9 @@ class Participant:
                 await worker.close()
             if fu_task is not None:
                 await fu_task
+        if fu_task is None:  # no analysis: the end of the stream goes all the same (a rest)
+            for msg in sender.close_stream():
+                await self.link.send(msg)
         self._sending_done.set()
 
     def _start_analysis(self) -> Analysis | None:
@@ -484,8 +490,11 @@ class Participant:
                 )
             )
             last_audio = core.last_audio_arrival
+            # Silence ends the call only after the peer said its stream ended (its last FU came
+            # with its end): a live link silent for longer than `idle_end` is stalled, not over.
             idle = (
                 last_audio is not None
+                and core.stream_end is not None
                 and self.link.connected
                 and self._peer_present.is_set()
                 and not core.peer_mute.muted  # silent on purpose: the call goes on

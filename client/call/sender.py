@@ -238,14 +238,26 @@ class SenderCore:
         return out
 
     def close_stream(self) -> list[wire.Message]:
-        """The end of the last FU, once the analysis has flushed."""
-        if not self.latest:
-            return []
-        last = self.latest[max(self.latest, key=lambda s: self.latest[s].start)]
-        if last.end is None:
-            return []
-        # The last FU goes with its end, even one held back (the receiver must know where it stops).
-        records = self.fu_stream.encode(self.revisions.keep([last], self.media_time, final=True), final=True)
+        """The end of the stream, once the analysis has flushed: the last FU with its end.
+
+        The receiver takes it for the end of the stream (only then does silence end its call), so
+        it always goes: with no FU, or a last FU that cannot go with its end (still open, or sent
+        before a reconnect and no longer revisable), a `rest` up to the newest audio carries it.
+        """
+        last = self.latest[max(self.latest, key=lambda s: self.latest[s].start)] if self.latest else None
+        if last is not None and last.end is not None:
+            # The last FU goes with its end, even one held back (the receiver must know where it stops).
+            kept = self.revisions.keep([last], self.media_time, final=True)
+            records = self.fu_stream.encode(kept, final=True)
+            if records:
+                return [wire.FuBatch(tuple(records))]
+        if last is None:
+            start = 0.0
+        else:
+            start = last.end if last.end is not None else last.start + 0.01
+        end = max(self.media_time, start + 0.01)
+        rest = FuEvent("rest", start, end, max(self.latest, default=-1) + 1, 0, self.media_time)
+        records = self.fu_stream.encode(self.revisions.keep([rest], self.media_time, final=True), final=True)
         return [wire.FuBatch(tuple(records))] if records else []
 
     def restart_stream(self) -> None:

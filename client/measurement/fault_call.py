@@ -5,8 +5,8 @@ call` process sending a file (probing every packet by default), party B in
 this process recording what it shows and plays to `call.mp4`. B's link goes
 through a `FaultProxy`; the plan's clock starts when B receives A's first
 audio packet, so a fault at 6 s comes 6 s into A's speech whatever the
-start-up took. B waits `idle_end` seconds of silence on a live link before
-it ends the call, longer than the faults.
+start-up took. B ends the call as any participant does (A left, or A's
+stream ended and played out): a stalled link does not end it.
 
 What a fault cost (`fault_figures`), around `start` (the fault begins) and
 `back` (the link is back: a stall's or a window's end, the first connection
@@ -76,7 +76,6 @@ class FaultCallOptions:
     width: int = 640
     height: int = 480
     probe_every: int = 1
-    idle_end: float = 8.0
     room: str = "faults"
 
 
@@ -178,8 +177,6 @@ async def run_fault_call(options: FaultCallOptions, progress: Progress | None = 
                     token,
                     party="B",
                     fps=options.fps,
-                    idle_end=options.idle_end,
-                    peer_return=options.idle_end,
                 ),
                 source=None,
                 sink=sink,

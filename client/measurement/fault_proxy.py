@@ -499,9 +499,10 @@ class FaultProxy:
                 if any(task.exception() is not None for task in done):
                     break  # a side reset or failed: the connection is over (a finished side half-closed)
         finally:
+            # Both sockets are closed before anything is awaited: a proxy stopping cancels this task,
+            # and a cancellation at an await below would otherwise leave them open.
             for task in [*pumps, watch]:
                 task.cancel()
-            await asyncio.gather(*pumps, watch, return_exceptions=True)
             for schedule in schedules:
                 self._schedules.remove(schedule)
             if dropped:
@@ -510,9 +511,11 @@ class FaultProxy:
                 up_writer.transport.abort()
             else:
                 for w in (writer, up_writer):
-                    with contextlib.suppress(Exception):
-                        w.close()
-                        await w.wait_closed()
+                    w.close()
+            await asyncio.gather(*pumps, watch, return_exceptions=True)
+            for w in (writer, up_writer):
+                with contextlib.suppress(Exception):
+                    await w.wait_closed()
 
     async def _watch_drops(self, accepted: float) -> None:
         """Return at the plan's first drop after the connection was accepted (the plan's clock may move)."""

@@ -181,6 +181,8 @@ class ReceiverCore:
         self.last_media: float | None = None
         #: pacing time the peer's last audio packet arrived (None: none yet)
         self.last_audio_arrival: float | None = None
+        #: the media time the peer's stream ends, once its last FU came with its end (None: not yet)
+        self.stream_end: float | None = None
         self._fu_waiting: list[tuple[float, float]] = []  # (start, arrival) until heard
         self.peer_mute = PeerMute()
 
@@ -228,6 +230,8 @@ class ReceiverCore:
             events = []
         for event in events:
             self._fu(event, arrival)
+            if event.end is not None:  # only the last FU of a stream carries an end (section 4.3)
+                self.stream_end = event.end
         return []
 
     @on_message.register
@@ -266,6 +270,7 @@ class ReceiverCore:
         self.stats.peer_joined += 1
         self.stats.peer_left = None
         self.peer_mute.clear()
+        self.stream_end = None  # a peer that (re)joins starts a stream
         return [PeerArrived(msg.party_id)]
 
     @on_message.register
