@@ -2,7 +2,8 @@
 clip) against a real relay and a real Python party. Mute stops the page's audio and FUs at once and the
 Python party says so; unmute resumes them; Leave closes with 1000 and the Python party sees the page
 leave; Rejoin joins the room again with the same token; the microphone list offers Chromium's fake
-microphones and the one chosen is the one captured. One page for all of it (a page costs seconds)."""
+microphones and the one chosen is the one captured; a second page, the peer after the rejoin, shows the
+first one's mute (its mark, and the mouth at rest). One call for all of it: a page costs seconds."""
 
 from __future__ import annotations
 
@@ -15,7 +16,18 @@ from urllib.request import urlopen
 import pytest
 
 from .browser import launch_chromium_async as launch_chromium
-from .web_support import CLIP, RelayProcess, finish, output, start, stop, wait_for
+from .web_support import (
+    CLIP,
+    RelayProcess,
+    face_opening,
+    finish,
+    output,
+    start,
+    stats,
+    stop,
+    two_windows,
+    wait_for,
+)
 
 pytestmark = pytest.mark.slow
 playwright_api = pytest.importorskip("playwright.async_api")
@@ -93,10 +105,9 @@ async def test_mute_leave_rejoin_and_the_microphone_choice(tmp_path: Path) -> No
         common = ["--server", relay.url, "--room", "c1", "--token", token, "--headless"]
         # It only receives: every frame the relay counts is the page's.
         party = await start("call", *common, "--party", "py")
-        second = None
         browser = await launch_chromium(pw, fake_audio=CLIP)
         try:
-            page = await browser.new_page()
+            page, peer = await two_windows(browser)  # a page to rejoin with, visible to draw its face
             await page.goto(f"{relay.http}/?room=c1&token={token}&name=tab")
             flowing = "s.state === 'in call' && s.mic.startsWith('on') && (s.analysis.batches || 0) >= 3"
             await wait_for(page, flowing, 90)
@@ -159,12 +170,27 @@ async def test_mute_leave_rejoin_and_the_microphone_choice(tmp_path: Path) -> No
             log = await finish(party, 30)
             assert "peer left (peer said bye: left the call)" in log and "ended (peer left)" in log, log
 
-            # Rejoin with the same token; a new Python party joins and gets the page's audio.
-            second = await start("call", *common, "--party", "py2")
+            # Rejoin with the same token; a second page (no microphone) joins as the peer and hears it.
             await leave.focus()
             await page.keyboard.press("Enter")
+            await wait_for(page, "s.state === 'waiting for the peer'", 15)
+            await peer.goto(f"{relay.http}/?room=c1&token={token}&name=peer&mic=0")
             await wait_for(page, "s.state === 'in call'", 30)
-            await grows(relay, "audio", 25)
+            await wait_for(peer, "s.audio_packets > 25 && s.fu_events > 0", 30)
+
+            # That page shows this one's mute: the mark, and the mouth at rest while muted.
+            opened = await opening_seen(peer)
+            await page.locator("body").press("m")
+            mark = peer.locator("#peer-mic")
+            await mark.and_(peer.locator("[data-muted='true']")).wait_for(timeout=5000)
+            assert "muted" in await mark.inner_text()
+            muted_at = (await controls(page))["changes"][-1]["media"]
+            shut = await openings_after(peer, muted_at)  # once what came before it has been heard
+            print(f"the peer page's face: mouth {opened:.0f} px open before the mute, {shut} px while muted")
+            assert opened >= 2 and shut == [0.0, 0.0, 0.0], (opened, shut)
+            await page.locator("body").press("m")
+            await mark.and_(peer.locator("[data-muted='false']")).wait_for(state="attached", timeout=5000)
+            await wait_for(peer, f"s.audio_packets > {(await stats(peer))['audio_packets'] + 25}", 15)
 
             # The microphones: Chromium's fake ones are listed; the one chosen is the one captured.
             c = await wait_for_controls(page, "c.microphones.length >= 3")
@@ -175,7 +201,8 @@ async def test_mute_leave_rejoin_and_the_microphone_choice(tmp_path: Path) -> No
             await page.locator("#mic-select").select_option(chosen["id"])
             c = await wait_for_controls(page, f"c.microphone === {chosen['id']!r}")
             assert c["microphone_label"] == "Fake Audio Input 2", c
-            await grows(relay, "audio", 10)  # captured from it
+            heard = (await stats(peer))["audio_packets"]
+            await wait_for(peer, f"s.audio_packets > {heard + 10}", 15)  # captured from it, heard by the peer
             assert c["can_pick_speaker"], c  # Chromium: AudioContext.setSinkId
             speaker = c["speakers"][-1]
             await page.locator("#speaker-select").select_option(speaker["id"])
@@ -184,14 +211,33 @@ async def test_mute_leave_rejoin_and_the_microphone_choice(tmp_path: Path) -> No
             print("page errors:", s["errors"])
             assert s["errors"] == [], s["errors"]
         finally:
-            await browser.close()  # the page goes: the second party ends
+            await browser.close()
             if party.returncode is None:
                 await stop(party)
-        assert second is not None
-        log = await finish(second, 30)
-    assert "ended (peer left)" in log, log
-    received = int(log.split("received ", 1)[1].split(" audio packets", 1)[0])
-    assert received >= 50, log
+
+
+async def opening_seen(page: Any, timeout: float = 5.0) -> float:
+    """The widest mouth (pixels) in captures of the page's face until one is open, or `timeout` passes."""
+    loop = asyncio.get_running_loop()
+    deadline, widest = loop.time() + timeout, 0.0
+    while widest < 2 and loop.time() < deadline:
+        widest = max(widest, (await face_opening(page))[1])
+        await asyncio.sleep(0.05)
+    return widest
+
+
+async def openings_after(page: Any, media: float, count: int = 3, timeout: float = 10.0) -> list[float]:
+    """The mouth (pixels) in `count` captures of the page's face posed for `media` or later."""
+    loop = asyncio.get_running_loop()
+    deadline, found = loop.time() + timeout, []
+    while len(found) < count:
+        posed, px = await face_opening(page)
+        if posed >= media - 0.02:  # the frame a clock read between two frames gives
+            found.append(px)
+        elif loop.time() > deadline:
+            raise AssertionError(f"the page's face never reached media time {media} (at {posed})")
+        await asyncio.sleep(0.05)
+    return found
 
 
 async def wait_for_controls(page: Any, condition: str, timeout: float = 10.0) -> dict[str, Any]:
