@@ -73,3 +73,13 @@ if [[ ! -f "$stamp" ]] || [[ "$(cat "$stamp")" != "$want" ]]; then
     fi
     echo "$want" > "$stamp"
 fi
+
+# axe-core, for the call page's accessibility test (tests/test_web_layout.py), from the npm registry
+# into .venv/npm; without npm the test fetches it itself or is skipped.
+axe=".venv/npm/node_modules/axe-core/axe.min.js"
+if [[ "${1:-}" != "--server-only" ]] && [[ ! -f "$axe" ]] && command -v npm >/dev/null 2>&1; then
+    log "installing axe-core into .venv/npm"
+    if ! npm install --no-audit --no-fund --ignore-scripts --no-save --prefix .venv/npm axe-core@4 >.venv/npm.log 2>&1; then
+        log "npm install axe-core failed (.venv/npm.log): the accessibility test will try again or skip"
+    fi
+fi

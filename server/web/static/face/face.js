@@ -136,7 +136,11 @@ export async function createFace(canvas, { baseUrl = "./face/" } = {}) {
   let lastKey = null;
   const triangles = model.triangleCount;
 
-  function render(pose = {}) {
+  /**
+   * Draw `pose`; with `viewport` ([x, y, width, height] in buffer pixels, from the bottom left) into that
+   * rectangle only, the rest of the frame kept: a picture in the picture (the page's self-view).
+   */
+  function render(pose = {}, { viewport = null } = {}) {
     if (lost) return;  // nothing can be drawn until the context is restored
     const { faceProgram, backgroundProgram, uniforms, vao, positionBuffer, normalBuffer, backgroundVao, texture } =
       objects;
@@ -151,10 +155,14 @@ export async function createFace(canvas, { baseUrl = "./face/" } = {}) {
       gl.bufferSubData(gl.ARRAY_BUFFER, 0, normals);
       lastKey = key;
     }
-    const width = gl.drawingBufferWidth;
-    const height = gl.drawingBufferHeight;
+    const width = viewport ? viewport[2] : gl.drawingBufferWidth;
+    const height = viewport ? viewport[3] : gl.drawingBufferHeight;
     gl.bindFramebuffer(gl.FRAMEBUFFER, null);
-    gl.viewport(0, 0, width, height);
+    if (viewport) {
+      gl.viewport(...viewport);
+      gl.enable(gl.SCISSOR_TEST);
+      gl.scissor(...viewport);
+    } else gl.viewport(0, 0, width, height);
     gl.clearColor(0, 0, 0, 0);
     gl.clearDepth(1);
     gl.depthMask(true);
@@ -191,6 +199,7 @@ export async function createFace(canvas, { baseUrl = "./face/" } = {}) {
     gl.bindVertexArray(null);
     gl.depthMask(true);
     gl.depthFunc(gl.LESS);
+    if (viewport) gl.disable(gl.SCISSOR_TEST);
   }
 
   function resize(width, height) {

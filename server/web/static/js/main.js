@@ -7,6 +7,8 @@
 import { AudioOut } from "./audio_out.js";
 import { Capture, MicrophoneError, wallNow } from "./capture.js";
 import { Controls } from "./controls.js";
+import { ConnectionView } from "./connection_view.js";
+import { fitFace } from "./face_fit.js";
 import { forgetToken, keepToken, sessionStorageOrNull, takeInvite } from "./invite.js";
 import { Link } from "./link.js";
 import { loadModel } from "./model.js";
@@ -15,6 +17,7 @@ import { FramePace } from "./pacing.js";
 import { ReceiverCore } from "./receiver.js";
 import { RecogniserWorker } from "./recogniser.js";
 import { PageRecorder, SyncPattern, blobBase64 } from "./recorder.js";
+import { SelfView } from "./self_view.js";
 import { SenderCore } from "./sender.js";
 import { RateMeter, Samples } from "./stats.js";
 import { configure } from "./wire.js";
@@ -31,12 +34,6 @@ const SOFTWARE_GL = /llvmpipe|softpipe|SwiftShader|lavapipe/i;
  */
 const SOFTWARE_SCALE = 0.625;
 
-/** The face's drawing-buffer size: the element's CSS size times the device pixel ratio times `scale`. */
-export function drawingSize(cssWidth, cssHeight, ratio, scale) {
-  const k = Math.max(0.1, ratio * scale);
-  return [Math.max(1, Math.round(cssWidth * k)), Math.max(1, Math.round(cssHeight * k))];
-}
-
 function samePose(a, b) {
   if (!a || !b) return false;
   for (const k in a) if (Math.abs(a[k] - (b[k] ?? 0)) > 1e-4) return false;
@@ -45,6 +42,8 @@ function samePose(a, b) {
 }
 
 const $ = (id) => document.getElementById(id);
+/** The browser's localStorage, or null where it is refused (a preference then lasts for the page). */
+function localStorageOrNull() { try { return window.localStorage; } catch (e) { return null; } }
 /** What a browser party tells the room: it sends its own FUs, made by its recogniser, as a Python party. */
 export const CAPABILITIES = ["audio:opus", "fu", "expr", "probe"];
 /** ... and where its recogniser cannot run (or `?analysis=analyst`): its FUs are made by an analysis service. */
@@ -88,6 +87,8 @@ class Call {
     this.pendingFus = [];
     this.fuTimer = null;
     this.lastFuBatch = -Infinity;
+    this.connection = new ConnectionView(); // the header's indicator (js/connection_state.js judges)
+    this.selfView = null;
   }
 
   setState(state, detail = "") {
@@ -146,6 +147,7 @@ class Call {
       onState: (state, detail, why) => this.linkState(state, detail, why),
       onReconnected: () => { this.receiver.restartStream(); this.sender.restartStream(); },
     });
+    this.startSelfView();
     this.controls = new Controls(this); // mute, leave, devices, expression buttons (js/controls.js)
     addEventListener("keydown", (e) => this.key(e.key));
     requestAnimationFrame((t) => this.frame(t));
@@ -161,6 +163,24 @@ class Call {
     if (p.get("mic") !== "0") await this.startMic();
   }
 
+  /** Draw the frame on screen again (a resize cleared it, or the self-view was shown or hidden). */
+  redraw() {
+    if (!this.face || !this.posed) return;
+    this.face.render(this.posed.pose);
+    this.selfView?.draw();
+  }
+
+  /** Self-view (js/self_view.js): every message sent also goes to it, as the peer gets it. */
+  startSelfView() {
+    const button = $("self-view-toggle");
+    if (!button || !this.face) return;
+    this.selfView = new SelfView({ canvas: $("face"), button, model: this.model, mediaNow: () => (this.capture ? this.capture.mediaTime : null),
+      redraw: () => this.redraw(), storage: localStorageOrNull() });
+    const send = this.link.send.bind(this.link);
+    this.link.send = (msg) => { const sent = send(msg); if (sent || msg.type === "expr") this.selfView.sent(msg); return sent; };
+    this.selfView.start(new URL("./face/", location.href).href);
+  }
+
   async startFace() {
     const canvas = $("face");
     try {
@@ -169,8 +189,8 @@ class Call {
       this.faceStatus = this.face.info().renderer ?? "";
       const asked = Number(this.params.get("scale"));
       this.faceScale = asked > 0 && asked <= 2 ? asked : SOFTWARE_GL.test(this.faceStatus) ? SOFTWARE_SCALE : 1;
-      const box = canvas.getBoundingClientRect();
-      this.face.resize(...drawingSize(box.width || 640, box.height || 480, devicePixelRatio || 1, this.faceScale));
+      // sized to the layout's canvas, and again whenever that changes
+      fitFace(canvas, this.face, { scale: this.faceScale, software: SOFTWARE_GL.test(this.faceStatus), redraw: () => this.redraw() });
     } catch (e) {
       this.face = null;
       this.faceStatus = `no face: ${e.message}`;
@@ -305,7 +325,11 @@ class Call {
     const media = this.audio.mediaTime(now + interval); // posed for when it will be seen
     const pose = this.pattern ? this.patternPose(now + interval) : this.receiver.poseFor(media);
     if (this.face) {
-      if (!samePose(pose, this.posed && this.posed.pose)) this.face.render(pose); // a still face stays drawn
+      const selfDue = this.selfView !== null && this.selfView.due(stamp); // a new pose of the self-view's
+      if (selfDue || !samePose(pose, this.posed && this.posed.pose)) { // a still face stays drawn
+        this.face.render(pose);
+        this.selfView?.draw(); // in the corner, over the frame just drawn
+      }
       this.fps.tick(stamp / 1000);
     }
     this.posed = { media, pose };
@@ -371,6 +395,7 @@ class Call {
     shown.width = canvas.clientWidth || canvas.width;
     shown.height = canvas.clientHeight || canvas.height;
     shown.getContext("2d").drawImage(canvas, 0, 0, shown.width, shown.height);
+    this.selfView?.draw(); // back on screen, left out of the capture
     return { png: shown.toDataURL("image/png"), media: this.posed.media, heard: this.audio.mediaTime() };
   }
 
@@ -402,10 +427,14 @@ class Call {
       reconnects: this.link ? this.link.reconnects : 0,
       errors: this.errors.slice(),
       notice: this.notice ? { ...this.notice } : null,
+      connection: this.connection.summary(),
+      self_view: this.selfView ? this.selfView.summary() : null,
     };
   }
 
   show() {
+    const jitter = this.audio ? this.audio.jitter : null;
+    this.connection.update(performance.now() / 1000, { call: this.state, m2eMs: this.m2e.values.slice(-50).map((v) => 1000 * v), jitter, reconnects: this.link ? this.link.reconnects : 0 });
     const s = this.stats();
     $("state").textContent = s.state + (s.detail ? ` (${s.detail})` : "");
     $("state").dataset.state = s.state;
