@@ -35,6 +35,7 @@ An analyst serves a party on its own node (a cluster does not carry analysts).
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import secrets
 import time
@@ -42,6 +43,7 @@ from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
 
 from lipsynch.common.errors import InvalidToken, ProtocolError, UnsupportedVersion
+from lipsynch.common.fu_stream import SYNC as FU_SYNC
 from lipsynch.common.wire import (
     MAX_FACE_MODEL_BYTES,
     MAX_REASON_BYTES,
@@ -151,6 +153,11 @@ class Party:
     closing: bool = False
     #: Bytes of face model this connection has sent (capped by FACE_BYTES_PER_CONNECTION).
     face_bytes: int = 0
+    #: An FU batch of this party's never reached its peer on another node: its later batches are
+    #: held back until one opens with a SYNC (the delta coding is broken until then).
+    fu_held: bool = False
+    #: ... and the peer has been introduced to it again since, so its sender will SYNC.
+    fu_reintroduced: bool = False
     wake: Wake = field(init=False)
 
     def __post_init__(self) -> None:
@@ -168,6 +175,17 @@ class Room:
             if other is not party:
                 return other
         return None
+
+
+def seat_identity(jti: str | None, party: str) -> str:
+    """Who holds a seat, as far as the relays can tell: the token's id and the party's name, hashed.
+
+    A party that comes back through another relay with the same token and name may take over its
+    own old seat on a node that has missed a heartbeat; a party without a jti never does.
+    """
+    if not jti:
+        return ""
+    return hashlib.sha256(f"{jti}\0{party}".encode()).hexdigest()[:32]
 
 
 def clip_reason(reason: str) -> str:
@@ -278,6 +296,12 @@ class RelayCore:
                     self.metrics.drop(kind, "no_peer")
                     return actions
                 return actions + self._deliver(target, kind, data, now)
+            if party.fu_held and kind == FuBatch.TYPE:
+                assert isinstance(msg, FuBatch)
+                if msg.records[0] != FU_SYNC:
+                    self.metrics.drop(kind, "fu_resync")  # it would decode wrongly
+                    return actions
+                party.fu_held = False
             if party.peer is None:
                 return actions + self._forward(party, kind, data)
             return actions + self._deliver(party.peer, kind, data, now)
@@ -445,7 +469,8 @@ class RelayCore:
         party.claiming = hello
         self.by_party_id[party_id] = party
         introduction = encode(PeerJoined(hello.party, party_id, hello.capabilities, hello.face))
-        return [Claim(party.conn_id, hello.room, Member(self.node, party_id, introduction))]
+        member = Member(self.node, party_id, introduction, seat_identity(party.jti, hello.party))
+        return [Claim(party.conn_id, hello.room, member)]
 
     def claimed(self, claim: Claim, outcome: ClaimOutcome) -> list[Action]:
         """The cluster's answer to a `Claim`: seat the party, or refuse it."""
@@ -492,9 +517,13 @@ class RelayCore:
         remote: Member | None = None
         if peer is not None:
             party.peer, peer.peer = peer, party
+            # The peer's old partner on another node lost its seat to this party (its node was gone,
+            # or it came back here, `CLAIM_LUA`): nothing more from or about it reaches the peer.
+            peer.remote = None
+            peer.fu_held = False
         elif member is not None and member.node != self.node:
             remote = member
-            party.remote = RemotePeer(member.node, member.party_id)
+            party.remote = RemotePeer(member.node, member.party_id, member.introduction)
         log.info(
             "conn %d (%s, %r) joined room %s%s",
             party.conn_id,
@@ -590,7 +619,8 @@ class RelayCore:
             if not isinstance(joined, PeerJoined) or joined.party_id != sender:
                 self.metrics.cluster.misaddressed += 1
                 return []
-            party.remote = RemotePeer(node, sender)
+            party.remote = RemotePeer(node, sender, introduction)
+            party.fu_held = False  # a new peer: the party's sender starts its stream with a SYNC
             self.metrics.calls_total += 1
             log.info("conn %d (%s) in room %s: peer %s joined on node %s",
                      party.conn_id, party.party_id, room, sender, node)  # fmt: skip
@@ -622,6 +652,31 @@ class RelayCore:
         party.remote = None
         return [] if party.closing else self._control(party, PeerLeft(clip_reason(reason)))
 
+    def fu_lost(self, party_id: str) -> None:
+        """An FU batch `party_id` sent to its peer on another node was lost (Redis away, or the other
+        node not subscribed): hold its FU batches back until one opens with a SYNC."""
+        party = self.by_party_id.get(party_id)
+        if party is None or party.remote is None or party.closing:
+            return
+        party.fu_held = True
+        party.fu_reintroduced = False
+
+    def reachable_again(self, node: str) -> list[Action]:
+        """Frames reach `node` again: introduce their peer there anew to the parties whose FU batches
+        are held back, so that their senders start their streams again with a SYNC."""
+        actions: list[Action] = []
+        for party in self.by_party_id.values():
+            remote = party.remote
+            if not party.fu_held or party.fu_reintroduced or party.closing:
+                continue
+            if remote is None or remote.node != node or not remote.introduction:
+                continue
+            party.fu_reintroduced = True
+            log.info("conn %d (%s): FU batches to node %s were lost; its peer is introduced again",
+                     party.conn_id, party.party_id, node)  # fmt: skip
+            actions += self._deliver(party, PeerJoined.TYPE, remote.introduction, None)
+        return actions
+
     def remote_nodes(self) -> set[str]:
         """The nodes the peers of this node's parties are on."""
         return {p.remote.node for p in self.by_party_id.values() if p.remote is not None}
@@ -634,7 +689,8 @@ class RelayCore:
                 continue
             hello = party.hello
             introduction = encode(PeerJoined(hello.party, party.party_id, hello.capabilities, hello.face))
-            out.append((party.room.name, Member(self.node, party.party_id, introduction), party.remote))
+            member = Member(self.node, party.party_id, introduction, seat_identity(party.jti, hello.party))
+            out.append((party.room.name, member, party.remote))
         return out
 
     def _forward(self, party: Party, kind: str, data: bytes) -> list[Action]:

@@ -7,7 +7,9 @@ part that needs no socket:
 - **Keys.** ``PREFIX:node:ID`` exists while node ID beats (it is set with a
   time to live every heartbeat); ``PREFIX:room:NAME`` is a hash, party id ->
   `Member` value (the party's node and the `PeerJoined` that introduces it);
-  ``PREFIX:to:ID`` is node ID's pub/sub channel.
+  ``PREFIX:who:NAME`` beside it, party id -> who holds the seat (a hash of
+  the token's id and the party's name); ``PREFIX:to:ID`` is node ID's
+  pub/sub channel.
 - **Channels per node, not per room.** Each node subscribes to one channel,
   its own, once: joining or leaving a room costs no SUBSCRIBE, a node
   never receives its own frames back, and a publish reaches exactly the one
@@ -24,7 +26,18 @@ part that needs no socket:
 - **Liveness** (`RedisLink`): whether Redis answers, since when, and the
   outages counted; a node may only declare another node dead once its own
   link has been up for a whole node time-to-live (after Redis restarts, the
-  other nodes need a heartbeat to set their keys again).
+  other nodes need a heartbeat to set their keys again). A restart between
+  two beats drops no connection the heartbeat sees (redis-py reconnects
+  quietly): the node finds it by its own key being gone (`restarted`).
+- **Lost frames.** Cross-node frames are fire-and-forget: dropped while
+  Redis is away, and lost when a PUBLISH reaches no subscriber (the other
+  node has not subscribed again yet). Audio lost is concealed, but the FU
+  stream is delta-coded, so after a lost FU batch every later one decodes
+  wrongly (late, misplaced FUs: a face that no longer follows the voice).
+  The sender's node therefore holds back that party's FU batches until one
+  opens with a SYNC, and once the other node is reached again introduces
+  the peer to the party anew (`peer_joined`), which makes its sender
+  resynchronise (see `RelayCore.fu_lost`).
 """
 
 from __future__ import annotations
@@ -68,6 +81,10 @@ class Keys:
     def room(self, room: str) -> str:
         return f"{self.prefix}:room:{room}"
 
+    def holders(self, room: str) -> str:
+        """The room's hash party id -> `Member.identity`."""
+        return f"{self.prefix}:who:{room}"
+
     def channel(self, node: str) -> str:
         return f"{self.prefix}:to:{node}"
 
@@ -80,6 +97,9 @@ class Member:
     party_id: str
     #: The encoded `PeerJoined` a peer on another node is sent.
     introduction: bytes
+    #: Who holds the seat (`core.seat_identity`: the token's id and party name, hashed; "" for none),
+    #: kept beside the room in ``PREFIX:who:NAME``: the same party may take its own seat over.
+    identity: str = ""
 
     def value(self) -> bytes:
         """The room hash's value: node id, a space, the introduction (the Lua claim splits on it)."""
@@ -99,6 +119,8 @@ class RemotePeer:
 
     node: str
     party_id: str
+    #: Its encoded `PeerJoined`: sent again to the party here when its FU stream must resynchronise.
+    introduction: bytes = b""
 
 
 # ------------------------------------------------------------------------------ the core's requests
@@ -259,6 +281,15 @@ class RedisLink:
     def may_judge_nodes(self, now: float) -> bool:
         """Up for a whole node TTL: a node key missing now means that node stopped beating."""
         return self.up and now - self.changed_at >= self.node_ttl
+
+    def restarted(self, now: float) -> None:
+        """Redis answers but has lost this node's key: it restarted (or was flushed) between two beats.
+
+        Counted as an outage of no length; the node waits a whole TTL again before it judges others
+        (their keys are gone too until they beat).
+        """
+        self.outages += 1
+        self.changed_at = now
 
     def outage_total(self, now: float) -> float:
         """Seconds without Redis, the current outage included."""

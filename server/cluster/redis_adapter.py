@@ -32,7 +32,7 @@ import asyncio
 import contextlib
 import logging
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Generic, Protocol, TypeVar
 
@@ -70,24 +70,35 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("lipsynch.server.cluster")
 
-#: Take a seat: KEYS[1] the room hash; ARGV: node-key prefix, party id, member value, node TTL
-#: in ms, the TTL left below which a node has missed a heartbeat. Members whose node key is gone
-#: are dropped first. Returns {"ok"} or {"ok", peer id, peer value}, {"full"} or {"busy"}.
+#: Take a seat: KEYS[1] the room hash, KEYS[2] its holders' hash; ARGV: node-key prefix, party
+#: id, member value, the TTL left (ms) below which a node has missed a heartbeat, who the claimant
+#: is (`Member.identity`, "" for nobody in particular). Members whose node key is gone are dropped
+#: first, and so is a seat the claimant itself holds on a node that has missed a heartbeat (the
+#: party came back through another relay; waiting for that node's key to expire would refuse it
+#: for up to a TTL). Returns {"ok"} or {"ok", peer id, peer value}, then "taken", its old id when
+#: it took its own seat over; or {"full"} or {"busy"}.
 CLAIM_LUA = """
-local room, prefix, me, value = KEYS[1], ARGV[1], ARGV[2], ARGV[3]
+local room, holders = KEYS[1], KEYS[2]
+local prefix, me, value, identity = ARGV[1], ARGV[2], ARGV[3], ARGV[5]
 local suspect_below = tonumber(ARGV[4])
 local mynode = string.sub(value, 1, string.find(value, ' ', 1, true) - 1)
 local fields = redis.call('HGETALL', room)
-local others, busy = {}, false
+local others, busy, taken = {}, false, nil
 for i = 1, #fields, 2 do
   local pid, val = fields[i], fields[i + 1]
   local space = string.find(val, ' ', 1, true)
   local node = space and string.sub(val, 1, space - 1) or ''
   local left = redis.call('PTTL', prefix .. node)
+  local suspect = node ~= mynode and left < suspect_below
   if left < 0 then
     redis.call('HDEL', room, pid)
+    redis.call('HDEL', holders, pid)
+  elseif pid ~= me and suspect and identity ~= '' and redis.call('HGET', holders, pid) == identity then
+    redis.call('HDEL', room, pid)
+    redis.call('HDEL', holders, pid)
+    taken = pid
   elseif pid ~= me then
-    if node ~= mynode and left < suspect_below then busy = true end
+    if suspect then busy = true end
     others[#others + 1] = pid
     others[#others + 1] = val
   end
@@ -97,8 +108,14 @@ if #others >= 4 then
   return {'full'}
 end
 redis.call('HSET', room, me, value)
-if #others == 2 then return {'ok', others[1], others[2]} end
-return {'ok'}
+if identity ~= '' then redis.call('HSET', holders, me, identity) end
+local reply = {'ok'}
+if #others == 2 then reply = {'ok', others[1], others[2]} end
+if taken then
+  reply[#reply + 1] = 'taken'
+  reply[#reply + 1] = taken
+end
+return reply
 """
 
 #: The most bytes of publishes waiting in front of Redis (written, not yet taken by the socket)
@@ -110,6 +127,8 @@ MAX_HOLD = 0.0005
 #: How soon a lost publish or subscribe connection is opened again.
 RECONNECT_INTERVAL = 0.1
 _FAILURES = (RedisError, OSError, asyncio.TimeoutError)
+#: The message type of an FU batch (delta-coded: one lost breaks the ones after it).
+FU_BATCH = "fus"
 
 #: What the core's events return; the adapter hands them to `apply` unread.
 ActionT = TypeVar("ActionT")
@@ -136,6 +155,10 @@ class NodeCore(Protocol[ActionT]):
     def node_lost(self, node: str) -> list[ActionT]: ...
 
     def remote_gone(self, party_id: str, remote_party_id: str, reason: str) -> list[ActionT]: ...
+
+    def fu_lost(self, party_id: str) -> None: ...
+
+    def reachable_again(self, node: str) -> list[ActionT]: ...
 
 
 class Observes(Protocol):
@@ -207,6 +230,12 @@ class RedisCluster(Generic[ActionT]):
         self._subscriber: RespConnection | None = None
         self._failed_releases: set[tuple[str, str]] = set()
         self._reconcile_due = False
+        #: Set when Redis went away (or lost this node's key): seat this node's parties again.
+        self._reseat_due = False
+        #: Per PUBLISH on the publishing connection, in order: (to node, parties whose FU batch is in it).
+        self._inflight: deque[tuple[str, tuple[str, ...]]] = deque()
+        #: Nodes some FU batch never reached, until a PUBLISH to them reaches a subscriber again.
+        self._lost_to: set[str] = set()
         self._tasks: list[asyncio.Task[None]] = []
         self._subscribed = asyncio.Event()
         #: Set by `stop()`: every loop ends at its next turn (a cancellation alone may be lost:
@@ -291,11 +320,15 @@ class RedisCluster(Generic[ActionT]):
     def forward(self, action: Forward) -> None:
         record = action.record
         publisher = self._publisher
-        up = self.link.up and publisher is not None and publisher.connected
+        # (the publishing connection, not the heartbeat, says whether frames can go: it is open again
+        # within RECONNECT_INTERVAL of Redis coming back, the heartbeat only at its next beat)
+        up = publisher is not None and publisher.connected
         if publisher is None or not up or publisher.buffered() >= BACKLOG_BYTES:
             if record[0] == FRAME:
                 kind = record[4][0]
                 self.core.metrics.drop(kind, "redis_down" if not up else "cluster_backlog")
+                if kind == FU_BATCH:
+                    self._fu_lost(action.node, record[3])
             return
         batch = self._out.get(action.node)
         if batch is None:
@@ -318,10 +351,12 @@ class RedisCluster(Generic[ActionT]):
         if not out:
             return
         if publisher is None or not publisher.connected:
-            for records in out.values():
+            for node, records in out.items():
                 for record in records:
                     if record[0] == FRAME:
                         self.core.metrics.drop(record[4][0], "redis_down")
+                        if record[4][0] == FU_BATCH:
+                            self._fu_lost(node, record[3])
             return
         size = 0
         commands = []
@@ -329,6 +364,8 @@ class RedisCluster(Generic[ActionT]):
             data = encode_batch(self.node, self._out_wall, records)
             size += len(data)
             commands.append(command("PUBLISH", self.keys.channel(node), data))
+            fu_senders = tuple({r[3] for r in records if r[0] == FRAME and r[4][0] == FU_BATCH})
+            self._inflight.append((node, fu_senders))
         publisher.send_raw(b"".join(commands), len(commands))
         metrics = self.metrics
         metrics.publishes += len(out)
@@ -342,31 +379,47 @@ class RedisCluster(Generic[ActionT]):
     def submit(self, op: Claim | Release) -> None:
         self._ops.put_nowait(op)
 
+    def _fu_lost(self, node: str, party_id: str) -> None:
+        """An FU batch of `party_id` for `node` is lost: the core holds its later ones back."""
+        self._lost_to.add(node)
+        self.core.fu_lost(party_id)
+
     # ----------------------------------------------------------------- tasks
 
     def _down(self, why: object) -> None:
+        self._reseat_due = True
         if self.link.mark_down(self.clock()):
             log.warning("node %s lost Redis at %s: %s", self.node, self.url, why or type(why).__name__)
 
-    async def _beat(self) -> float:
+    def _up(self) -> None:
+        if self.link.mark_up(self.clock()):
+            log.warning("node %s has Redis again", self.node)
+
+    async def _beat(self) -> tuple[float, bool]:
+        """Set this node's key; (the round trip, whether Redis still had the key from the last beat)."""
         started = self.clock()
         pipe = self._redis.pipeline(transaction=False)
-        pipe.set(self.keys.node(self.node), b"1", px=int(self.node_ttl * 1000))
+        pipe.set(self.keys.node(self.node), b"1", px=int(self.node_ttl * 1000), get=True)
         pipe.ping()
-        await pipe.execute()
-        return self.clock() - started
+        had, _ = await pipe.execute()
+        return self.clock() - started, had is not None
 
     async def _heartbeat_loop(self) -> None:
         while not self._stopping:
             started = self.clock()
             try:
-                rtt = await self._beat()
+                rtt, kept = await self._beat()
             except _FAILURES as exc:
                 self._down(exc)
             else:
                 self.metrics.roundtrip.observe(rtt)
-                if self.link.mark_up(self.clock()):
-                    log.warning("node %s has Redis again", self.node)
+                was_up = self.link.up
+                self._up()
+                if not kept and was_up and not self._reseat_due:  # Redis restarted between two beats
+                    log.warning("node %s: Redis lost this node's key (restarted empty?)", self.node)
+                    self.link.restarted(self.clock())
+                    self._reseat_due = True
+                if self._reseat_due:
                     await self._reseat()
                 if self.link.may_judge_nodes(self.clock()):
                     await self._check_peers()
@@ -374,12 +427,16 @@ class RedisCluster(Generic[ActionT]):
 
     async def _reseat(self) -> None:
         """After an outage: this node's parties back into their rooms, the failed releases done."""
+        self._reseat_due = False
         try:
             pipe = self._redis.pipeline(transaction=False)
             for room, member, _ in self.core.members():
                 pipe.hset(self.keys.room(room), member.party_id, member.value())
+                if member.identity:
+                    pipe.hset(self.keys.holders(room), member.party_id, member.identity)
             for room, party_id in self._failed_releases:
                 pipe.hdel(self.keys.room(room), party_id)
+                pipe.hdel(self.keys.holders(room), party_id)
             await pipe.execute()
         except _FAILURES as exc:
             self._down(exc)
@@ -425,7 +482,10 @@ class RedisCluster(Generic[ActionT]):
             room_key = self.keys.room(op.room)
             if isinstance(op, Release):
                 try:
-                    await self._redis.hdel(room_key, op.party_id)
+                    pipe = self._redis.pipeline(transaction=False)
+                    pipe.hdel(room_key, op.party_id)
+                    pipe.hdel(self.keys.holders(op.room), op.party_id)
+                    await pipe.execute()
                 except _FAILURES as exc:
                     self._down(exc)
                     self._failed_releases.add((op.room, op.party_id))
@@ -440,14 +500,19 @@ class RedisCluster(Generic[ActionT]):
                     op.member.party_id,
                     op.member.value(),
                     suspect_below,
+                    op.member.identity,
                 ]
-                reply = await self._claim(keys=[room_key], args=args)
+                reply = await self._claim(keys=[room_key, self.keys.holders(op.room)], args=args)
             except _FAILURES as exc:
                 self._down(exc)
                 self.apply(self.core.claimed(op, Unavailable("Redis did not answer")))
                 continue
             verdict = reply[0]
             if verdict == b"ok":
+                if len(reply) >= 3 and reply[-2] == b"taken":
+                    log.info("node %s: party %s took over its own seat %s in room %s (its node is late)",
+                             self.node, op.member.party_id, reply[-1].decode(), op.room)  # fmt: skip
+                    reply = reply[:-2]
                 peer = Member.from_value(reply[1].decode(), reply[2]) if len(reply) == 3 else None
                 self.apply(self.core.claimed(op, Granted(peer)))
             elif verdict == b"busy":
@@ -465,21 +530,39 @@ class RedisCluster(Generic[ActionT]):
                     self._subscriber = await resp_connect(self.url, self._subscription_reply, self._pushed)
                     self._subscriber.send("SUBSCRIBE", channel)
                 if self._publisher is None or not self._publisher.connected:
+                    self._inflight.clear()  # (the lost connection's publishes were counted lost)
                     self._publisher = await resp_connect(self.url, self._publish_reply)
+                    self._up()  # Redis took a connection: frames may go again
             except (*_FAILURES, RespError) as exc:
                 self._down(exc)
                 await asyncio.sleep(RECONNECT_INTERVAL)
                 continue
             lost = [c.lost for c in (self._subscriber, self._publisher)]
             await asyncio.wait(lost, return_when=asyncio.FIRST_COMPLETED)
-            if not self._stopping:
-                await asyncio.sleep(RECONNECT_INTERVAL)
+            if self._stopping:
+                break
+            # Redis closed a connection: it may be restarting (empty), which the heartbeat alone
+            # may not see (redis-py opens a new connection quietly); what was in flight is lost.
+            self._down("a publish or subscribe connection was closed")
+            if self._publisher is None or not self._publisher.connected:
+                for node, fu_senders in self._inflight:
+                    for party_id in fu_senders:
+                        self._fu_lost(node, party_id)
+                self._inflight.clear()
+            await asyncio.sleep(RECONNECT_INTERVAL)
 
     def _publish_reply(self, reply: Reply, sent: float) -> None:
-        if isinstance(reply, RespError):
-            log.warning("node %s: Redis refused a PUBLISH: %s", self.node, reply)
+        node, fu_senders = self._inflight.popleft() if self._inflight else ("", ())
+        if isinstance(reply, RespError) or reply == 0:  # refused, or no node listens on that channel
+            if isinstance(reply, RespError):
+                log.warning("node %s: Redis refused a PUBLISH: %s", self.node, reply)
+            for party_id in fu_senders:
+                self._fu_lost(node, party_id)
             return
         self.metrics.publish.observe(self.clock() - sent)
+        if node in self._lost_to:  # that node is reached again: the held FU streams start again
+            self._lost_to.discard(node)
+            self.apply(self.core.reachable_again(node))
 
     def _subscription_reply(self, reply: Reply, sent: float) -> None:
         if type(reply) is list and reply[:1] == [b"subscribe"]:

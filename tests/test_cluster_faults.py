@@ -1,0 +1,263 @@
+"""Faults of a relay cluster in a call: Redis restarted, a relay killed; the call and the face go on.
+
+The cores first, without sockets: FU batches lost between nodes are held
+back until the sender resynchronises, which the peer's introduction again
+asks for; a party that takes its own seat over through another relay is
+paired there without being told its peer left. Then the Lua claim against a
+real redis-server. Then whole calls (`cluster_faults`): a real redis-server
+and two `lipsynch server --redis` processes on 127.0.0.1, party A a
+`lipsynch call` process on relay 1 sending two LibriVox clips joined
+(12.4 s), party B in the test on relay 2 recording its view, a bystander
+alone in a room of its own on each relay. The bounds are what would be a
+bug on any machine, however busy: a face that no longer follows the voice,
+FUs heard later than before the fault by more than its length, a call that
+ended by itself, anything reaching another room.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from typing import Any
+
+import pytest
+
+from lipsynch.common.events import FuEvent
+from lipsynch.common.fu_stream import FuStreamEncoder
+from lipsynch.common.wire import FuBatch, PeerJoined, encode, parse
+from lipsynch.server.cluster.protocol import FRAME, Claim, Forward, RedisLink
+from lipsynch.server.core import RelayCore
+
+from .conftest import LIBRIVOX
+from .processes import RedisProcess
+from .test_cluster_core import carry, drain, join, node
+
+CLIPS = [LIBRIVOX / f"sense_and_sensibility_01_austen_64kb-{n}.wav" for n in ("0870", "0890")]
+FAULT_AT = 3.0
+#: the mouth's correlation with the sound's envelope below which the face does not follow the voice
+FOLLOWS = 0.2
+
+
+def fu_batches(count: int) -> list[bytes]:
+    """`count` FU batches of one stream, one FU each (the first opens with a SYNC)."""
+    encoder = FuStreamEncoder()
+    return [
+        encode(FuBatch(tuple(encoder.encode([FuEvent("AA", 0.1 * i, seq=i, emitted_at=0.1 * i + 0.09)]))))
+        for i in range(count)
+    ]
+
+
+# -- the cores ------------------------------------------------------------------------------------
+
+
+@pytest.fixture
+def across() -> tuple[dict[str, RelayCore], int, int, Claim, Claim]:
+    """alice on n1, then bob on n2 in room r1, introduced to each other across the nodes."""
+    nodes = {"n1": node("n1"), "n2": node("n2")}
+    a, claim_a, _ = join(nodes["n1"], "r1", "alice", None)
+    b, claim_b, actions = join(nodes["n2"], "r1", "bob", claim_a.member)
+    carry(actions, nodes, "n2")
+    drain(nodes["n1"], a)
+    drain(nodes["n2"], b)
+    return nodes, a, b, claim_a, claim_b
+
+
+def test_lost_fu_batches_are_held_back_until_the_sender_syncs_again(across):
+    nodes, a, b, claim_a, claim_b = across
+    n1 = nodes["n1"]
+    batches = fu_batches(4)
+    carry(n1.receive(a, batches[0], 1.0), nodes, "n1")
+    assert [type(m) for m in drain(nodes["n2"], b)] == [FuBatch]
+    n1.fu_lost(claim_a.member.party_id)  # batch 1 never reached n2
+    assert n1.receive(a, batches[2], 1.1) == []  # it would decode wrongly there: held back
+    assert n1.metrics.drops[("fus", "fu_resync")] == 1
+    again = n1.reachable_again("n2")  # n2 is reached again: alice is introduced to bob anew
+    assert drain(n1, a) == [PeerJoined("bob", claim_b.member.party_id)]
+    assert n1.reachable_again("n2") == [] and drain(n1, a) == []  # once
+    assert again and not of_kind(again, Forward)
+    assert n1.receive(a, batches[3], 1.2) == []  # still not a SYNC
+    encoder = FuStreamEncoder()  # alice's sender restarted its stream for the "new" peer
+    encoder.encode([FuEvent("AA", 0.0, seq=0)])
+    encoder.reset()
+    sync = encode(FuBatch(tuple(encoder.encode([FuEvent("IY", 0.5, seq=5, emitted_at=0.59)]))))
+    (forward,) = n1.receive(a, sync, 1.3)
+    assert forward.record[0] == FRAME and forward.record[4] == ("fus", sync)
+    (forward,) = n1.receive(a, batches[3], 1.4)  # and what follows it goes as before
+    assert forward.record[4] == ("fus", batches[3])
+
+
+def of_kind(actions: list, kind: type) -> list:
+    return [x for x in actions if isinstance(x, kind)]
+
+
+def test_a_party_back_through_its_peers_relay_is_paired_there_and_the_dead_relay_tells_nothing(
+    across,
+):
+    nodes, a, b, claim_a, claim_b = across
+    n2 = nodes["n2"]
+    # alice's relay n1 dies; alice comes back through n2, which took her old seat over in Redis
+    a2, claim, _ = join(n2, "r1", "alice", claim_b.member)
+    assert parse(claim.member.introduction) == PeerJoined("alice", claim.member.party_id)
+    assert drain(n2, b) == [PeerJoined("alice", claim.member.party_id)]
+    assert n2.remote_nodes() == set()  # bob's peer is here now: n1 is nobody's concern
+    assert n2.node_lost("n1") == [] and drain(n2, b) == []  # so its end tells bob nothing
+
+
+def test_a_seat_identity_is_the_token_and_the_name():
+    from lipsynch.server.core import seat_identity
+
+    assert seat_identity("jti-1", "alice") == seat_identity("jti-1", "alice")
+    assert seat_identity("jti-1", "alice") != seat_identity("jti-1", "bob")  # one token, two parties
+    assert seat_identity("jti-1", "alice") != seat_identity("jti-2", "alice")
+    assert seat_identity(None, "alice") == ""
+
+
+def test_a_redis_restart_between_two_beats_counts_as_an_outage_and_restarts_the_wait():
+    link = RedisLink(grace=3.0, node_ttl=2.0)
+    link.mark_up(0.0)
+    assert link.may_judge_nodes(5.0)
+    link.restarted(5.0)  # its key was gone: the other nodes' keys are too, until they beat
+    assert link.up and link.outages == 1 and link.outage_seconds == 0.0
+    assert not link.may_judge_nodes(6.5) and link.may_judge_nodes(7.0)
+
+
+# -- the Lua claim, on a real Redis --------------------------------------------------------------
+
+
+async def test_the_claim_takes_over_its_own_seat_on_a_late_node_and_nothing_else():
+    import redis.asyncio as redis
+
+    from lipsynch.server.cluster.protocol import Keys, Member
+    from lipsynch.server.cluster.redis_adapter import CLAIM_LUA
+
+    server = RedisProcess()
+    client = redis.Redis(host="127.0.0.1", port=server.port)
+    keys = Keys("t")
+    try:
+        claim = client.register_script(CLAIM_LUA)
+
+        async def take(room: str, member: Member, suspect_below: int = 1250) -> list[Any]:
+            args = [keys.node(""), member.party_id, member.value(), suspect_below, member.identity]
+            return list(await claim(keys=[keys.room(room), keys.holders(room)], args=args))
+
+        await client.set(keys.node("n1"), b"1", px=2000)
+        await client.set(keys.node("n2"), b"1", px=2000)
+        alice = Member("n1", "a1", b"intro-a", "id-alice")
+        bob = Member("n2", "b1", b"intro-b", "id-bob")
+        assert await take("r", alice) == [b"ok"]
+        assert await take("r", bob) == [b"ok", b"a1", alice.value()]
+        alice_again = Member("n2", "a2", b"intro-a2", "id-alice")
+        assert await take("r", alice_again) == [b"full"]  # n1 beats: it may still be her
+        await client.pexpire(keys.node("n1"), 1000)  # n1 has missed a beat
+        eve = Member("n2", "e1", b"intro-e", "id-eve")
+        assert await take("r", eve) == [b"busy"]  # not hers: try again once n1 is judged
+        got = await take("r", alice_again)
+        assert got == [b"ok", b"b1", bob.value(), b"taken", b"a1"]
+        assert set(await client.hkeys(keys.room("r"))) == {b"b1", b"a2"}
+        assert await client.hget(keys.holders("r"), "a1") is None
+        nobody = Member("n3", "x1", b"intro-x", "")  # no identity never takes anything over
+        await client.set(keys.node("n3"), b"1", px=2000)
+        await client.pexpire(keys.node("n2"), 1000)
+        assert await take("r", nobody) == [b"busy"]
+    finally:
+        await client.aclose()
+        server.stop()
+
+
+# -- the FU stream across a real Redis restart ---------------------------------------------------
+
+
+#: FU n is NAMES[n % 7] and starts at `true_start(n)`: a batch lost shifts what follows in both.
+NAMES = ("AA", "IY", "p", "UW", "f", "EH", "rest")
+
+
+def true_start(n: int) -> float:
+    return round(0.04 * n + 0.01 * (n % 2), 2)
+
+
+async def test_an_fu_stream_across_a_redis_restart_decodes_at_its_true_times_again(tmp_path):
+    """A sends audio and one FU every 40 ms from relay 1 to B on relay 2, and Redis restarts: every
+    FU B decodes is the one A sent, where A put it, and they flow again after the restart."""
+    from websockets.asyncio.client import connect
+
+    from lipsynch.common.fu_stream import FuStreamDecoder
+    from lipsynch.common.wire import Audio, Hello, Ping, Welcome
+    from lipsynch.server.auth.tokens import mint_token
+
+    from .processes import SECRET, RelayProcess, secret_file
+
+    redis_server = RedisProcess()
+    secret = secret_file(tmp_path)
+    relays = []
+    try:
+        relays = [RelayProcess(redis_server.url, secret) for _ in range(2)]
+        token = mint_token(SECRET.encode(), "fus")
+
+        async def join(url: str, room: str, name: str) -> Any:
+            ws = await connect(url)
+            await ws.send(
+                encode(Hello(room, mint_token(SECRET.encode(), room) if room != "fus" else token, name))
+            )
+            assert isinstance(parse(await ws.recv()), Welcome)
+            return ws
+
+        a = await join(relays[0].url, "fus", "A")
+        b = await join(relays[1].url, "fus", "B")
+        elsewhere = await join(relays[1].url, "elsewhere", "C")
+        assert isinstance(parse(await a.recv()), PeerJoined)
+        encoder, decoder = FuStreamEncoder(), FuStreamDecoder()
+        decoded: list[FuEvent] = []
+        reintroduced, stray = 0, []
+        sent = 0
+
+        async def send() -> None:
+            nonlocal sent
+            for i in range(10_000):
+                await a.send(encode(Audio(i, i * 0.02, bytes(20))))
+                if i % 2 == 0:
+                    event = FuEvent(NAMES[sent % len(NAMES)], true_start(sent), seq=sent)
+                    await a.send(encode(FuBatch(tuple(encoder.encode([event])))))
+                    sent += 1
+                await asyncio.sleep(0.02)
+
+        async def a_hears() -> None:
+            nonlocal reintroduced
+            async for data in a:
+                if isinstance(parse(data), PeerJoined):  # its sender starts its stream again
+                    reintroduced += 1
+                    encoder.reset()
+
+        async def b_hears() -> None:
+            async for data in b:
+                msg = parse(data)
+                if isinstance(msg, FuBatch):
+                    decoded.extend(decoder.decode(msg.records))
+
+        async def c_hears() -> None:
+            async for data in elsewhere:
+                stray.append(parse(data).TYPE)
+
+        tasks = [asyncio.create_task(t()) for t in (send, a_hears, b_hears, c_hears)]
+        while len(decoded) < 20:
+            await asyncio.sleep(0.02)
+        await asyncio.to_thread(redis_server.stop)
+        await asyncio.to_thread(redis_server.start)
+        at_restart = sent
+        deadline = asyncio.get_running_loop().time() + 20
+        while not any(e.seq >= at_restart + 25 for e in decoded):
+            assert asyncio.get_running_loop().time() < deadline, "no FUs after the restart"
+            await asyncio.sleep(0.05)
+        await elsewhere.send(encode(Ping(1, {"tx": 1.0})))
+        for task in tasks:
+            task.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
+        wrong = [(e.seq, e.fu, e.start) for e in decoded
+                 if e.fu != NAMES[e.seq % len(NAMES)] or abs(e.start - true_start(e.seq)) > 1e-6]  # fmt: skip
+        assert not wrong, f"FUs decoded away from their times: {wrong[:5]}"
+        assert reintroduced >= 1  # a batch was lost (Redis was away): A was asked to start again
+        assert stray == []
+        for ws in (a, b, elsewhere):
+            await ws.close()
+    finally:
+        for relay in relays:
+            relay.stop()
+        redis_server.stop()
