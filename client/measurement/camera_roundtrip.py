@@ -1,0 +1,173 @@
+"""The camera's round trip on our own face: draw known expressions and head poses, track, compare.
+
+The script (`camera_script.json`, 240 frames) draws the default head with
+expressions one after another (blinks among them) while the head turns, and
+the camera's tracker and estimator read every frame as a call would (video
+mode, calibrated on the first 1.6 s). The head is turned by orbiting the
+renderer's camera the other way (a head seen from 10 degrees to its left is
+a head turned 10 degrees to its right, lit from another side), until the
+renderer turns the head itself.
+
+Figures: per expression the mean and 95th percentile of |found - drawn|
+over the frames after calibration; yaw and pitch the same in degrees; blink
+recall, a drawn blink being found when the blink weight passes 0.5 within
+0.1 s of its peak (and precision: found blinks with no drawn one near).
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lipsynch.client.call.expression_sources import load_expression_script
+from lipsynch.client.camera.expression import EXPRESSIONS, ExpressionEstimator, Reading
+from lipsynch.client.camera.tracker import FaceTracker
+from lipsynch.client.face import Camera, FaceRenderer
+from lipsynch.common.events import ExpressionEvent
+from lipsynch.common.expressions import combine, expression_pose
+from lipsynch.common.muscles import full_pose
+
+SCRIPT = Path(__file__).with_name("camera_script.json")
+
+
+@dataclass(frozen=True)
+class Drawn:
+    t: float
+    weights: dict[str, float]
+    yaw: float
+    pitch: float
+
+
+def _head(keys: list[dict[str, float]], t: float) -> tuple[float, float]:
+    """The scripted head at `t` (smoothstep between keys, as `HeadScript`)."""
+    for a, b in zip(keys, keys[1:], strict=False):
+        if a["t"] <= t < b["t"]:
+            x = (t - a["t"]) / (b["t"] - a["t"])
+            w = x * x * (3 - 2 * x)
+            return tuple(a.get(k, 0.0) + (b.get(k, 0.0) - a.get(k, 0.0)) * w for k in ("yaw", "pitch"))  # type: ignore[return-value]
+    last = keys[-1] if t >= keys[-1]["t"] else keys[0]
+    return last.get("yaw", 0.0), last.get("pitch", 0.0)
+
+
+def _intensity(event: ExpressionEvent, t: float) -> float:
+    return event.intensity_at(t) if event.start <= t <= event.end else 0.0
+
+
+def drawn_frames(script: Path = SCRIPT) -> list[Drawn]:
+    spec = json.loads(script.read_text())
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "expressions.json"
+        path.write_text(json.dumps(spec["expressions"]))
+        events = load_expression_script(path)
+    fps, n = float(spec["fps"]), int(round(spec["seconds"] * spec["fps"]))
+    out = []
+    for k in range(n):
+        t = k / fps
+        weights = dict.fromkeys(EXPRESSIONS, 0.0)
+        for event in events:
+            weights[event.name] = max(weights[event.name], _intensity(event, t))
+        yaw, pitch = _head(spec["head"], t)
+        out.append(Drawn(t, weights, yaw, pitch))
+    return out
+
+
+def render(drawn: list[Drawn], width: int = 640, height: int = 480) -> list[np.ndarray]:
+    frames = []
+    with FaceRenderer(width, height) as renderer:
+        for d in drawn:
+            pose = combine({}, [expression_pose(n, v) for n, v in d.weights.items() if v > 0])
+            renderer.camera = Camera(yaw_deg=-d.yaw, pitch_deg=-d.pitch)
+            frames.append(renderer.render(full_pose(pose)))
+    return frames
+
+
+def track(frames: list[np.ndarray], fps: float) -> tuple[list[Reading], float]:
+    """The readings of every frame, and the tracker's wall seconds a frame."""
+    estimator = ExpressionEstimator()
+    readings = []
+    spent = 0.0
+    with FaceTracker() as tracker:
+        for k, frame in enumerate(frames):
+            began = time.perf_counter()
+            points = tracker.track(frame).points
+            spent += time.perf_counter() - began
+            readings.append(estimator.update(k / fps, points))
+    return readings, spent / max(len(frames), 1)
+
+
+def _blinks(times: np.ndarray, values: np.ndarray, threshold: float) -> list[float]:
+    """The peak times of runs above `threshold`."""
+    peaks, run = [], []
+    for t, v in zip(times, values, strict=True):
+        if v > threshold:
+            run.append((v, t))
+        elif run:
+            peaks.append(max(run)[1])
+            run = []
+    if run:
+        peaks.append(max(run)[1])
+    return peaks
+
+
+def compare(drawn: list[Drawn], readings: list[Reading], calibration_s: float = 1.6) -> dict[str, object]:
+    keep = [i for i, d in enumerate(drawn) if d.t >= calibration_s]
+    out: dict[str, object] = {"frames": len(drawn), "compared": len(keep)}
+    found_faces = sum(r.face for r in readings)
+    out["faces_found"] = found_faces
+    errors: dict[str, dict[str, float]] = {}
+    for name in EXPRESSIONS:
+        if name == "blink":
+            continue
+        e = np.array([abs(readings[i].weights[name] - drawn[i].weights[name]) for i in keep])
+        peak = max(drawn[i].weights[name] for i in keep)
+        found_peak = max(readings[i].weights[name] for i in keep)
+        errors[name] = {
+            "mean": round(float(e.mean()), 3),
+            "p95": round(float(np.quantile(e, 0.95)), 3),
+            "max": round(float(e.max()), 3),
+            "drawn_peak": round(peak, 2),
+            "found_peak": round(found_peak, 2),
+        }
+    out["expressions"] = errors
+    angles: dict[str, dict[str, float]] = {}
+    for axis in ("yaw", "pitch", "roll"):
+        e = np.array(
+            [
+                abs(getattr(readings[i].pose, axis) - (getattr(drawn[i], axis) if axis != "roll" else 0.0))
+                for i in keep
+                if readings[i].pose is not None
+            ]
+        )
+        angles[axis] = {
+            "mean": round(float(e.mean()), 2),
+            "p95": round(float(np.quantile(e, 0.95)), 2),
+            "max": round(float(e.max()), 2),
+        }
+    out["head_deg"] = angles
+    times = np.array([d.t for d in drawn])
+    truth = _blinks(times, np.array([d.weights["blink"] for d in drawn]), 0.5)
+    found = _blinks(times, np.array([r.weights["blink"] for r in readings]), 0.5)
+    hits = sum(any(abs(f - t) <= 0.1 for f in found) for t in truth)
+    false = sum(not any(abs(f - t) <= 0.1 for t in truth) for f in found)
+    out["blinks"] = {
+        "drawn": len(truth),
+        "found": hits,
+        "recall": round(hits / max(len(truth), 1), 3),
+        "spurious": false,
+    }
+    return out
+
+
+def run_roundtrip(script: Path = SCRIPT) -> dict[str, object]:
+    drawn = drawn_frames(script)
+    fps = float(json.loads(script.read_text())["fps"])
+    frames = render(drawn)
+    readings, per_frame = track(frames, fps)
+    report = compare(drawn, readings)
+    report["track_ms_per_frame"] = round(1000 * per_frame, 1)
+    return report
