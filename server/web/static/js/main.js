@@ -147,7 +147,6 @@ class Call {
       onState: (state, detail, why) => this.linkState(state, detail, why),
       onReconnected: () => { this.receiver.restartStream(); this.sender.restartStream(); },
     });
-    this.startSelfView();
     this.controls = new Controls(this); // mute, leave, devices, expression buttons (js/controls.js)
     addEventListener("keydown", (e) => this.key(e.key));
     requestAnimationFrame((t) => this.frame(t));
@@ -170,10 +169,11 @@ class Call {
     this.selfView?.draw();
   }
 
-  /** Self-view (js/self_view.js): every message sent also goes to it, as the peer gets it. */
+  /** Self-view (js/self_view.js): every message sent from now on also goes to it, as the peer gets it. */
   startSelfView() {
     const button = $("self-view-toggle");
-    if (!button || !this.face) return;
+    // with the relay's analyst making this party's FUs, the page never sees them: no mouth to show
+    if (!button || !this.face || this.selfView || this.analysis.by !== "page") return;
     this.selfView = new SelfView({ canvas: $("face"), button, model: this.model, mediaNow: () => (this.capture ? this.capture.mediaTime : null),
       redraw: () => this.redraw(), storage: localStorageOrNull() });
     const send = this.link.send.bind(this.link);
@@ -246,6 +246,7 @@ class Call {
     try {
       await this.capture.start();
       this.mic = `on (${this.capture.track?.label || "default microphone"})`;
+      this.startSelfView(); // only now: without a microphone nothing would move it, and building it costs
     } catch (e) {
       this.capture = null;
       if (!(e instanceof MicrophoneError)) throw e;

@@ -51,6 +51,7 @@ export class SelfView {
     let shown = true;
     try { shown = storage?.getItem(STORAGE_KEY) !== "hidden"; } catch (e) { /* no storage: shown */ }
     this.setShown(shown, false);
+    button.hidden = false;
     button.addEventListener("click", () => this.setShown(!this.shown));
   }
 
