@@ -89,10 +89,14 @@ def _after(prev: Sample | None, last: Sample, t: float) -> Angles:
 def head_at(samples: list[Sample], t: float) -> Angles:
     """The head at media time `t` from time-ordered `samples` (the same rule at both ends).
 
-    Between two samples less than `HOLD` apart: a straight line. After the
-    newest: `_after`. Across a longer gap the earlier sample's `_after`,
-    easing into the later sample over the `EASE` before it (a head that was
-    let go returns smoothly). Before the first: the first, eased in the same way.
+    After the newest sample: `_after`. Between two samples less than `HOLD`
+    apart: the earlier one's `_after` (what the sender's filter predicted,
+    and found close enough until the later sample), plus the later sample's
+    correction of it, growing linearly to all of it at the later sample;
+    without a rate (the first two samples) that is a straight line. Across a
+    longer gap: the earlier sample's `_after`, easing into the later sample
+    over the `EASE` before it (a head that was let go returns smoothly).
+    Before the first: the first, eased in the same way.
     """
     if not samples:
         return (0.0, 0.0, 0.0)
@@ -110,14 +114,16 @@ def head_at(samples: list[Sample], t: float) -> Angles:
         before: Angles = (0.0, 0.0, 0.0)
     else:
         cur = samples[lo - 1]
+        prev = samples[lo - 2] if lo > 1 else None
         if nxt[0] - cur[0] <= HOLD:
             w = (t - cur[0]) / (nxt[0] - cur[0])
+            guess, miss = _after(prev, cur, t), _after(prev, cur, nxt[0])
             return (
-                cur[1] + (nxt[1] - cur[1]) * w,
-                cur[2] + (nxt[2] - cur[2]) * w,
-                cur[3] + (nxt[3] - cur[3]) * w,
+                guess[0] + (nxt[1] - miss[0]) * w,
+                guess[1] + (nxt[2] - miss[1]) * w,
+                guess[2] + (nxt[3] - miss[2]) * w,
             )
-        before = _after(samples[lo - 2] if lo > 1 else None, cur, t)
+        before = _after(prev, cur, t)
     w = _smooth((t - (nxt[0] - EASE)) / EASE)
     return (
         before[0] + (nxt[1] - before[0]) * w,

@@ -22,7 +22,7 @@ from lipsynch.common.wire import COMPACT_HEAD, PROTOCOL_VERSION, Audio, Expr, He
 BEFORE_HEAD = "2f3c4c4"
 REPO = Path(__file__).resolve().parent.parent
 
-TURN = HeadPose(((12.0, 0.0, 0.0, 0.0), (12.033, 1.25, -0.5, 0.0), (12.4, 20.0, -9.75, 3.5)))
+TURN = HeadPose(((12.0, 0.0, 0.0, 0.0), (12.03, 1.25, -0.5, 0.0), (12.4, 20.0, -9.75, 3.5)))
 
 
 def test_head_pose_round_trips_compactly() -> None:
@@ -30,16 +30,16 @@ def test_head_pose_round_trips_compactly() -> None:
     frame = msgpack.unpackb(data)
     assert frame[0] == PROTOCOL_VERSION * 16 + COMPACT_HEAD
     assert parse(data) == TURN
-    assert len(data) <= 20  # 3 samples: a 4-byte start, then about a byte a value
+    assert len(data) <= 17  # 3 samples: a 3-byte start, then a byte a value (two for a large one)
     single = HeadPose(((4000.5, -90.0, 90.0, 0.25),))
     assert parse(encode(single)) == single
     # the map form parses to the same message
     mapped = msgpack.packb(
-        {"v": 1, "t": "head", "s": 12000, "p": [[0, 0, 0, 0], [33, 5, -2, 0], [367, 75, -37, 14]]}
+        {"v": 1, "t": "head", "s": 1200, "p": [[0, 0, 0, 0], [3, 5, -2, 0], [37, 75, -37, 14]]}
     )
     assert parse(mapped) == TURN
-    # off the grid: the nearest millisecond and quarter degree
-    back = parse(encode(HeadPose(((1.0004, 10.1, -0.13, 0.0),))))
+    # off the grid: the nearest centisecond and quarter degree
+    back = parse(encode(HeadPose(((1.004, 10.1, -0.13, 0.0),))))
     assert isinstance(back, HeadPose) and back.samples == ((1.0, 10.0, -0.25, 0.0),)
 
 
@@ -145,7 +145,7 @@ def test_at_most_thirty_samples_a_second_are_taken() -> None:
     msgs = [m for k in range(120) for m in f.push(k / 60, 10.0 * (k % 4 > 1), 0.0, 0.0)] + f.flush()
     times = [s[0] for m in msgs for s in m.samples]
     assert f.samples_in == 60 and 50 <= len(times) <= 60
-    assert min(b - a for a, b in zip(times, times[1:], strict=False)) >= 1 / 30 - 0.0015
+    assert min(b - a for a, b in zip(times, times[1:], strict=False)) >= 0.03 - 1e-9  # whole cs
 
 
 def test_a_turning_head_is_followed_within_the_dead_band_for_a_few_bytes() -> None:
@@ -159,6 +159,6 @@ def test_a_turning_head_is_followed_within_the_dead_band_for_a_few_bytes() -> No
         max(abs(a - b) for a, b in zip(head_at(received, k / 100), script.at(k / 100), strict=True))
         for k in range(1200)
     )
-    assert worst <= 2.5
+    assert worst <= 4.5  # within twice the dead band (a prediction that was close, and its correction)
     bits = sum(len(encode(m)) + 6 for m in msgs) * 8 / 12.0  # with the websocket header and mask
     assert bits < 250

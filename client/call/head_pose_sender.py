@@ -38,14 +38,14 @@ MAX_RATE = 30.0
 
 
 def _quantised(t: float, yaw: float, pitch: float, roll: float) -> Sample:
-    """The sample as the receiver will see it (whole ms, quarter degrees, within the wire's range)."""
+    """The sample as the receiver will see it (whole cs, quarter degrees, within the wire's range)."""
     step = float(wire.HEAD_STEPS_PER_DEGREE)
     lim = wire.MAX_HEAD_DEGREES
 
     def q(a: float) -> float:
         return round(min(max(a, -lim), lim) * step) / step
 
-    return (round(t * 1000.0) / 1000.0, q(yaw), q(pitch), q(roll))
+    return (round(t * 100.0) / 100.0, q(yaw), q(pitch), q(roll))
 
 
 class HeadPoseFilter:
@@ -54,7 +54,7 @@ class HeadPoseFilter:
     def __init__(
         self,
         *,
-        dead_band: float = 1.5,
+        dead_band: float = 2.0,
         max_rate: float = MAX_RATE,
         max_delay: float = 0.15,
         refresh: float = 2.0,

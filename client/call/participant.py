@@ -58,8 +58,10 @@ from lipsynch.client.receiver.latency import LatencyLog
 from lipsynch.common import wire
 from lipsynch.common.errors import CallError, InvalidField, PeerLeft
 from lipsynch.common.events import ExpressionEvent, FuEvent
+from lipsynch.common.head_pose import Sample
 
 from .face_transfer import FaceAssembler, PeerFace, load_peer_face
+from .head_pose_sender import HeadScript
 from .link import CallLink, LinkClosed
 from .playout_loop import AudioOut, FrameSink, PlayoutLoop
 from .sender import Analysis, SenderCore
@@ -69,7 +71,8 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("lipsynch.call")
 
-CAPABILITIES = ("audio:opus", "fu", "expr", "probe")
+#: "head": this party turns its peer's head (`wire.HeadPose` goes only to a peer that says so).
+CAPABILITIES = ("audio:opus", "fu", "expr", "probe", "head")
 #: How the relay words a peer that went away without a bye (it may come back, through another relay).
 _ABRUPT = ("peer disconnected", "peer's relay")
 #: The shortest time between two FU batches (two or three analysis steps).
@@ -90,6 +93,8 @@ class ParticipantOptions:
     fps: float = 30.0
     auto_expressions: bool = True
     script: Sequence[ExpressionEvent] = ()
+    #: key poses of a scripted head (`HeadScript`; none: the head moves only as a tracker says)
+    head_script: Sequence[Sample] = ()
     wait_peer: float = 30.0
     idle_end: float = 1.5
     #: A peer whose connection broke (not a bye) may come back through another relay this long.
@@ -151,6 +156,8 @@ class Participant:
         self.options = options
         #: the caller's camera (expressions and head pose from the face; no picture is sent)
         self.camera = camera
+        #: whether the peer turns a head (its hello's capabilities said "head")
+        self._peer_turns_head = False
         self.source = source
         self.analysis_factory = analysis
         self.sink = sink
@@ -168,6 +175,7 @@ class Participant:
                 auto_expressions=options.auto_expressions,
                 script=options.script,
                 seed=options.seed,
+                head_script=HeadScript(list(options.head_script)) if options.head_script else None,
                 probe_every=options.probe_every,
             )
             if source is not None
@@ -233,6 +241,8 @@ class Participant:
             except LinkClosed:
                 return
             arrival = self.now()
+            if isinstance(msg, wire.PeerJoined):
+                self._peer_turns_head = "head" in msg.capabilities
             for report in self.receiver.on_message(msg, arrival):
                 await self._act(report, arrival)
 
@@ -413,6 +423,9 @@ class Participant:
                     await self.link.send(probe)
                 for msg in sender.due_expressions():
                     await self.link.send(msg)
+                for head in sender.head_poses():  # an old peer does not know them: sent to one that does
+                    if self._peer_turns_head:
+                        await self.link.send(head)
                 if self.camera is not None:  # never waits: takes what the camera's thread has
                     for msg in sender.expressions(self.camera.advance(block.end)):
                         await self.link.send(msg)

@@ -29,6 +29,7 @@ from lipsynch.common.fu_stream import FuStreamEncoder
 from lipsynch.common.muscles import JAW, MOUTH_MUSCLES, Pose
 
 from .expression_sources import BlinkGenerator, BrowRaiser, KeyExpressions
+from .head_pose_sender import HeadPoseQueue, HeadScript
 
 FRAME_SAMPLES = 320
 #: Scripted expressions are sent this long before they start: early enough to arrive
@@ -164,6 +165,7 @@ class SenderCore:
         auto_expressions: bool = True,
         script: Sequence[ExpressionEvent] = (),
         seed: int = 7,
+        head_script: HeadScript | None = None,
     ) -> None:
         self.encoder = OpusEncoder(bitrate=bitrate)
         self.probe_every = probe_every
@@ -179,6 +181,9 @@ class SenderCore:
         self._expr_seq: dict[int, int] = {}
         self.media_time = 0.0  # end of the newest captured block
         self.stats = SenderStats()
+        #: where a tracker puts head poses (`head_pose_sender`: the API); `head_poses` takes them
+        self.head = HeadPoseQueue()
+        self._head_script = head_script
 
     def audio(self, block: AudioBlock) -> tuple[int, wire.Audio]:
         """The Opus packet of one block and its sequence number."""
@@ -209,6 +214,14 @@ class SenderCore:
         while self._script and self._script[0].start - SCRIPT_LEAD <= self.media_time:
             events.append(self._script.pop(0))
         return self._expressions(events)
+
+    def head_poses(self) -> list[wire.HeadPose]:
+        """Head-pose messages due now: the script's frames up to the newest audio, and what a
+        tracker put into `head` (the filter keeps only what the receiver cannot predict)."""
+        if self._head_script is not None:
+            for sample in self._head_script.advance(self.media_time):
+                self.head.put(*sample)
+        return self.head.take(self.media_time)
 
     def fus(self, events: Iterable[FuEvent]) -> list[wire.Message]:
         """The messages for one analysis step's events (filtered by `RevisionFilter`)."""

@@ -108,6 +108,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--expressions", type=Path, metavar="SCRIPT", help="a JSON expression timeline to send"
     )
     parser.add_argument(
+        "--head-script",
+        type=Path,
+        metavar="SCRIPT",
+        help='a JSON list of key head poses to send, [{"t": s, "yaw": deg, "pitch": deg, "roll": deg}, ...]',
+    )
+    parser.add_argument(
         "--no-auto-expressions",
         action="store_true",
         help="no automatic blinks and brow raises from the voice",
@@ -153,6 +159,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from lipsynch.client.call.expression_sources import load_expression_script
+    from lipsynch.client.call.head_pose_sender import HeadScript
     from lipsynch.client.call.participant import FACE_WAIT, Participant, ParticipantOptions
 
     if not args.token:
@@ -173,6 +180,7 @@ def run(args: argparse.Namespace) -> int:
         raise InvalidSpec(f"--face-wait must be at least 0, got {args.face_wait}")
     width, height = parse_size(args.size)
     script = load_expression_script(args.expressions) if args.expressions else ()
+    head_keys = HeadScript.load(args.head_script).keys if args.head_script else ()
     source, analysis = _source(args)
 
     def say(state: str) -> None:
@@ -191,6 +199,7 @@ def run(args: argparse.Namespace) -> int:
         fps=args.fps,
         auto_expressions=not args.no_auto_expressions,
         script=script,
+        head_script=head_keys,
         wait_peer=args.wait_peer,
         probe_every=args.probe_every,
         face_wait=FACE_WAIT if args.face_wait is None else args.face_wait,

@@ -58,6 +58,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="a JSON expression timeline party A sends (see 'lipsynch call --help')",
     )
     parser.add_argument(
+        "--head-script",
+        type=Path,
+        metavar="SCRIPT",
+        help="a JSON list of key head poses party A sends (see 'lipsynch call --help')",
+    )
+    parser.add_argument(
         "--no-auto-expressions",
         action="store_true",
         help="no automatic blinks and brow raises from the voice",
@@ -99,6 +105,10 @@ def run(args: argparse.Namespace) -> int:
     width, height = parse_size(args.size)
     if args.expressions:
         load_expression_script(args.expressions)  # refuse a bad script before the call starts
+    if args.head_script:
+        from lipsynch.client.call.head_pose_sender import HeadScript
+
+        HeadScript.load(args.head_script)
     if args.face_wait is not None and not args.face_wait >= 0:
         raise InvalidSpec(f"--face-wait must be at least 0, got {args.face_wait}")
     if args.model:
@@ -120,6 +130,7 @@ def run(args: argparse.Namespace) -> int:
         height=height,
         auto_expressions=not args.no_auto_expressions,
         script_path=args.expressions,
+        head_script_path=args.head_script,
         check_mp4=not args.no_check,
         peer_audio=args.peer_audio,
         model_path=model_path,

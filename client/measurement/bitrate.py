@@ -23,6 +23,7 @@ from lipsynch.common.muscles import MUSCLES
 from lipsynch.common.timeline import FuSpan
 
 FU_EXPR = ("fu", "fus", "expr")
+HEAD = ("head",)
 
 
 def ws_frame_overhead(payload: int, masked: bool = True) -> int:
@@ -68,6 +69,10 @@ def bitrate_report(
         "audio_bps": round(payload_bits(("audio",)) / seconds, 1),
         "audio_ws_bps": round(wire_bits(("audio",)) / seconds, 1),
         "probe_bps": round(payload_bits(("ping", "pong")) / seconds, 1),
+        # the head pose (`wire.HeadPose`), and it with the expressions: what a camera adds to a call
+        "head_bps": round(payload_bits(HEAD) / seconds, 1),
+        "head_ws_bps": round(wire_bits(HEAD) / seconds, 1),
+        "expr_head_ws_bps": round(wire_bits(("expr", "head")) / seconds, 1),
         # the caller's fitted face, sent once when the call starts (0: the default head)
         "model_bytes": int(bytes_sent.get("face", 0)),
         "paper_keyframe_bound_bps": round(bound * keyframes / seconds, 1),

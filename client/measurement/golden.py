@@ -103,7 +103,7 @@ def wire_vectors(rng: random.Random) -> dict[str, Any]:
         wire.Mute(False, 0.0),
         wire.Error(4001, "bad token for room room-1"),
         wire.HeadPose(((3.0, 12.25, -4.5, 1.0),)),
-        wire.HeadPose(((61.2, 0.0, 0.0, 0.0), (61.233, -1.25, 0.75, 0.0), (70.0, 90.0, -90.0, 45.5))),
+        wire.HeadPose(((61.2, 0.0, 0.0, 0.0), (61.23, -1.25, 0.75, 0.0), (70.0, 90.0, -90.0, 45.5))),
     ]
     for k in range(20):  # random FU batches and expressions within the bounds
         records = [96, k, rng.randrange(1000)] + [rng.randrange(64) for _ in range(rng.randrange(1, 12))]
@@ -138,7 +138,7 @@ def wire_vectors(rng: random.Random) -> dict[str, Any]:
         {"v": 1, "t": "fus", "r": [96, 0, 5, 3, 4, 2]},
         {"v": 1, "t": "audio", "i": 4, "m": 0.08, "p": b"\x00\x01"},
         {"v": 1, "t": "expr", "i": 1, "n": "blink", "s": 100, "p": [[0, 0], [80, 255], [150, 0]]},
-        {"v": 1, "t": "head", "s": 100, "p": [[0, 4, -8, 0], [33, 1, 1, -1]]},
+        {"v": 1, "t": "head", "s": 10, "p": [[0, 4, -8, 0], [3, 1, 1, -1]]},
     ]
     for f in map_forms:
         data = msgpack.packb(f, use_bin_type=True)

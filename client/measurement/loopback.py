@@ -52,6 +52,8 @@ class LoopbackOptions:
     room: str = "loopback"
     auto_expressions: bool = True
     script_path: Path | None = None
+    #: key head poses party A sends (`HeadScript`)
+    head_script_path: Path | None = None
     check_mp4: bool = True
     peer_audio: Path | None = None  # B's recording: both parties send and both render
     #: party A's own face (a `.face` file), sent to B when A joins
@@ -197,6 +199,8 @@ def sender_command(options: LoopbackOptions, url: str, token: str) -> list[str]:
         args.append("--no-auto-expressions")
     if options.script_path is not None:
         args += ["--expressions", str(options.script_path)]
+    if options.head_script_path is not None:
+        args += ["--head-script", str(options.head_script_path)]
     if options.peer_audio is not None:
         peer = options.out / "peer"
         args += [

@@ -124,19 +124,24 @@ def _body(msg: Message) -> dict[str, Any]:
     return {"code": msg.code, "reason": msg.reason}
 
 
-def _head_steps(msg: HeadPose) -> tuple[int, list[list[int]]]:
-    """The start (ms) and [step ms, yaw, pitch, roll] steps, angles in 1/4 degree, each from the one before.
+def _cs(seconds: float) -> int:
+    return int(round(seconds * 100.0))
 
-    Steps, not values: a head that moves a little between samples costs one
-    msgpack byte an angle (a fixint), where absolute values would cost two.
+
+def _head_steps(msg: HeadPose) -> tuple[int, list[list[int]]]:
+    """The start (cs) and [step cs, yaw, pitch, roll] steps, angles in 1/4 degree, each from the one before.
+
+    Steps, not values, and centiseconds as in FU batches: a sample a few
+    tenths of a second after the one before, turned a few degrees from it,
+    costs a msgpack byte a value (a fixint).
     """
-    start = _ms(msg.samples[0][0])
+    start = _cs(msg.samples[0][0])
     steps: list[list[int]] = []
     prev_t, prev = start, (0, 0, 0)
     for t, yaw, pitch, roll in msg.samples:
-        now = _ms(t)
+        now = _cs(t)
         if steps and now <= prev_t:
-            raise InvalidField("head samples closer than 1 ms cannot be sent")
+            raise InvalidField("head samples closer than 10 ms cannot be sent")
         q = tuple(int(round(a * HEAD_STEPS_PER_DEGREE)) for a in (yaw, pitch, roll))
         steps.append([now - prev_t, q[0] - prev[0], q[1] - prev[1], q[2] - prev[2]])
         prev_t, prev = now, (q[0], q[1], q[2])
@@ -171,7 +176,7 @@ def _compact(msg: Message) -> list[Any] | None:
         flat: list[int] = [step for pair in body["p"] for step in pair]
         return [PROTOCOL_VERSION * 16 + COMPACT_EXPR, msg.seq, _EXPR_INDEX[msg.name], body["s"], *flat]
     if isinstance(msg, HeadPose):
-        # [vt, start ms, yaw, pitch, roll, (step ms, d yaw, d pitch, d roll)...]: the map form's steps
+        # [vt, start cs, yaw, pitch, roll, (step cs, d yaw, d pitch, d roll)...]: the map form's steps
         # without the first step's 0.
         start, steps = _head_steps(msg)
         later = [v for step in steps[1:] for v in step]
@@ -319,13 +324,13 @@ def _head_from_steps(start: object, steps: object) -> HeadPose:
     samples: list[tuple[float, float, float, float]] = []
     for k, step in enumerate(steps):
         if type(step) is not list or len(step) != 4:
-            raise InvalidField("head samples must be [step ms, yaw, pitch, roll] steps")
+            raise InvalidField("head samples must be [step cs, yaw, pitch, roll] steps")
         now += _int("head sample step", step[0], 0 if k == 0 else 1, MAX_SEQ - now)
         for i, name in enumerate(("yaw", "pitch", "roll")):
             moved = q[i] + _int(f"head {name} step", step[i + 1], -2 * limit, 2 * limit)
             q[i] = _int(f"head {name}", moved, -limit, limit)
         d = float(HEAD_STEPS_PER_DEGREE)
-        samples.append((now / 1000.0, q[0] / d, q[1] / d, q[2] / d))
+        samples.append((now / 100.0, q[0] / d, q[1] / d, q[2] / d))
     if steps[0][0] != 0:
         raise InvalidField("head first step must be 0")
     return HeadPose(tuple(samples))

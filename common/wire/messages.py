@@ -270,7 +270,8 @@ class HeadPose:
 
     Each sample is (media time, yaw, pitch, roll), degrees within
     +-`MAX_HEAD_DEGREES`, times strictly increasing (`common.head_pose` has
-    the axes and signs). Added within protocol 1 and sent only to a peer
+    the axes and signs); on the wire, times are centiseconds and angles
+    quarter degrees. Added within protocol 1 and sent only to a peer
     whose hello announced the `head` capability, so an old peer never gets
     one; one that does drops it as any message it cannot parse.
     """

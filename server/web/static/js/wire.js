@@ -142,15 +142,16 @@ function checkHead(m) {
   }
   return m;
 }
-/** The start (ms) and [step ms, yaw, pitch, roll] steps in quarter degrees, each from the one before (codec.py). */
+/** The start (cs) and [step cs, yaw, pitch, roll] steps in quarter degrees, each from the one before (codec.py). */
+const cs = (seconds) => Math.round(seconds * 100);
 function headSteps(m) {
   checkHead(m);
-  const start = ms(m.samples[0][0]);
+  const start = cs(m.samples[0][0]);
   const steps = [];
   let prevT = start, prev = [0, 0, 0];
   for (const [t, ...angles] of m.samples) {
-    const now = ms(t);
-    if (steps.length && now <= prevT) throw new WireError("head samples closer than 1 ms cannot be sent");
+    const now = cs(t);
+    if (steps.length && now <= prevT) throw new WireError("head samples closer than 10 ms cannot be sent");
     const q = angles.map((a) => pyRound(a * HEAD_STEPS_PER_DEGREE));
     steps.push([now - prevT, q[0] - prev[0], q[1] - prev[1], q[2] - prev[2]]);
     prevT = now; prev = q;
@@ -163,12 +164,12 @@ function headFromSteps(start, steps) {
   const limit = MAX_HEAD_DEGREES * HEAD_STEPS_PER_DEGREE;
   const q = [0, 0, 0], samples = [];
   steps.forEach((step, k) => {
-    if (!Array.isArray(step) || step.length !== 4) throw new WireError("head samples must be [step ms, yaw, pitch, roll] steps");
+    if (!Array.isArray(step) || step.length !== 4) throw new WireError("head samples must be [step cs, yaw, pitch, roll] steps");
     now += int("head sample step", step[0], k === 0 ? 0 : 1, MAX_SEQ - now);
     ["yaw", "pitch", "roll"].forEach((name, i) => {
       q[i] = int(`head ${name}`, q[i] + int(`head ${name} step`, step[i + 1], -2 * limit, 2 * limit), -limit, limit);
     });
-    samples.push([now / 1000, q[0] / HEAD_STEPS_PER_DEGREE, q[1] / HEAD_STEPS_PER_DEGREE, q[2] / HEAD_STEPS_PER_DEGREE]);
+    samples.push([now / 100, q[0] / HEAD_STEPS_PER_DEGREE, q[1] / HEAD_STEPS_PER_DEGREE, q[2] / HEAD_STEPS_PER_DEGREE]);
   });
   if (steps[0][0] !== 0) throw new WireError("head first step must be 0");
   return checkHead({ type: "head", samples });
