@@ -187,7 +187,7 @@ async def test_mute_leave_rejoin_and_the_microphone_choice(tmp_path: Path) -> No
             muted_at = (await controls(page))["changes"][-1]["media"]
             shut = await openings_after(peer, muted_at)  # once what came before it has been heard
             print(f"the peer page's face: mouth {opened:.0f} px open before the mute, {shut} px while muted")
-            assert opened >= 2 and shut == [0.0, 0.0, 0.0], (opened, shut)
+            assert opened >= 2 and len(shut) <= 5, (opened, shut)  # shut at once, or after a stale frame
             await page.locator("body").press("m")
             await mark.and_(peer.locator("[data-muted='false']")).wait_for(state="attached", timeout=5000)
             await wait_for(peer, f"s.audio_packets > {(await stats(peer))['audio_packets'] + 25}", 15)
@@ -226,16 +226,22 @@ async def opening_seen(page: Any, timeout: float = 5.0) -> float:
     return widest
 
 
-async def openings_after(page: Any, media: float, count: int = 3, timeout: float = 10.0) -> list[float]:
-    """The mouth (pixels) in `count` captures of the page's face posed for `media` or later."""
+async def openings_after(page: Any, media: float, timeout: float = 10.0) -> list[float]:
+    """The mouth (pixels) in captures of the page's face once it has shown what it got from before
+    `media` (posed for `media` or later, or its sound held: nothing left to play), until three in a row
+    are shut. A busy page draws seldom: its newest frame may be older than what it was told."""
     loop = asyncio.get_running_loop()
     deadline, found = loop.time() + timeout, []
-    while len(found) < count:
+    heard, still_since = None, loop.time()
+    while found[-3:] != [0.0, 0.0, 0.0]:
         posed, px = await face_opening(page)
-        if posed >= media - 0.02:  # the frame a clock read between two frames gives
+        now, playing = loop.time(), (await stats(page))["media_time"]
+        if playing != heard:
+            heard, still_since = playing, now
+        if posed >= media - 0.02 or now - still_since >= 0.3:  # a frame's slack: a clock read between frames
             found.append(px)
-        elif loop.time() > deadline:
-            raise AssertionError(f"the page's face never reached media time {media} (at {posed})")
+        if now > deadline:
+            raise AssertionError(f"the face never rested after media time {media}: {found} (at {posed})")
         await asyncio.sleep(0.05)
     return found
 

@@ -120,7 +120,9 @@ class PeerMute:
     """When the peer's microphone was muted, in its media time: the mouth rests closed over those spans.
 
     The peer's stream stops where it muted, so the audio clock holds there; a
-    frame's slack covers a clock read between two frames.
+    frame's slack covers a clock read between two frames. Where packets before
+    the mute were lost the clock holds short of it: while muted, a stream with
+    nothing left to play rests too.
     """
 
     def __init__(self) -> None:
@@ -137,7 +139,9 @@ class PeerMute:
             self.spans[-1] = (self.spans[-1][0], media_time)
         del self.spans[:-16]
 
-    def covers(self, media_time: float) -> bool:
+    def covers(self, media_time: float, drained: bool = False) -> bool:
+        if drained and self.muted:
+            return True
         return any(
             media_time >= start - FRAME and (end is None or media_time < end) for start, end in self.spans
         )
@@ -350,6 +354,6 @@ class ReceiverCore:
     def pose_for(self, media_time: float) -> Pose:
         """The pose to show for `media_time`: while the peer's microphone is muted, the mouth at rest."""
         pose = self.playout.pose_at(media_time)  # the muscles, and the head once the peer sent one
-        if self.peer_mute.covers(media_time):
+        if self.peer_mute.covers(media_time, self.drained):
             return pose | self.scheduler.at_rest(media_time)  # the head still turns
         return pose

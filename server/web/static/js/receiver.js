@@ -12,7 +12,8 @@ import { LookAheadScheduler } from "./scheduler.js";
 /**
  * When the peer's microphone was muted, in its media time (client/receiver/core.py's PeerMute): the
  * mouth rests closed over those spans. The stream stops there, so the audio clock holds at the mute's
- * start (a frame's slack: a clock read between frames is a little before it).
+ * start (a frame's slack: a clock read between frames is a little before it), or short of it when
+ * packets before the mute were lost: while muted, a stream with nothing left to play rests too.
  */
 export class PeerMute {
   constructor() { this.spans = []; }
@@ -25,7 +26,8 @@ export class PeerMute {
     if (this.spans.length > 16) this.spans.shift();
   }
 
-  covers(mediaTime) {
+  covers(mediaTime, drained = false) {
+    if (drained && this.muted) return true;
     return this.spans.some(([start, end]) => mediaTime >= start - FRAME_DURATION && (end === null || mediaTime < end));
   }
 
@@ -110,6 +112,8 @@ export class ReceiverCore {
   /** The pose to show for `mediaTime`: while the peer's microphone is muted, the mouth at rest. */
   poseFor(mediaTime) {
     const pose = this.scheduler.pose(mediaTime);
-    return this.peerMute.covers(mediaTime) ? this.scheduler.atRest(mediaTime) : pose;
+    const frames = this.audio.history ? this.audio.history.frames : [];
+    const drained = frames.length > 0 && frames[frames.length - 1]?.kind === "stall"; // nothing to play
+    return this.peerMute.covers(mediaTime, drained) ? this.scheduler.atRest(mediaTime) : pose;
   }
 }
