@@ -4,6 +4,11 @@ Real parts throughout: the committed export against a fresh one, the page
 in the system's headless Chromium (WebGL2 on the CPU, tests/browser.py) served over HTTP
 from 127.0.0.1, and the Python `FaceRenderer` on Mesa through EGL.
 
+The head fitted to the test photo is checked the same way, built in a second page of the same
+browser from the wire frames that carry its `.face` file (face/fitted.js, js/peer_face.js) and
+drawn against the Python renderer given the same file's model and texture; its renders are saved
+to out/web_fitted/.
+
 Image tolerance, per pose at 640x480: the mean over pixels of the largest
 channel difference at most 1.0 (of 255), and at most 0.05 % of the pixels
 differing by more than 24 (the two rasterisers may place a triangle's edge
@@ -26,6 +31,7 @@ from lipsynch.client.cli import main
 from lipsynch.client.face import FaceModel, FaceRenderer, web_export
 from lipsynch.client.measurement.mouth_pixels import mouth_opening_px
 from lipsynch.client.measurement.render_benchmark import benchmark_poses
+from lipsynch.common import wire
 from lipsynch.common.expressions import combine, expression_pose
 from lipsynch.common.fu import key_positions
 from lipsynch.common.muscles import Pose, full_pose, rest_pose
@@ -40,6 +46,8 @@ OUTLIER_SHARE_MAX = 0.0005
 MOUTH_PX_TOLERANCE = 1.5
 #: The face's part of the page's first load (the page's whole first load must stay under 2 MB).
 FACE_BYTES_MAX = 1_200_000
+#: Where the fitted head's renders are saved, the page's beside Python's (not committed).
+FITTED_RENDERS = Path(__file__).resolve().parent.parent / "out" / "web_fitted"
 
 
 def fu_pose(fu: str) -> Pose:
@@ -130,6 +138,10 @@ def test_committed_assets_equal_a_fresh_export() -> None:
     assert committed.description == fresh.description, stale
     assert committed.binary == fresh.binary, stale
     assert np.array_equal(committed.texture, fresh.texture), stale
+    # what the page builds a peer's fitted head from
+    assert committed.fitted == fresh.fitted, stale
+    assert committed.fitted_binary == fresh.fitted_binary, stale
+    assert np.array_equal(committed.hair, fresh.hair), stale
 
 
 def test_export_decodes_to_the_model() -> None:
@@ -307,3 +319,93 @@ def test_without_webgl2_the_error_names_it(playwright: Any, site: str) -> None:
         context.close()
     assert message is not None and "WebGL2 is not available" in message
     assert "WebGL2" in shown
+
+
+# ------------------------------------------------------------------ the peer's fitted face
+
+
+@pytest.fixture(scope="module")
+def fitted_page(browser: Any, site: str, fitted_face: Any) -> Iterator[tuple[Any, dict[str, Any]]]:
+    """The test photo's fitted head as a peer's face chunks bring it to the page: wire frames, PeerFace,
+    fitted.js, the face drawn from then on."""
+    page, _ = open_face(browser, site)
+    frames = [base64.b64encode(wire.encode(c)).decode() for c in wire.face_chunks(fitted_face.data)]
+    result = page.evaluate("f => window.receiveFrames(f)", frames)
+    yield page, result
+    page.close()
+
+
+@pytest.fixture(scope="module")
+def fitted_renderer(fitted_face: Any) -> Iterator[FaceRenderer]:
+    with FaceRenderer(WIDTH, HEIGHT, model=fitted_face.model(), texture=fitted_face.texture()) as renderer:
+        yield renderer
+
+
+def test_the_peers_fitted_face_is_built_from_its_chunks(
+    fitted_page: tuple[Any, dict[str, Any]], fitted_face: Any
+) -> None:
+    page, result = fitted_page
+    assert result["state"] == "fitted" and not result["said"], result
+    # the texture composed as Python composes it (the painted head's layers are stored in 8 bits)
+    atlas = np.frombuffer(base64.b64decode(page.evaluate("window.fittedAtlas()")), np.uint8)
+    expected = fitted_face.texture()
+    diff = np.abs(atlas.reshape(expected.shape).astype(np.int16) - expected).max(axis=2)
+    assert diff.max() <= 2 and diff.mean() < 0.5, (diff.max(), diff.mean())
+    model = fitted_face.model()
+    for name in ("rest", "AA", "TH", "smile", "v", "blink"):  # the warped mesh, muscles, jaw joint, lids
+        data = base64.b64decode(page.evaluate("p => window.deformed(p)", POSES[name]))
+        positions = np.frombuffer(data, np.float32).reshape(-1, 3)
+        assert float(np.abs(positions - model.deform(POSES[name])).max()) < 1e-5, name
+
+
+#: The poses the fitted head is drawn in: the jaw, the lips' sphincter, the lip tuck with the jaw open,
+#: the expression muscles and the lids (each muscle's warped ends, the jaw's joint, the eyes' centres),
+#: and the head turned about its own neck.
+FITTED_POSES = ("rest", "AA", "UW", "v", "smile", "blink", "smile pitch-15 roll+10")
+
+
+@pytest.mark.parametrize("name", FITTED_POSES)
+def test_the_fitted_head_matches_the_python_renderer(
+    fitted_page: tuple[Any, dict[str, Any]], fitted_renderer: FaceRenderer, name: str
+) -> None:
+    from PIL import Image
+
+    page, _ = fitted_page
+    pose = {**POSES, **HEAD_POSES}[name]
+    web = capture(page, pose)
+    python = fitted_renderer.render(pose)
+    FITTED_RENDERS.mkdir(parents=True, exist_ok=True)
+    file = name.replace(" ", "_")
+    Image.fromarray(web).save(FITTED_RENDERS / f"{file}_page.png")
+    Image.fromarray(python).save(FITTED_RENDERS / f"{file}_python.png")
+    mean, outliers = compare(web, python)
+    assert mean <= MEAN_DIFF_MAX, f"{name}: mean difference {mean:.2f}"
+    assert outliers <= OUTLIER_SHARE_MAX, f"{name}: {outliers:.3%} of pixels differ by > {OUTLIER_LEVEL}"
+    opening_web, opening_python = mouth_opening_px(web), mouth_opening_px(python)
+    assert abs(opening_web - opening_python) <= MOUTH_PX_TOLERANCE, (opening_web, opening_python)
+
+
+def test_the_fitted_head_is_not_the_default_one(
+    fitted_page: tuple[Any, dict[str, Any]], face_page: tuple[Any, dict[str, Any]]
+) -> None:
+    """The check above is meaningful: the fitted head differs from the default far beyond its tolerance."""
+    mean, outliers = compare(capture(fitted_page[0], POSES["smile"]), capture(face_page[0], POSES["smile"]))
+    assert mean > 10 * MEAN_DIFF_MAX and outliers > 10 * OUTLIER_SHARE_MAX, (mean, outliers)
+
+
+def test_a_damaged_face_file_is_refused_with_its_reason(
+    fitted_page: tuple[Any, dict[str, Any]], fitted_face: Any
+) -> None:
+    page, _ = fitted_page
+    altered = bytearray(fitted_face.data)
+    altered[200] ^= 1
+    cases = {
+        "checksum mismatch": bytes(altered),
+        "is truncated": fitted_face.data[:-1],
+        "no LSFACE header": b"PNG" + fitted_face.data[3:],
+    }
+    for reason, data in cases.items():
+        message = page.evaluate(
+            "d => window.useFitted(d).then(() => null, e => e.message)", base64.b64encode(data).decode()
+        )
+        assert message is not None and reason in message, (reason, message)

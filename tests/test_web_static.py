@@ -52,9 +52,18 @@ def test_the_page_is_the_root(path: str) -> None:
     assert found.status == http.HTTPStatus.OK and b'<canvas id="face"' in found.body
 
 
+#: Fetched only when a peer's fitted face arrives (face/fitted.js builds it), never at the page's start.
+ON_ARRIVAL_OF_A_FITTED_FACE = ("face/fitted.js", "face/fitted.json", "face/fitted.bin", "face/head_hair.webp")
+
+
 def test_the_first_load_is_under_2_mb() -> None:
-    """Everything the page can load (every static file, the face included) stays under 2 MB."""
-    total = sum(p.stat().st_size for p in STATIC.rglob("*") if p.is_file())
+    """Everything the page can load at its start (every static file, the face included) stays under 2 MB;
+    what a peer's fitted face needs besides, under 400 KB."""
+    later = {STATIC / name for name in ON_ARRIVAL_OF_A_FITTED_FACE}
+    assert all(p.is_file() for p in later)
+    total = sum(p.stat().st_size for p in STATIC.rglob("*") if p.is_file() and p not in later)
     total += len(static_files.inventory())
-    print(f"static files: {total / 1024:.0f} KiB")
+    fitted = sum(p.stat().st_size for p in later)
+    print(f"static files: {total / 1024:.0f} KiB, and {fitted / 1024:.0f} KiB for a fitted face")
     assert total < 2 * 1024 * 1024
+    assert fitted < 400 * 1024

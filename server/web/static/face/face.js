@@ -63,7 +63,7 @@ export async function createFace(canvas, { baseUrl = "./face/" } = {}) {
   }
   const base = new URL(baseUrl, document.baseURI);
   const description = await loadDescription(base);
-  const [model, bitmap] = await Promise.all([loadModel(base, description),
+  let [model, bitmap] = await Promise.all([loadModel(base, description),
     loadTexture(base, description.texture)]);
   const camera = new Camera(description.camera);
   const keyDir = new Float32Array(description.light.key_dir);
@@ -202,6 +202,27 @@ export async function createFace(canvas, { baseUrl = "./face/" } = {}) {
     if (viewport) gl.disable(gl.SCISSOR_TEST);
   }
 
+  /**
+   * Draw another head from now on: `next` a FaceModel on the default head's triangles (a peer's fitted
+   * face, fitted.js), `image` its atlas (ImageData or an ImageBitmap).
+   */
+  function useFace(next, image) {
+    if (next.triangleCount !== triangles) throw new Error("a face to draw must have the default head's triangles");
+    const old = objects;
+    model = next;
+    bitmap = image;
+    lastKey = null;
+    if (lost) return;  // built with the new head when the context is restored
+    objects = build();
+    gl.deleteProgram(old.faceProgram);
+    gl.deleteProgram(old.backgroundProgram);
+    gl.deleteVertexArray(old.vao);
+    gl.deleteVertexArray(old.backgroundVao);
+    gl.deleteTexture(old.texture);
+    gl.deleteBuffer(old.positionBuffer);
+    gl.deleteBuffer(old.normalBuffer);
+  }
+
   function resize(width, height) {
     const w = Math.round(width);
     const h = Math.round(height);
@@ -214,5 +235,5 @@ export async function createFace(canvas, { baseUrl = "./face/" } = {}) {
     return { renderer: rendererName(gl), vertices: model.vertexCount, triangles };
   }
 
-  return { render, resize, info, model };
+  return { render, resize, info, useFace, get model() { return model; } };
 }

@@ -12,7 +12,7 @@
 const DEG = Math.PI / 180;
 
 // Undo the byte planes (and deltas) the exporter stored the arrays as.
-function decodeArray(raw, spec) {
+export function decodeArray(raw, spec) {
   const count = spec.shape.reduce((a, b) => a * b, 1);
   const width = 4;
   if (spec.bytes !== count * width) throw new Error(`face.bin: ${spec.dtype} array of ${spec.bytes} bytes`);
@@ -33,7 +33,7 @@ function decodeArray(raw, spec) {
   return new Float32Array(bytes.buffer);
 }
 
-async function inflate(response) {
+export async function inflate(response) {
   if (typeof DecompressionStream !== "function") {
     throw new Error("DecompressionStream is not available in this browser: the face's model cannot be unpacked");
   }
@@ -67,6 +67,7 @@ export async function loadModel(base, description) {
 export class FaceModel {
   constructor(description, arrays) {
     this.description = description;
+    this.arrays = arrays; // kept: a fitted head (fitted.js) is built from the default one's arrays
     this.vertexCount = description.vertices;
     this.triangleCount = description.triangles;
     this.rest = arrays.positions;

@@ -16,6 +16,7 @@ import { explain, tokenUseless } from "./notices.js";
 import { FramePace } from "./pacing.js";
 import { ReceiverCore } from "./receiver.js";
 import { RecogniserWorker } from "./recogniser.js";
+import { PeerFace } from "./peer_face.js";
 import { PageRecorder, SyncPattern, blobBase64 } from "./recorder.js";
 import { SelfView } from "./self_view.js";
 import { SenderCore } from "./sender.js";
@@ -45,7 +46,7 @@ const $ = (id) => document.getElementById(id);
 /** The browser's localStorage, or null where it is refused (a preference then lasts for the page). */
 function localStorageOrNull() { try { return window.localStorage; } catch (e) { return null; } }
 /** What a browser party tells the room: it sends its own FUs, made by its recogniser, as a Python party. */
-export const CAPABILITIES = ["audio:opus", "fu", "expr", "probe"];
+export const CAPABILITIES = ["audio:opus", "fu", "expr", "probe", "head"];
 /** ... and where its recogniser cannot run (or `?analysis=analyst`): its FUs are made by an analysis service. */
 export const ANALYST_CAPABILITIES = ["audio:opus", "expr", "probe", "fu:analyst"];
 
@@ -191,6 +192,8 @@ class Call {
       this.faceScale = asked > 0 && asked <= 2 ? asked : SOFTWARE_GL.test(this.faceStatus) ? SOFTWARE_SCALE : 1;
       // sized to the layout's canvas, and again whenever that changes
       fitFace(canvas, this.face, { scale: this.faceScale, software: SOFTWARE_GL.test(this.faceStatus), redraw: () => this.redraw() });
+      // the peer's fitted face once its chunks are in (the default head until then)
+      this.peerFace = new PeerFace(this.face, { baseUrl: new URL("./face/", location.href).href, say: (text, kind) => this.message(text, kind), redraw: () => this.redraw() });
     } catch (e) {
       this.face = null;
       this.faceStatus = `no face: ${e.message}`;
@@ -276,6 +279,7 @@ class Call {
     if (msg.type === "peer_joined") { this.peer = msg.party; this.sender.restartStream(); this.setState("in call", `with ${msg.party}`); }
     if (msg.type === "peer_left") { this.peer = null; this.setState("waiting for the peer", msg.reason); }
     if (msg.type === "error") { this.message(`server: ${msg.reason} (${msg.code})`, "error"); return; }
+    if (this.peerFace) this.peerFace.onMessage(msg);
     for (const reply of this.receiver.onMessage(msg, arrival, wallNow())) this.link.send(reply);
   }
 
@@ -410,6 +414,7 @@ class Call {
       mic: this.mic,
       analysis: { ...this.analysis, ...(this.recogniser ? this.recogniser.stats : {}), ...(this.sender.fuStats ?? {}) },
       face: this.faceStatus,
+      peer_face: this.peerFace ? { state: this.peerFace.state, build_ms: this.peerFace.buildMs } : null,
       face_buffer: this.face ? [$("face").width, $("face").height] : null,
       mouth_to_ear_ms: this.m2e.summary(),
       av_sync_ms: { ...this.avSync.summary(), p95_abs: this.avSync.count ? Math.round(10000 * Math.max(Math.abs(this.avSync.q(0.05)), Math.abs(this.avSync.q(0.95)))) / 10 : null },

@@ -24,6 +24,9 @@ const AUDIO_CODECS = new Set(["opus", "pcm16"]);
 const AUDIO_RATES = new Set([8000, 12000, 16000, 24000, 48000]);
 export const COMPACT_AUDIO = 1, COMPACT_FUS = 2, COMPACT_EXPR = 3, COMPACT_HEAD = 4;
 const MAX_HEAD_SAMPLES = 32, MAX_HEAD_DEGREES = 90, HEAD_STEPS_PER_DEGREE = 4;
+/** A fitted face (a `.face` file) in chunks: lipsynch.common.wire.fields. */
+export const MAX_FACE_MODEL_BYTES = 60000, FACE_CHUNK_BYTES = 16 * 1024;
+const MAX_FACE_CHUNKS = Math.ceil(MAX_FACE_MODEL_BYTES / FACE_CHUNK_BYTES);
 
 const ROOM_RE = /^[A-Za-z0-9._-]{1,64}$/;
 /** An access token (a JWT: three base64url segments joined by dots) or an old room token. */
@@ -225,6 +228,17 @@ const PARSERS = {
   },
   expr(f) { fields(f, "expr", ["i", "n", "s", "p"], []); return exprFromSteps(f.i, f.n, f.s, f.p); },
   head(f) { fields(f, "head", ["s", "p"], []); return headFromSteps(f.s, f.p); },
+  face(f) {
+    fields(f, "face", ["i", "n", "z", "d"], []);
+    const count = int("face count", f.n, 1, MAX_FACE_CHUNKS);
+    const index = int("face index", f.i, 0, count - 1);
+    const total = int("face total", f.z, 1, MAX_FACE_MODEL_BYTES);
+    if (!(f.d instanceof Uint8Array) || f.d.length < 1 || f.d.length > FACE_CHUNK_BYTES) throw new WireError(`face data must be 1..${FACE_CHUNK_BYTES} bytes`);
+    if (count !== Math.ceil(total / FACE_CHUNK_BYTES)) throw new WireError(`face count ${count} does not match total ${total}`);
+    const expected = Math.min(FACE_CHUNK_BYTES, total - index * FACE_CHUNK_BYTES);
+    if (f.d.length !== expected) throw new WireError(`face chunk ${index} is ${f.d.length} bytes, expected ${expected}`);
+    return { type: "face", index, count, total, data: f.d };
+  },
   mute(f) { fields(f, "mute", ["on", "s"], []); return { type: "mute", muted: bool("mute on", f.on), media_time: int("mute start", f.s, 0, MAX_SEQ) / 1000 }; },
   ping(f) { fields(f, "ping", ["id", "st"], []); return { type: "ping", id: int("ping id", f.id, 0, MAX_SEQ), stamps: stamps("ping stamps", f.st) }; },
   pong(f) { fields(f, "pong", ["id", "st"], []); return { type: "pong", id: int("pong id", f.id, 0, MAX_SEQ), stamps: stamps("pong stamps", f.st) }; },

@@ -1,0 +1,757 @@
+// A peer's fitted face in the browser: the `.face` file (client/face/model_file.py) read and checked,
+// and the head built from it as client/face/model.py's FaceModel(shape) builds it, with the texture
+// composed as client/face/fit.py's compose_atlas composes it.
+//
+//   import { buildFittedFace } from "./face/fitted.js";
+//   const { model, atlas } = await buildFittedFace(bytes, face.model);   // face.model: the default head
+//   face.useFace(model, atlas);
+//
+// The steps, each a port of the Python it names:
+//   1. readFaceFile: header, SHA-256, msgpack body, every field checked (model_file.decode);
+//   2. LandmarkWarp (warp.py): an affine part by least squares, Gaussian radial functions for the rest;
+//   3. warpMesh and warpMuscles (shape.py): the skin bent (only the affine part at the back of the
+//      head), eyes, lids, mouth parts and ears carried along, every muscle's ends moved;
+//   4. the muscles' fields built again on the bent skin (muscles.py build_fields: Waters' fields,
+//      the slide over the tissue, the bulge, six passes of neighbour smoothing, the lip sides);
+//   5. the texture: the painted head's skin and hair tinted to the photo's skin and hair, the photo's
+//      crop laid in (resized as Pillow resizes it). The hair's brightness and cover are exported
+//      (head_hair.webp); the skin is the default atlas's head less that hair.
+// What the default head's export lacks for this (fitted.json, fitted.bin, head_hair.webp) is loaded
+// only when a fitted face is first built.
+
+import { decode, Float64 } from "../js/msgpack.js";
+import { MAX_FACE_MODEL_BYTES } from "../js/wire.js";
+import { decodeArray, FaceModel, inflate } from "./model.js";
+
+export class FaceFileError extends Error {}
+
+const MAGIC = [76, 83, 70, 65, 67, 69]; // "LSFACE"
+const VERSION = 1;
+const HEADER_BYTES = 12; // magic, version u16, body length u32 (big-endian)
+const DIGEST_BYTES = 32;
+const ATLAS_SIZE = 1024;
+const HALF_PI = Math.PI / 2;
+const f32 = Math.fround;
+
+/** Python's round(): halves to even. */
+function pyRound(x) {
+  const r = Math.round(x);
+  return Math.abs(x % 1) === 0.5 && r % 2 !== 0 ? r - 1 : r;
+}
+
+function smoothstep(e0, e1, x) {
+  const t = Math.min(Math.max((x - e0) / (e1 - e0), 0), 1);
+  return t * t * (3 - 2 * t);
+}
+
+// -- the .face file ----------------------------------------------------------------------------
+
+/** SHA-256 of `bytes`: crypto.subtle where the page has it (a secure context), else this port. */
+async function sha256(bytes) {
+  if (globalThis.crypto && crypto.subtle) return new Uint8Array(await crypto.subtle.digest("SHA-256", bytes));
+  return sha256Js(bytes);
+}
+
+const K256 = new Uint32Array([
+  0x428a2f98, 0x71374491, 0xb5c0fbcf, 0xe9b5dba5, 0x3956c25b, 0x59f111f1, 0x923f82a4, 0xab1c5ed5,
+  0xd807aa98, 0x12835b01, 0x243185be, 0x550c7dc3, 0x72be5d74, 0x80deb1fe, 0x9bdc06a7, 0xc19bf174,
+  0xe49b69c1, 0xefbe4786, 0x0fc19dc6, 0x240ca1cc, 0x2de92c6f, 0x4a7484aa, 0x5cb0a9dc, 0x76f988da,
+  0x983e5152, 0xa831c66d, 0xb00327c8, 0xbf597fc7, 0xc6e00bf3, 0xd5a79147, 0x06ca6351, 0x14292967,
+  0x27b70a85, 0x2e1b2138, 0x4d2c6dfc, 0x53380d13, 0x650a7354, 0x766a0abb, 0x81c2c92e, 0x92722c85,
+  0xa2bfe8a1, 0xa81a664b, 0xc24b8b70, 0xc76c51a3, 0xd192e819, 0xd6990624, 0xf40e3585, 0x106aa070,
+  0x19a4c116, 0x1e376c08, 0x2748774c, 0x34b0bcb5, 0x391c0cb3, 0x4ed8aa4a, 0x5b9cca4f, 0x682e6ff3,
+  0x748f82ee, 0x78a5636f, 0x84c87814, 0x8cc70208, 0x90befffa, 0xa4506ceb, 0xbef9a3f7, 0xc67178f2,
+]);
+
+export function sha256Js(bytes) {
+  const padded = new Uint8Array((((bytes.length + 9 + 63) >> 6) << 6));
+  padded.set(bytes);
+  padded[bytes.length] = 0x80;
+  const view = new DataView(padded.buffer);
+  view.setUint32(padded.length - 8, Math.floor(bytes.length / 2 ** 29));
+  view.setUint32(padded.length - 4, (bytes.length << 3) >>> 0);
+  const h = new Uint32Array([0x6a09e667, 0xbb67ae85, 0x3c6ef372, 0xa54ff53a, 0x510e527f, 0x9b05688c, 0x1f83d9ab, 0x5be0cd19]);
+  const w = new Uint32Array(64);
+  const rot = (x, n) => (x >>> n) | (x << (32 - n));
+  for (let block = 0; block < padded.length; block += 64) {
+    for (let i = 0; i < 16; i++) w[i] = view.getUint32(block + 4 * i);
+    for (let i = 16; i < 64; i++) {
+      const s0 = rot(w[i - 15], 7) ^ rot(w[i - 15], 18) ^ (w[i - 15] >>> 3);
+      const s1 = rot(w[i - 2], 17) ^ rot(w[i - 2], 19) ^ (w[i - 2] >>> 10);
+      w[i] = w[i - 16] + s0 + w[i - 7] + s1;
+    }
+    let [a, b, c, d, e, f, g, hh] = h;
+    for (let i = 0; i < 64; i++) {
+      const t1 = (hh + (rot(e, 6) ^ rot(e, 11) ^ rot(e, 25)) + ((e & f) ^ (~e & g)) + K256[i] + w[i]) >>> 0;
+      const t2 = ((rot(a, 2) ^ rot(a, 13) ^ rot(a, 22)) + ((a & b) ^ (a & c) ^ (b & c))) >>> 0;
+      hh = g; g = f; f = e; e = (d + t1) >>> 0; d = c; c = b; b = a; a = (t1 + t2) >>> 0;
+    }
+    h[0] += a; h[1] += b; h[2] += c; h[3] += d; h[4] += e; h[5] += f; h[6] += g; h[7] += hh;
+  }
+  const out = new Uint8Array(32);
+  const outView = new DataView(out.buffer);
+  for (let i = 0; i < 8; i++) outView.setUint32(4 * i, h[i]);
+  return out;
+}
+
+/**
+ * The fit a `.face` file holds: { shape (Float32Array, x y pairs), tone, hair, box, tex (WebP bytes) },
+ * every field checked as model_file.decode checks it (the texture's size once it is decoded).
+ */
+export async function readFaceFile(data, { points, headWidth, what = "the face model" }) {
+  const bytes = data instanceof Uint8Array ? data : new Uint8Array(data);
+  const fail = (text) => { throw new FaceFileError(`${what} ${text}`); };
+  if (bytes.length > MAX_FACE_MODEL_BYTES) fail(`is ${bytes.length} bytes, more than the ${MAX_FACE_MODEL_BYTES} a face model may be`);
+  if (bytes.length < HEADER_BYTES || MAGIC.some((c, i) => bytes[i] !== c)) fail("is not a lipsynch face model (no LSFACE header)");
+  const view = new DataView(bytes.buffer, bytes.byteOffset, bytes.length);
+  const version = view.getUint16(6);
+  const length = view.getUint32(8);
+  if (version > VERSION) fail(`is format version ${version}, newer than this page reads (${VERSION})`);
+  if (version < 1) fail(`has an invalid format version ${version}`);
+  const end = HEADER_BYTES + length;
+  if (bytes.length < end + DIGEST_BYTES) fail(`is truncated (${bytes.length} bytes, the header says ${end + DIGEST_BYTES})`);
+  if (bytes.length > end + DIGEST_BYTES) fail(`has ${bytes.length - end - DIGEST_BYTES} bytes after its end`);
+  const digest = await sha256(bytes.slice(0, end));
+  if (digest.some((v, i) => v !== bytes[end + i])) fail("is damaged or was altered (checksum mismatch)");
+  let body;
+  try { body = decode(bytes.subarray(HEADER_BYTES, end), { maxStr: MAX_FACE_MODEL_BYTES }); } catch (e) { fail(`has an unreadable body: ${e.message}`); }
+  const bad = (field) => fail(`has an invalid ${field}`);
+  const keys = body && typeof body === "object" && !(body instanceof Uint8Array) && !Array.isArray(body) ? Object.keys(body).sort() : [];
+  if (keys.join() !== "box,hair,shape,tex,tone") bad("body (fields missing or unknown)");
+  if (!(body.shape instanceof Uint8Array) || body.shape.length !== points * 8) bad("shape");
+  const raw = new DataView(body.shape.buffer, body.shape.byteOffset, body.shape.length);
+  const shape = new Float32Array(2 * points);
+  for (let i = 0; i < shape.length; i++) {
+    shape[i] = raw.getFloat32(4 * i, true);
+    if (!(Math.abs(shape[i]) <= 2)) bad("shape (points outside the head)");
+  }
+  const tones = ["tone", "hair"].map((key) => {
+    const v = body[key];
+    if (!Array.isArray(v) || v.length !== 3 || !v.every((c) => c instanceof Float64 && c.value >= 0 && c.value <= 1)) bad(key);
+    return v.map((c) => c.value);
+  });
+  const box = body.box;
+  if (!Array.isArray(box) || box.length !== 4 || !box.every((v) => Number.isInteger(v))
+    || !(box[0] >= 0 && box[0] < box[2] && box[2] <= headWidth && box[1] >= 0 && box[1] < box[3] && box[3] <= ATLAS_SIZE)) bad("texture box");
+  if (!(body.tex instanceof Uint8Array)) bad("texture");
+  return { shape, tone: tones[0], hair: tones[1], box, tex: body.tex };
+}
+
+// -- the warp (warp.py) --------------------------------------------------------------------------
+
+/** Solve the symmetric positive definite `a` (n x n, row-major, overwritten) for the columns of `b` (n x m). */
+function choleskySolve(a, b, n, m) {
+  for (let j = 0; j < n; j++) {
+    let d = a[j * n + j];
+    for (let k = 0; k < j; k++) d -= a[j * n + k] * a[j * n + k];
+    if (!(d > 0)) throw new Error("the face's warp cannot be solved (its points coincide)");
+    d = Math.sqrt(d);
+    a[j * n + j] = d;
+    for (let i = j + 1; i < n; i++) {
+      let s = a[i * n + j];
+      for (let k = 0; k < j; k++) s -= a[i * n + k] * a[j * n + k];
+      a[i * n + j] = s / d;
+    }
+  }
+  const x = Float64Array.from(b);
+  for (let c = 0; c < m; c++) {
+    for (let i = 0; i < n; i++) { // L y = b
+      let s = x[i * m + c];
+      for (let k = 0; k < i; k++) s -= a[i * n + k] * x[k * m + c];
+      x[i * m + c] = s / a[i * n + i];
+    }
+    for (let i = n - 1; i >= 0; i--) { // L^T x = y
+      let s = x[i * m + c];
+      for (let k = i + 1; k < n; k++) s -= a[k * n + i] * x[k * m + c];
+      x[i * m + c] = s / a[i * n + i];
+    }
+  }
+  return x;
+}
+
+/** A smooth map of the plane taking `sources` to `targets` ((x, y) pairs): warp.py's LandmarkWarp. */
+export class LandmarkWarp {
+  constructor(sources, targets, sigma, ridge) {
+    const n = sources.length / 2;
+    this.sources = Float64Array.from(sources);
+    this.n = n;
+    this.sigma = sigma;
+    // the affine part: least squares over [x y 1] (normal equations: 3 unknowns per coordinate)
+    const ata = new Float64Array(9), atb = new Float64Array(6);
+    for (let i = 0; i < n; i++) {
+      const row = [sources[2 * i], sources[2 * i + 1], 1];
+      for (let r = 0; r < 3; r++) {
+        for (let c = 0; c < 3; c++) ata[3 * r + c] += row[r] * row[c];
+        atb[2 * r] += row[r] * targets[2 * i];
+        atb[2 * r + 1] += row[r] * targets[2 * i + 1];
+      }
+    }
+    this.affine = choleskySolve(ata, atb, 3, 2); // (3, 2): rows x, y, 1
+    const residual = new Float64Array(2 * n);
+    for (let i = 0; i < n; i++) {
+      const [ax, ay] = this.affinePart(sources[2 * i], sources[2 * i + 1]);
+      residual[2 * i] = targets[2 * i] - ax;
+      residual[2 * i + 1] = targets[2 * i + 1] - ay;
+    }
+    const kernel = new Float64Array(n * n);
+    for (let i = 0; i < n; i++) {
+      this.kernelRow(sources[2 * i], sources[2 * i + 1], kernel.subarray(i * n, (i + 1) * n));
+      kernel[i * n + i] += ridge;
+    }
+    this.weights = choleskySolve(kernel, residual, n, 2);
+    this._row = new Float64Array(n);
+  }
+
+  kernelRow(x, y, out) {
+    const s = this.sources, k = 2 * this.sigma * this.sigma;
+    for (let j = 0; j < this.n; j++) {
+      const dx = x - s[2 * j], dy = y - s[2 * j + 1];
+      out[j] = Math.exp(-(dx * dx + dy * dy) / k);
+    }
+    return out;
+  }
+
+  affinePart(x, y) {
+    const a = this.affine;
+    return [x * a[0] + y * a[2] + a[4], x * a[1] + y * a[3] + a[5]];
+  }
+
+  /** The warped point. */
+  map(x, y) {
+    const k = this.kernelRow(x, y, this._row), w = this.weights;
+    let [u, v] = this.affinePart(x, y);
+    for (let j = 0; j < this.n; j++) { u += k[j] * w[2 * j]; v += k[j] * w[2 * j + 1]; }
+    return [u, v];
+  }
+
+  /** The affine part's mean scale (square root of its determinant). */
+  scale() { const a = this.affine; return Math.sqrt(Math.abs(a[0] * a[3] - a[1] * a[2])); }
+}
+
+// -- the mesh and the muscles (shape.py) --------------------------------------------------------
+
+function warpMesh(base, parts, warp, eyeCentres, anatomy) {
+  const rest = base.rest;
+  const n = base.vertexCount;
+  const p = Float64Array.from(rest);
+  const id = Object.fromEntries(parts.names.map((name, i) => [name, i]));
+  const part = parts.part;
+  for (let v = 0; v < n; v++) {
+    if (part[v] !== id.skin) continue;
+    const x = rest[3 * v], y = rest[3 * v + 1];
+    const [fx, fy] = warp.map(x, y);
+    const [ax, ay] = warp.affinePart(x, y);
+    const behind = smoothstep(-0.35, 0.25, rest[3 * v + 2]); // the back of the head: affine only
+    p[3 * v] = ax + (fx - ax) * behind;
+    p[3 * v + 1] = ay + (fy - ay) * behind;
+  }
+  const eyes = eyeCentres.map((c) => { const [x, y] = warp.map(c[0], c[1]); return [x, y, c[2]]; });
+  const { mouth_y: mouthY, mouth_half_width: halfWidth } = anatomy;
+  const mouth = warp.map(0, mouthY);
+  const corners = [warp.map(-halfWidth, mouthY), warp.map(halfWidth, mouthY)];
+  const widen = Math.min(Math.max((corners[1][0] - corners[0][0]) / (2 * halfWidth), 0.8), 1.25);
+  const ears = [-1, 1].map((side) => {
+    const ax = side * 0.74, ay = -0.06;
+    const [x, y] = warp.map(ax, ay);
+    return [x - ax, y - ay];
+  });
+  const eyeParts = new Set([id.eye, id.upper_lid, id.lower_lid]);
+  const mouthParts = new Set([id.upper_teeth, id.lower_teeth, id.tongue, id.cavity]);
+  for (let v = 0; v < n; v++) {
+    const x = rest[3 * v];
+    if (eyeParts.has(part[v])) {
+      const side = x > 0 ? 1 : 0; // eye 0 at x < 0
+      p[3 * v] += eyes[side][0] - eyeCentres[side][0];
+      p[3 * v + 1] += eyes[side][1] - eyeCentres[side][1];
+    } else if (mouthParts.has(part[v])) {
+      p[3 * v] = mouth[0] + x * widen;
+      p[3 * v + 1] += mouth[1] - mouthY;
+    } else if (part[v] === id.ear && x !== 0) {
+      const shift = ears[x > 0 ? 1 : 0];
+      p[3 * v] += shift[0];
+      p[3 * v + 1] += shift[1];
+    }
+  }
+  return { positions: Float32Array.from(p), eyes: eyes.map((e) => e.map(f32)) };
+}
+
+function warpPoint(warp, point) {
+  const [x, y] = warp.map(point[0], point[1]);
+  return [x, y, point[2]];
+}
+
+function warpMuscles(muscles, warp, anatomy) {
+  const scale = warp.scale();
+  const { mouth_y: mouthY, mouth_half_width: halfWidth } = anatomy;
+  return muscles.map((m) => {
+    if (m.kind === "linear") return { ...m, attachment: warpPoint(warp, m.attachment), insertion: warpPoint(warp, m.insertion) };
+    if (m.kind === "sheet") {
+      return { ...m, origin: warpPoint(warp, m.origin), insertion: warpPoint(warp, m.insertion), half_width: m.half_width * scale };
+    }
+    const left = warp.map(-halfWidth, mouthY), right = warp.map(halfWidth, mouthY);
+    const widen = (right[0] - left[0]) / (2 * halfWidth);
+    return { ...m, centre: warpPoint(warp, m.centre), semi_axes: [m.semi_axes[0] * widen, m.semi_axes[1] * scale] };
+  });
+}
+
+// -- the muscles' fields (muscles.py) -----------------------------------------------------------
+
+/** One muscle's pull per unit contraction at vertex (x, y, z), into out[0..2] (Waters' fields). */
+function fieldFunction(m) {
+  if (m.kind === "linear") {
+    const [ax, ay, az] = m.attachment;
+    let ux = m.insertion[0] - ax, uy = m.insertion[1] - ay, uz = m.insertion[2] - az;
+    const length = Math.hypot(ux, uy, uz);
+    ux /= length; uy /= length; uz /= length;
+    const rs = m.rs * length, rf = m.rf * length;
+    const omega = m.omega_deg * (Math.PI / 180);
+    return (x, y, z, out) => {
+      const rx = x - ax, ry = y - ay, rz = z - az;
+      const dist = Math.sqrt(rx * rx + ry * ry + rz * rz);
+      const safe = Math.max(dist, 1e-9);
+      const alpha = Math.acos(Math.min(Math.max((rx * ux + ry * uy + rz * uz) / safe, -1), 1));
+      const angular = alpha < omega ? Math.cos(alpha / omega * HALF_PI) : 0;
+      const radial = dist <= rs ? Math.cos((1 - dist / rs) * HALF_PI)
+        : dist <= rf ? Math.cos((dist - rs) / (rf - rs) * HALF_PI) : 0;
+      const k = m.strength * angular * radial;
+      out[0] = -rx / safe * k; out[1] = -ry / safe * k; out[2] = -rz / safe * k;
+    };
+  }
+  if (m.kind === "sheet") {
+    const [ox, oy, oz] = m.origin;
+    let ux = m.insertion[0] - ox, uy = m.insertion[1] - oy, uz = m.insertion[2] - oz;
+    const length = Math.hypot(ux, uy, uz);
+    ux /= length; uy /= length; uz /= length;
+    const across = Math.hypot(uy, ux); // axis x (0, 0, 1) = (uy, -ux, 0)
+    const cx = uy / across, cy = -ux / across;
+    return (x, y, z, out) => {
+      const rx = x - ox, ry = y - oy, rz = z - oz;
+      const along = (rx * ux + ry * uy + rz * uz) / length; // 0 at the attachment, 1 at the insertion
+      const side = Math.abs(rx * cx + ry * cy) / m.half_width;
+      const alongW = along <= 1 ? Math.sin(Math.min(Math.max(along, 0), 1) * HALF_PI)
+        : Math.cos(Math.min(Math.max((along - 1) / 0.5, 0), 1) * HALF_PI);
+      const acrossW = side < 1 ? Math.cos(side * HALF_PI) : 0;
+      const w = z > 0.2 ? m.strength * alongW * acrossW : 0;
+      out[0] = -ux * w; out[1] = -uy * w; out[2] = -uz * w;
+    };
+  }
+  const [cx, cy, cz] = m.centre;
+  const [sx, sy] = m.semi_axes;
+  return (x, y, z, out) => {
+    const dx = (x - cx) / sx, dy = (y - cy) / sy;
+    const rho = Math.sqrt(dx * dx + dy * dy);
+    const inside = rho < 1 && z > cz - 0.25;
+    const r = Math.min(Math.max(rho, 0), 1);
+    const fall = inside ? Math.sin(Math.PI * r) ** 0.8 : 0;
+    const fallZ = inside ? Math.cos(r * HALF_PI) : 0;
+    const tx = -(x - cx), ty = -(y - cy) * 0.35;
+    const norm = Math.max(Math.hypot(tx, ty), 1e-9);
+    out[0] = tx / norm * m.strength * fall; out[1] = ty / norm * m.strength * fall; out[2] = m.forward * fallZ;
+  };
+}
+
+/** The skin's neighbours (muscles.py SurfaceSmoother): edges between skin vertices, both ways. */
+function skinNeighbours(triangles, skin, n) {
+  const seen = new Set();
+  const lists = Array.from({ length: n }, () => []);
+  for (let t = 0; t < triangles.length; t += 3) {
+    for (const [i, j] of [[0, 1], [1, 2], [2, 0]]) {
+      const a = triangles[t + i], b = triangles[t + j];
+      if (!skin[a] || !skin[b] || a === b) continue;
+      const key = a < b ? a * n + b : b * n + a;
+      if (seen.has(key)) continue;
+      seen.add(key);
+      lists[a].push(b);
+      lists[b].push(a);
+    }
+  }
+  const start = new Int32Array(n + 1);
+  for (let v = 0; v < n; v++) start[v + 1] = start[v] + lists[v].length;
+  const next = new Int32Array(start[n]);
+  for (let v = 0; v < n; v++) next.set(lists[v].sort((a, b) => a - b), start[v]);
+  return { start, next };
+}
+
+/** `passes` Jacobi passes of neighbour averaging over the (n, 3) field, where it can reach. */
+function smooth(field, graph, n, passes) {
+  const { start, next } = graph;
+  let reach = new Uint8Array(n);
+  for (let v = 0; v < n; v++) if (field[3 * v] !== 0 || field[3 * v + 1] !== 0 || field[3 * v + 2] !== 0) reach[v] = 1;
+  for (let p = 0; p < passes; p++) {
+    const grown = reach.slice();
+    for (let v = 0; v < n; v++) if (reach[v]) for (let k = start[v]; k < start[v + 1]; k++) grown[next[k]] = 1;
+    reach = grown;
+  }
+  let count = 0;
+  for (let v = 0; v < n; v++) if (reach[v]) count++;
+  const rows = new Int32Array(count);
+  for (let v = 0, r = 0; v < n; v++) if (reach[v]) rows[r++] = v;
+  const sums = new Float64Array(3 * count);
+  for (let p = 0; p < passes; p++) {
+    for (let r = 0; r < count; r++) {
+      const v = rows[r];
+      let x = 0, y = 0, z = 0;
+      for (let k = start[v]; k < start[v + 1]; k++) { const u = 3 * next[k]; x += field[u]; y += field[u + 1]; z += field[u + 2]; }
+      const degree = Math.max(start[v + 1] - start[v], 1);
+      sums[3 * r] = x / degree; sums[3 * r + 1] = y / degree; sums[3 * r + 2] = z / degree;
+    }
+    for (let r = 0; r < count; r++) {
+      const i = 3 * rows[r];
+      field[i] = 0.5 * field[i] + 0.5 * sums[3 * r];
+      field[i + 1] = 0.5 * field[i + 1] + 0.5 * sums[3 * r + 1];
+      field[i + 2] = 0.5 * field[i + 2] + 0.5 * sums[3 * r + 2];
+    }
+  }
+}
+
+/** Area-weighted unit vertex normals (mesh.py vertex_normals; a vertex with none gets +z). */
+function vertexNormals(positions, triangles, n) {
+  const sums = new Float64Array(3 * n);
+  for (let t = 0; t < triangles.length; t += 3) {
+    const i0 = 3 * triangles[t], i1 = 3 * triangles[t + 1], i2 = 3 * triangles[t + 2];
+    const ax = f32(positions[i1] - positions[i0]), ay = f32(positions[i1 + 1] - positions[i0 + 1]);
+    const az = f32(positions[i1 + 2] - positions[i0 + 2]);
+    const bx = f32(positions[i2] - positions[i0]), by = f32(positions[i2 + 1] - positions[i0 + 1]);
+    const bz = f32(positions[i2 + 2] - positions[i0 + 2]);
+    const nx = f32(f32(ay * bz) - f32(az * by)), ny = f32(f32(az * bx) - f32(ax * bz)), nz = f32(f32(ax * by) - f32(ay * bx));
+    for (const i of [i0, i1, i2]) { sums[i] += nx; sums[i + 1] += ny; sums[i + 2] += nz; }
+  }
+  const out = new Float32Array(3 * n);
+  for (let v = 0; v < n; v++) {
+    const x = f32(sums[3 * v]), y = f32(sums[3 * v + 1]), z = f32(sums[3 * v + 2]);
+    const length = f32(Math.sqrt(f32(f32(f32(x * x) + f32(y * y)) + f32(z * z))));
+    if (length < 1e-12) { out[3 * v + 2] = 1; continue; }
+    out[3 * v] = x / length; out[3 * v + 1] = y / length; out[3 * v + 2] = z / length;
+  }
+  return out;
+}
+
+const THRESHOLD = 1e-5;
+const SMOOTH_PASSES = 6;
+
+function buildFields(muscles, positions, normals, skin, lower, graph, n) {
+  const out = [];
+  const value = new Float64Array(3);
+  const f = new Float64Array(3 * n); // one muscle's field at a time
+  const keep = new Int32Array(n);
+  for (const m of muscles) {
+    f.fill(0);
+    const pull = fieldFunction(m);
+    for (let v = 0; v < n; v++) {
+      if (!skin[v]) continue;
+      pull(positions[3 * v], positions[3 * v + 1], positions[3 * v + 2], value);
+      if (value[0] === 0 && value[1] === 0 && value[2] === 0) continue;
+      // the skin slides over the tissue: the inward part of the pull dropped, the bulge added
+      const nx = normals[3 * v], ny = normals[3 * v + 1], nz = normals[3 * v + 2];
+      const along = Math.min(value[0] * nx + value[1] * ny + value[2] * nz, 0);
+      let x = value[0] - along * nx, y = value[1] - along * ny, z = value[2] - along * nz;
+      if (m.bulge) {
+        const k = m.bulge * Math.sqrt(x * x + y * y + z * z);
+        x += k * nx; y += k * ny; z += k * nz;
+      }
+      f[3 * v] = x; f[3 * v + 1] = y; f[3 * v + 2] = z;
+    }
+    smooth(f, graph, n, SMOOTH_PASSES);
+    let count = 0;
+    for (let v = 0; v < n; v++) {
+      if (!skin[v]) continue;
+      const side = m.side === "upper" ? f32(1 - lower[v]) : m.side === "lower" ? lower[v] : 1;
+      const x = f[3 * v] * side, y = f[3 * v + 1] * side, z = f[3 * v + 2] * side;
+      if (Math.sqrt(x * x + y * y + z * z) > THRESHOLD) keep[count++] = v;
+    }
+    const indices = keep.slice(0, count), vectors = new Float32Array(3 * count), magnitudes = new Float32Array(count);
+    for (let k = 0; k < count; k++) {
+      const v = indices[k];
+      const side = m.side === "upper" ? f32(1 - lower[v]) : m.side === "lower" ? lower[v] : 1;
+      const x = f[3 * v] * side, y = f[3 * v + 1] * side, z = f[3 * v + 2] * side;
+      vectors[3 * k] = x; vectors[3 * k + 1] = y; vectors[3 * k + 2] = z;
+      magnitudes[k] = Math.sqrt(x * x + y * y + z * z);
+    }
+    out.push({ indices, vectors, magnitudes });
+  }
+  return out;
+}
+
+/** The default head's articulators sized across for a fitted face (articulators.py, model.py). */
+function scaledArticulators(base, scale) {
+  const s = f32(Math.round(scale * 1e4) / 1e4);
+  return base.articulators.map((f) => {
+    const vectors = Float32Array.from(f.vectors);
+    const magnitudes = new Float32Array(f.magnitudes.length);
+    for (let k = 0; k < magnitudes.length; k++) {
+      vectors[3 * k] = f32(vectors[3 * k] * s);
+      vectors[3 * k + 1] = f32(vectors[3 * k + 1] * s);
+      const x = vectors[3 * k], y = vectors[3 * k + 1], z = vectors[3 * k + 2];
+      magnitudes[k] = f32(Math.sqrt(f32(f32(f32(x * x) + f32(y * y)) + f32(z * z))));
+    }
+    return { indices: f.indices, vectors, magnitudes };
+  });
+}
+
+function concat(Type, parts) {
+  const out = new Type(parts.reduce((total, p) => total + p.length, 0));
+  let at = 0;
+  for (const p of parts) { out.set(p, at); at += p.length; }
+  return out;
+}
+
+/** The fitted model from the default one (`base`, a FaceModel loaded by model.js) and a shape. */
+export function buildFittedModel(base, fitted, shape) {
+  const description = base.description;
+  const spec = fitted.spec;
+  const n = base.vertexCount;
+  const warp = new LandmarkWarp(spec.warp.sources.flat(), shape, spec.warp.sigma, spec.warp.ridge);
+  const parts = { names: spec.parts, part: fitted.arrays.part };
+  const skinId = spec.parts.indexOf("skin");
+  const skin = Uint8Array.from(fitted.arrays.part, (p) => (p === skinId ? 1 : 0));
+  const { positions, eyes } = warpMesh(base, parts, warp, description.eye_centres, spec.anatomy);
+  const normals = vertexNormals(positions, base.triangles, n);
+  const muscles = warpMuscles(spec.muscles, warp, spec.anatomy);
+  // every fitted head bends the same default one: the same skin neighbours (built once)
+  const graph = base._skinGraph ??= skinNeighbours(base.triangles, skin, n);
+  const fields = [...buildFields(muscles, positions, normals, skin, fitted.arrays.lower, graph, n),
+    ...scaledArticulators(base, warp.scale())];
+  const fieldSpecs = description.fields.map((f, i) => ({ ...f, count: fields[i].indices.length }));
+  const pivot = warpPoint(warp, spec.anatomy.jaw_pivot).map(f32);
+  const bent = {
+    ...description,
+    fields: fieldSpecs,
+    eye_centres: eyes,
+    jaw: { ...description.jaw, pivot },
+    // on the midline, below and behind its own jaw's joint (head_turn.py head_pivot)
+    head: { ...description.head, pivot: [0, ...spec.anatomy.neck_from_jaw.slice(1).map((d, i) => f32(pivot[i + 1] + f32(d)))] },
+  };
+  const arrays = {
+    ...base.arrays,
+    positions,
+    normals,
+    field_indices: concat(Int32Array, fields.map((f) => f.indices)),
+    field_vectors: concat(Float32Array, fields.map((f) => f.vectors)),
+    field_magnitudes: concat(Float32Array, fields.map((f) => f.magnitudes)),
+  };
+  return new FaceModel(bent, arrays);
+}
+
+// -- the texture (fit.py compose_atlas) ---------------------------------------------------------
+
+/** An image's RGBA bytes as stored (no colour management, no premultiplication), top row first. */
+async function imagePixels(blob) {
+  const bitmap = await createImageBitmap(blob, { colorSpaceConversion: "none", premultiplyAlpha: "none" });
+  const { width, height } = bitmap;
+  // read back through WebGL: a 2-D canvas would premultiply the alpha (and lose colour where it is low)
+  const canvas = typeof OffscreenCanvas === "function" ? new OffscreenCanvas(width, height) : document.createElement("canvas");
+  const gl = canvas.getContext("webgl2");
+  if (!gl) throw new Error("WebGL2 is not available to decode the face's texture");
+  const texture = gl.createTexture();
+  gl.bindTexture(gl.TEXTURE_2D, texture);
+  gl.pixelStorei(gl.UNPACK_FLIP_Y_WEBGL, false);
+  gl.pixelStorei(gl.UNPACK_PREMULTIPLY_ALPHA_WEBGL, false);
+  gl.pixelStorei(gl.UNPACK_COLORSPACE_CONVERSION_WEBGL, gl.NONE);
+  gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA8, gl.RGBA, gl.UNSIGNED_BYTE, bitmap);
+  const framebuffer = gl.createFramebuffer();
+  gl.bindFramebuffer(gl.FRAMEBUFFER, framebuffer);
+  gl.framebufferTexture2D(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.TEXTURE_2D, texture, 0);
+  const data = new Uint8Array(width * height * 4);
+  gl.readPixels(0, 0, width, height, gl.RGBA, gl.UNSIGNED_BYTE, data); // row 0 is the image's first
+  gl.deleteFramebuffer(framebuffer);
+  gl.deleteTexture(texture);
+  gl.getExtension("WEBGL_lose_context")?.loseContext(); // one context fewer held
+  bitmap.close();
+  return { width, height, data };
+}
+
+async function fetchPixels(url) {
+  const response = await fetch(url);
+  if (!response.ok) throw new Error(`cannot load the face: ${url} answered ${response.status}`);
+  return imagePixels(new Blob([await response.arrayBuffer()], { type: "image/webp" }));
+}
+
+const PRECISION_BITS = 22; // Pillow's Resample.c: 32 - 8 - 2
+
+/** Pillow's bilinear coefficients for one axis, as fixed-point integers (precompute_coeffs). */
+function resampleCoefficients(inSize, outSize) {
+  const scale = inSize / outSize;
+  const filterScale = Math.max(scale, 1);
+  const support = filterScale;
+  const size = Math.ceil(support) * 2 + 1;
+  const bounds = new Int32Array(2 * outSize), coeffs = new Int32Array(outSize * size);
+  for (let xx = 0; xx < outSize; xx++) {
+    const centre = (xx + 0.5) * scale;
+    const xmin = Math.max(Math.trunc(centre - support + 0.5), 0);
+    const xmax = Math.min(Math.trunc(centre + support + 0.5), inSize) - xmin;
+    const k = [];
+    let total = 0;
+    for (let x = 0; x < xmax; x++) {
+      const t = Math.abs((x + xmin - centre + 0.5) / filterScale);
+      const w = t < 1 ? 1 - t : 0;
+      k.push(w); total += w;
+    }
+    for (let x = 0; x < xmax; x++) {
+      const w = total !== 0 ? k[x] / total : k[x];
+      coeffs[xx * size + x] = Math.trunc(w < 0 ? -0.5 + w * (1 << PRECISION_BITS) : 0.5 + w * (1 << PRECISION_BITS));
+    }
+    bounds[2 * xx] = xmin; bounds[2 * xx + 1] = xmax;
+  }
+  return { bounds, coeffs, size };
+}
+
+const clip8 = (v) => Math.min(Math.max(v >> PRECISION_BITS, 0), 255);
+
+/**
+ * Pillow's Image.resize(size, BILINEAR) of RGBA bytes: premultiplied by alpha, resampled across and
+ * then down in fixed point (8-bit between the passes), unpremultiplied.
+ */
+export function resizeRgba(src, width, height, outWidth, outHeight) {
+  const pre = new Uint8Array(src.length);
+  for (let i = 0; i < src.length; i += 4) {
+    const a = src[i + 3];
+    for (let c = 0; c < 3; c++) { const t = src[i + c] * a + 128; pre[i + c] = ((t >> 8) + t) >> 8; }
+    pre[i + 3] = a;
+  }
+  const h = resampleCoefficients(width, outWidth), v = resampleCoefficients(height, outHeight);
+  const first = v.bounds[0], last = v.bounds[2 * outHeight - 2] + v.bounds[2 * outHeight - 1];
+  const rows = last - first;
+  const temp = new Uint8Array(outWidth * rows * 4);
+  const half = 1 << (PRECISION_BITS - 1);
+  for (let y = 0; y < rows; y++) {
+    for (let xx = 0; xx < outWidth; xx++) {
+      const xmin = h.bounds[2 * xx], xmax = h.bounds[2 * xx + 1];
+      for (let c = 0; c < 4; c++) {
+        let s = half;
+        for (let x = 0; x < xmax; x++) s += pre[((y + first) * width + x + xmin) * 4 + c] * h.coeffs[xx * h.size + x];
+        temp[(y * outWidth + xx) * 4 + c] = clip8(s);
+      }
+    }
+  }
+  const out = new Uint8Array(outWidth * outHeight * 4);
+  for (let yy = 0; yy < outHeight; yy++) {
+    const ymin = v.bounds[2 * yy] - first, ymax = v.bounds[2 * yy + 1];
+    for (let xx = 0; xx < outWidth; xx++) {
+      for (let c = 0; c < 4; c++) {
+        let s = half;
+        for (let y = 0; y < ymax; y++) s += temp[((y + ymin) * outWidth + xx) * 4 + c] * v.coeffs[yy * v.size + y];
+        out[(yy * outWidth + xx) * 4 + c] = clip8(s);
+      }
+    }
+  }
+  for (let i = 0; i < out.length; i += 4) {
+    const a = out[i + 3];
+    if (a === 0 || a === 255) continue;
+    for (let c = 0; c < 3; c++) out[i + c] = Math.min(Math.floor((255 * out[i + c]) / a), 255);
+  }
+  return out;
+}
+
+const toByte = (v) => Math.trunc(Math.min(Math.max(v, 0), 1) * 255 + 0.5);
+
+/**
+ * The fitted atlas, RGBA bytes (1024 x 1024, row 0 at v = 0): compose_atlas from the painted atlas
+ * (`base`), the painted hair's brightness and cover (`hairLayer`) and the fit's crop (`crop`, RGBA).
+ */
+export function composeAtlas(fit, crop, base, hairLayer, spec) {
+  const { head_width: headWidth, hair_level_max: levelMax, crop_scale: cropScale, hair_fade_rows: fadeRows } = spec;
+  const size = base.width;
+  const skinRef = spec.skin.map(f32), hairRef = spec.hair.map(f32);
+  const gain = fit.tone.map((t, c) => f32(f32(t) / skinRef[c]));
+  const gainScale = Math.min(1, 1.6 / Math.max(...gain));
+  gain.forEach((g, c) => { gain[c] = f32(g * gainScale); });
+  const hairGain = fit.hair.map((t, c) => f32(f32(t) / hairRef[c]));
+  const hairScale = Math.min(1, 3.0 / Math.max(...hairGain)); // the painted hair is dark: brighten it, keep its hue
+  hairGain.forEach((g, c) => { hairGain[c] = f32(g * hairScale); });
+  const [x0, y0, x1, y1] = fit.box;
+  const boxW = x1 - x0, boxH = y1 - y0;
+  const expected = [Math.max(1, pyRound(boxW * cropScale)), Math.max(1, pyRound(boxH * cropScale))];
+  if (crop.width !== expected[0] || crop.height !== expected[1]) {
+    throw new FaceFileError(`the face model has an invalid texture size ${crop.width}x${crop.height} (expected ${expected[0]}x${expected[1]})`);
+  }
+  const layer = resizeRgba(crop.data, crop.width, crop.height, boxW, boxH);
+  const alphaAt = (x, y) => f32(layer[((y - y0) * boxW + (x - x0)) * 4 + 3] / 255);
+  // hair over the painted forehead above the photo's face, where the photo has hair there (_hair_above)
+  const difference = Math.max(...fit.hair.map((h, c) => Math.abs(h - fit.tone[c])));
+  const strength = smoothstep(0.06, 0.16, difference);
+  const above = new Float32Array(boxW), columns = new Float32Array(boxW);
+  for (let x = x0; x < x1; x++) {
+    let top = size, largest = 0;
+    for (let y = y0; y < y1; y++) {
+      const a = alphaAt(x, y);
+      if (a > 0.5 && top === size) top = y;
+      largest = Math.max(largest, a);
+    }
+    above[x - x0] = top;
+    columns[x - x0] = f32(smoothstep(0.5, 0.9, largest)); // no hard edge where the photo ends
+  }
+  const hairAbove = (x, y) => {
+    if (strength <= 0 || x < x0 || x >= x1) return 0;
+    const top = above[x - x0];
+    const rise = f32(smoothstep(f32(top + 0.5 * fadeRows), f32(top - 0.5 * fadeRows), y));
+    return f32(f32(strength * rise) * columns[x - x0]);
+  };
+  const out = new Uint8Array(size * size * 4);
+  out.set(base.data);
+  for (let y = 0; y < size; y++) {
+    for (let x = 0; x < headWidth; x++) {
+      const i = (y * headWidth + x) * 4;
+      const level = f32(f32(hairLayer.data[i] / 255) * levelMax);
+      const cover = Math.max(f32(hairLayer.data[i + 1] / 255), hairAbove(x, y));
+      const inside = x >= x0 && x < x1 && y >= y0 && y < y1;
+      const alpha = inside ? alphaAt(x, y) : 0;
+      const painted = f32(hairLayer.data[i + 1] / 255);
+      // the painted head is skin * (1 - painted) + hair * painted: the skin's share is the atlas less
+      // the hair, then less what the hair above the photo's forehead covers of it
+      const skinShare = painted >= 1 ? 0 : cover > painted ? f32(f32(1 - cover) / f32(1 - painted)) : 1;
+      const o = (y * size + x) * 4;
+      for (let c = 0; c < 3; c++) {
+        const hair = f32(hairRef[c] * level);
+        const skin = f32(f32(f32(base.data[o + c] / 255) - f32(hair * painted)) * skinShare);
+        let v = f32(f32(skin * gain[c]) + f32(f32(hair * hairGain[c]) * cover));
+        if (inside) v = f32(f32(v * f32(1 - alpha)) + f32(f32(layer[((y - y0) * boxW + (x - x0)) * 4 + c] / 255) * alpha));
+        out[o + c] = toByte(v);
+      }
+    }
+  }
+  for (const tile of ["lid", "neck"]) { // the lids, neck and ears are skin too
+    const [u0, v0, u1, v1] = spec.tiles[tile];
+    for (let y = Math.trunc(v0 * size); y < Math.trunc(v1 * size); y++) {
+      for (let x = Math.trunc(u0 * size); x < Math.trunc(u1 * size); x++) {
+        const o = (y * size + x) * 4;
+        for (let c = 0; c < 3; c++) out[o + c] = toByte(f32(f32(base.data[o + c] / 255) * gain[c]));
+      }
+    }
+  }
+  return new ImageData(new Uint8ClampedArray(out.buffer), size, size);
+}
+
+/** What the default head's export lacks for a fitted one: fitted.json, fitted.bin, head_hair.webp. */
+async function loadFittedParts(base, root) {
+  const response = await fetch(new URL("fitted.json", root));
+  if (!response.ok) throw new Error(`cannot load the fitted face's parts: fitted.json answered ${response.status}`);
+  const spec = await response.json();
+  if (spec.format !== "lipsynch-fitted-face" || spec.version !== 1) throw new Error("fitted.json is not of version 1");
+  const binary = await fetch(new URL(spec.binary.file, root));
+  if (!binary.ok) throw new Error(`cannot load the fitted face's parts: ${spec.binary.file} answered ${binary.status}`);
+  const raw = await inflate(binary);
+  const arrays = {};
+  for (const [name, s] of Object.entries(spec.binary.arrays)) arrays[name] = decodeArray(raw, s);
+  const [atlas, hair] = await Promise.all([base.description.texture.file, spec.texture.hair_layer]
+    .map((name) => fetchPixels(new URL(name, root))));
+  return { spec, arrays, atlas, hair };
+}
+
+/**
+ * The peer's fitted head from its `.face` bytes: { model (a FaceModel), atlas (ImageData) }. `base` is
+ * the default head's FaceModel, loaded from `baseUrl` (where the fitted head's parts are too).
+ */
+export async function buildFittedFace(bytes, base, { baseUrl = "./face/", what = "the peer's face model" } = {}) {
+  const root = new URL(baseUrl, document.baseURI);
+  base._fitted ??= loadFittedParts(base, root); // once: every fitted head starts from them
+  let fitted;
+  try { fitted = await base._fitted; } catch (e) { base._fitted = null; throw e; }
+  const { spec } = fitted;
+  const fit = await readFaceFile(bytes, { points: spec.warp.points, headWidth: spec.texture.head_width, what });
+  let crop;
+  try { crop = await imagePixels(new Blob([fit.tex], { type: "image/webp" })); } catch (e) {
+    throw new FaceFileError(`${what} has an invalid texture (not a WebP image)`);
+  }
+  const model = buildFittedModel(base, fitted, fit.shape);
+  return { model, atlas: composeAtlas(fit, crop, fitted.atlas, fitted.hair, spec.texture) };
+}

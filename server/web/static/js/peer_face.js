@@ -1,0 +1,89 @@
+// The peer's fitted face in the page (client/call/face_transfer.py): its `face` chunks joined, the
+// head built from the `.face` file (face/fitted.js) and drawn from then on. Until it is in, and if
+// it cannot be used (one line says why), the default head. A peer that joins starts with the default
+// head; one that leaves keeps its face (what it said last is still being heard).
+
+import { WireError } from "./wire.js";
+
+/** `add(chunk)` returns the whole file's bytes once every chunk of it is in (FaceAssembler). */
+export class FaceAssembler {
+  constructor() { this.reset(); }
+
+  reset() { this.total = 0; this.count = 0; this.parts = new Map(); }
+
+  add(chunk) {
+    if (!this.parts.size) { this.total = chunk.total; this.count = chunk.count; }
+    if (chunk.total !== this.total || chunk.count !== this.count) {
+      this.reset();
+      throw new WireError("face chunks of two different models were mixed");
+    }
+    if (this.parts.has(chunk.index)) {
+      this.reset();
+      throw new WireError(`face chunk ${chunk.index} came twice`);
+    }
+    this.parts.set(chunk.index, chunk.data);
+    if (this.parts.size < this.count) return null;
+    const out = new Uint8Array(this.total);
+    let at = 0;
+    for (let i = 0; i < this.count; i++) { out.set(this.parts.get(i), at); at += this.parts.get(i).length; }
+    this.reset();
+    return out;
+  }
+}
+
+export class PeerFace {
+  /**
+   * `face`: what face.js's createFace made; `baseUrl`: where its files are; `say(text, kind)`: a line
+   * for the person; `redraw()`: draw the frame again (a still pose is not drawn twice otherwise).
+   */
+  constructor(face, { baseUrl, say = () => {}, redraw = () => {} }) {
+    Object.assign(this, { face, baseUrl, say, redraw });
+    this.defaultModel = face.model;
+    this.assembler = new FaceAssembler();
+    this.state = "default"; // "building", "fitted", or "default: <why>"
+    this.buildMs = null;
+    this.generation = 0; // a build that a newer face or peer overtook is dropped
+  }
+
+  onMessage(msg) {
+    if (msg.type === "peer_joined") { this.assembler.reset(); this.useDefault(); return; }
+    if (msg.type !== "face") return;
+    let bytes;
+    try { bytes = this.assembler.add(msg); } catch (e) {
+      if (!(e instanceof WireError)) throw e;
+      this.say(`The peer's face model was refused (${e.message}); showing the default head.`, "error");
+      return;
+    }
+    if (bytes) this.build(bytes);
+  }
+
+  async build(bytes) {
+    const generation = ++this.generation;
+    this.state = "building";
+    const t0 = performance.now();
+    try {
+      const { buildFittedFace } = await import("../face/fitted.js");
+      const { model, atlas } = await buildFittedFace(bytes, this.defaultModel, { baseUrl: this.baseUrl });
+      if (generation !== this.generation) return;
+      this.face.useFace(model, atlas);
+      this.state = "fitted";
+      this.buildMs = Math.round(performance.now() - t0);
+      this.redraw();
+    } catch (e) {
+      if (generation !== this.generation) return;
+      this.state = `default: ${e.message}`;
+      this.say(`The peer's face cannot be shown (${e.message}); showing the default head.`, "error");
+    }
+  }
+
+  async useDefault() {
+    const generation = ++this.generation;
+    if (this.face.model === this.defaultModel) { this.state = "default"; return; }
+    const response = await fetch(new URL(this.defaultModel.description.texture.file, new URL(this.baseUrl, document.baseURI)));
+    const image = await createImageBitmap(await response.blob(), { colorSpaceConversion: "none", premultiplyAlpha: "none" });
+    if (generation !== this.generation) return;
+    this.face.useFace(this.defaultModel, image);
+    this.state = "default";
+    this.redraw();
+  }
+}
