@@ -37,6 +37,7 @@ import numpy as np
 from lipsynch.client.audio.blocks import AudioBlock
 from lipsynch.common.errors import AnalysisError
 
+from .restarts import RestartingAnalysis
 from .streaming import LIVE_CALL, AnalyzerConfig
 from .worker import END, EventOutbox, put_all
 
@@ -107,6 +108,11 @@ class AnalysisProcess(EventOutbox):
         self._threads: list[threading.Thread] = []
         self._closed = False
         self.error: BaseException | None = None
+
+    @property
+    def pid(self) -> int | None:
+        """The child's process id."""
+        return self._process.pid
 
     def wait_ready(self, timeout: float = 60.0) -> None:
         """Block until the child has loaded its models (call it off the event loop)."""
@@ -196,13 +202,18 @@ class AnalysisProcess(EventOutbox):
             self._process.join(2.0)
 
 
-def start_analysis(config: AnalyzerConfig = LIVE_CALL) -> AnalysisProcess:
+def _loaded(config: AnalyzerConfig) -> AnalysisProcess:
+    analysis = AnalysisProcess(config)
+    analysis.wait_ready()
+    return analysis
+
+
+def start_analysis(config: AnalyzerConfig = LIVE_CALL) -> RestartingAnalysis:
     """The analysis a call sends from, its models loaded (call it off the event loop).
 
     Loading PocketSphinx's models takes a few hundred ms; done lazily on the
     first block it would hold up the first packets and send them in a burst.
-    A call runs `LIVE_CALL` (first guesses only: see there why).
+    A call runs `LIVE_CALL` (first guesses only: see there why). Its process
+    is started again if it dies (`restarts.RestartingAnalysis`).
     """
-    analysis = AnalysisProcess(config)
-    analysis.wait_ready()
-    return analysis
+    return RestartingAnalysis(_loaded(config), lambda: _loaded(config))
