@@ -7,6 +7,13 @@ render thread overshot by 5 ms at the median and 23 ms at p95, which the
 jitter buffer saw as network jitter and answered with more delay. In a
 child process the renderer shares nothing with the call but a pipe.
 
+A child that dies (killed, a crash in the GL driver) is started again
+from the next frame, at most `MAX_RESTARTS` times a call; the sound never
+waits for it. The new child shows the peer's face again (its bytes are
+kept and built once more) and draws at the same size; a recording goes on
+in a new file beside the first (``call.1.mp4``: the old one ends where its
+process died), its audio from its first frame.
+
 The child builds the real sink from a `SinkSpec` (an MP4 `RecordingSink`
 or a GLFW `WindowSink`) and obeys commands in order: ``prepare``,
 ``render`` (answered with ``rendered`` once drawn, so the parent still
@@ -30,6 +37,8 @@ frames, in the thread that draws.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
+import logging
 import multiprocessing
 import os
 import queue
@@ -51,9 +60,13 @@ from lipsynch.common.muscles import Pose
 if TYPE_CHECKING:
     from .face_transfer import PeerFace
 
+log = logging.getLogger("lipsynch.call")
+
 #: Frames drawn and not yet shown that the child keeps (the writer runs a little behind the drawing).
 KEEP_FRAMES = 8
 START_TIMEOUT = 60.0
+#: How many times a call's render process is started again before the call fails with it.
+MAX_RESTARTS = 3
 #: The drawing's CPU priority against the call's (nice steps). Measured in a duplex loopback on two
 #: cores, +3 cost a quarter of the frame rate for no gain in lip sync once the settling pass (the
 #: analysis's one heavy burst) ran at +10; a machine too slow for 30 fps shows
@@ -276,6 +289,26 @@ class ProcessSink:
         self.path = Path(spec.path) if spec.path else None
         self.on_key = on_key or (lambda key: None)
         self.on_close = on_close or (lambda: None)
+        self._send_lock = threading.Lock()
+        self._next_id = 0
+        self._closed = False
+        self.frames = 0
+        self._face_gen = 0
+        self._face_done: dict[int, Callable[[str | None, float], None]] = {}
+        #: the peer's face as last sent (its `.face` bytes, or a built face), sent again to a new child
+        self._face_sent: tuple[str, object] | None = None
+        self._scale = 1.0
+        self._mark: str | None = None
+        self.restarts = 0
+        #: every restart: (monotonic time the death was seen, time the new child was ready)
+        self.restarted: list[tuple[float, float]] = []
+        #: each recording file and the monotonic time its first frame was shown (None: not yet)
+        self.segments: list[tuple[Path, float | None]] = [(self.path, None)] if self.path else []
+        self._first_fid = 0  # frames drawn before this, by a child that died, are not shown
+        self._segment_started = True
+        self._spawn(spec)
+
+    def _spawn(self, spec: SinkSpec) -> None:
         ctx = multiprocessing.get_context("spawn")
         self._conn, child_conn = ctx.Pipe()
         self._process = ctx.Process(
@@ -284,20 +317,24 @@ class ProcessSink:
         with _blas_threads_for_the_child():
             self._process.start()
         child_conn.close()
-        self._send_lock = threading.Lock()
         self._replies: queue.Queue[tuple[str, Any]] = queue.Queue()
-        self._reader = threading.Thread(target=self._read, name="lipsynch-render-out", daemon=True)
+        self._reader = threading.Thread(
+            target=self._read,
+            args=(self._conn, self._replies, self._process),
+            name="lipsynch-render-out",
+            daemon=True,
+        )
         self._reader.start()
-        self._next_id = 0
-        self._closed = False
-        self.frames = 0
-        self._face_gen = 0
-        self._face_done: dict[int, Callable[[str | None, float], None]] = {}
 
-    def _read(self) -> None:
+    @property
+    def pid(self) -> int | None:
+        """The render process's id (a new one after a restart)."""
+        return self._process.pid
+
+    def _read(self, conn: Connection, replies: queue.Queue[tuple[str, Any]], process: Any) -> None:
         try:
             while True:
-                kind, arg = self._conn.recv()
+                kind, arg = conn.recv()
                 if kind == "key":
                     self.on_key(arg)
                 elif kind == "closed":
@@ -308,10 +345,50 @@ class ProcessSink:
                     if done is not None:
                         done(failure, seconds)
                 else:
-                    self._replies.put((kind, arg))
+                    replies.put((kind, arg))
         except (EOFError, OSError):
-            code = self._process.exitcode
-            self._replies.put(("error", f"the render process exited (code {code})"))
+            process.join(1.0)
+            replies.put(("error", f"the render process exited (code {process.exitcode})"))
+
+    def _gone(self) -> bool:
+        return not self._closed and not self._process.is_alive()
+
+    def _restart(self) -> None:
+        """Start a new child in place of one that died (in the GL thread, between two frames)."""
+        code = self._process.exitcode
+        if self.restarts >= MAX_RESTARTS:
+            raise RenderError(f"the render process exited (code {code}), {self.restarts} restarts already")
+        self.restarts += 1
+        died = time.monotonic()
+        log.warning(
+            "the render process exited (code %s); starting it again (restart %d of %d)",
+            code,
+            self.restarts,
+            MAX_RESTARTS,
+        )
+        spec = self.spec
+        if self.path is not None:
+            path = self.path.with_name(f"{self.path.stem}.{self.restarts}{self.path.suffix}")
+            spec = dataclasses.replace(spec, path=str(path))
+            self.segments.append((path, None))
+        with self._send_lock:
+            self._conn.close()
+            self._first_fid = self._next_id
+            self._segment_started = False
+            self._spawn(spec)
+        self.prepare()
+        if self._scale != 1.0:
+            self._send("scale", self._scale)
+        if self._mark is not None:
+            self._send("mark", self._mark)
+        if self._face_sent is not None:
+            op, arg = self._face_sent
+            if op == "face_data":
+                self._face_gen += 1
+                arg = (self._face_gen, arg)
+            self._send(op, arg)
+        self.restarted.append((died, time.monotonic()))
+        log.warning("the render process is back (restart %d of %d)", self.restarts, MAX_RESTARTS)
 
     def _send(self, op: str, arg: object) -> None:
         try:
@@ -337,28 +414,52 @@ class ProcessSink:
         self._wait("prepared", START_TIMEOUT)
 
     def render(self, pose: Pose) -> object:
+        if self._gone():
+            self._restart()
         fid = self._next_id
         self._next_id += 1
-        self._send("render", (fid, dict(pose)))
-        self._wait("rendered")
+        try:
+            self._send("render", (fid, dict(pose)))
+            self._wait("rendered")
+        except RenderError:
+            if not self._gone():
+                raise
+            self._restart()  # it died drawing this frame: the new one draws it
+            self._send("render", (fid, dict(pose)))
+            self._wait("rendered")
         return fid
 
     def show(self, frame: object) -> None:
-        self._send("show", frame)
+        if isinstance(frame, int) and frame < self._first_fid:
+            return  # drawn by a render process that died
+        try:
+            self._send("show", frame)
+        except RenderError:
+            if not self._gone():
+                raise
+            return  # the drawing thread starts a new one
+        if not self._segment_started:
+            self._segment_started = True
+            path, _ = self.segments[-1] if self.segments else (None, None)
+            if path is not None:
+                self.segments[-1] = (path, time.monotonic())
         self.frames += 1
 
     def set_render_scale(self, scale: float) -> None:
         """Draw at `scale` of each side from the next frame (`face.reduced`)."""
+        self._scale = float(scale)
         self._send("scale", float(scale))
 
     def set_mark(self, mark: str | None) -> None:
         """A mark about the peer ("microphone muted"), or None: a window's title shows it."""
+        self._mark = mark
         self._send("mark", mark)
 
     def set_face(self, face: PeerFace | None) -> None:
         """Show the peer's own face (a `PeerFace`, pickled across) or the default head, from the next
         frame on; a face being built (`load_face`) is dropped."""
         self._face_done.clear()
+        self._face_sent = ("face", face)
         self._send("face", face)
 
     def load_face(self, data: bytes, done: Callable[[str | None, float], None]) -> None:
@@ -368,10 +469,17 @@ class ProcessSink:
         self._face_gen += 1
         self._face_done.clear()
         self._face_done[self._face_gen] = done
+        self._face_sent = ("face_data", bytes(data))
         self._send("face_data", (self._face_gen, bytes(data)))
 
     def audio(self, samples: np.ndarray) -> None:
-        self._send("audio", np.ascontiguousarray(samples, dtype=np.int16).tobytes())
+        if not self._segment_started:
+            return  # a new recording starts with its first frame
+        try:
+            self._send("audio", np.ascontiguousarray(samples, dtype=np.int16).tobytes())
+        except RenderError:
+            if not self._gone():
+                raise
 
     def close(self) -> None:
         """Flush and close the recording or window, then let the child exit."""
