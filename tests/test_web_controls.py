@@ -141,7 +141,8 @@ async def test_mute_leave_rejoin_and_the_microphone_choice(tmp_path: Path) -> No
             assert final.get("fus", 0) == click["fu_batches"], (final, click)
             # ... and every poll from 100 ms after the click on saw those totals.
             late = [(wall, seen) for wall, seen in series if wall >= click["wall"] + MUTE_STOPS_WITHIN]
-            assert late and all(seen == final for _, seen in late), series
+            media = [(wall, seen.get("audio"), seen.get("fus")) for wall, seen in late]
+            assert late and all(a == final.get("audio") and f == final.get("fus") for _, a, f in media), media
             await said(party, "peer muted its microphone")
 
             # Unmute with the button, from the keyboard: audio and FUs flow again.

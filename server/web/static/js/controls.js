@@ -52,7 +52,7 @@ export class Controls {
   build() {
     const r = this.root;
     r.replaceChildren();
-    this.muteButton = element("button", { type: "button", id: "mute", "aria-pressed": "false", "aria-keyshortcuts": "M" }, "Mute");
+    this.muteButton = element("button", { type: "button", id: "mute", "aria-pressed": "false", "aria-keyshortcuts": "M", title: "key M" }, "Mute");
     this.muteButton.addEventListener("click", () => this.setMuted(!this.muted));
     this.leaveButton = element("button", { type: "button", id: "leave" }, "Leave");
     this.leaveButton.addEventListener("click", () => (this.left ? this.rejoin() : this.leave()));
@@ -139,7 +139,10 @@ export class Controls {
     this.left = true;
     call.pendingFus = [];
     call.link.close("left the call"); // a bye, then close code 1000
-    call.capture?.release();
+    if (call.capture) {
+      call.capture.release();
+      call.mic = "off (you left the call)";
+    }
     this.show();
   }
 
@@ -149,7 +152,10 @@ export class Controls {
     this.leaveButton.disabled = true;
     try {
       await call.link.rejoin();
-      if (call.capture) await call.capture.useDevice(this.micChoice);
+      if (call.capture) {
+        await call.capture.useDevice(this.micChoice);
+        call.mic = `on (${call.capture.track?.label || "microphone"})`;
+      }
       call.sender.restartStream();
       call.receiver.restartStream();
       this.left = false;
