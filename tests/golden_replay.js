@@ -10,6 +10,7 @@ async (vectors) => {
   const { JitterBuffer } = await load("jitter.js");
   const { ReceiverPlayout } = await load("playout.js");
   const { LookAheadScheduler } = await load("scheduler.js");
+  const { HeadPoseTrack } = await load("head_track.js");
   const model = await loadModel("./");
   wire.configure(model.inventory);
 
@@ -103,6 +104,14 @@ async (vectors) => {
     }
     check("receiver.scheduler_stats", playout.scheduler.stats, r.scheduler_stats);
     check("receiver.jitter_stats", playout.jitterBuffer.stats, r.jitter_stats);
+  }
+  // head tracks: samples in, the head at many instants out
+  for (const h of vectors.head_tracks ?? []) {
+    const track = new HeadPoseTrack();
+    for (const step of h.steps) {
+      if (step.add) track.add(step.add);
+      else check("head_track", track.at(step.at), step.head);
+    }
   }
   return { checked, mismatches };
 }

@@ -73,6 +73,7 @@ async def test_the_page_decodes_schedules_and_poses_as_python_does(vectors: dict
         "receiver.media",
         "receiver.playout_delay",
         "receiver.scheduler_stats",
+        "head_track",
     ):
         assert result["checked"].get(what, 0) > 0, what
     assert result["checked"]["receiver.pose"] >= 1000

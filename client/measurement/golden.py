@@ -27,6 +27,7 @@ from typing import Any
 
 from lipsynch.client.media.clock import ManualClock
 from lipsynch.client.media.jitter import AudioPacket, JitterBuffer
+from lipsynch.client.receiver.head_track import HeadPoseTrack
 from lipsynch.client.receiver.playout import ReceiverPlayout
 from lipsynch.client.receiver.scheduler import LookAheadScheduler
 from lipsynch.client.receiver.settings import CALL_JITTER
@@ -35,6 +36,7 @@ from lipsynch.common.errors import ProtocolError
 from lipsynch.common.events import ExpressionEvent, FuEvent
 from lipsynch.common.fu import FU_NAMES
 from lipsynch.common.fu_stream import FuStreamDecoder, FuStreamEncoder
+from lipsynch.common.head_pose import Sample
 from lipsynch.common.timeline import FuSpan, Timeline
 
 SPEECH_FUS = [name for name in FU_NAMES if name != "rest"]
@@ -422,6 +424,33 @@ def receiver_vectors(rng: random.Random) -> list[dict[str, Any]]:
     return out
 
 
+def head_track_vectors() -> list[dict[str, Any]]:
+    """Head-pose samples in, the head at many instants out (`HeadPoseTrack`), the samples as they
+    arrive: lines, predictions corrected, extrapolation, holds, a head let go and taken up again."""
+    rng = random.Random(23)  # its own, so the other vectors stay as they were
+    out = []
+    for k in range(3):
+        track = HeadPoseTrack()
+        t = rng.random()
+        arrivals: list[list[Sample]] = []
+        for _ in range(12):
+            batch: list[Sample] = []
+            for _ in range(rng.randrange(1, 4)):
+                t = round(t + rng.choice([0.03, 0.1, 0.3, 0.7, 2.0, 6.5 if k else 0.5]), 2)
+                batch.append((t, *(rng.randrange(-360, 361) / 4 for _ in range(3))))  # type: ignore[misc]
+            arrivals.append(batch)
+        steps: list[dict[str, Any]] = []
+        shown = arrivals[0][0][0] - 0.5
+        for batch in arrivals:
+            track.add(batch)
+            steps.append({"add": [list(s) for s in batch]})
+            for _ in range(rng.randrange(2, 8)):
+                shown = round(shown + rng.random() * 0.6, 4)
+                steps.append({"at": shown, "head": list(track.at(shown))})
+        out.append({"steps": steps})
+    return out
+
+
 def golden_vectors(seed: int = 12) -> dict[str, Any]:
     rng = random.Random(seed)
     return {
@@ -431,6 +460,7 @@ def golden_vectors(seed: int = 12) -> dict[str, Any]:
         "timelines": timeline_vectors(rng),
         "jitter": jitter_vectors(rng),
         "receivers": receiver_vectors(rng),
+        "head_tracks": head_track_vectors(),
     }
 
 

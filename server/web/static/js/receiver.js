@@ -6,6 +6,7 @@
 
 import { WireError } from "./wire.js";
 import { FuStreamDecoder } from "./fu_stream.js";
+import { HEAD_KEYS, HeadPoseTrack } from "./head_track.js";
 import { AUDIO_FLOOR, FRAME_DURATION } from "./playout.js";
 import { LookAheadScheduler } from "./scheduler.js";
 
@@ -44,6 +45,7 @@ export class ReceiverCore {
     this.captures = new Map(); // audio seq -> capture wall time (from the sender's probes)
     this.stats = { audio_packets: 0, fu_events: 0, fu_batches_refused: 0, expressions: 0, probes: 0, peer_joined: 0, peer_left: null };
     this.peerMute = new PeerMute();
+    this.head = new HeadPoseTrack(); // the peer's head pose, on the same media time as the face
     this.syncDelay();
   }
 
@@ -93,6 +95,7 @@ export class ReceiverCore {
         return [{ type: "pong", id: msg.id, stamps: { ...msg.stamps, peer_rx: wall } }];
       }
       case "mute": this.peerMute.set(msg.muted, msg.media_time); break;
+      case "head": this.head.add(msg.samples); break;
       case "peer_left": this.stats.peer_left = msg.reason; this.peerMute.clear(); break;
       case "peer_joined": this.stats.peer_joined++; this.stats.peer_left = null; this.peerMute.clear(); break;
       default: break;
@@ -114,6 +117,10 @@ export class ReceiverCore {
     const pose = this.scheduler.pose(mediaTime);
     const frames = this.audio.history ? this.audio.history.frames : [];
     const drained = frames.length > 0 && frames[frames.length - 1]?.kind === "stall"; // nothing to play
-    return this.peerMute.covers(mediaTime, drained) ? this.scheduler.atRest(mediaTime) : pose;
+    const shown = this.peerMute.covers(mediaTime, drained) ? this.scheduler.atRest(mediaTime) : pose;
+    if (!this.head.active) return shown;
+    const out = { ...shown };
+    this.head.at(mediaTime).forEach((a, i) => { out[HEAD_KEYS[i]] = a; });
+    return out;
   }
 }
