@@ -33,7 +33,7 @@ export class Controls {
   /** `call`: main.js's Call, once its link exists. */
   constructor(call, root = document.getElementById("controls")) {
     this.call = call;
-    this.root = root;
+    this.root = root ?? document.createElement("div"); // a page without the region still works
     this.muted = false;
     this.left = false;
     this.resumedAt = 0; // media time of the unmute: audio captured before it stays unsent
