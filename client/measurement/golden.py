@@ -437,7 +437,8 @@ def head_track_vectors() -> list[dict[str, Any]]:
             batch: list[Sample] = []
             for _ in range(rng.randrange(1, 4)):
                 t = round(t + rng.choice([0.03, 0.1, 0.3, 0.7, 2.0, 6.5 if k else 0.5]), 2)
-                batch.append((t, *(rng.randrange(-360, 361) / 4 for _ in range(3))))  # type: ignore[misc]
+                yaw, pitch, roll = (rng.randrange(-360, 361) / 4 for _ in range(3))
+                batch.append((t, yaw, pitch, roll))
             arrivals.append(batch)
         steps: list[dict[str, Any]] = []
         shown = arrivals[0][0][0] - 0.5
