@@ -90,3 +90,20 @@ def test_no_display_is_a_device_error(monkeypatch: pytest.MonkeyPatch, model: Fa
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     with pytest.raises(DeviceError, match="cannot open a window"):
         FaceWindow(320, 240, model=model)
+
+
+def test_a_call_window_shows_a_muted_peer_in_its_title(display: str) -> None:
+    from lipsynch.client.call.sinks import WindowSink
+    from lipsynch.common.muscles import rest_pose
+
+    sink = WindowSink(width=160, height=120, title="lipsynch: r1")
+    try:
+        sink.prepare()
+        sink.set_mark("microphone muted")
+        window = sink.render(rest_pose())
+        assert glfw.get_window_title(window._window) == "lipsynch: r1 - microphone muted"  # type: ignore[attr-defined]
+        sink.set_mark(None)
+        sink.render(rest_pose())
+        assert glfw.get_window_title(window._window) == "lipsynch: r1"  # type: ignore[attr-defined]
+    finally:
+        sink.close()
