@@ -683,7 +683,8 @@ export function composeAtlas(fit, crop, base, hairLayer, spec) {
   const hairAbove = (x, y) => {
     if (strength <= 0 || x < x0 || x >= x1) return 0;
     const top = above[x - x0];
-    const rise = f32(smoothstep(f32(top + 0.5 * fadeRows), f32(top - 0.5 * fadeRows), y));
+    if (y >= top + 0.5 * fadeRows) return 0; // below the fade: none; above it, all (times the column's)
+    const rise = y <= top - 0.5 * fadeRows ? 1 : f32(smoothstep(f32(top + 0.5 * fadeRows), f32(top - 0.5 * fadeRows), y));
     return f32(f32(strength * rise) * columns[x - x0]);
   };
   const out = new Uint8Array(size * size * 4);
@@ -752,6 +753,12 @@ export async function buildFittedFace(bytes, base, { baseUrl = "./face/", what =
   try { crop = await imagePixels(new Blob([fit.tex], { type: "image/webp" })); } catch (e) {
     throw new FaceFileError(`${what} has an invalid texture (not a WebP image)`);
   }
+  // each step is a few hundred ms on a CPU: let the page's messages and frames in between them
+  const pause = () => new Promise((done) => setTimeout(done, 0));
+  await pause();
   const model = buildFittedModel(base, fitted, fit.shape);
-  return { model, atlas: composeAtlas(fit, crop, fitted.atlas, fitted.hair, spec.texture) };
+  await pause();
+  const atlas = composeAtlas(fit, crop, fitted.atlas, fitted.hair, spec.texture);
+  await pause();
+  return { model, atlas };
 }
