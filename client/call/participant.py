@@ -200,6 +200,12 @@ class Participant:
         self._stop = asyncio.Event()
         self._peer_left_at = 0.0
         self._keys: asyncio.Queue[str] = asyncio.Queue()
+        #: the microphone muted (`toggle_mute`): no audio, probes, expressions or FUs go, the peer is told
+        self.muted = False
+        self._mute_media = 0.0  # the media time the last mute or unmute took effect
+        self._resumed_at = 0.0  # the unmute's: blocks and FUs from before it stay unsent
+        self._newest_block_end = 0.0
+        self._sends: set[asyncio.Task[None]] = set()
         self._loop: asyncio.AbstractEventLoop | None = None
         #: the caller's `.face` file, sent once to each peer that joins
         self.own_face = own_face
@@ -216,12 +222,41 @@ class Participant:
             self.receiver.restart_stream()
             if self.sender is not None:
                 self.sender.restart_stream()
+            if self.muted:  # the peer saw this party leave and come back: it forgot
+                self._tell_mute()
         self.on_state(state)
 
     def press_key(self, key: str) -> None:
-        """A key of the live window (1-6, or the expression it asks for); from any thread."""
-        if self._loop is not None:
+        """A key of the live window (1-6, or the expression it asks for; "mute" for M); from any thread."""
+        if key == "mute":
+            self.toggle_mute()
+        elif self._loop is not None:
             self._loop.call_soon_threadsafe(self._keys.put_nowait, key)
+
+    def toggle_mute(self) -> None:
+        """Mute or unmute this party's microphone; from any thread."""
+        if self._loop is not None:
+            self._loop.call_soon_threadsafe(self.set_muted, not self.muted)
+
+    def set_muted(self, muted: bool) -> None:
+        """From the event loop: while muted nothing of the source is sent; the peer is told once."""
+        if muted == self.muted or self.sender is None:
+            return
+        self.muted = muted
+        # muted: from the end of the last block sent; unmuted: from the next block
+        self._mute_media = self.result.media_seconds_sent if muted else self._newest_block_end
+        if not muted:
+            self._resumed_at = self._mute_media
+        self.on_state("microphone muted: the peer hears nothing" if muted else "microphone on again")
+        self._tell_mute()
+
+    def _tell_mute(self) -> None:
+        task = asyncio.create_task(self.link.send(wire.Mute(self.muted, self._mute_media)))
+        self._sends.add(task)
+        task.add_done_callback(self._sends.discard)
+
+    def _sends_block(self, start: float) -> bool:
+        return not self.muted and start >= self._resumed_at - 1e-9
 
     def hang_up(self) -> None:
         """End the call now (the window was closed); from any thread."""
@@ -262,6 +297,8 @@ class Participant:
                 self._peer_present.set()
                 if self.sender is not None:  # a peer that (re)joined knows nothing of earlier FUs
                     self.sender.restart_stream()
+                if self.muted:
+                    self._tell_mute()
             case PeerGone(reason):
                 self.on_state(f"peer left ({reason})")
                 self._mark(None)
@@ -412,6 +449,11 @@ class Participant:
         fu_task = asyncio.create_task(self._fu_loop(worker)) if worker is not None else None
         try:
             async for block in self.source:
+                self._newest_block_end = block.end
+                if not self._sends_block(block.start):  # muted: only the analysis hears it
+                    if worker is not None:
+                        await worker.put(block)
+                    continue
                 # The capture and send stamps travel in the probe: this party's latency log
                 # holds the peer's packets only (the two streams number their packets alike).
                 captured = self.wall()
@@ -473,7 +515,7 @@ class Participant:
             # which saves a message envelope each at no cost to the first FU of a pause.
             await asyncio.sleep(max(0.0, last_sent + FU_BATCH_GAP - loop.time()))
             last_sent = loop.time()
-            batch = pending[:]
+            batch = [e for e in pending if self._sends_block(e.start)]  # none while muted
             pending.clear()
             for msg in self.sender.fus(batch):
                 await self.link.send(msg)

@@ -6,9 +6,11 @@
 The sender side streams the audio (Opus), the FUs its analysis recognises
 and expression events: keys 1-6 in the window (smile, surprise, frown,
 sadness, anger, blink), a scripted timeline (--expressions), and automatic
-blinks and brow raises from the voice. The receiver side plays the peer's
-audio and shows the peer's face posed on the audio clock: in a GLFW window,
-or headless (--headless), recorded with --record. When drawing cannot keep
+blinks and brow raises from the voice; M in the window mutes the microphone
+(nothing of it is sent, the peer shows it muted) and unmutes it. The
+receiver side plays the peer's audio and shows the peer's face posed on the
+audio clock: in a GLFW window, or headless (--headless), recorded with
+--record. When drawing cannot keep
 the frame rate, the face is drawn at a smaller size and stretched (down to
 half of each side), and only then are fewer frames shown; the call says
 which, and --stats gives the share of frames at each size. A dropped

@@ -5,7 +5,9 @@ R) to reset the view. Keys 1-6 ask for an expression (smile, surprise,
 frown, sadness, anger, blink, in `EXPRESSION_KEYS` order): the window does
 not pose the face itself, it queues the request; the caller reads
 `poll_expression_keys()` (or passes `on_expression`) and turns each into an
-expression event, as the live call does. Esc or Q closes the window.
+expression event, as the live call does. M is queued the same way as
+`MUTE_KEY` (the call mutes or unmutes the microphone). Esc or Q closes the
+window.
 """
 
 from __future__ import annotations
@@ -31,6 +33,8 @@ from .scene import FaceScene
 #: Keys 1..6 in order.
 EXPRESSION_KEYS: tuple[str, ...] = ("smile", "surprise", "frown", "sadness", "anger", "blink")
 _DIGITS = {glfw.KEY_1 + i: name for i, name in enumerate(EXPRESSION_KEYS)}
+#: What key M asks for: a call mutes (or unmutes) its microphone.
+MUTE_KEY = "mute"
 _DIGITS.update({glfw.KEY_KP_1 + i: name for i, name in enumerate(EXPRESSION_KEYS)})
 
 
@@ -102,6 +106,8 @@ class FaceWindow:
             return
         if key in _DIGITS:
             self.press_expression(_DIGITS[key])
+        elif key == glfw.KEY_M:
+            self.press_expression(MUTE_KEY)
         elif key in (glfw.KEY_ESCAPE, glfw.KEY_Q):
             glfw.set_window_should_close(self._window, True)
         elif key == glfw.KEY_R:
