@@ -162,3 +162,18 @@ def test_a_turning_head_is_followed_within_the_dead_band_for_a_few_bytes() -> No
     assert worst <= 4.5  # within twice the dead band (a prediction that was close, and its correction)
     bits = sum(len(encode(m)) + 6 for m in msgs) * 8 / 12.0  # with the websocket header and mask
     assert bits < 250
+
+
+def test_the_relay_passes_head_poses_on_byte_for_byte() -> None:
+    from lipsynch.server.config import ServerConfig
+    from lipsynch.server.core import RelayCore, Wake
+
+    from .test_server_core import SECRET, call
+
+    core = RelayCore(ServerConfig(secret=SECRET), wall_clock=lambda: 1_800_000_000.0)
+    a, b = call(core)
+    frame = encode(TURN)
+    assert core.receive(a, frame, 0.5) == [Wake(b)]
+    queued = core.parties[b].queue.pop()
+    assert queued is not None and queued.data == frame
+    assert core.metrics.messages_in["head"] == 1
