@@ -26,6 +26,7 @@ const out = { thresholds: THRESHOLDS, assess: cases.assess.map(judged) };
 out.meter = cases.meter.map((updates) => {
   const meter = new ConnectionMeter({ window: 10 });
   return updates.map(([now, input]) => {
+    for (const ms of input.probes ?? []) meter.probe(now - 0.5, ms);  // heard since the last update
     const v = meter.update(now, input);
     return [v.state, v.changed, v.figures];
   });
@@ -96,27 +97,39 @@ def counters(played: int, concealed: int = 0, underruns: int = 0) -> dict[str, i
 
 
 def test_the_meter_judges_the_last_seconds_of_the_running_counters() -> None:
-    good = [150.0] * 50
-    steady = [[t, {"call": "in call", "m2eMs": good, "jitter": counters(50 * t)}] for t in range(0, 12)]
+    def second(
+        t: int, jitter: dict[str, int] | None, probes: list[float], call: str = "in call"
+    ) -> list[Any]:
+        return [t, {"call": call, "probes": probes, "jitter": jitter}]
+
+    good = [150.0] * 10  # ten probes a second (every fifth packet)
+    # past the stream's first 2 s (100 frames: not judged), 50 frames a second played
+    steady = [second(t, counters(100 + 50 * t), good) for t in range(0, 12)]
     # 11 s in, a second of nothing but concealment: 50 of the window's 500 frames lost
-    lossy = [*steady[:11], [11, {"call": "in call", "m2eMs": good, "jitter": counters(500, 50)}]]
+    lossy = [*steady[:11], second(11, counters(600, 50), good)]
     # much later, the window holds only good seconds again
-    after = [counters(500 + 50 * (t - 11), 50) for t in range(12, 24)]
-    recovered = [
-        *lossy,
-        *[[t, {"call": "in call", "m2eMs": good, "jitter": c}] for t, c in enumerate(after, 12)],
-    ]
-    late = [[0, {"call": "in call", "m2eMs": good, "jitter": None}],
-            [1, {"call": "in call", "m2eMs": [*good, *[900.0] * 5], "jitter": None}],
-            [2, {"call": "reconnecting", "m2eMs": good, "jitter": None}]]  # fmt: skip
-    out = run({"assess": [], "meter": [steady, lossy, recovered, late]})
-    steady_out, lossy_out, recovered_out, late_out = out["meter"]
+    recovered = [*lossy, *[second(t, counters(600 + 50 * (t - 11), 50), good) for t in range(12, 24)]]
+    # a second of late probes among the window's 30 makes the p95 late; then the link drops
+    late = [second(0, counters(100), good), second(1, counters(150), good),
+            second(2, counters(200), [900.0] * 10),
+            second(3, counters(250), good, "reconnecting")]  # fmt: skip
+    # the stream's start: its buffer filling stalls and its probes are late; none of that is judged,
+    # and mouth-to-ear waits for 5 probes
+    start = [second(0, counters(0, 0, 30), []), second(1, counters(60, 0, 40), [900.0] * 10),
+             second(2, counters(110, 0, 40), [150.0] * 4), second(3, counters(160, 0, 40), good)]  # fmt: skip
+    out = run({"assess": [], "meter": [steady, lossy, recovered, late, start]})
+    steady_out, lossy_out, recovered_out, late_out, start_out = out["meter"]
     assert [s for s, _, _ in steady_out] == ["good"] * 12
     assert [changed for _, changed, _ in steady_out] == [True] + [False] * 11  # told once
     assert steady_out[-1][2]["frames"] == 500 and steady_out[-1][2]["loss"] == 0  # 10 s of 50 frames
+    assert steady_out[-1][2]["m2eP95Ms"] == 150 and steady_out[-1][2]["probes"] == 100  # the last 10 s
     assert lossy_out[-1][0] == "poor" and lossy_out[-1][1] is True
     assert abs(lossy_out[-1][2]["loss"] - 50 / 500) < 1e-9
     assert recovered_out[-1][0] == "good" and recovered_out[-1][2]["loss"] == 0
-    # the newest 50 probes count: five late ones among them make the p95 late
-    assert [s for s, _, _ in late_out] == ["good", "poor", "reconnecting"]
-    assert late_out[1][2]["m2eP95Ms"] == 900
+    assert [s for s, _, _ in late_out] == ["good", "good", "poor", "reconnecting"]
+    assert late_out[2][2]["m2eP95Ms"] == 900
+    assert [s for s, _, _ in start_out] == ["good"] * 4
+    assert start_out[1][2]["starting"] and start_out[1][2]["m2eP95Ms"] is None
+    # the four probes heard before the stream was 2 s old do not count; the next second's ten do
+    assert start_out[2][2]["probes"] == 0 and start_out[3][2]["m2eP95Ms"] == 150
+    assert start_out[3][2]["stalls"] == 0

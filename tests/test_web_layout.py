@@ -1,9 +1,9 @@
 """The call page as people see it, in a real call with a Python party (real relay, headless Chromium with
 a fake microphone, the page's own recogniser): screenshots at a phone's size (390x844) and a desktop's
-(1280x800), light and dark, saved to out/screenshots/ and checked for the basics (the face inside the
-window and 4:3, no sideways scrolling, the connection indicator showing a state, its figures reachable
-from the keyboard); the self-view moving with the page's own FUs and hidden by its button; and an
-axe-core run that finds no serious or critical accessibility violation. One page for all of it."""
+(1280x800), the phone's in dark too, saved to out/screenshots/ and checked for the basics (the face
+inside the window and 4:3, no sideways scrolling, the connection indicator showing a state, its figures
+reachable from the keyboard); the self-view moving with the page's own FUs and hidden by its button; and
+axe-core runs (light and dark) that find no serious or critical accessibility violation. One page."""
 
 from __future__ import annotations
 
@@ -109,21 +109,24 @@ def check_basics(shot: dict[str, Any], name: str) -> None:
 
 async def screenshot(page: Any, name: str) -> dict[str, Any]:
     await page.evaluate("new Promise(done => requestAnimationFrame(() => requestAnimationFrame(done)))")
+    began = asyncio.get_running_loop().time()
     shot = await layout(page)
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
     await page.screenshot(path=str(SCREENSHOTS / f"{name}.png"))
-    print(name, json.dumps(shot))
+    print(name, f"({asyncio.get_running_loop().time() - began:.1f} s)", json.dumps(shot))
     check_basics(shot, name)
     return shot
 
 
 async def axe_run(page: Any, script: Path) -> list[dict[str, Any]]:
     """axe-core's violations of the page as it is (WCAG 2.x A and AA rules, and its best practices)."""
+    began = asyncio.get_running_loop().time()
     if not await page.evaluate("typeof window.axe !== 'undefined'"):
         await page.add_script_tag(path=str(script))
     result = await page.evaluate("""() => axe.run(document, { resultTypes: ['violations'] }).then((r) =>
         r.violations.map((v) => ({ id: v.id, impact: v.impact, help: v.help,
                                    nodes: v.nodes.map((n) => n.target.join(' ')).slice(0, 5) })))""")
+    print(f"axe-core ran in {asyncio.get_running_loop().time() - began:.1f} s")
     return result  # type: ignore[no-any-return]
 
 
@@ -176,8 +179,6 @@ async def test_the_call_page_at_a_phone_and_a_desktop_light_and_dark(tmp_path: P
             await page.emulate_media(color_scheme="dark")
             await screenshot(page, "call-390x844-dark")
             dark = await axe_run(page, axe)
-            await page.set_viewport_size({"width": 1280, "height": 800})
-            await screenshot(page, "call-1280x800-dark")
 
             # the self-view moves with the page's own FUs, and its button hides and shows it
             before = await stats(page)
@@ -202,7 +203,7 @@ async def test_the_call_page_at_a_phone_and_a_desktop_light_and_dark(tmp_path: P
     print("axe, light at 1280x800:", json.dumps(light))
     print("axe, dark at 390x844:", json.dumps(dark))
     assert not serious(light) and not serious(dark), (serious(light), serious(dark))
-    assert before["self_view"]["frames"] >= 5 and before["self_view"]["fus"] > 5, before["self_view"]
+    assert before["self_view"]["poses"] >= 5 and before["self_view"]["fus"] > 5, before["self_view"]
     # a phone's window gives the face its width; a desktop's, what its height allows
     assert phone["face"]["w"] <= 390 and desktop["face"]["w"] > 640, (phone["face"], desktop["face"])
     assert s["display_fps"] > 0

@@ -138,9 +138,10 @@ export async function createFace(canvas, { baseUrl = "./face/" } = {}) {
 
   /**
    * Draw `pose`; with `viewport` ([x, y, width, height] in buffer pixels, from the bottom left) into that
-   * rectangle only, the rest of the frame kept: a picture in the picture (the page's self-view).
+   * rectangle only, the rest of the frame kept; with `framebuffer` (a WebGLFramebuffer with colour and
+   * depth) into it rather than the canvas: the page's self-view is drawn so, and copied into a corner.
    */
-  function render(pose = {}, { viewport = null } = {}) {
+  function render(pose = {}, { viewport = null, framebuffer = null } = {}) {
     if (lost) return;  // nothing can be drawn until the context is restored
     const { faceProgram, backgroundProgram, uniforms, vao, positionBuffer, normalBuffer, backgroundVao, texture } =
       objects;
@@ -157,7 +158,7 @@ export async function createFace(canvas, { baseUrl = "./face/" } = {}) {
     }
     const width = viewport ? viewport[2] : gl.drawingBufferWidth;
     const height = viewport ? viewport[3] : gl.drawingBufferHeight;
-    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+    gl.bindFramebuffer(gl.FRAMEBUFFER, framebuffer);
     if (viewport) {
       gl.viewport(...viewport);
       gl.enable(gl.SCISSOR_TEST);
@@ -200,6 +201,7 @@ export async function createFace(canvas, { baseUrl = "./face/" } = {}) {
     gl.depthMask(true);
     gl.depthFunc(gl.LESS);
     if (viewport) gl.disable(gl.SCISSOR_TEST);
+    if (framebuffer) gl.bindFramebuffer(gl.FRAMEBUFFER, null);
   }
 
   /**

@@ -20,6 +20,9 @@ export const THRESHOLDS = Object.freeze({
   stallsGood: 0.01, stallsPoor: 0.03,
   /** Fewer frames than this in the window (0.5 s of sound) say nothing about loss or stalls. */
   minFrames: 25,
+  /** ... nor does the stream's first 2 s (its buffer filling; its probes too), nor fewer than 5 probes. */
+  warmupFrames: 100,
+  minProbes: 5,
 });
 
 /** The words shown for each state. */
@@ -75,29 +78,38 @@ export function describe(figures) {
   parts.push(figures.m2eP95Ms === null || figures.m2eP95Ms === undefined
     ? "mouth to ear: not measured yet" : `mouth to ear ${Math.round(figures.m2eP95Ms)} ms (p95)`);
   if ((figures.frames ?? 0) > 0) parts.push(`loss ${pct(figures.loss)}`, `stalls ${pct(figures.stalls)}`);
+  else if (figures.starting) parts.push("loss and stalls: measured from 2 s into the sound");
   else parts.push("no sound received yet");
   if (figures.reconnects) parts.push(`${figures.reconnects} reconnect${figures.reconnects > 1 ? "s" : ""}`);
   return parts.join(", ");
 }
 
 /**
- * The figures of the last `window` seconds from the page's cumulative counters, and the state they give.
- * `update(now, {call, m2eMs, jitter, reconnects})`: `now` in seconds, `m2eMs` the newest mouth-to-ear
- * values (ms, oldest first; the last `m2eKeep` count), `jitter` the jitter buffer's counters (played,
- * concealed, underruns) or null. Returns {state, label, reasons, figures, changed}.
+ * The figures of the last `window` seconds, and the state they give. `probe(now, ms)`: a probe's
+ * mouth-to-ear, heard at `now` (s). `update(now, {call, jitter, reconnects})`: `jitter` the jitter
+ * buffer's running counters (played, concealed, underruns) or null. Neither counts before the stream's
+ * first `warmupFrames` have played. Returns {state, label, reasons, figures, changed}.
  */
 export class ConnectionMeter {
-  constructor({ window = 10, m2eKeep = 50, thresholds = THRESHOLDS } = {}) {
+  constructor({ window = 10, thresholds = THRESHOLDS } = {}) {
     this.window = window;
-    this.m2eKeep = m2eKeep;
     this.thresholds = thresholds;
     this.snapshots = []; // [time, played, concealed, underruns]
+    this.probes = []; // [time, mouth-to-ear ms]
+    this.warm = false; // past the stream's start
     this.state = null;
   }
 
-  update(now, { call, m2eMs = [], jitter = null, reconnects = 0 }) {
-    if (jitter) this.snapshots.push([now, jitter.played ?? 0, jitter.concealed ?? 0, jitter.underruns ?? 0]);
+  probe(now, ms) {
+    if (this.warm && Number.isFinite(ms)) this.probes.push([now, ms]);
+  }
+
+  update(now, { call, jitter = null, reconnects = 0 }) {
+    const t = this.thresholds;
+    this.warm = jitter !== null && (jitter.played ?? 0) >= t.warmupFrames;
+    if (this.warm) this.snapshots.push([now, jitter.played ?? 0, jitter.concealed ?? 0, jitter.underruns ?? 0]);
     while (this.snapshots.length > 1 && this.snapshots[1][0] <= now - this.window) this.snapshots.shift();
+    while (this.probes.length && this.probes[0][0] <= now - this.window) this.probes.shift();
     let frames = 0, loss = 0, stalls = 0;
     if (this.snapshots.length > 1) {
       const a = this.snapshots[0], b = this.snapshots[this.snapshots.length - 1];
@@ -105,8 +117,9 @@ export class ConnectionMeter {
       frames = played + concealed + underruns;
       if (frames > 0) { loss = concealed / Math.max(1, played + concealed); stalls = underruns / frames; }
     }
-    const recent = m2eMs.slice(-this.m2eKeep);
-    const figures = { call, m2eP95Ms: recent.length ? quantile(recent, 0.95) : null, loss, stalls, frames, reconnects };
+    const m2e = this.probes.length >= t.minProbes ? quantile(this.probes.map((p) => p[1]), 0.95) : null;
+    const figures = { call, m2eP95Ms: m2e, loss, stalls, frames, reconnects, probes: this.probes.length,
+      starting: jitter !== null && !this.warm };
     const verdict = assess(figures, this.state, this.thresholds);
     const changed = verdict.state !== this.state;
     this.state = verdict.state;

@@ -286,7 +286,10 @@ class Call {
   heard(report, heardWall) {
     if (report.kind !== "audio") return;
     const captured = this.receiver.captures.get(report.seq);
-    if (captured !== undefined) { this.m2e.add(heardWall - captured); this.receiver.captures.delete(report.seq); }
+    if (captured === undefined) return;
+    this.m2e.add(heardWall - captured);
+    this.connection.meter.probe(performance.now() / 1000, 1000 * (heardWall - captured)); // the indicator's
+    this.receiver.captures.delete(report.seq);
   }
 
   packet(payload, startSample, capturedWall) {
@@ -440,7 +443,7 @@ class Call {
 
   show() {
     const jitter = this.audio ? this.audio.jitter : null;
-    this.connection.update(performance.now() / 1000, { call: this.state, m2eMs: this.m2e.values.slice(-50).map((v) => 1000 * v), jitter, reconnects: this.link ? this.link.reconnects : 0 });
+    this.connection.update(performance.now() / 1000, { call: this.state, jitter, reconnects: this.link ? this.link.reconnects : 0 });
     const s = this.stats();
     $("state").textContent = s.state + (s.detail ? ` (${s.detail})` : "");
     $("state").dataset.state = s.state;

@@ -4,12 +4,15 @@
 // recogniser that stopped shows here as it does at the peer. The pose is for the newest captured media
 // time less the scheduler's playout delay (the FUs' own lateness, as the peer's scheduler measures it).
 //
-// It is drawn into the corner of the peer's canvas, by a second face on the same WebGL context (a
-// viewport of its own), after each frame of the peer's face: a second canvas with a context of its own
-// cost the page most of its frame rate on a CPU renderer (measured: 2-4 animation frames a second
-// beside 22 without it, every switch between the two contexts waiting on the GPU process). It is kept
-// cheap: at most `fps` new poses a second (fewer while the page is behind), a held pose not deformed
-// again, nothing drawn while it is hidden (its button, aria-pressed).
+// It is shown in the corner of the peer's canvas: a second face on the same WebGL context draws each new
+// pose into a small framebuffer of its own, which is copied (blitFramebuffer) into the corner after each
+// frame of the peer's face. A second canvas with a context of its own cost the page most of its frame
+// rate on a CPU renderer (measured: 2-4 animation frames a second beside 22 without it, each switch
+// between the contexts waiting on the GPU process); drawing the mesh into the corner at every frame of
+// the peer's would cost the whole mesh's vertices each time. So it costs one deformation and one small
+// drawing per new pose, at most `fps` a second (fewer while the page is behind; about 2 ms of CPU
+// each for the deformation, measured in Node), a copy of its pixels per frame, and nothing while it
+// is hidden (its button, aria-pressed).
 
 import { FuStreamDecoder } from "./fu_stream.js";
 import { LookAheadScheduler } from "./scheduler.js";
@@ -46,8 +49,11 @@ export class SelfView {
     this.lastStamp = null;
     this.gapMs = 1000 / 60; // the animation frames' spacing, smoothed
     this.busy = false;
-    this.renderMs = 0; // the main thread's time in drawing it (deforming the mesh, most of it)
-    this.stats = { fus: 0, expressions: 0, frames: 0, error: null };
+    this.renderMs = 0; // the main thread's time in drawing its poses (deforming the mesh, most of it)
+    this.target = null; // its framebuffer: {framebuffer, color, depth, width, height}
+    this.stale = true; // the framebuffer does not hold the pose to show
+    // poses: new ones; drawn: those drawn (into its framebuffer); frames: the frames it was shown in
+    this.stats = { fus: 0, expressions: 0, poses: 0, drawn: 0, frames: 0, error: null };
     let shown = true;
     try { shown = storage?.getItem(STORAGE_KEY) !== "hidden"; } catch (e) { /* no storage: shown */ }
     this.setShown(shown, false);
@@ -68,6 +74,8 @@ export class SelfView {
     try {
       const { createFace } = await import("../face/face.js");
       this.face = await createFace(this.canvas, { baseUrl });
+      this.gl = this.canvas.getContext("webgl2"); // the peer face's: createFace asked for it first
+      this.canvas.addEventListener("webglcontextrestored", () => { this.target = null; });
     } catch (e) {
       this.stats.error = e.message;
       return;
@@ -107,6 +115,8 @@ export class SelfView {
     if (key === this.poseKey) return false; // a still face stays as drawn
     this.pose = pose;
     this.poseKey = key;
+    this.stale = true;
+    this.stats.poses++;
     return true;
   }
 
@@ -118,26 +128,59 @@ export class SelfView {
     return w + 2 * margin > width ? null : [width - w - margin, margin, w, h];
   }
 
-  /** Draw it over the frame just drawn (call in the same task, after the peer's face). */
+  /** A framebuffer (colour and depth) of `width` x `height` for its picture, made again on a new size. */
+  targetOf(width, height) {
+    const gl = this.gl;
+    const t = this.target;
+    if (t && t.width === width && t.height === height) return t;
+    if (t) { gl.deleteFramebuffer(t.framebuffer); gl.deleteRenderbuffer(t.color); gl.deleteRenderbuffer(t.depth); }
+    const storage = (format) => {
+      const r = gl.createRenderbuffer();
+      gl.bindRenderbuffer(gl.RENDERBUFFER, r);
+      gl.renderbufferStorage(gl.RENDERBUFFER, format, width, height);
+      return r;
+    };
+    const color = storage(gl.RGBA8), depth = storage(gl.DEPTH_COMPONENT24);
+    const framebuffer = gl.createFramebuffer();
+    gl.bindFramebuffer(gl.FRAMEBUFFER, framebuffer);
+    gl.framebufferRenderbuffer(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.RENDERBUFFER, color);
+    gl.framebufferRenderbuffer(gl.FRAMEBUFFER, gl.DEPTH_ATTACHMENT, gl.RENDERBUFFER, depth);
+    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+    this.target = { framebuffer, color, depth, width, height };
+    this.stale = true;
+    return this.target;
+  }
+
+  /** Show it over the frame just drawn (call in the same task, after the peer's face). */
   draw() {
-    if (!this.face || !this.shown) return;
+    if (!this.face || !this.shown || this.gl.isContextLost()) return;
     const rect = this.inset();
     if (rect === null) return;
-    const began = performance.now();
-    const gl = this.canvas.getContext("webgl2");
+    const gl = this.gl;
+    const [x, y, w, h] = rect;
+    const target = this.targetOf(w, h);
+    if (this.stale) {
+      const began = performance.now();
+      this.face.render(this.pose, { framebuffer: target.framebuffer, viewport: [0, 0, w, h] });
+      this.renderMs += performance.now() - began;
+      this.stale = false;
+      this.stats.drawn++;
+    }
     const edge = Math.max(1, Math.round(FRAME * this.canvas.width / 100));
     gl.enable(gl.SCISSOR_TEST); // a light frame around it, as call pages draw their self-view
-    gl.scissor(rect[0] - edge, rect[1] - edge, rect[2] + 2 * edge, rect[3] + 2 * edge);
+    gl.scissor(x - edge, y - edge, w + 2 * edge, h + 2 * edge);
     gl.clearColor(0.95, 0.96, 0.98, 1);
     gl.clear(gl.COLOR_BUFFER_BIT);
     gl.disable(gl.SCISSOR_TEST);
-    this.face.render(this.pose, { viewport: rect });
+    gl.bindFramebuffer(gl.READ_FRAMEBUFFER, target.framebuffer);
+    gl.bindFramebuffer(gl.DRAW_FRAMEBUFFER, null);
+    gl.blitFramebuffer(0, 0, w, h, x, y, x + w, y + h, gl.COLOR_BUFFER_BIT, gl.NEAREST);
+    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
     this.stats.frames++;
-    this.renderMs += performance.now() - began;
   }
 
   summary() {
-    const mean = this.stats.frames ? Math.round(10 * this.renderMs / this.stats.frames) / 10 : null;
+    const mean = this.stats.drawn ? Math.round(10 * this.renderMs / this.stats.drawn) / 10 : null;
     return { shown: this.shown, ready: this.face !== null, inset: this.face ? this.inset() : null, render_ms: mean, busy: this.busy, ...this.stats };
   }
 }
