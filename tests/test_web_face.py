@@ -21,6 +21,7 @@ import base64
 import io
 import math
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -359,9 +360,9 @@ def test_the_peers_fitted_face_is_built_from_its_chunks(
 
 
 #: The poses the fitted head is drawn in: the jaw, the lips' sphincter, the lip tuck with the jaw open,
-#: the expression muscles and the lids (each muscle's warped ends, the jaw's joint, the eyes' centres),
-#: and the head turned about its own neck.
-FITTED_POSES = ("rest", "AA", "UW", "v", "smile", "blink", "smile pitch-15 roll+10")
+#: the expression muscles (each muscle's warped ends, the jaw's joint), and the head turned about its
+#: own neck (the lids about the eyes' moved centres: the positions check above).
+FITTED_POSES = ("rest", "AA", "UW", "v", "smile", "smile pitch-15 roll+10")
 
 
 @pytest.mark.parametrize("name", FITTED_POSES)
@@ -409,3 +410,69 @@ def test_a_damaged_face_file_is_refused_with_its_reason(
             "d => window.useFitted(d).then(() => null, e => e.message)", base64.b64encode(data).decode()
         )
         assert message is not None and reason in message, (reason, message)
+
+
+@contextmanager
+def relay_in_a_thread() -> Iterator[Any]:
+    """A real relay on 127.0.0.1, its event loop in a thread of its own."""
+    import asyncio
+    import threading
+
+    from lipsynch.server import RelayServer, ServerConfig
+
+    loop = asyncio.new_event_loop()
+    started: list[Any] = []
+    ready = threading.Event()
+
+    async def serve() -> None:
+        async with RelayServer(ServerConfig(port=0)) as relay:
+            started.extend([relay, asyncio.Event()])
+            ready.set()
+            await started[1].wait()
+
+    thread = threading.Thread(target=loop.run_until_complete, args=(serve(),), name="relay", daemon=True)
+    thread.start()
+    assert ready.wait(20), "the relay did not start"
+    try:
+        yield started[0]
+    finally:
+        loop.call_soon_threadsafe(started[1].set)
+        thread.join(10)
+        loop.close()
+
+
+def test_the_call_page_shows_the_fitted_face_a_caller_sends(browser: Any, fitted_face: Any) -> None:
+    """Through a real relay: a caller that sends its .face as the page joins, before any audio (as a
+    Python caller with --photo does); the call page builds it and draws it instead of the default head."""
+    from PIL import Image
+    from websockets.sync.client import connect
+
+    with relay_in_a_thread() as relay:
+        with connect(f"ws://127.0.0.1:{relay.port}/ws", max_size=None) as caller:
+            hello = wire.Hello("r", relay.token_for("r"), "py", capabilities=("audio:opus", "fu"))
+            caller.send(wire.encode(hello))
+            assert isinstance(wire.parse(caller.recv(10)), wire.Welcome)
+            page = browser.new_page()
+            try:
+                page.goto(
+                    f"http://127.0.0.1:{relay.port}/?room=r&token={relay.token_for('r')}&name=tab&mic=0"
+                )
+                while not isinstance(wire.parse(caller.recv(20)), wire.PeerJoined):
+                    pass
+                for chunk in wire.face_chunks(fitted_face.data):
+                    caller.send(wire.encode(chunk))
+                page.wait_for_function(
+                    "() => { const f = window.lipsynch.stats().peer_face; return f && f.state !== 'building'"
+                    " && f.state !== 'default'; }",
+                    timeout=60_000,
+                )
+                s = page.evaluate("window.lipsynch.stats()")
+                shown = page.locator("#face").screenshot()
+            finally:
+                page.close()
+    assert s["peer_face"]["state"] == "fitted", s["peer_face"]
+    print("the page built the caller's face in", s["peer_face"]["build_ms"], "ms")
+    FITTED_RENDERS.mkdir(parents=True, exist_ok=True)
+    (FITTED_RENDERS / "call_page.png").write_bytes(shown)
+    with Image.open(io.BytesIO(shown)) as image:
+        assert np.asarray(image.convert("RGB")).std() > 20  # a face drawn, not a blank canvas
