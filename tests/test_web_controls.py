@@ -207,7 +207,7 @@ async def test_mute_leave_rejoin_and_the_microphone_choice(tmp_path: Path) -> No
             assert c["can_pick_speaker"], c  # Chromium: AudioContext.setSinkId
             speaker = c["speakers"][-1]
             await page.locator("#speaker-select").select_option(speaker["id"])
-            c = await wait_for_controls(page, f"c.speaker === {speaker['id']!r}")
+            await wait_for_controls(page, f"c.speaker_in_use === {speaker['id']!r}")  # the context's output
             s = await wait_for(page, "s.state === 'in call'")
             print("page errors:", s["errors"])
             assert s["errors"] == [], s["errors"]

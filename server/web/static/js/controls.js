@@ -253,6 +253,7 @@ export class Controls {
       microphones: (this.microphones ?? []).map((d) => ({ id: d.deviceId, label: d.label })),
       speakers: (this.speakers ?? []).map((d) => ({ id: d.deviceId, label: d.label })),
       speaker: this.speakerChoice ?? null,
+      speaker_in_use: this.call.ctx && "sinkId" in this.call.ctx ? String(this.call.ctx.sinkId || "default") : null,
       can_pick_speaker: CAN_PICK_SPEAKER,
     };
   }
