@@ -18,6 +18,7 @@ pixel on either side); the mouth opening measured from pixels within 1.5 px.
 from __future__ import annotations
 
 import base64
+import hashlib
 import io
 import math
 from collections.abc import Iterator
@@ -410,6 +411,13 @@ def test_a_damaged_face_file_is_refused_with_its_reason(
             "d => window.useFitted(d).then(() => null, e => e.message)", base64.b64encode(data).decode()
         )
         assert message is not None and reason in message, (reason, message)
+    # where the page is not a secure context (http to a LAN address) it has no crypto.subtle: its own SHA-256
+    digest = page.evaluate(
+        """async d => { const { sha256Js } = await import("./fitted.js");
+            return Array.from(sha256Js(Uint8Array.from(atob(d), c => c.charCodeAt(0)))); }""",
+        base64.b64encode(fitted_face.data).decode(),
+    )
+    assert bytes(digest) == hashlib.sha256(fitted_face.data).digest()
 
 
 @contextmanager
