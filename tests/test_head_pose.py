@@ -177,3 +177,13 @@ def test_the_relay_passes_head_poses_on_byte_for_byte() -> None:
     queued = core.parties[b].queue.pop()
     assert queued is not None and queued.data == frame
     assert core.metrics.messages_in["head"] == 1
+
+
+def test_a_peer_that_joins_again_gets_the_head_afresh() -> None:
+    head = HeadPoseQueue()
+    head.put(1.0, 20.0, 0.0, 0.0)
+    assert [m.samples for m in head.take(1.2)] == [((1.0, 20.0, 0.0, 0.0),)]
+    head.put(1.5, 20.0, 0.0, 0.0)
+    assert head.take(1.7) == []  # unchanged: nothing
+    head.restart()
+    assert [m.samples for m in head.take(1.8)] == [((1.5, 20.0, 0.0, 0.0),)]

@@ -123,6 +123,17 @@ class HeadPoseFilter:
             return []
         return self.take(self._pending[0][0] + self.max_delay)
 
+    def restart(self) -> None:
+        """A peer that (re)joined knows nothing sent before: the newest pose goes again (if turned)."""
+        self._known = []
+        latest = self._latest
+        if (
+            latest is not None
+            and latest not in self._pending
+            and max(abs(a) for a in latest[1:]) > self.dead_band
+        ):
+            self._keep(latest)
+
 
 class HeadPoseQueue:
     """`HeadPoseFilter` behind a lock: a tracker thread puts, the call's send loop takes."""
@@ -147,6 +158,11 @@ class HeadPoseQueue:
         with self._lock:
             due, self._due = self._due, []
             return due + self.filter.flush()
+
+    def restart(self) -> None:
+        """A new peer (or the same one back): it gets the head's pose afresh."""
+        with self._lock:
+            self.filter.restart()
 
 
 # -- a scripted head, for recordings, tests and the loopback ------------------------------------

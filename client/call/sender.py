@@ -274,8 +274,9 @@ class SenderCore:
         return [wire.FuBatch(tuple(records))] if records else []
 
     def restart_stream(self) -> None:
-        """A new connection or a new peer: the next FU batch resynchronises (SYNC)."""
+        """A new connection or a new peer: the next FU batch resynchronises (SYNC), the head goes again."""
         self.fu_stream.reset()
+        self.head.restart()
 
     def key(self, key: str) -> list[wire.Message]:
         """A key of the live window: 1-6, or the expression name it stands for."""
