@@ -96,7 +96,7 @@ def test_head_pose_reads_a_turned_canonical_face() -> None:
 @pytest.fixture(scope="module")
 def faces() -> dict[str, np.ndarray]:
     """The default head at 640x480: neutral, smiling, eyes shut; two heads; a black frame."""
-    from lipsynch.client.face import FaceRenderer
+    from lipsynch.client.face import Camera, FaceRenderer
     from lipsynch.common.muscles import full_pose
 
     with FaceRenderer(640, 480) as renderer:
@@ -105,6 +105,8 @@ def faces() -> dict[str, np.ndarray]:
             "smile": renderer.render(full_pose(expression_pose("smile", 0.9))),
             "blink": renderer.render(full_pose(expression_pose("blink", 1.0))),
         }
+        renderer.camera = Camera(yaw_deg=-12.0)  # the head seen turned 12 degrees to the viewer's right
+        out["turned"] = renderer.render(full_pose({}))
     crop = out["neutral"][:, 160:480]
     out["two"] = np.ascontiguousarray(np.concatenate([crop, crop], axis=1))
     out["black"] = np.zeros_like(out["neutral"])
@@ -250,7 +252,7 @@ def test_a_missing_camera_is_said_and_the_call_goes_on() -> None:
         source.stats.error is not None
         and "cannot open the camera /dev/video-nonexistent" in source.stats.error
     )
-    assert said and said[0].endswith("the call goes on from the voice")
+    assert any(line.endswith("the call goes on from the voice") for line in said), said
 
 
 def short_speech(path: Path, seconds: float) -> Path:
@@ -297,9 +299,10 @@ async def test_a_call_with_a_video_sends_its_smile_and_no_image_bytes(
     from lipsynch.server.config import ServerConfig
     from lipsynch.server.relay import RelayServer
 
-    seconds = 3.2
+    seconds = 3.8
     audio = short_speech(tmp_path / "a.wav", seconds)
-    frames = [faces["neutral"]] * int(1.8 * FPS) + [faces["smile"]] * int((seconds - 1.8) * FPS)
+    frames = [faces["neutral"]] * int(1.8 * FPS) + [faces["smile"]] * int(0.8 * FPS)
+    frames += [faces["turned"]] * (int(seconds * FPS) - len(frames))
     video = write_video(tmp_path / "a.mp4", frames, FPS)
     async with RelayServer(ServerConfig(host="127.0.0.1", port=0)) as server:
         token = server.token_for("cam")
@@ -311,11 +314,16 @@ async def test_a_call_with_a_video_sends_its_smile_and_no_image_bytes(
             stdout=asyncio.subprocess.DEVNULL,
             stderr=asyncio.subprocess.PIPE,
         )
+        assert party_a.stderr is not None
+        said = ""
+        while "face tracker ready" not in said:  # B joins once A can track (A waits for B to speak)
+            line = await asyncio.wait_for(party_a.stderr.readline(), 120)
+            assert line, said
+            said += line.decode()
         received: list[bytes] = []
         async with websockets.connect(server.url) as ws:
-            await ws.send(
-                wire.encode(wire.Hello("cam", token, "B", capabilities=("audio:opus", "fu", "expr")))
-            )
+            hello = wire.Hello("cam", token, "B", capabilities=("audio:opus", "fu", "expr", "head"))
+            await ws.send(wire.encode(hello))
             ended = asyncio.create_task(party_a.wait())
             while not ended.done():
                 recv = asyncio.create_task(ws.recv())
@@ -327,12 +335,12 @@ async def test_a_call_with_a_video_sends_its_smile_and_no_image_bytes(
                     received.append(data)
                 else:
                     recv.cancel()
-        assert party_a.stderr is not None
-        said = (await party_a.stderr.read()).decode()
+        said += (await party_a.stderr.read()).decode()
     assert party_a.returncode == 0, said
     assert "landmarks only; no picture is sent" in said
     kinds: dict[str, int] = {}
     exprs: list[wire.Expr] = []
+    heads: list[wire.HeadPose] = []
     for data in received:
         msg = wire.parse(data)
         kinds[msg.TYPE] = kinds.get(msg.TYPE, 0) + 1
@@ -343,11 +351,18 @@ async def test_a_call_with_a_video_sends_its_smile_and_no_image_bytes(
                 assert magic not in data
         if isinstance(msg, wire.Expr):
             exprs.append(msg)
+        if isinstance(msg, wire.HeadPose):
+            heads.append(msg)
     assert kinds.get("audio", 0) > 100
     smiles = [m for m in exprs if m.name == "smile"]
     assert smiles, kinds
     peak = max(v for m in smiles for _, v in m.points)
-    assert peak > 0.5
+    assert peak > 0.5, (said, [m.points for m in smiles])
     first = min(t for m in smiles for t, v in m.points if v > 0.3)
     assert 1.8 - 0.1 <= first <= 2.5  # where the video smiled, on the audio's clock
     assert not any(m.name in SPEAKING for m in exprs)
+    # the head turned where the video did, and the tracker's pose went as head-pose samples
+    samples = [sample for m in heads for sample in m.samples]
+    turned = [yaw for t, yaw, _, _ in samples if t >= 2.6]
+    assert turned and abs(max(turned) - 12.0) < 5.0, (said, samples)
+    assert all(abs(yaw) < 4.0 for t, yaw, _, _ in samples if t < 2.5)

@@ -181,6 +181,8 @@ class Participant:
             if source is not None
             else None
         )
+        if camera is not None and self.sender is not None and camera.on_pose is None:
+            camera.on_pose = self.sender.head.put  # from the camera's thread; the send loop takes them
         self.receiver = ReceiverCore(self.latency, fps=options.fps, now=now)
         self.playout = (
             PlayoutLoop(

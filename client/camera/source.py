@@ -30,7 +30,7 @@ from lipsynch.common.events import ExpressionEvent
 
 from .envelopes import CameraExpressions
 from .expression import ExpressionEstimator, Reading
-from .frames import FrameSpec, read_frames
+from .frames import MAX_SIZE, FrameSpec, read_frames
 from .pose import HeadPose
 from .tracker import FaceTracker, Tracked
 
@@ -146,6 +146,11 @@ class CameraSource:
         self.clock.changed.set()
         if self._thread is not None:
             self._thread.join(timeout)
+            st = self.stats
+            self.on_state(
+                f"camera: {st.tracked} frames tracked ({st.faces} with one face, {st.skipped} skipped "
+                f"as late), {st.events} expression events"
+            )
 
     @property
     def running(self) -> bool:
@@ -155,8 +160,11 @@ class CameraSource:
 
     def _run(self) -> None:
         try:
+            began = time.monotonic()
             tracker = self._make_tracker()
             try:
+                tracker.track(np.zeros((MAX_SIZE[1], MAX_SIZE[0], 3), np.uint8))  # the graph's first frame
+                self.on_state(f"face tracker ready ({time.monotonic() - began:.1f} s)")
                 self._read(tracker)
             finally:
                 tracker.close()
