@@ -27,6 +27,7 @@ import numpy as np
 from lipsynch.common.errors import InvalidSpec
 from lipsynch.common.expressions import combine, expression_pose
 from lipsynch.common.fu import check_fu, is_diphthong, key_positions
+from lipsynch.common.head_pose import HEAD_KEYS
 from lipsynch.common.muscles import PARAMETERS, Pose, full_pose, rest_pose
 
 if TYPE_CHECKING:
@@ -65,7 +66,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="NAME[:INTENSITY]",
         help="add an expression or muscle, e.g. smile:0.6 (repeatable)",
     )
-    parser.add_argument("--pose", metavar="K=V,...", help="set parameters directly, e.g. jaw=94,ZMJ=0.5")
+    parser.add_argument(
+        "--pose",
+        metavar="K=V,...",
+        help="set parameters directly, e.g. jaw=94,ZMJ=0.5 (the head too: head_yaw=20,head_roll=3)",
+    )
     parser.add_argument(
         "--size",
         default="640x480",
@@ -113,8 +118,9 @@ def parse_pose(spec: str) -> Pose:
         if not item:
             continue
         key, sep, value = item.partition("=")
-        if not sep or key not in PARAMETERS:
-            raise InvalidSpec(f"--pose item {item!r}: NAME=VALUE with NAME in {', '.join(PARAMETERS)}")
+        if not sep or (key not in PARAMETERS and key not in HEAD_KEYS):
+            names = ", ".join(PARAMETERS + HEAD_KEYS)
+            raise InvalidSpec(f"--pose item {item!r}: NAME=VALUE with NAME in {names}")
         try:
             out[key] = float(value)
         except ValueError:
@@ -134,7 +140,8 @@ def pose_from_args(args: argparse.Namespace) -> Pose:
         base = dict(positions[args.position - 1])
     if args.pose:
         base.update(parse_pose(args.pose))
-    return combine(full_pose(base), [parse_expression(e) for e in args.expression])
+    head = {k: base.pop(k) for k in HEAD_KEYS if k in base}  # not a muscle: the renderer turns the head
+    return combine(full_pose(base), [parse_expression(e) for e in args.expression]) | head
 
 
 def _progress(done: int, total: int) -> None:
