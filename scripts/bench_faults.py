@@ -17,7 +17,15 @@ into A's speech (the proxy's clock starts at A's first packet):
   costs about 40 kbit/s, more than the audio);
 - **drop**: both sockets of B's connection closed; B reconnects at once;
 - **drop-1s**: the same, and new connections refused for 1 s (the network
-  down for a second): B reconnects after its backoff.
+  down for a second): B reconnects after its backoff;
+- made to the processes for real (`client.measurement.process_faults`),
+  the link left alone: **kill-analysis** (A's analysis process killed with
+  SIGKILL: it is started again), **kill-render** (B's render process
+  killed: started again, recording to ``call.1.mp4``), **starve-2s** (B's
+  call and render processes stopped for 2 s, SIGSTOP then SIGCONT: a
+  frozen machine), **kill-party** (A killed with SIGKILL: how long until B
+  is told, "told s"). For these the fault is over when it is made (a kill)
+  or when the processes continue, so "face s" counts the restart.
 
 Per row: the longest gap in the sound and the media never played (lost,
 skipped), packets played twice, underruns; when the face follows the voice
@@ -58,7 +66,13 @@ ROWS: dict[str, tuple[str, int]] = {
     "cap-32k": (f"cap@{FAULT_AT}+6=32000", 25),
     "drop": (f"drop@{FAULT_AT}", 1),
     "drop-1s": (f"drop@{FAULT_AT}+1", 1),
+    "kill-analysis": (f"kill-analysis@{FAULT_AT}", 1),
+    "kill-render": (f"kill-render@{FAULT_AT}", 1),
+    "starve-2s": (f"starve@{FAULT_AT}+2", 1),
+    "kill-party": (f"kill-party@{FAULT_AT}", 1),
 }
+#: The rows whose faults are made to processes (`process_faults`), not by the proxy.
+PROCESS_ROWS = ("kill-analysis", "kill-render", "starve-2s", "kill-party")
 
 COLUMNS: list[tuple[str, str]] = [
     ("gap ms", "longest_gap_ms"),
@@ -73,6 +87,7 @@ COLUMNS: list[tuple[str, str]] = [
     ("late FU %", "late_fu_pct"),
     ("twice", "played_twice"),
     ("reconn", "reconnects"),
+    ("told s", "peer_told_after_s"),
     ("corr before", "mouth_corr_before"),
     ("after", "mouth_corr_after"),
     ("load", "load_before"),
@@ -130,6 +145,9 @@ def targets(names: list[str]) -> list[Target]:
     for name in names:
         if name == "none":
             continue
+        if name == "kill-party":  # A is gone: nothing to follow, the peer must be told
+            out.append(Target(f"{name}: the peer is told", _fig(name, "peer_told_after_s"), "<=", 5, "s"))
+            continue
         out.append(
             Target(f"{name}: face follows the voice after", _fig(name, "face_follows_after_s"), "<=", 1, "s")
         )
@@ -146,10 +164,19 @@ def run_row(name: str, audio: Path, out: Path, seed: int) -> dict[str, Any]:
     # the call's packages load when a row runs: `scripts/bench.py` reads this script's targets only
     from lipsynch.client.measurement.fault_call import FaultCallOptions, fault_figures, run_fault_call
     from lipsynch.client.measurement.fault_proxy import FaultPlan, parse_faults
+    from lipsynch.client.measurement.process_faults import parse_process_faults
 
     faults, probe_every = ROWS[name]
-    plan = parse_faults([faults], seed=seed) if faults else FaultPlan(seed=seed)
-    options = FaultCallOptions(audio, out / name, plan, nominal=(FAULT_AT, FAULT_AT), probe_every=probe_every)
+    process = name in PROCESS_ROWS
+    plan = parse_faults([faults], seed=seed) if faults and not process else FaultPlan(seed=seed)
+    options = FaultCallOptions(
+        audio,
+        out / name,
+        plan,
+        nominal=(FAULT_AT, FAULT_AT),
+        probe_every=probe_every,
+        process_faults=parse_process_faults(faults) if process else (),
+    )
 
     def say(line: str) -> None:
         print(f"bench_faults: {name}: {line}", file=sys.stderr, flush=True)

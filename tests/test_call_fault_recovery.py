@@ -23,6 +23,9 @@ from lipsynch.client.measurement.fault_call import (
     run_fault_call,
 )
 from lipsynch.client.measurement.fault_proxy import Drop, FaultPlan, Stall
+from lipsynch.client.measurement.mouth_pixels import mouth_opening_px
+from lipsynch.client.measurement.process_faults import ProcessFault
+from lipsynch.client.measurement.sync_check import scan_mp4
 
 from .conftest import LIBRIVOX
 
@@ -47,9 +50,16 @@ def joined(out: Path) -> Path:
     return out
 
 
-async def call_with(tmp_path: Path, plan: FaultPlan) -> tuple[FaultCall, dict[str, Any]]:
+async def call_with(
+    tmp_path: Path, plan: FaultPlan, process_faults: tuple[ProcessFault, ...] = ()
+) -> tuple[FaultCall, dict[str, Any]]:
     options = FaultCallOptions(
-        joined(tmp_path / "speech.wav"), tmp_path / "call", plan, width=320, height=240
+        joined(tmp_path / "speech.wav"),
+        tmp_path / "call",
+        plan,
+        width=320,
+        height=240,
+        process_faults=process_faults,
     )
     call = await run_fault_call(options)
     return call, fault_figures(call)
@@ -109,3 +119,36 @@ async def test_a_dropped_connection_is_made_again_and_the_face_follows_the_voice
     assert figures["proxy_drops"] == 1 and figures["reconnects"] >= 1
     assert call.proxy.refused >= 1 and call.proxy.accepted_after(FAULT_AT + 1.0) is not None
     assert_recovered(call, figures)
+
+
+@pytest.mark.slow
+async def test_processes_killed_or_starved_mid_call_are_started_again_and_the_call_goes_on(
+    tmp_path: Path,
+) -> None:
+    # A's analysis killed, B's render process killed, then B starved of CPU for 2 s (its call and
+    # render processes stopped): one call, the link left alone
+    faults = (
+        ProcessFault("kill-analysis", 1.5),
+        ProcessFault("kill-render", 2.0),
+        ProcessFault("starve", 5.0, 2.0),
+    )
+    call, figures = await call_with(tmp_path, FaultPlan(), faults)  # A's failure would raise here
+    log = call.options.process_log
+    summary = {
+        key: figures.get(key)
+        for key in (*SUMMARY, "process_faults", "analysis_back_after_s", "render_back_after_s")
+    }
+    assert call.ended_by in ("peer left", "peer stream ended")
+    assert log.analysis_back_after is not None, f"A's analysis was not started again: {summary}"
+    made = {kind: (at, over) for kind, at, over in log.done}
+    killed = call.origin + made["kill-analysis"][0] + log.analysis_back_after
+    assert any(t > killed for t, _ in call.latency.fu_heard), f"no FU came after the restart: {summary}"
+    starved_until = made["starve"][1]
+    assert audio_after(call, starved_until) > 3.0, f"the sound did not resume after the starvation: {summary}"
+    assert figures["played_twice"] == 0 and figures["duplicates_received"] == 0
+    assert log.render_back_after is not None and len(log.segments) == 2, log.segments
+    assert log.segments[1][1] is not None, f"the new render process showed no frame: {summary}"
+    # the face moves again in the new process's recording (whether in step with the voice is the
+    # benchmark's figure: on a machine this busy the restart alone can take most of the call)
+    openings, _, _, _ = scan_mp4(log.segments[1][0], mouth_opening_px)
+    assert max(openings) - min(openings) >= 3, f"the mouth did not move after the restart: {summary}"

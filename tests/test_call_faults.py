@@ -68,7 +68,12 @@ async def test_a_killed_peer_ends_the_call_cleanly() -> None:
         a = await start_party(server.url, token)
         await wait_for_audio(b, 30)
         a.send_signal(signal.SIGKILL)
+        killed = asyncio.get_running_loop().time()
         await a.wait()
+        while b.receiver.stats.peer_left is None:  # the relay sees the kernel close A's connection
+            told = asyncio.get_running_loop().time() - killed
+            assert told < 5.0, "B was not told within 5 s that A had gone"
+            await asyncio.sleep(0.01)
         result = await asyncio.wait_for(call, 15)
         assert result.ended_by == "peer left"
         assert result.peer_left is not None

@@ -305,6 +305,7 @@ class ProcessSink:
         #: each recording file and the monotonic time its first frame was shown (None: not yet)
         self.segments: list[tuple[Path, float | None]] = [(self.path, None)] if self.path else []
         self._first_fid = 0  # frames drawn before this, by a child that died, are not shown
+        self._segment_first: object = None  # a new recording's first frame, until another is shown
         self._segment_started = True
         self._spawn(spec)
 
@@ -425,6 +426,8 @@ class ProcessSink:
             if not self._gone():
                 raise
             self._restart()  # it died drawing this frame: the new one draws it
+            fid = self._next_id
+            self._next_id += 1
             self._send("render", (fid, dict(pose)))
             self._wait("rendered")
         return fid
@@ -432,6 +435,11 @@ class ProcessSink:
     def show(self, frame: object) -> None:
         if isinstance(frame, int) and frame < self._first_fid:
             return  # drawn by a render process that died
+        if frame == self._segment_first:
+            # The new process's first frame stands for the slots the restart took too; in its new
+            # recording it is shown once, so that the file's frames and audio both start now.
+            return
+        self._segment_first = None
         try:
             self._send("show", frame)
         except RenderError:
@@ -440,6 +448,7 @@ class ProcessSink:
             return  # the drawing thread starts a new one
         if not self._segment_started:
             self._segment_started = True
+            self._segment_first = frame
             path, _ = self.segments[-1] if self.segments else (None, None)
             if path is not None:
                 self.segments[-1] = (path, time.monotonic())

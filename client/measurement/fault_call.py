@@ -52,6 +52,14 @@ from lipsynch.client.receiver.latency import LatencyLog
 from lipsynch.common.errors import CallError
 
 from .fault_proxy import FaultPlan, FaultProxy, ProxyStats
+from .process_faults import (
+    ProcessFault,
+    ProcessFaultLog,
+    during_call,
+    killed_on_purpose,
+    process_figures,
+    stop_task,
+)
 
 FRAME = 0.02
 #: The face follows the voice again once a window's correlation reaches this, or half the level before.
@@ -77,6 +85,10 @@ class FaultCallOptions:
     height: int = 480
     probe_every: int = 1
     room: str = "faults"
+    #: faults made to the processes for real (`process_faults`), on the plan's clock
+    process_faults: tuple[ProcessFault, ...] = ()
+    #: what was done to them, filled in by the call
+    process_log: ProcessFaultLog = field(default_factory=ProcessFaultLog)
 
 
 @dataclass
@@ -190,6 +202,9 @@ async def run_fault_call(options: FaultCallOptions, progress: Progress | None = 
                 stdout=asyncio.subprocess.DEVNULL,
                 stderr=asyncio.subprocess.PIPE,
             )
+            faulting = asyncio.create_task(
+                during_call(options.process_faults, options.process_log, sender=sender, b=b, proxy=proxy)
+            )
             try:
                 await asyncio.wait_for(
                     _drive(b, proxy, sender, receiving, say, delays), duration + CALL_MARGIN
@@ -197,6 +212,7 @@ async def run_fault_call(options: FaultCallOptions, progress: Progress | None = 
             except TimeoutError:
                 raise CallError(f"the call did not end within {duration + CALL_MARGIN:.0f} s") from None
             finally:
+                await stop_task(faulting)
                 if sender.returncode is None:
                     sender.kill()
                     await sender.wait()
@@ -205,6 +221,7 @@ async def run_fault_call(options: FaultCallOptions, progress: Progress | None = 
                     await asyncio.gather(receiving, return_exceptions=True)
             origin = proxy.origin_monotonic
             stats = proxy.stats
+    options.process_log.segments = list(sink.segments)
     report = call_report(b)
     (options.out / "latency.json").write_text(json.dumps(report, indent=2, allow_nan=False) + "\n")
     playout = b.playout
@@ -251,7 +268,7 @@ async def _drive(
         raise CallError("party B ended the call before party A finished")
     err = (await reading).decode("utf-8", "replace")
     await sender.wait()
-    if sender.returncode != 0:
+    if sender.returncode != 0 and not killed_on_purpose(sender):
         lines = [line for line in err.strip().splitlines() if line.strip()]
         raise CallError(f"party A failed: {lines[-1] if lines else f'exit {sender.returncode}'}")
     say("A has finished; B plays out")
@@ -278,6 +295,9 @@ async def _sample_delays(
 
 def fault_window(call: FaultCall) -> tuple[float, float]:
     """(start, back) on the plan's clock: when the fault began and when the link was back."""
+    done = call.options.process_log.done
+    if done:  # faults made to processes: from the first made to the last over
+        return min(made for _, made, _ in done), max(over for _, _, over in done)
     plan = call.options.plan
     if plan.start is None or plan.end is None:
         return call.options.nominal
@@ -344,11 +364,18 @@ def face_figures(call: FaultCall, start: float, back: float) -> dict[str, Any]:
 
     if call.t0 is None:
         return {"face_follows_after_s": None}
-    openings, fps, audio, rate = scan_mp4(call.mp4, mouth_opening_px)
+    mp4, t0 = call.mp4, call.t0
+    segments = call.options.process_log.segments
+    if len(segments) > 1:  # the render process was started again: the first recording ends at its death
+        mp4, first = segments[-1]
+        if first is None or not mp4.exists():
+            return {"face_follows_after_s": None}  # the new one showed nothing
+        t0 = first
+    openings, fps, audio, rate = scan_mp4(mp4, mouth_opening_px)
     opening = np.array(openings, dtype=np.float64)
     envelope = audio_envelope(audio, rate, fps, len(opening))
     # the plan's clock to the MP4's: both from the pacing clock
-    start_v, back_v = call.origin + start - call.t0, call.origin + back - call.t0
+    start_v, back_v = call.origin + start - t0, call.origin + back - t0
     windows = windowed_correlation(opening, envelope, fps)
     before = [c for t, c in windows if c is not None and t + WINDOW_S <= start_v]
     level = statistics.median(before) if before else None
@@ -447,6 +474,7 @@ def fault_figures(call: FaultCall, *, pixels: bool = True) -> dict[str, Any]:
         **m2e_figures(call, start, back),
     }
     figures.update(delay_figures(call, start, back))
+    figures.update(process_figures(call.options.process_log))
     if pixels:
         figures.update(face_figures(call, start, back))
     return figures
