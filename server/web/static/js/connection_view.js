@@ -4,6 +4,13 @@
 
 import { ConnectionMeter, describe } from "./connection_state.js";
 
+/** What the tooltip says where there are no figures to judge. */
+const BEFORE_FIGURES = {
+  connecting: "Connecting to the call server.",
+  waiting: "Connected. No one else is in the call yet.",
+  disconnected: "Not connected to the call.",
+};
+
 export class ConnectionView {
   constructor(root = document) {
     this.badge = root.getElementById("conn-badge");
@@ -29,7 +36,7 @@ export class ConnectionView {
     const why = verdict.reasons.length ? `${verdict.reasons.join("; ")}. ` : "";
     this.badge.dataset.state = verdict.state;
     this.label.textContent = verdict.label;
-    this.tip.textContent = `${why}${figures[0].toUpperCase()}${figures.slice(1)} (last ${this.meter.window} s).`;
+    this.tip.textContent = BEFORE_FIGURES[verdict.state] ?? `${why}${figures[0].toUpperCase()}${figures.slice(1)} (last ${this.meter.window} s).`;
     if (verdict.changed && verdict.state !== "connecting") {
       // Only changes are announced, in a sentence that stands alone.
       this.announcer.textContent = `${verdict.label}${verdict.reasons.length ? `: ${verdict.reasons.join("; ")}` : ""}.`;
