@@ -406,11 +406,20 @@ def test_a_damaged_face_file_is_refused_with_its_reason(
         "is truncated": fitted_face.data[:-1],
         "no LSFACE header": b"PNG" + fitted_face.data[3:],
     }
-    for reason, data in cases.items():
-        message = page.evaluate(
-            "d => window.useFitted(d).then(() => null, e => e.message)", base64.b64encode(data).decode()
-        )
-        assert message is not None and reason in message, (reason, message)
+    for worker in (True, False):  # built in a worker (the page's way where it can), or in the page
+        for reason, data in cases.items():
+            message = page.evaluate(
+                "([d, w]) => window.useFitted(d, { worker: w }).then(() => null, e => e.message)",
+                [base64.b64encode(data).decode(), worker],
+            )
+            assert message is not None and reason in message, (reason, message, worker)
+    data = base64.b64encode(fitted_face.data).decode()
+    expected = fitted_face.model().deform(POSES["AA"])
+    for worker in (True, False):  # and the good file built either way is the same head
+        built = page.evaluate("([d, w]) => window.useFitted(d, { worker: w })", [data, worker])
+        assert built["where"] == ("worker" if worker else "page"), built
+        deformed = base64.b64decode(page.evaluate("p => window.deformed(p)", POSES["AA"]))
+        assert float(np.abs(np.frombuffer(deformed, np.float32).reshape(-1, 3) - expected).max()) < 1e-5
     # where the page is not a secure context (http to a LAN address) it has no crypto.subtle: its own SHA-256
     digest = page.evaluate(
         """async d => { const { sha256Js } = await import("./fitted.js");

@@ -53,7 +53,13 @@ def test_the_page_is_the_root(path: str) -> None:
 
 
 #: Fetched only when a peer's fitted face arrives (face/fitted.js builds it), never at the page's start.
-ON_ARRIVAL_OF_A_FITTED_FACE = ("face/fitted.js", "face/fitted.json", "face/fitted.bin", "face/head_hair.webp")
+ON_ARRIVAL_OF_A_FITTED_FACE = (
+    "face/fitted.js",
+    "face/fitted_worker.js",
+    "face/fitted.json",
+    "face/fitted.bin",
+    "face/head_hair.webp",
+)
 
 
 def test_the_first_load_is_under_2_mb() -> None:

@@ -495,8 +495,11 @@ function concat(Type, parts) {
   return out;
 }
 
-/** The fitted model from the default one (`base`, a FaceModel loaded by model.js) and a shape. */
-export function buildFittedModel(base, fitted, shape) {
+/**
+ * The fitted model's description and its own arrays (the rest are the default head's) from the default
+ * one (`base`, a FaceModel loaded by model.js), what the export adds for it (`fitted`) and a shape.
+ */
+export function fittedModelParts(base, fitted, shape) {
   const description = base.description;
   const spec = fitted.spec;
   const n = base.vertexCount;
@@ -522,14 +525,19 @@ export function buildFittedModel(base, fitted, shape) {
     head: { ...description.head, pivot: [0, ...spec.anatomy.neck_from_jaw.slice(1).map((d, i) => f32(pivot[i + 1] + f32(d)))] },
   };
   const arrays = {
-    ...base.arrays,
     positions,
     normals,
     field_indices: concat(Int32Array, fields.map((f) => f.indices)),
     field_vectors: concat(Float32Array, fields.map((f) => f.vectors)),
     field_magnitudes: concat(Float32Array, fields.map((f) => f.magnitudes)),
   };
-  return new FaceModel(bent, arrays);
+  return { description: bent, arrays };
+}
+
+/** The fitted FaceModel (see fittedModelParts). */
+export function buildFittedModel(base, fitted, shape) {
+  const { description, arrays } = fittedModelParts(base, fitted, shape);
+  return new FaceModel(description, { ...base.arrays, ...arrays });
 }
 
 // -- the texture (fit.py compose_atlas) ---------------------------------------------------------
@@ -719,7 +727,7 @@ export function composeAtlas(fit, crop, base, hairLayer, spec) {
       }
     }
   }
-  return new ImageData(new Uint8ClampedArray(out.buffer), size, size);
+  return { width: size, height: size, data: out };
 }
 
 /** What the default head's export lacks for a fitted one: fitted.json, fitted.bin, head_hair.webp. */
@@ -739,11 +747,10 @@ async function loadFittedParts(base, root) {
 }
 
 /**
- * The peer's fitted head from its `.face` bytes: { model (a FaceModel), atlas (ImageData) }. `base` is
- * the default head's FaceModel, loaded from `baseUrl` (where the fitted head's parts are too).
+ * The fitted head from `.face` bytes as data: { description, arrays (the model's own), atlas (RGBA
+ * bytes) }; `root` is the URL of the export's folder. Runs in the page or in a worker.
  */
-export async function buildFittedFace(bytes, base, { baseUrl = "./face/", what = "the peer's face model" } = {}) {
-  const root = new URL(baseUrl, document.baseURI);
+export async function buildFitted(bytes, base, root, what) {
   base._fitted ??= loadFittedParts(base, root); // once: every fitted head starts from them
   let fitted;
   try { fitted = await base._fitted; } catch (e) { base._fitted = null; throw e; }
@@ -753,12 +760,66 @@ export async function buildFittedFace(bytes, base, { baseUrl = "./face/", what =
   try { crop = await imagePixels(new Blob([fit.tex], { type: "image/webp" })); } catch (e) {
     throw new FaceFileError(`${what} has an invalid texture (not a WebP image)`);
   }
-  // each step is a few hundred ms on a CPU: let the page's messages and frames in between them
+  // each step is a few hundred ms on a CPU: in the page, let its messages and frames in between them
   const pause = () => new Promise((done) => setTimeout(done, 0));
   await pause();
-  const model = buildFittedModel(base, fitted, fit.shape);
+  const { description, arrays } = fittedModelParts(base, fitted, fit.shape);
   await pause();
   const atlas = composeAtlas(fit, crop, fitted.atlas, fitted.hair, spec.texture);
-  await pause();
-  return { model, atlas };
+  return { description, arrays, atlas };
+}
+
+// The build runs in a worker where the browser has module workers and OffscreenCanvas (its WebGL2
+// decodes the images): the page's frames and messages go on meanwhile. Elsewhere, or if the worker
+// fails, in the page.
+let worker = null;
+const pending = new Map();
+let nextId = 0;
+
+function buildWorker() {
+  if (worker !== null) return worker || null;
+  try {
+    if (typeof Worker !== "function" || typeof OffscreenCanvas !== "function") throw new Error("no workers");
+    worker = new Worker(new URL("./fitted_worker.js", import.meta.url), { type: "module" });
+  } catch (e) {
+    worker = false;
+    return null;
+  }
+  worker.onmessage = ({ data }) => { const done = pending.get(data.id); pending.delete(data.id); done?.(data); };
+  worker.onerror = (event) => { // it cannot load (no module workers): the page builds from now on
+    event.preventDefault?.();
+    worker = false;
+    for (const done of pending.values()) done({ failed: true });
+    pending.clear();
+  };
+  worker.sentBase = new WeakSet();
+  return worker;
+}
+
+function inWorker(bytes, base, root, what) {
+  const w = buildWorker();
+  if (!w) return Promise.resolve({ failed: true });
+  const id = ++nextId;
+  const message = { id, bytes, root: root.href, what };
+  if (!w.sentBase.has(base)) { // the default head, once (the worker keeps it and what it adds)
+    Object.assign(message, { description: base.description, arrays: base.arrays });
+    w.sentBase.add(base);
+  }
+  return new Promise((done) => { pending.set(id, done); w.postMessage(message); });
+}
+
+/**
+ * The peer's fitted head from its `.face` bytes: { model (a FaceModel), atlas (ImageData), where }. `base` is
+ * the default head's FaceModel, loaded from `baseUrl` (where the fitted head's parts are too);
+ * `worker: false` builds it in the page.
+ */
+export async function buildFittedFace(bytes, base, { baseUrl = "./face/", what = "the peer's face model", worker = true } = {}) {
+  const root = new URL(baseUrl, document.baseURI);
+  const answer = worker ? await inWorker(bytes, base, root, what) : { failed: true };
+  if (answer.error && answer.error.file) throw new FaceFileError(answer.error.message);
+  const built = answer.built ?? await buildFitted(bytes, base, root, what); // no worker, or it failed
+  const model = new FaceModel(built.description, { ...base.arrays, ...built.arrays });
+  const { width, height, data } = built.atlas;
+  const atlas = new ImageData(new Uint8ClampedArray(data.buffer, data.byteOffset, data.length), width, height);
+  return { model, atlas, where: answer.built ? "worker" : "page" };
 }
