@@ -71,12 +71,17 @@ def test_envelopes_follow_the_signal_send_only_changes_and_ease_to_neutral() -> 
         if 1.1 <= t < 1.95:
             (points,) = shown.values()
             assert intensity(points, t) == pytest.approx(0.8)
-    assert 5 <= sent <= 20  # a steady smile is refreshed, not re-sent every frame
+    assert 2 <= sent <= 6  # a steady smile is refreshed, not re-sent every frame
     assert not env.update([reading(3.5)])  # neutral stays unsent
+    # a blink goes once, as a whole blink, however many frames the lids stay shut
+    blinks = [
+        e for k in range(12) for e in env.update([reading(4 + k / 30, blink=1.0 if k in (3, 4, 5) else 0.0)])
+    ]
+    assert len(blinks) == 1 and blinks[0].name == "blink" and blinks[0].end - blinks[0].start < 0.3
     # the camera stops during a smile: the face eases back to neutral on its own
     env2 = CameraExpressions()
     last = [e for k in range(10) for e in env2.update([reading(k / 30, smile=0.6)])][-1]
-    assert last.points[-1][1] == 0.0 and last.points[-1][0] - 9 / 30 < 1.0
+    assert last.points[-1][1] == 0.0 and last.points[-1][0] - 9 / 30 < 1.5
 
 
 def test_head_pose_reads_a_turned_canonical_face() -> None:

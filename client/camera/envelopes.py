@@ -2,18 +2,25 @@
 
 The camera's estimate is a signal, not a gesture with an end known in
 advance; the wire's events are envelopes. Each channel (one name the wire
-knows) is one event, re-sent under the same sequence number whenever its
-signal moves, so the receiver replaces it (`LookAheadScheduler.add_expression`):
+knows) is one event, re-sent under the same sequence number when its
+signal has moved, so the receiver replaces it (`LookAheadScheduler.add_expression`):
 
-    knots of the last `window` s  ->  now's value  ->  held `hold` s  ->  0 after `ease` s
+    the last knots (`window` s)  ->  now's value  ->  held `hold` s  ->  0 after `ease` s
 
-The window covers what the receiver has still to show (its playout runs
-about 0.2 s behind capture), so a replacement never cuts a stretch it has
-not shown yet; the held tail carries the value until the next frame, and a
-camera that stops (the video ended, the thread died) lets the face ease
-back to neutral by itself. A new knot goes when the value moved by `step`
-from the last one; a steady non-zero value is re-sent every `refresh` s to
-keep its tail ahead; zero sends nothing after the event that reached it.
+The window covers what the receiver has still to show when the event
+arrives (its playout runs about 0.2 s behind capture), so a replacement
+never cuts a stretch it has not shown; the held tail carries the value to
+the next message, and a camera that stops (the video ended, the thread
+died) lets the face ease back to neutral by itself. What is sent is the
+signal at whole tenths: a new knot goes when the value moved by `step`
+(0.1) from the last one sent, at most one message a channel every
+`min_interval` s (the newest value then); a steady non-zero value is
+re-sent every `refresh` s to keep its tail ahead; neutral sends nothing.
+A blink goes once, when the lids close, as a whole blink's envelope (as
+`BlinkGenerator`'s). So a still face costs nothing, a smile a handful of
+messages, a blink one: about 300 bit/s for the 8 s round-trip script, which
+has a new expression every second and five blinks (7,500 bit/s when every
+frame's change went with the last 0.6 s of knots).
 
 What each estimate drives (`CHANNELS`): the camera never moves the jaw or
 the lips that speak (the mouth stays the FUs'): of the mouth only the
@@ -64,19 +71,22 @@ class CameraExpressions:
 
     def __init__(
         self,
-        window: float = 0.6,
-        hold: float = 0.25,
+        window: float = 0.35,
+        hold: float = 1.0,
         ease: float = 0.3,
-        step: float = 0.06,
-        refresh: float = 0.12,
+        step: float = 0.1,
+        refresh: float = 0.7,
+        min_interval: float = 0.2,
     ) -> None:
         self.window = window
         self.hold = hold
         self.ease = ease
         self.step = step
         self.refresh = refresh
+        self.min_interval = min_interval
         names = sorted({name for outs in CHANNELS.values() for name, _ in outs})
         self._channels = {name: _Channel(name, SEQ_BASE + i) for i, name in enumerate(names)}
+        self._blink_open = True  # the lids are open: the next closing is a blink
         self.events_made = 0
 
     def channel_values(self, weights: Mapping[str, float]) -> dict[str, float]:
@@ -90,33 +100,51 @@ class CameraExpressions:
         """The events to send after these readings (at most one per channel)."""
         due: dict[str, ExpressionEvent] = {}
         for reading in readings:
+            t = _ms(reading.t)
             for name, value in self.channel_values(reading.weights).items():
-                event = self._advance(self._channels[name], _ms(reading.t), min(max(value, 0.0), 1.0))
+                value = min(max(value, 0.0), 1.0)
+                ch = self._channels[name]
+                event = self._blink(ch, t, value) if name == "blink" else self._advance(ch, t, value)
                 if event is not None:
                     due[name] = event
         self.events_made += len(due)
         return list(due.values())
 
+    def _blink(self, ch: _Channel, t: float, value: float) -> ExpressionEvent | None:
+        """A whole blink, once, when the lids close (they open on their own at the receiver)."""
+        if self._blink_open and value >= 0.5:
+            self._blink_open = False
+            start = max(0.0, t - 0.04)
+            return ExpressionEvent(
+                ch.name, ((start, 0.0), (t, 1.0), (t + 0.05, 1.0), (t + 0.19, 0.0)), seq=ch.seq
+            )
+        if value < 0.3:
+            self._blink_open = True
+        return None
+
     def _advance(self, ch: _Channel, t: float, value: float) -> ExpressionEvent | None:
+        level = round(value / self.step) * self.step if value > 0.0 else 0.0
         last_t, last = ch.knots[-1] if ch.knots else (None, 0.0)
         if last_t is not None and t <= last_t:
             return None  # not after the last frame: nothing new
-        changed = abs(value - last) >= self.step or (value == 0.0) != (last == 0.0)
-        stale = value > 0.0 and ch.sent_at is not None and t - ch.sent_at >= self.refresh
+        changed = abs(value - last) >= self.step - 1e-9 or (level == 0.0) != (last == 0.0)
+        stale = last > 0.0 and ch.sent_at is not None and t - ch.sent_at >= self.refresh
         if not (changed or stale):
             return None
+        if ch.sent_at is not None and t - ch.sent_at < self.min_interval and level != 0.0:
+            return None  # the newest value goes at the next turn
         if not changed:
-            ch.knots.append((t, last))  # held (within `step`): the tail moves on
+            ch.knots.append((t, last))  # held: the tail moves on
         else:
             plateau = _ms(t - 0.034)
             if plateau >= 0.0 and (last_t is None or plateau - last_t > 0.015):
                 ch.knots.append((plateau, last))  # the signal held `last` until the frame before this one
-            ch.knots.append((t, value))
+            ch.knots.append((t, round(level, 3)))
         while len(ch.knots) > 2 and ch.knots[1][0] < t - self.window:
             ch.knots.popleft()
         points = list(ch.knots)
-        if value > 0.0 or not changed:
-            held = ch.knots[-1][1]
+        held = ch.knots[-1][1]
+        if held > 0.0:
             points += [(_ms(t + self.hold), held), (_ms(t + self.hold + self.ease), 0.0)]
             ch.sent_at = t
         else:
