@@ -18,9 +18,10 @@ signal at whole tenths: a new knot goes when the value moved by `step`
 re-sent every `refresh` s to keep its tail ahead; neutral sends nothing.
 A blink goes once, when the lids close, as a whole blink's envelope (as
 `BlinkGenerator`'s). So a still face costs nothing, a smile a handful of
-messages, a blink one: about 300 bit/s for the 8 s round-trip script, which
-has a new expression every second and five blinks (7,500 bit/s when every
-frame's change went with the last 0.6 s of knots).
+messages, a blink one. The 8 s round-trip script, a new expression every
+second and five blinks, with the estimator's noise on our own face, costs
+2.5 kbit/s (7.9 when every frame's change went with the last 0.6 s of
+knots): most of it is the noise of estimates that flicker around 0.2.
 
 What each estimate drives (`CHANNELS`): the camera never moves the jaw or
 the lips that speak (the mouth stays the FUs'): of the mouth only the
