@@ -20,6 +20,7 @@ export class ConnectionView {
     this.meter = new ConnectionMeter();
     this.last = null;
     if (!this.badge) return;
+    this.badge.closest("#connection").hidden = false; // shown once there is a call to tell about
     this.badge.addEventListener("click", () => this.pin(this.badge.getAttribute("aria-expanded") !== "true"));
     this.badge.addEventListener("keydown", (e) => { if (e.key === "Escape") { this.pin(false); this.badge.classList.add("tip-dismissed"); } });
     this.badge.addEventListener("blur", () => this.badge.classList.remove("tip-dismissed"));
