@@ -396,7 +396,10 @@ class RedisCluster(Generic[ActionT]):
             log.warning("node %s has Redis again", self.node)
 
     async def _beat(self) -> tuple[float, bool]:
-        """Set this node's key; (the round trip, whether Redis still had the key from the last beat)."""
+        """Set this node's key; (the round trip, whether Redis still had the key from the last beat).
+
+        (SET with GET: Redis 6.2 or later, as the images the project runs with are.)
+        """
         started = self.clock()
         pipe = self._redis.pipeline(transaction=False)
         pipe.set(self.keys.node(self.node), b"1", px=int(self.node_ttl * 1000), get=True)
