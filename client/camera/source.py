@@ -7,7 +7,8 @@ The sending loop never waits for the camera: `advance` only swaps a list
 under a lock. The thread paces a recording on the call's media clock (a
 frame at t seconds into the video is tracked when the call's audio reaches
 t; a frame already a `late` behind is skipped, so a slow tracker follows the
-newest frames rather than falling behind), and stamps a live camera's frames
+newest frames rather than falling behind; at most `MAX_FPS` frames a second
+are tracked), and stamps a live camera's frames
 with the media time they arrive at. Any failure (no such device, busy, the
 video ends or breaks) stops the thread, is said once, and leaves the call
 going from the voice cues; the expression eases back to neutral on its own
@@ -16,7 +17,10 @@ going from the voice cues; the expression eases back to neutral on its own
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import os
+import sys
 import threading
 import time
 from collections import deque
@@ -38,6 +42,22 @@ log = logging.getLogger("lipsynch.camera")
 
 #: How far past the newest media time the clock runs on the wall clock between two audio blocks.
 CLOCK_RUN_ON = 0.1
+#: Frames tracked a second at most: a 30 fps camera's every other frame. Tracking every frame took a
+#: 2-core machine's loopback from 28.5 to 17.9 displayed frames a second (the tracker's own threads
+#: and the GIL it holds between them); a blink still spans two frames.
+MAX_FPS = 15.0
+
+
+#: How much nicer than the call the camera's thread (and the tracker's threads it starts) runs.
+NICE = 10
+
+
+def _lower_priority() -> None:
+    """The camera yields to the call's audio, analysis and drawing: on Linux a thread's nice value is
+    its own, and the threads MediaPipe starts from it inherit it."""
+    if hasattr(os, "setpriority") and sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError):
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), NICE)
 
 
 class MediaClock:
@@ -67,6 +87,7 @@ class CameraStats:
     frames: int = 0  # read from the source
     tracked: int = 0
     skipped: int = 0  # a recording's frames already late when their turn came
+    thinned: int = 0  # frames left out to keep to `max_fps`
     faces: int = 0  # frames with exactly one face
     track_seconds: float = 0.0  # wall time spent tracking
     events: int = 0
@@ -88,6 +109,7 @@ class CameraSource:
         estimator: ExpressionEstimator | None = None,
         tracker: Callable[[], FaceTracker] = FaceTracker,
         late: float = 0.05,
+        max_fps: float = MAX_FPS,
         now: Callable[[], float] = time.monotonic,
         on_pose: Callable[[float, float, float, float], None] | None = None,
     ) -> None:
@@ -97,6 +119,7 @@ class CameraSource:
         self.envelopes = CameraExpressions()
         self._make_tracker = tracker
         self.late = late
+        self.max_fps = max_fps
         self.clock = MediaClock(now)
         self.stats = CameraStats()
         self._lock = threading.Lock()
@@ -111,6 +134,7 @@ class CameraSource:
         self.on_pose = on_pose
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._last_stamp: float | None = None
 
     # -- the call's side ----------------------------------------------------------
 
@@ -159,6 +183,7 @@ class CameraSource:
     # -- the reading thread -------------------------------------------------------
 
     def _run(self) -> None:
+        _lower_priority()
         try:
             began = time.monotonic()
             tracker = self._make_tracker()
@@ -195,6 +220,10 @@ class CameraSource:
                     self.stats.skipped += 1
                     continue
                 stamp = t
+            if self._last_stamp is not None and stamp < self._last_stamp + 1.0 / self.max_fps - 0.005:
+                self.stats.thinned += 1
+                continue
+            self._last_stamp = stamp
             self._track(tracker, stamp, rgb)
         if self.spec.video is not None and not self._stop.is_set():
             self.on_state(f"{self.spec.describe()} ended; the call goes on from the voice")
