@@ -263,9 +263,10 @@ REGISTRY: tuple[Benchmark, ...] = (
         "bench_faults.py",
         (),
         tuple(fault_targets(list(FAULT_ROWS))),
-        "calls with a fault on the receiver's link (stalls, jitter, a bandwidth cap, a drop): the sound and "
+        "calls with a fault on the receiver's link (stalls, jitter, a bandwidth cap, a drop) or in a "
+        "party's processes (analysis or renderer killed, CPU starved, the sender killed): the sound and "
         "the face after it",
-        wall_note="about 6 min",
+        wall_note="about 9 min",
     ),
     Benchmark(
         "cross_node_call",
