@@ -438,6 +438,47 @@ REGISTRY: tuple[Benchmark, ...] = (
         modules=("playwright",),
         wall_note="about 30 s",
     ),
+    Benchmark(
+        "camera",
+        "bench_camera.py",
+        ("--frames", "120"),
+        (
+            T(
+                "camera: tracked fps on one core beside a call",
+                lambda d: d["beside a call"]["fps"],
+                ">=",
+                15,
+                "fps",
+            ),
+            T("camera round trip: blink recall", lambda d: d["roundtrip"]["blinks"]["recall"], ">=", 0.9),
+            T(
+                "camera round trip: worst yaw error",
+                lambda d: d["roundtrip"]["head_deg"]["yaw"]["max"],
+                "<=",
+                5,
+                "deg",
+            ),
+            T(
+                "camera round trip: worst pitch error",
+                lambda d: d["roundtrip"]["head_deg"]["pitch"]["max"],
+                "<=",
+                5,
+                "deg",
+            ),
+            *(
+                T(
+                    f"camera round trip: {name} error p95",
+                    lambda d, name=name: d["roundtrip"]["expressions"][name]["p95"],
+                    "<=",
+                    0.15,
+                )
+                for name in ("smile", "surprise", "frown", "sadness", "anger")
+            ),
+        ),
+        "the sender's camera: the face mesh at 640x480 on one core, and the round trip on our own face",
+        modules=("mediapipe",),
+        wall_note="about 3 min",
+    ),
 )
 
 
