@@ -4,23 +4,39 @@ The cores first, without sockets: FU batches lost between nodes are held
 back until the sender resynchronises, which the peer's introduction again
 asks for; a party that takes its own seat over through another relay is
 paired there without being told its peer left. Then the Lua claim against a
-real redis-server. Then whole calls (`cluster_faults`): a real redis-server
-and two `lipsynch server --redis` processes on 127.0.0.1, party A a
-`lipsynch call` process on relay 1 sending two LibriVox clips joined
-(12.4 s), party B in the test on relay 2 recording its view, a bystander
-alone in a room of its own on each relay. The bounds are what would be a
-bug on any machine, however busy: a face that no longer follows the voice,
-FUs heard later than before the fault by more than its length, a call that
-ended by itself, anything reaching another room.
+real redis-server. Then, on one real cluster for the module (a
+redis-server and two `lipsynch server --redis` processes on 127.0.0.1,
+`cluster_faults`): an FU stream sent by hand across a Redis restart, and one
+whole call, party A a `lipsynch call` process on relay 1 sending two
+LibriVox clips joined (12.4 s), party B in the test on relay 2 recording
+its view, a bystander alone in a room of its own on each relay; Redis is
+restarted 3 s into A's speech and relay 1 killed 7.5 s in (A has both
+URLs). The bounds are what would be a bug on any machine, however busy: an
+FU decoded away from where it was sent, a face that no longer follows the
+voice, FUs later after the restart than before it by more than a tenth of a
+second (a lost batch made every later one late by what was lost), a call
+that ended by itself, anything reaching another room.
 """
 
 from __future__ import annotations
 
 import asyncio
+import statistics
+import wave
+from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
 
+from lipsynch.client.measurement.cluster_faults import (
+    Cluster,
+    ClusterFaultCall,
+    cluster,
+    cluster_figures,
+    run_cluster_call,
+)
+from lipsynch.client.measurement.fault_call import FaultCall
 from lipsynch.common.events import FuEvent
 from lipsynch.common.fu_stream import FuStreamEncoder
 from lipsynch.common.wire import FuBatch, PeerJoined, encode, parse
@@ -163,7 +179,14 @@ async def test_the_claim_takes_over_its_own_seat_on_a_late_node_and_nothing_else
         server.stop()
 
 
-# -- the FU stream across a real Redis restart ---------------------------------------------------
+# -- on a real cluster ----------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def shared(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cluster]:
+    """A redis-server and two relays for the module's tests (the last one kills relay 1)."""
+    with cluster(tmp_path_factory.mktemp("cluster")) as c:
+        yield c
 
 
 #: FU n is NAMES[n % 7] and starts at `true_start(n)`: a batch lost shifts what follows in both.
@@ -174,90 +197,151 @@ def true_start(n: int) -> float:
     return round(0.04 * n + 0.01 * (n % 2), 2)
 
 
-async def test_an_fu_stream_across_a_redis_restart_decodes_at_its_true_times_again(tmp_path):
+async def test_an_fu_stream_across_a_redis_restart_decodes_at_its_true_times_again(shared):
     """A sends audio and one FU every 40 ms from relay 1 to B on relay 2, and Redis restarts: every
     FU B decodes is the one A sent, where A put it, and they flow again after the restart."""
     from websockets.asyncio.client import connect
 
     from lipsynch.common.fu_stream import FuStreamDecoder
     from lipsynch.common.wire import Audio, Hello, Ping, Welcome
-    from lipsynch.server.auth.tokens import mint_token
 
-    from .processes import SECRET, RelayProcess, secret_file
+    async def enter(url: str, room: str, name: str) -> Any:
+        ws = await connect(url)
+        await ws.send(encode(Hello(room, shared.token(room), name)))
+        assert isinstance(parse(await ws.recv()), Welcome)
+        return ws
 
-    redis_server = RedisProcess()
-    secret = secret_file(tmp_path)
-    relays = []
+    await asyncio.to_thread(shared.revive)  # (when the call below ran first)
+    first, second = shared.relays
+    a = await enter(first.url, "fus", "A")
+    b = await enter(second.url, "fus", "B")
+    elsewhere = await enter(second.url, "fus-elsewhere", "C")
+    assert isinstance(parse(await a.recv()), PeerJoined)
+    encoder, decoder = FuStreamEncoder(), FuStreamDecoder()
+    decoded: list[FuEvent] = []
+    reintroduced, stray = 0, []
+    sent = 0
+
+    async def send() -> None:
+        nonlocal sent
+        for i in range(10_000):
+            await a.send(encode(Audio(i, i * 0.02, bytes(20))))
+            if i % 2 == 0:
+                event = FuEvent(NAMES[sent % len(NAMES)], true_start(sent), seq=sent)
+                await a.send(encode(FuBatch(tuple(encoder.encode([event])))))
+                sent += 1
+            await asyncio.sleep(0.02)
+
+    async def a_hears() -> None:
+        nonlocal reintroduced
+        async for data in a:
+            if isinstance(parse(data), PeerJoined):  # its sender starts its stream again
+                reintroduced += 1
+                encoder.reset()
+
+    async def b_hears() -> None:
+        async for data in b:
+            msg = parse(data)
+            if isinstance(msg, FuBatch):
+                decoded.extend(decoder.decode(msg.records))
+
+    async def c_hears() -> None:
+        async for data in elsewhere:
+            stray.append(parse(data).TYPE)
+
+    tasks = [asyncio.create_task(t()) for t in (send, a_hears, b_hears, c_hears)]
     try:
-        relays = [RelayProcess(redis_server.url, secret) for _ in range(2)]
-        token = mint_token(SECRET.encode(), "fus")
-
-        async def join(url: str, room: str, name: str) -> Any:
-            ws = await connect(url)
-            await ws.send(
-                encode(Hello(room, mint_token(SECRET.encode(), room) if room != "fus" else token, name))
-            )
-            assert isinstance(parse(await ws.recv()), Welcome)
-            return ws
-
-        a = await join(relays[0].url, "fus", "A")
-        b = await join(relays[1].url, "fus", "B")
-        elsewhere = await join(relays[1].url, "elsewhere", "C")
-        assert isinstance(parse(await a.recv()), PeerJoined)
-        encoder, decoder = FuStreamEncoder(), FuStreamDecoder()
-        decoded: list[FuEvent] = []
-        reintroduced, stray = 0, []
-        sent = 0
-
-        async def send() -> None:
-            nonlocal sent
-            for i in range(10_000):
-                await a.send(encode(Audio(i, i * 0.02, bytes(20))))
-                if i % 2 == 0:
-                    event = FuEvent(NAMES[sent % len(NAMES)], true_start(sent), seq=sent)
-                    await a.send(encode(FuBatch(tuple(encoder.encode([event])))))
-                    sent += 1
-                await asyncio.sleep(0.02)
-
-        async def a_hears() -> None:
-            nonlocal reintroduced
-            async for data in a:
-                if isinstance(parse(data), PeerJoined):  # its sender starts its stream again
-                    reintroduced += 1
-                    encoder.reset()
-
-        async def b_hears() -> None:
-            async for data in b:
-                msg = parse(data)
-                if isinstance(msg, FuBatch):
-                    decoded.extend(decoder.decode(msg.records))
-
-        async def c_hears() -> None:
-            async for data in elsewhere:
-                stray.append(parse(data).TYPE)
-
-        tasks = [asyncio.create_task(t()) for t in (send, a_hears, b_hears, c_hears)]
         while len(decoded) < 20:
             await asyncio.sleep(0.02)
-        await asyncio.to_thread(redis_server.stop)
-        await asyncio.to_thread(redis_server.start)
+        await asyncio.to_thread(shared.redis.stop)
+        await asyncio.to_thread(shared.redis.start)
         at_restart = sent
         deadline = asyncio.get_running_loop().time() + 20
         while not any(e.seq >= at_restart + 25 for e in decoded):
-            assert asyncio.get_running_loop().time() < deadline, "no FUs after the restart"
+            assert asyncio.get_running_loop().time() < deadline, f"no FUs after the restart: {decoded[-3:]}"
             await asyncio.sleep(0.05)
         await elsewhere.send(encode(Ping(1, {"tx": 1.0})))
+    finally:
         for task in tasks:
             task.cancel()
         await asyncio.gather(*tasks, return_exceptions=True)
-        wrong = [(e.seq, e.fu, e.start) for e in decoded
-                 if e.fu != NAMES[e.seq % len(NAMES)] or abs(e.start - true_start(e.seq)) > 1e-6]  # fmt: skip
-        assert not wrong, f"FUs decoded away from their times: {wrong[:5]}"
-        assert reintroduced >= 1  # a batch was lost (Redis was away): A was asked to start again
-        assert stray == []
         for ws in (a, b, elsewhere):
             await ws.close()
-    finally:
-        for relay in relays:
-            relay.stop()
-        redis_server.stop()
+    wrong = [(e.seq, e.fu, e.start) for e in decoded
+             if e.fu != NAMES[e.seq % len(NAMES)] or abs(e.start - true_start(e.seq)) > 1e-6]  # fmt: skip
+    assert not wrong, f"FUs decoded away from their times: {wrong[:5]}"
+    assert reintroduced >= 1  # a batch was lost (Redis was away): A was asked to start again
+    assert stray == []
+
+
+# -- a whole call: Redis restarted 3 s into A's speech, relay 1 killed 7.5 s in ----------------------
+
+RESTART_AT, KILL_AT = 3.0, 7.5
+
+
+def joined(out: Path) -> Path:
+    frames = []
+    for path in CLIPS:
+        with wave.open(str(path), "rb") as w:
+            frames.append(w.readframes(w.getnframes()))
+    with wave.open(str(out), "wb") as w:
+        w.setnchannels(1)
+        w.setsampwidth(2)
+        w.setframerate(16000)
+        w.writeframes(b"".join(frames))
+    return out
+
+
+@pytest.fixture(scope="module")
+def faulted(shared: Cluster, tmp_path_factory: pytest.TempPathFactory) -> ClusterFaultCall:
+    """The call, once for the tests that read it (it kills relay 1: the module's last)."""
+    out = tmp_path_factory.mktemp("call")
+    faults = [("redis-restart", RESTART_AT), ("relay-kill", KILL_AT)]
+
+    async def run() -> ClusterFaultCall:
+        row = await run_cluster_call(faults, joined(out / "s.wav"), out, size=(320, 240), running=shared)
+        await asyncio.sleep(0.2)  # the subprocesses' pipes close before the loop does
+        return row
+
+    return asyncio.run(run())
+
+
+def audio_between(call: FaultCall, a: float, b: float) -> float:
+    """Seconds of A's audio B played between `a` and `b` (the plan's clock)."""
+    return sum(0.02 for at, kind, _, _ in call.frames if kind == "audio" and a <= at - call.origin < b)
+
+
+@pytest.mark.slow
+def test_after_a_redis_restart_the_face_follows_the_voice_again_and_nothing_crosses_rooms(faulted):
+    call = faulted.call
+    start, back = faulted.window(0)
+    kill, _ = faulted.window(1)
+    call.options.nominal = (start, back)
+    figures = cluster_figures(faulted)
+    summary = {k: figures[k] for k in ("mouth_corr_before", "mouth_corr_after", "face_follows_after_s",
+                                       "late_fu_share", "longest_gap_ms", "ended_by")}  # fmt: skip
+    assert faulted.faults[0].back is not None, "Redis did not come back"
+    assert audio_between(call, back, kill) > 0.5 * (kill - back), summary  # the sound went on
+    assert figures["played_twice"] == 0
+    # the mouth follows the sound again after the restart (a frozen face scores about 0)
+    assert figures["face_follows_after_s"] is not None, summary
+    assert figures["mouth_corr_after"] is not None and figures["mouth_corr_after"] > FOLLOWS, summary
+    # FUs on time again: after a lost batch every later FU used to be decoded late by what was lost
+    before, again = faulted.fu_lateness(0.0, start), faulted.fu_lateness(back + 1.0, kill)
+    assert len(before) >= 10 and len(again) >= 10, (len(before), len(again))
+    assert statistics.median(again) < statistics.median(before) + 0.1, (
+        statistics.median(before), statistics.median(again))  # fmt: skip
+    assert figures["bystanders_welcomed"] == 2
+    assert figures["reached_another_room"] == 0, figures["reached_types"]
+
+
+@pytest.mark.slow
+def test_after_a_relay_is_killed_its_party_comes_back_through_the_other_and_the_call_goes_on(faulted):
+    call = faulted.call
+    kill = faulted.faults[1]
+    assert kill.back is not None, f"A never joined B again: {call.sender_stderr[-600:]}"
+    assert call.ended_by in ("peer left", "peer stream ended")  # after A's end (B never gave up)
+    # A's speech through relay 2 (what A said while it reconnected is lost: it was not sent)
+    assert audio_between(call, kill.back, 1e9) > 0.5
+    assert call.reconnects == 0  # B's own link never dropped
+    assert sum(len(b.received) for b in faulted.bystanders) == 0

@@ -32,11 +32,12 @@ accepted after a drop), on the plan's clock:
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import statistics
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import AsyncIterator, Callable, Coroutine, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -89,6 +90,21 @@ class FaultCallOptions:
     process_faults: tuple[ProcessFault, ...] = ()
     #: what was done to them, filled in by the call
     process_log: ProcessFaultLog = field(default_factory=ProcessFaultLog)
+    #: Relays started elsewhere (a cluster): where B's proxy leads, A's URLs and the room's token;
+    #: None starts one relay in this process.
+    relays: ExternalRelays | None = None
+    #: Started with B and the proxy when the plan's clock starts (its 0), cancelled when the call
+    #: ends: a fault made for real (Redis restarted, a relay killed) rather than by the proxy.
+    during: Callable[[Participant, FaultProxy], Coroutine[Any, Any, None]] | None = None
+
+
+@dataclass(frozen=True)
+class ExternalRelays:
+    """Relays this module does not start: B's link goes to `b_upstream` (through the proxy)."""
+
+    b_upstream: tuple[str, int]
+    a_servers: tuple[str, ...]
+    token: str
 
 
 @dataclass
@@ -138,16 +154,19 @@ class FaultCall:
     wall_seconds: float
     #: every 0.1 s: (the plan's clock, jitter buffer target, its jitter, the scheduler's delay), in s
     delays: list[tuple[float, float, float, float]] = field(default_factory=list)
+    #: what party A wrote to its stderr (its warnings: reconnects, refusals)
+    sender_stderr: str = ""
 
 
-def sender_argv(audio: Path, url: str, room: str, token: str, probe_every: int) -> list[str]:
+def sender_argv(audio: Path, url: str | Sequence[str], room: str, token: str, probe_every: int) -> list[str]:
+    urls = [url] if isinstance(url, str) else list(url)
     return [
         sys.executable,
         "-m",
         "lipsynch.client.cli",
         "call",
         "--server",
-        url,
+        ",".join(urls),
         f"--room={room}",
         f"--token={token}",
         "--party",
@@ -162,11 +181,22 @@ def sender_argv(audio: Path, url: str, room: str, token: str, probe_every: int) 
     ]
 
 
+@contextlib.asynccontextmanager
+async def _relays(options: FaultCallOptions) -> AsyncIterator[ExternalRelays]:
+    """The relays of the call: `options.relays`, or one started here for its length."""
+    if options.relays is not None:
+        yield options.relays
+        return
+    from lipsynch.server.config import ServerConfig
+    from lipsynch.server.relay import RelayServer
+
+    async with RelayServer(ServerConfig(host="127.0.0.1", port=0)) as server:
+        yield ExternalRelays(("127.0.0.1", server.port), (server.url,), server.token_for(options.room))
+
+
 async def run_fault_call(options: FaultCallOptions, progress: Progress | None = None) -> FaultCall:
     """The call of the module docstring; `call.mp4` and `latency.json` are written in `options.out`."""
     from lipsynch.client.audio.files import read_audio_file
-    from lipsynch.server.config import ServerConfig
-    from lipsynch.server.relay import RelayServer
 
     say = progress or (lambda line: None)
     duration = len(read_audio_file(options.audio)) / 16000
@@ -176,9 +206,9 @@ async def run_fault_call(options: FaultCallOptions, progress: Progress | None = 
     wall_offset = time.time() - time.monotonic()
     latency = _TimedLatency()
     delays: list[tuple[float, float, float, float]] = []
-    async with RelayServer(ServerConfig(host="127.0.0.1", port=0)) as server:
-        token = server.token_for(options.room)
-        async with FaultProxy(("127.0.0.1", server.port), options.plan) as proxy:
+    async with _relays(options) as relays:
+        token = relays.token
+        async with FaultProxy(relays.b_upstream, options.plan) as proxy:
             sink = ProcessSink(
                 SinkSpec("recording", options.width, options.height, options.fps, path=str(mp4))
             )
@@ -197,7 +227,7 @@ async def run_fault_call(options: FaultCallOptions, progress: Progress | None = 
             tap = _PlayoutTap(b.receiver)
             receiving = asyncio.create_task(b.run())
             sender = await asyncio.create_subprocess_exec(
-                *sender_argv(options.audio, server.url, options.room, token, options.probe_every),
+                *sender_argv(options.audio, relays.a_servers, options.room, token, options.probe_every),
                 stdin=asyncio.subprocess.DEVNULL,
                 stdout=asyncio.subprocess.DEVNULL,
                 stderr=asyncio.subprocess.PIPE,
@@ -206,8 +236,8 @@ async def run_fault_call(options: FaultCallOptions, progress: Progress | None = 
                 during_call(options.process_faults, options.process_log, sender=sender, b=b, proxy=proxy)
             )
             try:
-                await asyncio.wait_for(
-                    _drive(b, proxy, sender, receiving, say, delays), duration + CALL_MARGIN
+                sender_stderr = await asyncio.wait_for(
+                    _drive(b, proxy, sender, receiving, say, delays, options.during), duration + CALL_MARGIN
                 )
             except TimeoutError:
                 raise CallError(f"the call did not end within {duration + CALL_MARGIN:.0f} s") from None
@@ -240,6 +270,7 @@ async def run_fault_call(options: FaultCallOptions, progress: Progress | None = 
         b.receiver.jitter.stats.duplicates,
         time.monotonic() - began,
         delays,
+        sender_stderr,
     )
 
 
@@ -250,8 +281,11 @@ async def _drive(
     receiving: asyncio.Task[Any],
     say: Progress,
     delays: list[tuple[float, float, float, float]],
-) -> None:
-    """Start the plan's clock at A's first packet; wait for A to finish and B to play out."""
+    during: Callable[[Participant, FaultProxy], Coroutine[Any, Any, None]] | None = None,
+) -> str:
+    """Start the plan's clock at A's first packet; wait for A to finish and B to play out.
+
+    Returns what A wrote to its stderr."""
     assert sender.stderr is not None
     reading = asyncio.create_task(sender.stderr.read())
     while b.receiver.stats.audio == 0:
@@ -261,21 +295,26 @@ async def _drive(
     proxy.begin()
     say("A's audio is flowing: the plan's clock starts")
     sampling = asyncio.create_task(_sample_delays(b, proxy, delays))
-    done, _ = await asyncio.wait([reading, receiving], return_when=asyncio.FIRST_COMPLETED)
-    if receiving in done:
-        reading.cancel()
-        receiving.result()  # B's error, if it failed
-        raise CallError("party B ended the call before party A finished")
-    err = (await reading).decode("utf-8", "replace")
-    await sender.wait()
-    if sender.returncode != 0 and not killed_on_purpose(sender):
-        lines = [line for line in err.strip().splitlines() if line.strip()]
-        raise CallError(f"party A failed: {lines[-1] if lines else f'exit {sender.returncode}'}")
-    say("A has finished; B plays out")
+    fault = asyncio.create_task(during(b, proxy)) if during is not None else None
     try:
+        done, _ = await asyncio.wait([reading, receiving], return_when=asyncio.FIRST_COMPLETED)
+        if receiving in done:
+            reading.cancel()
+            receiving.result()  # B's error, if it failed
+            raise CallError("party B ended the call before party A finished")
+        err = (await reading).decode("utf-8", "replace")
+        await sender.wait()
+        if sender.returncode != 0 and not killed_on_purpose(sender):
+            lines = [line for line in err.strip().splitlines() if line.strip()]
+            raise CallError(f"party A failed: {lines[-1] if lines else f'exit {sender.returncode}'}")
+        say("A has finished; B plays out")
         await receiving
+        return err
     finally:
         sampling.cancel()
+        if fault is not None and not fault.done():
+            fault.cancel()
+        await asyncio.gather(sampling, *([fault] if fault is not None else []), return_exceptions=True)
 
 
 async def _sample_delays(
