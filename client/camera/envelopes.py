@@ -20,8 +20,9 @@ A blink goes once, when the lids close, as a whole blink's envelope (as
 `BlinkGenerator`'s). So a still face costs nothing, a smile a handful of
 messages, a blink one. The 8 s round-trip script, a new expression every
 second and five blinks, with the estimator's noise on our own face, costs
-2.5 kbit/s (7.9 when every frame's change went with the last 0.6 s of
-knots): most of it is the noise of estimates that flicker around 0.2.
+2.1 kbit/s (7.9 when every frame's change went with the last 0.6 s of
+knots, 2.5 with a dead zone of 0.08): most of it is the noise of estimates
+that flicker around 0.2.
 
 What each estimate drives (`CHANNELS`): the camera never moves the jaw or
 the lips that speak (the mouth stays the FUs'): of the mouth only the

@@ -118,7 +118,7 @@ class ExpressionEstimator:
         calibration_s: float = 1.5,
         ridge: float = 2e-4,
         alpha: float = 0.5,
-        dead_zone: float = 0.08,
+        dead_zone: float = 0.15,
         ease_s: float = 0.15,
     ) -> None:
         self.basis = basis or default_basis()
