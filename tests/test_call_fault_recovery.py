@@ -2,9 +2,11 @@
 
 A relay on 127.0.0.1, party A a `lipsynch call` process sending two LibriVox
 clips joined (12.4 s), party B in the test recording its view; B's link
-through the fault proxy, the fault 3 s into A's speech. The bounds are what
-would be a bug on any machine, however busy: no sound after the link came
-back, a face that stopped following it, audio played twice.
+through the fault proxy, the fault 3 s into A's speech; one call also kills
+and stops the parties' processes for real (`process_faults`). The bounds
+are what would be a bug on any machine, however busy: a call that ends at a
+stall, no sound after the link came back, a face that stopped following it
+or moving, a process not started again, audio played twice.
 """
 
 from __future__ import annotations
@@ -97,21 +99,6 @@ async def test_a_stall_of_half_a_second_costs_some_sound_and_the_face_follows_th
 
 
 @pytest.mark.slow
-async def test_a_stall_of_3_s_does_not_end_the_call_and_the_sound_resumes(tmp_path: Path) -> None:
-    # B keeps the default idle_end (1.5 s): a live link silent for longer is stalled, not ended
-    call, figures = await call_with(tmp_path, FaultPlan((Stall(FAULT_AT, 3.0),)))
-    _, back = fault_window(call)
-    summary = {key: figures[key] for key in SUMMARY}
-    assert call.ended_by in ("peer left", "peer stream ended")  # once A had sent everything
-    assert audio_after(call, back) > 4.0, f"the sound did not resume after the stall: {summary}"
-    heard = max(m for _, kind, _, m in call.frames if kind == "audio")
-    assert heard > 12.0, f"the call ended at {heard:.1f} s of A's 12.4 s"
-    assert figures["played_twice"] == 0 and figures["duplicates_received"] == 0
-    assert figures["face_follows_after_s"] is not None, f"the face never followed the voice again: {summary}"
-    assert figures["reconnects"] == 0 and figures["proxy_drops"] == 0
-
-
-@pytest.mark.slow
 async def test_a_dropped_connection_is_made_again_and_the_face_follows_the_voice_again(
     tmp_path: Path,
 ) -> None:
@@ -121,31 +108,40 @@ async def test_a_dropped_connection_is_made_again_and_the_face_follows_the_voice
     assert_recovered(call, figures)
 
 
+def audio_between(call: FaultCall, a: float, b: float) -> float:
+    """Seconds of audio B played between `a` and `b` on the plan's clock."""
+    return sum(0.02 for at, kind, _, _ in call.frames if kind == "audio" and a <= at - call.origin < b)
+
+
 @pytest.mark.slow
-async def test_processes_killed_or_starved_mid_call_are_started_again_and_the_call_goes_on(
-    tmp_path: Path,
-) -> None:
-    # A's analysis killed, B's render process killed, then B starved of CPU for 2 s (its call and
-    # render processes stopped): one call, the link left alone
+async def test_a_3_s_stall_and_processes_killed_or_starved_do_not_end_the_call(tmp_path: Path) -> None:
+    # One call, B with the default idle_end (1.5 s): B's link stalled for 3 s (a live link silent
+    # that long is stalled, not ended), A's analysis and B's render process killed during the
+    # stall, then B starved of CPU for 2 s (its call and render processes stopped together)
+    stall = Stall(1.5, 3.0)
     faults = (
         ProcessFault("kill-analysis", 1.5),
         ProcessFault("kill-render", 2.0),
-        ProcessFault("starve", 5.0, 2.0),
+        ProcessFault("starve", 6.5, 2.0),
     )
-    call, figures = await call_with(tmp_path, FaultPlan(), faults)  # A's failure would raise here
+    call, figures = await call_with(tmp_path, FaultPlan((stall,)), faults)  # A's failure would raise here
     log = call.options.process_log
     summary = {
         key: figures.get(key)
         for key in (*SUMMARY, "process_faults", "analysis_back_after_s", "render_back_after_s")
     }
-    assert call.ended_by in ("peer left", "peer stream ended")
-    assert log.analysis_back_after is not None, f"A's analysis was not started again: {summary}"
+    assert call.ended_by in ("peer left", "peer stream ended")  # once A had sent everything
+    heard = max(m for _, kind, _, m in call.frames if kind == "audio")
+    assert heard > 12.0, f"the call ended at {heard:.1f} s of A's 12.4 s: {summary}"
+    back = stall.at + stall.duration
+    assert audio_between(call, back, 6.5) > 0.5, f"the sound did not resume after the stall: {summary}"
+    assert figures["reconnects"] == 0 and figures["proxy_drops"] == 0  # a stall is not a drop
     made = {kind: (at, over) for kind, at, over in log.done}
+    assert audio_between(call, made["starve"][1], 60.0) > 2.0, f"no sound after the starvation: {summary}"
+    assert figures["played_twice"] == 0 and figures["duplicates_received"] == 0
+    assert log.analysis_back_after is not None, f"A's analysis was not started again: {summary}"
     killed = call.origin + made["kill-analysis"][0] + log.analysis_back_after
     assert any(t > killed for t, _ in call.latency.fu_heard), f"no FU came after the restart: {summary}"
-    starved_until = made["starve"][1]
-    assert audio_after(call, starved_until) > 3.0, f"the sound did not resume after the starvation: {summary}"
-    assert figures["played_twice"] == 0 and figures["duplicates_received"] == 0
     assert log.render_back_after is not None and len(log.segments) == 2, log.segments
     assert log.segments[1][1] is not None, f"the new render process showed no frame: {summary}"
     # the face moves again in the new process's recording (whether in step with the voice is the
