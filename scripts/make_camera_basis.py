@@ -28,19 +28,21 @@ from lipsynch.client.camera.expression import (
     displacement,
 )
 from lipsynch.client.camera.tracker import FaceTracker
-from lipsynch.client.face import Camera, FaceRenderer
+from lipsynch.client.face import FaceRenderer
 from lipsynch.common.expressions import expression_pose
+from lipsynch.common.head_pose import HEAD_PITCH, HEAD_YAW
 from lipsynch.common.muscles import JAW, JAW_CLOSED, full_pose
 
 INTENSITIES = (1 / 3, 2 / 3, 1.0)
 #: The jaw's column per unit: 20 degrees past closed.
 JAW_SPAN = 20.0
-#: The view columns at full intensity: the camera turned this far (degrees; yaw, pitch).
+#: The view columns at full intensity: the head turned this far by the renderer (degrees; yaw, pitch in
+#: `common.head_pose`'s axes).
 VIEWS = {
-    "yaw_left": (12.0, 0.0),
-    "yaw_right": (-12.0, 0.0),
-    "pitch_up": (0.0, 8.0),
-    "pitch_down": (0.0, -8.0),
+    "yaw_left": (-12.0, 0.0),
+    "yaw_right": (12.0, 0.0),
+    "pitch_up": (0.0, -8.0),
+    "pitch_down": (0.0, 8.0),
 }
 
 
@@ -73,9 +75,7 @@ def main() -> int:
             for i in INTENSITIES:
                 if column in VIEWS:
                     yaw, pitch = VIEWS[column]
-                    renderer.camera = Camera(yaw_deg=yaw * i, pitch_deg=pitch * i)
-                    frame = renderer.render(full_pose({}))
-                    renderer.camera = Camera()
+                    frame = renderer.render({**full_pose({}), HEAD_YAW: yaw * i, HEAD_PITCH: pitch * i})
                 else:
                     frame = renderer.render(pose_of(column, i))
                 moved.append(displacement(track(tracker, frame), neutral))

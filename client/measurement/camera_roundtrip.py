@@ -3,10 +3,8 @@
 The script (`camera_script.json`, 240 frames) draws the default head with
 expressions one after another (blinks among them) while the head turns, and
 the camera's tracker and estimator read every frame as a call would (video
-mode, calibrated on the first 1.6 s). The head is turned by orbiting the
-renderer's camera the other way (a head seen from 10 degrees to its left is
-a head turned 10 degrees to its right, lit from another side), until the
-renderer turns the head itself.
+mode, calibrated on the first 1.6 s). The renderer turns the head by the
+script's yaw, pitch and roll (`common.head_pose`'s axes, about the neck).
 
 Figures: per expression the mean and 95th percentile of |found - drawn|
 over the frames after calibration; yaw and pitch the same in degrees; blink
@@ -27,9 +25,10 @@ import numpy as np
 from lipsynch.client.call.expression_sources import load_expression_script
 from lipsynch.client.camera.expression import EXPRESSIONS, ExpressionEstimator, Reading
 from lipsynch.client.camera.tracker import FaceTracker
-from lipsynch.client.face import Camera, FaceRenderer
+from lipsynch.client.face import FaceRenderer
 from lipsynch.common.events import ExpressionEvent
 from lipsynch.common.expressions import combine, expression_pose
+from lipsynch.common.head_pose import HEAD_PITCH, HEAD_ROLL, HEAD_YAW
 from lipsynch.common.muscles import full_pose
 
 SCRIPT = Path(__file__).with_name("camera_script.json")
@@ -41,17 +40,20 @@ class Drawn:
     weights: dict[str, float]
     yaw: float
     pitch: float
+    roll: float
 
 
-def _head(keys: list[dict[str, float]], t: float) -> tuple[float, float]:
+def _head(keys: list[dict[str, float]], t: float) -> tuple[float, float, float]:
     """The scripted head at `t` (smoothstep between keys, as `HeadScript`)."""
+    axes = ("yaw", "pitch", "roll")
     for a, b in zip(keys, keys[1:], strict=False):
         if a["t"] <= t < b["t"]:
             x = (t - a["t"]) / (b["t"] - a["t"])
             w = x * x * (3 - 2 * x)
-            return tuple(a.get(k, 0.0) + (b.get(k, 0.0) - a.get(k, 0.0)) * w for k in ("yaw", "pitch"))  # type: ignore[return-value]
+            yaw, pitch, roll = (a.get(k, 0.0) + (b.get(k, 0.0) - a.get(k, 0.0)) * w for k in axes)
+            return yaw, pitch, roll
     last = keys[-1] if t >= keys[-1]["t"] else keys[0]
-    return last.get("yaw", 0.0), last.get("pitch", 0.0)
+    return last.get("yaw", 0.0), last.get("pitch", 0.0), last.get("roll", 0.0)
 
 
 def _intensity(event: ExpressionEvent, t: float) -> float:
@@ -71,8 +73,8 @@ def drawn_frames(script: Path = SCRIPT) -> list[Drawn]:
         weights = dict.fromkeys(EXPRESSIONS, 0.0)
         for event in events:
             weights[event.name] = max(weights[event.name], _intensity(event, t))
-        yaw, pitch = _head(spec["head"], t)
-        out.append(Drawn(t, weights, yaw, pitch))
+        yaw, pitch, roll = _head(spec["head"], t)
+        out.append(Drawn(t, weights, yaw, pitch, roll))
     return out
 
 
@@ -80,9 +82,9 @@ def render(drawn: list[Drawn], width: int = 640, height: int = 480) -> list[np.n
     frames = []
     with FaceRenderer(width, height) as renderer:
         for d in drawn:
-            pose = combine({}, [expression_pose(n, v) for n, v in d.weights.items() if v > 0])
-            renderer.camera = Camera(yaw_deg=-d.yaw, pitch_deg=-d.pitch)
-            frames.append(renderer.render(full_pose(pose)))
+            pose = full_pose(combine({}, [expression_pose(n, v) for n, v in d.weights.items() if v > 0]))
+            pose.update({HEAD_YAW: d.yaw, HEAD_PITCH: d.pitch, HEAD_ROLL: d.roll})
+            frames.append(renderer.render(pose))
     return frames
 
 
@@ -138,7 +140,7 @@ def compare(drawn: list[Drawn], readings: list[Reading], calibration_s: float = 
     for axis in ("yaw", "pitch", "roll"):
         e = np.array(
             [
-                abs(getattr(readings[i].pose, axis) - (getattr(drawn[i], axis) if axis != "roll" else 0.0))
+                abs(getattr(readings[i].pose, axis) - getattr(drawn[i], axis))
                 for i in keep
                 if readings[i].pose is not None
             ]
