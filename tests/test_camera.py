@@ -22,7 +22,7 @@ from lipsynch.client.camera.envelopes import CHANNELS, CameraExpressions
 from lipsynch.client.camera.expression import EXPRESSIONS, ExpressionEstimator, Reading
 from lipsynch.client.camera.pose import head_pose
 from lipsynch.common.expressions import expression_pose
-from lipsynch.common.head_pose import head_rotation
+from lipsynch.common.head_pose import HEAD_YAW, head_rotation
 from lipsynch.common.muscles import ARTICULATORS, JAW
 
 pytestmark = pytest.mark.skipif(not camera_tracker.available(), reason="needs the camera extra")
@@ -101,7 +101,7 @@ def test_head_pose_reads_a_turned_canonical_face() -> None:
 @pytest.fixture(scope="module")
 def faces() -> dict[str, np.ndarray]:
     """The default head at 640x480: neutral, smiling, eyes shut; two heads; a black frame."""
-    from lipsynch.client.face import Camera, FaceRenderer
+    from lipsynch.client.face import FaceRenderer
     from lipsynch.common.muscles import full_pose
 
     with FaceRenderer(640, 480) as renderer:
@@ -110,8 +110,7 @@ def faces() -> dict[str, np.ndarray]:
             "smile": renderer.render(full_pose(expression_pose("smile", 0.9))),
             "blink": renderer.render(full_pose(expression_pose("blink", 1.0))),
         }
-        renderer.camera = Camera(yaw_deg=-12.0)  # the head seen turned 12 degrees to the viewer's right
-        out["turned"] = renderer.render(full_pose({}))
+        out["turned"] = renderer.render({**full_pose({}), HEAD_YAW: 12.0})  # to the viewer's right
     crop = out["neutral"][:, 160:480]
     out["two"] = np.ascontiguousarray(np.concatenate([crop, crop], axis=1))
     out["black"] = np.zeros_like(out["neutral"])
