@@ -1,7 +1,7 @@
 """The camera's figures: tracked frames a second on one core at 640x480, and the round trip.
 
     .venv/bin/python scripts/bench_camera.py [--frames 150] [--core 1] [--no-call] [--no-roundtrip]
-        [--json out.json]
+        [--photo tests/data/photos/astronaut.jpg] [--json out.json]
 
 Tracking: frames of the default head (turning, smiling, blinking) are drawn
 first, then this process is pinned to one core (`--core`; MediaPipe's own
@@ -23,6 +23,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -103,6 +104,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--core", type=int, default=max(os.sched_getaffinity(0)))
     parser.add_argument("--no-call", action="store_true", help="skip the row beside a running call")
     parser.add_argument("--no-roundtrip", action="store_true")
+    parser.add_argument(
+        "--photo",
+        default=str(REPO / "tests" / "data" / "photos" / "astronaut.jpg"),
+        help="also the round trip on a head fitted to this photo ('' for none)",
+    )
     parser.add_argument("--json", metavar="PATH")
     args = parser.parse_args(argv)
     results: dict[str, object] = {}
@@ -135,25 +141,31 @@ def main(argv: list[str] | None = None) -> int:
         os.sched_setaffinity(0, others | {args.core})
         from lipsynch.client.measurement.camera_roundtrip import run_roundtrip
 
-        rt = run_roundtrip()
-        results["roundtrip"] = rt
-        print(f"\nround trip on the default head ({rt['frames']} frames, {rt['compared']} after calibration)")
-        print(f"{'expression':>10} {'mean':>6} {'p95':>6} {'max':>6} {'drawn peak':>11} {'found peak':>11}")
-        for name, e in rt["expressions"].items():  # type: ignore[attr-defined]
-            print(
-                f"{name:>10} {e['mean']:6.3f} {e['p95']:6.3f} {e['max']:6.3f} {e['drawn_peak']:11.2f} "
-                f"{e['found_peak']:11.2f}"
-            )
-        print(f"{'head (deg)':>10} {'mean':>6} {'p95':>6} {'max':>6}")
-        for axis, e in rt["head_deg"].items():  # type: ignore[attr-defined]
-            print(f"{axis:>10} {e['mean']:6.2f} {e['p95']:6.2f} {e['max']:6.2f}")
-        b = rt["blinks"]
-        print(
-            f"blinks: {b['found']} of {b['drawn']} found (recall {b['recall']:.2f}), {b['spurious']} spurious"
-        )  # type: ignore[index]
+        heads = [("default head", None)] + (
+            [(f"head fitted to {Path(args.photo).name}", args.photo)] if args.photo else []
+        )
+        for title, photo in heads:
+            rt = run_roundtrip(photo=photo)
+            results["roundtrip" if photo is None else "roundtrip_fitted"] = rt
+            print_roundtrip(title, rt)
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
     return 0
+
+
+def print_roundtrip(title: str, rt: dict[str, Any]) -> None:
+    print(f"\nround trip on the {title} ({rt['frames']} frames, {rt['compared']} after calibration)")
+    print(f"{'expression':>10} {'mean':>6} {'p95':>6} {'max':>6} {'drawn peak':>11} {'found peak':>11}")
+    for name, e in rt["expressions"].items():
+        print(
+            f"{name:>10} {e['mean']:6.3f} {e['p95']:6.3f} {e['max']:6.3f} {e['drawn_peak']:11.2f} "
+            f"{e['found_peak']:11.2f}"
+        )
+    print(f"{'head (deg)':>10} {'mean':>6} {'p95':>6} {'max':>6}")
+    for axis, e in rt["head_deg"].items():
+        print(f"{axis:>10} {e['mean']:6.2f} {e['p95']:6.2f} {e['max']:6.2f}")
+    b = rt["blinks"]
+    print(f"blinks: {b['found']} of {b['drawn']} found (recall {b['recall']:.2f}), {b['spurious']} spurious")
 
 
 if __name__ == "__main__":

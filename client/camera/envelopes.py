@@ -51,6 +51,9 @@ CHANNELS: Mapping[str, tuple[tuple[str, float], ...]] = {
     "anger": (("CORR", 1.0),),
     "blink": (("blink", 1.0),),
 }
+#: A blink weight from which the lids count as shut (a blink is sent): the default head's blinks read
+#: 0.75-0.9, a head fitted to a photo's 0.16-0.42, and open eyes 0 (under the estimator's dead zone).
+BLINK_THRESHOLD = 0.3
 #: Sequence numbers of the camera's events (the sender renumbers each source's own).
 SEQ_BASE = 5_000_000
 
@@ -114,13 +117,13 @@ class CameraExpressions:
 
     def _blink(self, ch: _Channel, t: float, value: float) -> ExpressionEvent | None:
         """A whole blink, once, when the lids close (they open on their own at the receiver)."""
-        if self._blink_open and value >= 0.5:
+        if self._blink_open and value >= BLINK_THRESHOLD:
             self._blink_open = False
             start = max(0.0, t - 0.04)
             return ExpressionEvent(
                 ch.name, ((start, 0.0), (t, 1.0), (t + 0.05, 1.0), (t + 0.19, 0.0)), seq=ch.seq
             )
-        if value < 0.3:
+        if value < BLINK_THRESHOLD / 2:
             self._blink_open = True
         return None
 

@@ -16,7 +16,11 @@ has what a turned head leaves after the alignment (the default head seen
 
 - **Calibration**: the neutral face is the per-coordinate median over the
   first `calibration_s` seconds of frames with a face; until then every
-  weight is 0.
+  weight is 0. The head's pitch then is taken for level: a face's
+  proportions other than the default head's read as a pitch (a head fitted
+  to a photo read 7 degrees up), and a camera above the screen sees the
+  caller looking down; yaw and roll, which the face's symmetry fixes, are
+  taken as measured.
 - **Smoothing**: an exponential filter that lags one frame (alpha 1/2),
   blinks unfiltered (one lasts three or four frames); weights under
   `dead_zone` read 0.
@@ -129,6 +133,9 @@ class ExpressionEstimator:
         self.ease_s = ease_s
         self.neutral: np.ndarray | None = None
         self._calibrating: list[np.ndarray] = []
+        self._pitches: list[float] = []
+        #: the head's pitch against the default head while calibrating, taken for level (`pose`)
+        self.pitch_offset = 0.0
         self._calibration_start: float | None = None
         self._smooth = dict.fromkeys(EXPRESSIONS, 0.0)
         self._last_t: float | None = None
@@ -161,9 +168,12 @@ class ExpressionEstimator:
         pose = None
         if points is not None:
             self.faces += 1
-            pose = head_pose(points, self.basis.canonical)
+            measured = head_pose(points, self.basis.canonical)
             if self.neutral is None:
                 self._calibrate(t, points)
+                self._pitches.append(measured.pitch)
+                self.pitch_offset = float(np.median(self._pitches))
+            pose = HeadPose(measured.yaw, measured.pitch - self.pitch_offset, measured.roll)
         if points is None or self.neutral is None:
             fade = math.exp(-dt / self.ease_s) if self.ease_s > 0 else 0.0
             for name in EXPRESSIONS:

@@ -8,8 +8,11 @@ script's yaw, pitch and roll (`common.head_pose`'s axes, about the neck).
 
 Figures: per expression the mean and 95th percentile of |found - drawn|
 over the frames after calibration; yaw and pitch the same in degrees; blink
-recall, a drawn blink being found when the blink weight passes 0.5 within
-0.1 s of its peak (and precision: found blinks with no drawn one near).
+recall, a drawn blink being found when the blink weight passes the sender's
+`BLINK_THRESHOLD` within 0.1 s of its peak (and the found blinks with no
+drawn one near). The head is the default one, or one fitted to a photo
+(`--photo` of `scripts/bench_camera.py`), whose proportions the basis,
+measured on the default head, does not know.
 """
 
 from __future__ import annotations
@@ -23,9 +26,11 @@ from pathlib import Path
 import numpy as np
 
 from lipsynch.client.call.expression_sources import load_expression_script
+from lipsynch.client.camera.envelopes import BLINK_THRESHOLD
 from lipsynch.client.camera.expression import EXPRESSIONS, ExpressionEstimator, Reading
 from lipsynch.client.camera.tracker import FaceTracker
 from lipsynch.client.face import FaceRenderer
+from lipsynch.client.face.photo import OwnFace, face_from_photo
 from lipsynch.common.events import ExpressionEvent
 from lipsynch.common.expressions import combine, expression_pose
 from lipsynch.common.head_pose import HEAD_PITCH, HEAD_ROLL, HEAD_YAW
@@ -78,9 +83,12 @@ def drawn_frames(script: Path = SCRIPT) -> list[Drawn]:
     return out
 
 
-def render(drawn: list[Drawn], width: int = 640, height: int = 480) -> list[np.ndarray]:
+def render(
+    drawn: list[Drawn], width: int = 640, height: int = 480, face: OwnFace | None = None
+) -> list[np.ndarray]:
     frames = []
-    with FaceRenderer(width, height) as renderer:
+    model, texture = (face.model(), face.texture()) if face is not None else (None, None)
+    with FaceRenderer(width, height, model=model, texture=texture) as renderer:
         for d in drawn:
             pose = full_pose(combine({}, [expression_pose(n, v) for n, v in d.weights.items() if v > 0]))
             pose.update({HEAD_YAW: d.yaw, HEAD_PITCH: d.pitch, HEAD_ROLL: d.roll})
@@ -153,7 +161,7 @@ def compare(drawn: list[Drawn], readings: list[Reading], calibration_s: float = 
     out["head_deg"] = angles
     times = np.array([d.t for d in drawn])
     truth = _blinks(times, np.array([d.weights["blink"] for d in drawn]), 0.5)
-    found = _blinks(times, np.array([r.weights["blink"] for r in readings]), 0.5)
+    found = _blinks(times, np.array([r.weights["blink"] for r in readings]), BLINK_THRESHOLD)
     hits = sum(any(abs(f - t) <= 0.1 for f in found) for t in truth)
     false = sum(not any(abs(f - t) <= 0.1 for t in truth) for f in found)
     out["blinks"] = {
@@ -165,10 +173,12 @@ def compare(drawn: list[Drawn], readings: list[Reading], calibration_s: float = 
     return out
 
 
-def run_roundtrip(script: Path = SCRIPT) -> dict[str, object]:
+def run_roundtrip(script: Path = SCRIPT, photo: str | None = None) -> dict[str, object]:
+    """The figures for the default head, or for one fitted to `photo`."""
     drawn = drawn_frames(script)
     fps = float(json.loads(script.read_text())["fps"])
-    frames = render(drawn)
+    face = face_from_photo(photo) if photo is not None else None
+    frames = render(drawn, face=face)
     readings, per_frame = track(frames, fps)
     report = compare(drawn, readings)
     report["track_ms_per_frame"] = round(1000 * per_frame, 1)
