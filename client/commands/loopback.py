@@ -69,12 +69,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="no automatic blinks and brow raises from the voice",
     )
     parser.add_argument("--no-check", action="store_true", help="skip the check of call.mp4 from its pixels")
-    parser.add_argument(
+    camera = parser.add_mutually_exclusive_group()
+    camera.add_argument(
         "--video",
         type=Path,
         metavar="FILE",
         help="party A's camera: a recording (paced on A's audio) whose face gives A's expressions "
         "and head pose (needs the camera extra)",
+    )
+    camera.add_argument(
+        "--camera",
+        nargs="?",
+        const="",
+        metavar="DEVICE",
+        help="party A's camera: this device (default /dev/video0) gives A's expressions and head pose",
     )
     face = parser.add_mutually_exclusive_group()
     face.add_argument(
@@ -115,10 +123,11 @@ def run(args: argparse.Namespace) -> int:
         from lipsynch.client.face import model_file
 
         model_file.read(args.model)  # a file A could not send stops the loopback before it starts
-    if args.video is not None:
+    if args.video is not None or args.camera is not None:
         from lipsynch.client.camera import tracker
 
         tracker.require()
+    if args.video is not None:
         if not args.video.is_file():
             raise InvalidSpec(f"--video {args.video}: no such file")
     model_path = _fit_photo(args.photo, args.out) if args.photo else args.model
@@ -136,6 +145,7 @@ def run(args: argparse.Namespace) -> int:
         model_path=model_path,
         face_wait=args.face_wait,
         video=args.video,
+        camera=args.camera,
     )
     result = asyncio.run(
         run_loopback(options, progress=lambda line: print(f"loopback: {line}", file=sys.stderr, flush=True))

@@ -62,6 +62,8 @@ class LoopbackOptions:
     face_wait: float | None = None
     #: party A's camera: a recording whose face gives A's expressions and head pose
     video: Path | None = None
+    #: or a camera device ("" for the default one)
+    camera: str | None = None
 
 
 @dataclass
@@ -216,6 +218,8 @@ def sender_command(options: LoopbackOptions, url: str, token: str) -> list[str]:
         args += ["--model", str(options.model_path)]
     if options.video is not None:
         args += ["--video", str(options.video)]
+    elif options.camera is not None:
+        args += ["--camera", options.camera] if options.camera else ["--camera"]
     return args
 
 
