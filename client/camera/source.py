@@ -8,7 +8,7 @@ under a lock. The thread paces a recording on the call's media clock (a
 frame at t seconds into the video is tracked when the call's audio reaches
 t; a frame already a `late` behind is skipped, so a slow tracker follows the
 newest frames rather than falling behind; at most `MAX_FPS` frames a second
-are tracked), and stamps a live camera's frames
+are tracked, `NICE` steps below the call), and stamps a live camera's frames
 with the media time they arrive at. Any failure (no such device, busy, the
 video ends or breaks) stops the thread, is said once, and leaves the call
 going from the voice cues; the expression eases back to neutral on its own
@@ -42,13 +42,12 @@ log = logging.getLogger("lipsynch.camera")
 
 #: How far past the newest media time the clock runs on the wall clock between two audio blocks.
 CLOCK_RUN_ON = 0.1
-#: Frames tracked a second at most: a 30 fps camera's every other frame. Tracking every frame took a
-#: 2-core machine's loopback from 28.5 to 17.9 displayed frames a second (the tracker's own threads
-#: and the GIL it holds between them); a blink still spans two frames.
+#: Frames tracked a second at most: a 30 fps camera's every other frame, for half the CPU; a blink
+#: (100-150 ms) still spans two, and the round trip's blinks are all found at 15.
 MAX_FPS = 15.0
-
-
 #: How much nicer than the call the camera's thread (and the tracker's threads it starts) runs.
+#: Without it a loopback with --video on 2 cores showed 15-18 frames a second (28.5 without the
+#: camera), with it 24.7-28.1: the receiver's drawing came second to the sender's tracking.
 NICE = 10
 
 
