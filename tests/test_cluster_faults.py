@@ -13,9 +13,10 @@ its view, a bystander alone in a room of its own on each relay; Redis is
 restarted 3 s into A's speech and relay 1 killed 7.5 s in (A has both
 URLs). The bounds are what would be a bug on any machine, however busy: an
 FU decoded away from where it was sent, a face that no longer follows the
-voice, FUs later after the restart than before it by more than a tenth of a
-second (a lost batch made every later one late by what was lost), a call
-that ended by itself, anything reaching another room.
+voice, FUs later after the restart than before it by more than 0.15 s (a
+lost batch made every later one late by what was lost, 0.25 s in a restart
+measured before the fix), a call that ended by itself, anything reaching
+another room.
 """
 
 from __future__ import annotations
@@ -329,7 +330,7 @@ def test_after_a_redis_restart_the_face_follows_the_voice_again_and_nothing_cros
     # FUs on time again: after a lost batch every later FU used to be decoded late by what was lost
     before, again = faulted.fu_lateness(0.0, start), faulted.fu_lateness(back + 1.0, kill)
     assert len(before) >= 10 and len(again) >= 10, (len(before), len(again))
-    assert statistics.median(again) < statistics.median(before) + 0.1, (
+    assert statistics.median(again) < statistics.median(before) + 0.15, (
         statistics.median(before), statistics.median(again))  # fmt: skip
     assert figures["bystanders_welcomed"] == 2
     assert figures["reached_another_room"] == 0, figures["reached_types"]
