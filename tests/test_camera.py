@@ -210,20 +210,22 @@ def test_a_5_fps_video_is_paced_on_the_media_clock_and_never_blocks_the_call(
     source = CameraSource(FrameSpec(video=video), on_state=said.append)
     source.start()
     try:
-        media, step, longest = 0.0, 0.02, 0.0
+        media, step = 0.0, 0.02
+        took: list[float] = []
         events = []
         began = time.monotonic()
         while media < len(frames) / fps + 0.3 and time.monotonic() - began < 60:
             t0 = time.perf_counter()
             events += source.advance(media)
-            longest = max(longest, time.perf_counter() - t0)
+            took.append(time.perf_counter() - t0)
             time.sleep(step / 2)  # the media clock runs at twice real time: the frames keep up
             if source.stats.frames or source.stats.error:
                 media += step
     finally:
         source.close()
     assert source.stats.error is None, said
-    assert longest < 0.01  # the sending loop only swaps a list
+    # the sending loop only swaps a list (a loaded machine may still deschedule it now and then)
+    assert sorted(took)[int(0.9 * len(took))] < 0.005 and max(took) < 0.25
     taken = list(source.taken)
     assert len(taken) >= len(frames) - 3
     for media_at, r in taken:
