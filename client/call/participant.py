@@ -67,7 +67,7 @@ from .playout_loop import AudioOut, FrameSink, PlayoutLoop
 from .sender import Analysis, SenderCore
 
 if TYPE_CHECKING:
-    from lipsynch.client.camera.source import CameraSource
+    from lipsynch.client.camera.source import CameraFeed
 
 log = logging.getLogger("lipsynch.call")
 
@@ -151,7 +151,7 @@ class Participant:
         now: Callable[[], float] = time.monotonic,
         wall: Callable[[], float] = time.time,
         own_face: bytes | None = None,
-        camera: CameraSource | None = None,
+        camera: CameraFeed | None = None,
     ) -> None:
         self.options = options
         #: the caller's camera (expressions and head pose from the face; no picture is sent)

@@ -26,6 +26,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -57,6 +58,17 @@ def _lower_priority() -> None:
     if hasattr(os, "setpriority") and sys.platform.startswith("linux"):
         with contextlib.suppress(OSError):
             os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), NICE)
+
+
+class CameraFeed(Protocol):
+    """What the call drives: `CameraSource` (a thread here) and `CameraProcess` (a child process)."""
+
+    #: where each tracked frame's (media time, yaw, pitch, roll) goes (`SenderCore.head.put`)
+    on_pose: Callable[[float, float, float, float], None] | None
+
+    def start(self) -> None: ...
+    def advance(self, media_time: float) -> list[ExpressionEvent]: ...
+    def close(self, timeout: float = ...) -> None: ...
 
 
 class MediaClock:
@@ -111,6 +123,7 @@ class CameraSource:
         max_fps: float = MAX_FPS,
         now: Callable[[], float] = time.monotonic,
         on_pose: Callable[[float, float, float, float], None] | None = None,
+        clock: MediaClock | None = None,
     ) -> None:
         self.spec = spec
         self.on_state = on_state or (lambda text: None)
@@ -119,7 +132,7 @@ class CameraSource:
         self._make_tracker = tracker
         self.late = late
         self.max_fps = max_fps
-        self.clock = MediaClock(now)
+        self.clock = clock or MediaClock(now)
         self.stats = CameraStats()
         self._lock = threading.Lock()
         self._readings: list[Reading] = []
@@ -145,8 +158,16 @@ class CameraSource:
     def advance(self, media_time: float) -> list[ExpressionEvent]:
         """The call's media time is now `media_time`: the expression events the camera adds."""
         self.clock.set(media_time)
+        return self.events_for(media_time, self.drain())
+
+    def drain(self) -> list[Reading]:
+        """The readings made since the last call, oldest first."""
         with self._lock:
             readings, self._readings = self._readings, []
+        return readings
+
+    def events_for(self, media_time: float, readings: list[Reading]) -> list[ExpressionEvent]:
+        """The expression events for readings taken at `media_time`."""
         if not readings:
             return []
         self.latest = readings[-1]
@@ -164,11 +185,12 @@ class CameraSource:
         self.poses.clear()
         return out
 
-    def close(self, timeout: float = 2.0) -> None:
+    def close(self, timeout: float = 2.0, summary: bool = True) -> None:
         self._stop.set()
         self.clock.changed.set()
         if self._thread is not None:
             self._thread.join(timeout)
+        if self._thread is not None and summary:
             st = self.stats
             self.on_state(
                 f"camera: {st.tracked} frames tracked ({st.faces} with one face, {st.skipped} skipped "

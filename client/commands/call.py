@@ -50,7 +50,7 @@ if TYPE_CHECKING:  # the call's packages load only once the command runs
     from lipsynch.client.audio.blocks import AudioBlock
     from lipsynch.client.call.playout_loop import FrameSink
     from lipsynch.client.call.sender import Analysis
-    from lipsynch.client.camera.source import CameraSource
+    from lipsynch.client.camera.source import CameraFeed
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -257,7 +257,7 @@ def run(args: argparse.Namespace) -> int:
 
 def camera_source(
     device: str | None, video: Path | None, say: Callable[[str], None], sending: bool = True
-) -> CameraSource | None:
+) -> CameraFeed | None:
     """The camera's source for `--camera`/`--video`, or None; the tracker's package missing, or a
     video that is not there, stops here with one line. A camera that cannot be opened is said
     once the call runs, and the call goes on from the voice."""
@@ -265,7 +265,7 @@ def camera_source(
         return None
     from lipsynch.client.camera import tracker
     from lipsynch.client.camera.frames import FrameSpec, device_path
-    from lipsynch.client.camera.source import CameraSource
+    from lipsynch.client.camera.process import CameraProcess
 
     what = "--video" if video is not None else "--camera"
     if not sending:
@@ -275,7 +275,7 @@ def camera_source(
         raise InvalidSpec(f"--video {video}: no such file")
     spec = FrameSpec(device=None if video is not None else device_path(device), video=video)
     say(f"expressions and head pose from {spec.describe()} (landmarks only; no picture is sent)")
-    return CameraSource(spec, on_state=say)
+    return CameraProcess(spec, on_state=say)
 
 
 def _check_writable(path: Path) -> None:
