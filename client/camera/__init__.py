@@ -5,7 +5,8 @@
     pose.py        head yaw, pitch and roll: a rigid fit of the landmarks to a canonical face
     expression.py  landmarks to expression weights, against the caller's neutral face
     envelopes.py   weights over time to expression events the wire carries (change-only)
-    source.py      the thread that paces, tracks and estimates beside the call
+    source.py      the thread that paces, tracks and estimates
+    process.py     that thread in a process of its own beside the call (what the call runs)
 
 Only the weights and the pose leave this folder; the frames stay in the thread that read them.
 """
