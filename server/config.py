@@ -49,10 +49,14 @@ class ServerConfig:
     hello_timeout: float = 5.0
     #: Close a party from which nothing arrives, not even a keepalive pong, for this long.
     idle_timeout: float = 30.0
-    #: websockets keepalive: ping every interval, close when no pong within the timeout.
-    ping_interval: float | None = 10.0
-    ping_timeout: float | None = 10.0
-    close_timeout: float = 2.0
+    #: websockets keepalive: ping every interval, close when no pong within the timeout. A party that
+    #: stops answering (its host gone, no FIN reaching the relay) is closed, and its peer told, within
+    #: interval + timeout + close_timeout = 4.5 s; a link stalled for 3 s (segments lost and sent
+    #: again, a party starved of CPU) is not, with 1 s to spare. Pings: 4 small frames a second.
+    ping_interval: float | None = 0.25
+    ping_timeout: float | None = 4.0
+    #: How long a closing handshake is waited for before the connection is dropped.
+    close_timeout: float = 0.25
     send_queue_messages: int = 256
     send_queue_bytes: int = 256 * 1024
     rate_messages: float = 250.0

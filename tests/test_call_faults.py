@@ -1,6 +1,6 @@
 """Calls under faults, against a real relay on 127.0.0.1 and real `lipsynch call` processes.
 
-A peer that is killed mid-call, a relay that is killed and restarted, a
+A peer that stops answering mid-call and is killed, a relay that is killed and restarted, a
 relay that is down, a token it refuses, an audio file that cannot be read.
 """
 
@@ -60,20 +60,26 @@ async def wait_for_audio(party: Participant, packets: int, timeout: float = 20.0
 
 
 @pytest.mark.slow
-async def test_a_killed_peer_ends_the_call_cleanly() -> None:
+async def test_a_peer_that_stops_answering_is_told_within_5_s_and_the_call_ends_cleanly() -> None:
+    # A stopped (SIGSTOP) sends nothing more, not even the close of its socket, as a host gone off
+    # the network: the relay's keepalive must notice and B be told within 5 s; then A is killed
+    # (a plain kill is noticed at once, the kernel closing its socket: the bench's kill-party row)
     async with RelayServer(ServerConfig(port=0, secret=SECRET)) as server:
         token = server.token_for("r1")
         b = receiver(server.url, token)
         call = asyncio.create_task(b.run())
         a = await start_party(server.url, token)
-        await wait_for_audio(b, 30)
-        a.send_signal(signal.SIGKILL)
-        killed = asyncio.get_running_loop().time()
-        await a.wait()
-        while b.receiver.stats.peer_left is None:  # the relay sees the kernel close A's connection
-            told = asyncio.get_running_loop().time() - killed
-            assert told < 5.0, "B was not told within 5 s that A had gone"
-            await asyncio.sleep(0.01)
+        try:
+            await wait_for_audio(b, 30)
+            a.send_signal(signal.SIGSTOP)
+            stopped = asyncio.get_running_loop().time()
+            while b.receiver.stats.peer_left is None:
+                told = asyncio.get_running_loop().time() - stopped
+                assert told < 5.0, "B was not told within 5 s that A had gone"
+                await asyncio.sleep(0.01)
+        finally:
+            a.send_signal(signal.SIGKILL)
+            await a.wait()
         result = await asyncio.wait_for(call, 15)
         assert result.ended_by == "peer left"
         assert result.peer_left is not None

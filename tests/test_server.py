@@ -233,7 +233,8 @@ async def test_hundreds_of_silent_connections_time_out_while_a_call_goes_on():
 
 
 async def test_an_idle_party_is_closed():
-    async with running(idle_timeout=0.3) as server:
+    # keepalive off: a pong is a sign of life, and pings come more often than this timeout
+    async with running(idle_timeout=0.3, ping_interval=None) as server:
         a, b = await call(server, "room1")
         assert (await closed(a))[0] == close_codes.IDLE_TIMEOUT
         assert (await closed(b))[0] == close_codes.IDLE_TIMEOUT
