@@ -307,26 +307,41 @@ def faulted(shared: Cluster, tmp_path_factory: pytest.TempPathFactory) -> Cluste
     return asyncio.run(run())
 
 
+@pytest.fixture(scope="module")
+def figures(faulted: ClusterFaultCall) -> dict[str, Any]:
+    """The call's figures around the restart (the MP4 scanned once)."""
+    faulted.call.options.nominal = faulted.window(0)
+    return cluster_figures(faulted)
+
+
+def window_correlations(row: ClusterFaultCall, figures: dict[str, Any], a: float, b: float) -> list[float]:
+    """The correlations of the mouth with the sound's envelope in the 1 s windows (each at its own
+    best lag) that lie between a and b on the plan's clock, windows with speech only."""
+    call = row.call
+    assert call.t0 is not None
+    shift = call.origin - call.t0  # the plan's clock to the MP4's
+    return [c for t, c in figures["windows"] if c is not None and a + shift <= t and t + 1.0 <= b + shift]
+
+
 def audio_between(call: FaultCall, a: float, b: float) -> float:
     """Seconds of A's audio B played between `a` and `b` (the plan's clock)."""
     return sum(0.02 for at, kind, _, _ in call.frames if kind == "audio" and a <= at - call.origin < b)
 
 
 @pytest.mark.slow
-def test_after_a_redis_restart_the_face_follows_the_voice_again_and_nothing_crosses_rooms(faulted):
+def test_after_a_redis_restart_the_face_follows_the_voice_again_and_nothing_crosses_rooms(faulted, figures):
     call = faulted.call
     start, back = faulted.window(0)
     kill, _ = faulted.window(1)
-    call.options.nominal = (start, back)
-    figures = cluster_figures(faulted)
     summary = {k: figures[k] for k in ("mouth_corr_before", "mouth_corr_after", "face_follows_after_s",
                                        "late_fu_share", "longest_gap_ms", "ended_by")}  # fmt: skip
     assert faulted.faults[0].back is not None, "Redis did not come back"
     assert audio_between(call, back, kill) > 0.5 * (kill - back), summary  # the sound went on
     assert figures["played_twice"] == 0
-    # the mouth follows the sound again after the restart (a frozen face scores about 0)
+    # the mouth follows the sound again after the restart, until the kill (a frozen face scores about 0)
     assert figures["face_follows_after_s"] is not None, summary
-    assert figures["mouth_corr_after"] is not None and figures["mouth_corr_after"] > FOLLOWS, summary
+    following = window_correlations(faulted, figures, back, kill)
+    assert len(following) >= 10 and statistics.median(following) > FOLLOWS, (summary, following)
     # FUs on time again: after a lost batch every later FU used to be decoded late by what was lost
     before, again = faulted.fu_lateness(0.0, start), faulted.fu_lateness(back + 1.0, kill)
     assert len(before) >= 10 and len(again) >= 10, (len(before), len(again))
@@ -337,10 +352,14 @@ def test_after_a_redis_restart_the_face_follows_the_voice_again_and_nothing_cros
 
 
 @pytest.mark.slow
-def test_after_a_relay_is_killed_its_party_comes_back_through_the_other_and_the_call_goes_on(faulted):
+def test_after_a_relay_is_killed_its_party_comes_back_through_the_other_and_the_call_goes_on(
+    faulted, figures
+):
     call = faulted.call
     kill = faulted.faults[1]
     assert kill.back is not None, f"A never joined B again: {call.sender_stderr[-600:]}"
+    following = window_correlations(faulted, figures, kill.back, 1e9)
+    assert len(following) >= 10 and statistics.median(following) > FOLLOWS, following  # the face too
     assert call.ended_by in ("peer left", "peer stream ended")  # after A's end (B never gave up)
     # A's speech through relay 2 (what A said while it reconnected is lost: it was not sent)
     assert audio_between(call, kill.back, 1e9) > 0.5
