@@ -10,14 +10,12 @@ refused (whose face would it be?), not silently mixed.
 
 from __future__ import annotations
 
-import contextlib
-import os
-from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from lipsynch.client.face.landmarks import quiet_stderr
 from lipsynch.common.errors import DeviceError
 
 #: The package (an extra of its own, with the photo fit's) and where its model is.
@@ -53,30 +51,12 @@ class Tracked:
     points: np.ndarray | None = None
 
 
-@contextlib.contextmanager
-def _quiet_stderr() -> Iterator[None]:
-    """MediaPipe's C++ side logs its start-up to fd 2: keep a command's output to its own lines."""
-    try:
-        saved = os.dup(2)
-    except OSError:
-        yield
-        return
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, 2)
-    try:
-        yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-        os.close(devnull)
-
-
 class FaceTracker:
     """Landmarks frame after frame (video mode: each frame follows the last)."""
 
     def __init__(self, max_faces: int = 2, refine: bool = True) -> None:
         require()
-        with _quiet_stderr():
+        with quiet_stderr():
             import mediapipe as mp
 
             self._mesh: Any = mp.solutions.face_mesh.FaceMesh(

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+from collections.abc import Iterator
 from functools import lru_cache
 from typing import Any
 
@@ -91,7 +92,7 @@ def eye_centres(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 @lru_cache(maxsize=2)
 def _mesh(checker: bool) -> Any:
-    with _quiet_stderr():
+    with quiet_stderr():
         import mediapipe as mp
 
         return mp.solutions.face_mesh.FaceMesh(
@@ -100,7 +101,7 @@ def _mesh(checker: bool) -> Any:
 
 
 @contextlib.contextmanager
-def _quiet_stderr() -> Any:
+def quiet_stderr() -> Iterator[None]:
     """MediaPipe's C++ side logs its start-up to fd 2; keep a command's output to its own lines."""
     try:
         saved = os.dup(2)
@@ -132,7 +133,7 @@ def detect(rgb: np.ndarray, checker: bool = False, what: str = "the photo") -> n
         raise InvalidInput("fitting a photo needs the landmark detector: pip install 'lipsynch[photo]'")
     img = np.ascontiguousarray(np.asarray(rgb)[..., :3], dtype=np.uint8)
     h, w = img.shape[:2]
-    with _quiet_stderr():
+    with quiet_stderr():
         result = _mesh(checker).process(img)
     faces = result.multi_face_landmarks or []
     if not faces:
