@@ -12,7 +12,8 @@ from the next frame, at most `MAX_RESTARTS` times a call; the sound never
 waits for it. The new child shows the peer's face again (its bytes are
 kept and built once more) and draws at the same size; a recording goes on
 in a new file beside the first (``call.1.mp4``: the old one ends where its
-process died), its audio from its first frame.
+process died), from the death on: the sound heard while the new child
+started, over the last picture (frozen meanwhile, as on a screen).
 
 The child builds the real sink from a `SinkSpec` (an MP4 `RecordingSink`
 or a GLFW `WindowSink`) and obeys commands in order: ``prepare``,
@@ -302,10 +303,11 @@ class ProcessSink:
         self.restarts = 0
         #: every restart: (monotonic time the death was seen, time the new child was ready)
         self.restarted: list[tuple[float, float]] = []
-        #: each recording file and the monotonic time its first frame was shown (None: not yet)
+        #: each recording file and the monotonic time its start stands for (None: nothing shown yet)
         self.segments: list[tuple[Path, float | None]] = [(self.path, None)] if self.path else []
         self._first_fid = 0  # frames drawn before this, by a child that died, are not shown
-        self._segment_first: object = None  # a new recording's first frame, until another is shown
+        self._held_audio: list[bytes] = []  # heard while a new process starts (the writer thread's)
+        self._segment_t0 = 0.0
         self._segment_started = True
         self._spawn(spec)
 
@@ -375,6 +377,7 @@ class ProcessSink:
         with self._send_lock:
             self._conn.close()
             self._first_fid = self._next_id
+            self._segment_t0 = died  # the new recording starts here: its sound is held from now
             self._segment_started = False
             self._spawn(spec)
         self.prepare()
@@ -435,12 +438,14 @@ class ProcessSink:
     def show(self, frame: object) -> None:
         if isinstance(frame, int) and frame < self._first_fid:
             return  # drawn by a render process that died
-        if frame == self._segment_first:
-            # The new process's first frame stands for the slots the restart took too; in its new
-            # recording it is shown once, so that the file's frames and audio both start now.
-            return
-        self._segment_first = None
         try:
+            if not self._segment_started:
+                # A new recording: the sound heard while its process started, then this frame, which
+                # stands for the slots the restart took (the picture froze meanwhile), as a slow
+                # frame does; so its frames and its audio both start where the old one stopped.
+                for pcm in self._held_audio:
+                    self._send("audio", pcm)
+                self._held_audio = []
             self._send("show", frame)
         except RenderError:
             if not self._gone():
@@ -448,10 +453,9 @@ class ProcessSink:
             return  # the drawing thread starts a new one
         if not self._segment_started:
             self._segment_started = True
-            self._segment_first = frame
             path, _ = self.segments[-1] if self.segments else (None, None)
             if path is not None:
-                self.segments[-1] = (path, time.monotonic())
+                self.segments[-1] = (path, self._segment_t0)
         self.frames += 1
 
     def set_render_scale(self, scale: float) -> None:
@@ -482,10 +486,12 @@ class ProcessSink:
         self._send("face_data", (self._face_gen, bytes(data)))
 
     def audio(self, samples: np.ndarray) -> None:
+        pcm = np.ascontiguousarray(samples, dtype=np.int16).tobytes()
         if not self._segment_started:
-            return  # a new recording starts with its first frame
+            self._held_audio.append(pcm)  # a new process is starting: its recording gets it
+            return
         try:
-            self._send("audio", np.ascontiguousarray(samples, dtype=np.int16).tobytes())
+            self._send("audio", pcm)
         except RenderError:
             if not self._gone():
                 raise
