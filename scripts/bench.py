@@ -263,10 +263,12 @@ REGISTRY: tuple[Benchmark, ...] = (
         "bench_faults.py",
         (),
         tuple(fault_targets(list(FAULT_ROWS))),
-        "calls with a fault on the receiver's link (stalls, jitter, a bandwidth cap, a drop) or in a "
-        "party's processes (analysis or renderer killed, CPU starved, the sender killed): the sound and "
-        "the face after it",
-        wall_note="about 9 min",
+        "calls with a fault on the receiver's link (stalls, jitter, a bandwidth cap, a drop), in a "
+        "party's processes (analysis or renderer killed, CPU starved, the sender killed) or in a relay "
+        "cluster (Redis restarted or gone 10 s, a relay killed): the sound and the face after it",
+        programs=("redis-server",),
+        modules=("redis",),
+        wall_note="about 11 min",
     ),
     Benchmark(
         "cross_node_call",

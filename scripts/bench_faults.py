@@ -25,7 +25,16 @@ into A's speech (the proxy's clock starts at A's first packet):
   call and render processes stopped for 2 s, SIGSTOP then SIGCONT: a
   frozen machine), **kill-party** (A killed with SIGKILL: how long until B
   is told, "told s"). For these the fault is over when it is made (a kill)
-  or when the processes continue, so "face s" counts the restart.
+  or when the processes continue, so "face s" counts the restart;
+- made to a relay cluster for real (`client.measurement.cluster_faults`: a
+  redis-server of the row's own, two relays sharing rooms through it, A on
+  relay 1, B on relay 2): **redis-restart** (Redis stopped and started again
+  at once, empty), **redis-gone-10s** (stopped, started 10 s later),
+  **relay-kill** (relay 1 killed with SIGKILL; A, given both URLs, comes back
+  through relay 2). Counted from when Redis answered again (for the kill:
+  when B was told A had joined again, "back s" after the kill); "other
+  room" is what reached a party alone in another room on either relay, and
+  "1013" A's refusals as a party whose relay is not answering.
 
 Per row: the longest gap in the sound and the media never played (lost,
 skipped), packets played twice, underruns; when the face follows the voice
@@ -73,8 +82,13 @@ ROWS: dict[str, tuple[str, int]] = {
 }
 #: The rows whose faults are made to processes (`process_faults`), not by the proxy.
 PROCESS_ROWS = ("kill-analysis", "kill-render", "starve-2s", "kill-party")
+#: The rows made to a relay cluster (`cluster_faults`, whose rows these names are).
+CLUSTER_ROWS = ("redis-restart", "redis-gone-10s", "relay-kill")
+for _name in CLUSTER_ROWS:
+    ROWS[_name] = ("", 1)
 
 COLUMNS: list[tuple[str, str]] = [
+    ("back s", "back_after_s"),
     ("gap ms", "longest_gap_ms"),
     ("lost ms", "media_lost_ms"),
     ("face s", "face_follows_after_s"),
@@ -90,6 +104,8 @@ COLUMNS: list[tuple[str, str]] = [
     ("told s", "peer_told_after_s"),
     ("corr before", "mouth_corr_before"),
     ("after", "mouth_corr_after"),
+    ("other room", "reached_another_room"),
+    ("1013", "a_refused_1013"),
     ("load", "load_before"),
 ]
 
@@ -152,6 +168,8 @@ def targets(names: list[str]) -> list[Target]:
             Target(f"{name}: face follows the voice after", _fig(name, "face_follows_after_s"), "<=", 1, "s")
         )
         out.append(Target(f"{name}: |m2e 5 s after - before|", _m2e_back(name), "|x| <=", 20, "ms"))
+        if name in CLUSTER_ROWS:
+            out.append(Target(f"{name}: frames in another room", _fig(name, "reached_another_room"), "==", 0))
         if name == "stall-0.5":
             out.append(
                 Target(f"{name}: longest gap in the sound", _fig(name, "longest_gap_ms"), "<=", 500, "ms")
@@ -166,6 +184,13 @@ def run_row(name: str, audio: Path, out: Path, seed: int) -> dict[str, Any]:
     from lipsynch.client.measurement.fault_proxy import FaultPlan, parse_faults
     from lipsynch.client.measurement.process_faults import parse_process_faults
 
+    def say(line: str) -> None:
+        print(f"bench_faults: {name}: {line}", file=sys.stderr, flush=True)
+
+    if name in CLUSTER_ROWS:
+        from lipsynch.client.measurement.cluster_faults import run_row as run_cluster_row
+
+        return run_cluster_row(name, audio, out / name, say)
     faults, probe_every = ROWS[name]
     process = name in PROCESS_ROWS
     plan = parse_faults([faults], seed=seed) if faults and not process else FaultPlan(seed=seed)
@@ -177,10 +202,6 @@ def run_row(name: str, audio: Path, out: Path, seed: int) -> dict[str, Any]:
         probe_every=probe_every,
         process_faults=parse_process_faults(faults) if process else (),
     )
-
-    def say(line: str) -> None:
-        print(f"bench_faults: {name}: {line}", file=sys.stderr, flush=True)
-
     call = asyncio.run(run_fault_call(options, say))
     figures = fault_figures(call)
     figures["faults"] = faults
