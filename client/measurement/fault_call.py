@@ -63,6 +63,8 @@ from .process_faults import (
 )
 
 FRAME = 0.02
+#: How long A's process may take to exit once B heard the end of its stream.
+EXIT_WAIT_S = 30.0
 #: The face follows the voice again once a window's correlation reaches this, or half the level before.
 FOLLOW_FLOOR = 0.2
 WINDOW_S = 1.0
@@ -299,9 +301,19 @@ async def _drive(
     try:
         done, _ = await asyncio.wait([reading, receiving], return_when=asyncio.FIRST_COMPLETED)
         if receiving in done:
-            reading.cancel()
-            receiving.result()  # B's error, if it failed
-            raise CallError("party B ended the call before party A finished")
+            ended_by = receiving.result().ended_by  # B's error, if it failed
+            if ended_by not in ("peer left", "peer stream ended"):
+                reading.cancel()
+                raise CallError(f"party B ended the call ({ended_by}) before party A finished")
+            # B heard A's end (its stream's END, or its bye) before A's process had exited: A may
+            # still be closing its analysis and link, longer after restarts; wait for it
+            try:
+                await asyncio.wait_for(asyncio.shield(reading), EXIT_WAIT_S)
+            except TimeoutError:
+                reading.cancel()
+                raise CallError(
+                    f"party A had not exited {EXIT_WAIT_S:.0f} s after B heard its end ({ended_by})"
+                ) from None
         err = (await reading).decode("utf-8", "replace")
         await sender.wait()
         if sender.returncode != 0 and not killed_on_purpose(sender):
