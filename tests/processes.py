@@ -12,26 +12,17 @@ import os
 import selectors
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+from lipsynch.client.measurement.cluster_faults import redis_answers as redis_ping
+
 from .conftest import free_port
 
 CLI = [sys.executable, "-m", "lipsynch.client.cli"]
 SECRET = "a-cluster-test-secret-0123456789abcdef"
-
-
-def redis_ping(port: int, timeout: float = 0.5) -> bool:
-    """True when a Redis answers PING on 127.0.0.1:port."""
-    try:
-        with socket.create_connection(("127.0.0.1", port), timeout=timeout) as s:
-            s.sendall(b"PING\r\n")
-            return s.recv(16).startswith(b"+PONG")
-    except OSError:
-        return False
 
 
 class RedisProcess:

@@ -23,9 +23,7 @@ from __future__ import annotations
 
 import asyncio
 import statistics
-import wave
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import pytest
@@ -44,11 +42,10 @@ from lipsynch.common.wire import FuBatch, PeerJoined, encode, parse
 from lipsynch.server.cluster.protocol import FRAME, Claim, Forward, RedisLink
 from lipsynch.server.core import RelayCore
 
-from .conftest import LIBRIVOX
 from .processes import RedisProcess
+from .test_call_fault_recovery import joined
 from .test_cluster_core import carry, drain, join, node
 
-CLIPS = [LIBRIVOX / f"sense_and_sensibility_01_austen_64kb-{n}.wav" for n in ("0870", "0890")]
 FAULT_AT = 3.0
 #: the mouth's correlation with the sound's envelope below which the face does not follow the voice
 FOLLOWS = 0.2
@@ -278,19 +275,6 @@ async def test_an_fu_stream_across_a_redis_restart_decodes_at_its_true_times_aga
 # -- a whole call: Redis restarted 3 s into A's speech, relay 1 killed 7.5 s in ----------------------
 
 RESTART_AT, KILL_AT = 3.0, 7.5
-
-
-def joined(out: Path) -> Path:
-    frames = []
-    for path in CLIPS:
-        with wave.open(str(path), "rb") as w:
-            frames.append(w.readframes(w.getnframes()))
-    with wave.open(str(out), "wb") as w:
-        w.setnchannels(1)
-        w.setsampwidth(2)
-        w.setframerate(16000)
-        w.writeframes(b"".join(frames))
-    return out
 
 
 @pytest.fixture(scope="module")
