@@ -29,15 +29,23 @@ SAMPLE_RATE_HZ = 100.0
 
 
 def shown_trajectory(
-    events: Sequence[FuEvent], duration: float, *, fps: float = 30.0, network_delay: float = 0.02
+    events: Sequence[FuEvent],
+    duration: float,
+    *,
+    fps: float = 30.0,
+    network_delay: float = 0.02,
+    scheduler: LookAheadScheduler | None = None,
 ) -> np.ndarray:
-    """The mouth shown at 100 Hz of media time over [0, duration): shape (samples, 7)."""
+    """The mouth shown at 100 Hz of media time over [0, duration): shape (samples, 7).
+
+    `scheduler` (a fresh one) replaces the call's, e.g. one held at a fixed playout delay.
+    """
 
     def arrival(e: FuEvent) -> float:
         return (e.emitted_at if e.emitted_at is not None else e.start) + network_delay
 
     ordered = sorted(events, key=lambda e: (arrival(e), e.seq, e.revision))
-    scheduler = LookAheadScheduler(fps)
+    scheduler = scheduler or LookAheadScheduler(fps)
     count = max(1, int(math.floor(duration * SAMPLE_RATE_HZ + 1e-9)))
     out = np.empty((count, 1 + len(MOUTH_MUSCLES)))
     i = 0
