@@ -1,8 +1,9 @@
 // The peer's audio out of the speaker, and the audio clock that poses the face.
 //
-// Packets are decoded by WebCodecs' AudioDecoder as they arrive and handed to the player
-// worklet, which runs the jitter buffer on the audio thread and pulls a frame at each frame
-// instant of the context's sample clock. The worklet reports every frame it starts;
+// Packets are decoded by WebCodecs' AudioDecoder in a worker as they arrive (js/decoder_worker.js)
+// and handed from there to the player worklet, which runs the jitter buffer on the audio thread and
+// pulls a frame at each frame instant of the context's sample clock: the sound's path never waits
+// for the page's main thread. The worklet reports every frame it starts;
 // `AudioOut.mediaTime()` reads the media time at the speaker off those reports, at the
 // speaker's position that `getOutputTimestamp()` gives: the output latency is counted.
 
@@ -20,7 +21,6 @@ export class AudioOut {
     this.onStarted = null; // (report, heardWall) for every frame the speaker starts
     this.jitter = null; // the worklet's jitter buffer stats, every tenth frame
     this.stats = { frames: 0, decoded: 0, decode_errors: 0 };
-    this.pending = []; // packets in the decoder, in order
   }
 
   async start() {
@@ -30,21 +30,14 @@ export class AudioOut {
     });
     this.node.connect(this.ctx.destination);
     this.node.port.onmessage = (e) => this.started(e.data);
-    this.decoder = this.makeDecoder();
-  }
-
-  makeDecoder() {
-    const decoder = new AudioDecoder({
-      output: (data) => this.decoded(data),
-      error: (e) => {
-        this.stats.decode_errors++;
-        console.warn(`Opus decoder: ${e.message}`);
-        this.pending = [];
-        this.decoder = this.makeDecoder();
-      },
-    });
-    decoder.configure({ codec: "opus", sampleRate: 16000, numberOfChannels: 1 });
-    return decoder;
+    const channel = new MessageChannel(); // the decoder's packets go to the worklet directly
+    this.node.port.postMessage({ decoded: channel.port1 }, [channel.port1]);
+    this.decoder = new Worker(new URL("./decoder_worker.js", import.meta.url));
+    this.decoder.onmessage = (e) => {
+      Object.assign(this.stats, { decoded: e.data.decoded, decode_errors: e.data.decode_errors });
+      if (e.data.error) console.warn(`Opus decoder: ${e.data.error}`);
+    };
+    this.decoder.postMessage({ port: channel.port2, sampleRate: this.ctx.sampleRate }, [channel.port2]);
   }
 
   /** The context time at the speaker now (interpolated between render quanta). */
@@ -72,26 +65,9 @@ export class AudioOut {
     this.node.port.postMessage({ minDelay: seconds });
   }
 
-  /** A packet arrived ({seq, media_time, payload}): decode it and hand it to the jitter buffer. */
+  /** A packet arrived ({seq, media_time, payload}): to the decoder, and from there to the jitter buffer. */
   add(packet) {
-    try {
-      this.decoder.decode(new EncodedAudioChunk({ type: "key", timestamp: Math.round(packet.media_time * 1e6), data: packet.payload }));
-      this.pending.push(packet); // the decoder answers in order (its output time stamps are its own)
-    } catch (e) {
-      this.stats.decode_errors++;
-    }
-  }
-
-  decoded(data) {
-    const pcm = new Float32Array(data.numberOfFrames);
-    data.copyTo(pcm, { planeIndex: 0, format: "f32-planar" });
-    const rate = data.sampleRate;
-    const packet = this.pending.shift();
-    data.close();
-    if (!packet) return;
-    this.stats.decoded++;
-    const samples = rate === this.ctx.sampleRate ? pcm : resample(pcm, rate, this.ctx.sampleRate);
-    this.node.port.postMessage({ seq: packet.seq, media_time: packet.media_time, samples }, [samples.buffer]);
+    this.decoder.postMessage({ seq: packet.seq, media_time: packet.media_time, payload: packet.payload });
   }
 
   started(report) {
@@ -104,14 +80,4 @@ export class AudioOut {
 
   /** The media time reaching the speaker at context time `t` (default now). */
   mediaTime(t = this.now()) { return this.history.mediaTime(t); }
-}
-
-function resample(pcm, from, to) {
-  const n = Math.round(pcm.length * to / from);
-  const out = new Float32Array(n);
-  for (let i = 0; i < n; i++) {
-    const x = i * from / to, k = Math.floor(x), f = x - k;
-    out[i] = (pcm[k] ?? 0) * (1 - f) + (pcm[k + 1] ?? pcm[k] ?? 0) * f;
-  }
-  return out;
 }

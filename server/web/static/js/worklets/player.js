@@ -1,8 +1,8 @@
-// The audio output and the audio clock, on the audio thread. Decoded packets come in with
-// their sequence number and media time; the jitter buffer (the same module the golden vectors
-// check) is pulled one 20 ms frame at each absolute frame instant of the context's sample
-// clock, so nothing on the page's main thread can delay the sound. Each frame is reported
-// (kind, seq, media time, context time of its first sample): the page's audio clock is
+// The audio output and the audio clock, on the audio thread. Decoded packets come in from the
+// decoder's worker with their sequence number and media time; the jitter buffer (the same module
+// the golden vectors check) is pulled one 20 ms frame at each absolute frame instant of the
+// context's sample clock, so nothing on the page's main thread can delay the sound. Each frame is
+// reported (kind, seq, media time, context time of its first sample): the page's audio clock is
 // built from those reports, media time from the sample count.
 
 import { JitterBuffer } from "../jitter.js";
@@ -19,11 +19,16 @@ class LipsynchPlayer extends AudioWorkletProcessor {
     this.current = null;
     this.currentStart = 0;
     this.frames = 0;
+    // the page's port: the buffer's floor, and the port the decoder's worker sends the packets on
     this.port.onmessage = (e) => {
       const m = e.data;
-      if (m.minDelay !== undefined) { this.buffer.minDelay = m.minDelay; return; }
-      this.buffer.add({ seq: m.seq, media_time: m.media_time, payload: m.samples }, currentTime);
+      if (m.minDelay !== undefined) this.buffer.minDelay = m.minDelay;
+      if (m.decoded) m.decoded.onmessage = (d) => this.packet(d.data);
     };
+  }
+
+  packet(m) {
+    this.buffer.add({ seq: m.seq, media_time: m.media_time, payload: m.samples }, currentTime);
   }
 
   pull(index) {
