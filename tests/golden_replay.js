@@ -71,6 +71,8 @@ async (vectors) => {
     const frames = [];
     for (const e of j.events) {
       if (e.add) jb.add({ seq: e.add[0], media_time: e.add[1], payload: null }, e.add[2]);
+      else if (e.hold !== undefined) jb.holdStart(e.hold);
+      else if (e.release) jb.releaseStart();
       else { const f = jb.pop(e.pop); frames.push(f === null ? null : [f.kind, f.seq, f.media_time, f.underrun]); }
     }
     frames.forEach((f, i) => check("jitter.frame", f, j.frames[i]));

@@ -259,3 +259,78 @@ def test_a_hold_runs_out_at_its_limit_and_does_nothing_once_playing() -> None:
     assert len([f for f in drive.run_until(1.5) if f.advances]) == 25
     with pytest.raises(InvalidInput):
         JitterBuffer(F).hold_start(-1.0)
+
+
+def _spell_arrivals(amount: float, seconds: float = 30.0) -> list[tuple[float, AudioPacket]]:
+    """Packets 10 ms after capture (+-2 ms), delayed by up to `amount` more from 6 to 12 s, in order
+    (as over one connection)."""
+    rng = np.random.default_rng(5)
+    arrivals, last = [], 0.0
+    for k in range(int(seconds / F)):
+        at = (k + 1) * F + 0.01 + rng.uniform(0, 0.004)
+        if 6.0 <= k * F < 12.0:
+            at += rng.uniform(0, amount)
+        last = max(last, at)
+        arrivals.append((last, packet(k)))
+    return arrivals
+
+
+@pytest.mark.parametrize("amount", [0.06, 0.15])
+def test_a_spell_of_jitter_is_given_back_within_seconds_of_its_end(amount: float) -> None:
+    """The delay a spell of jitter asked for is back at its level before within 5 s of the spell's
+    end (issue "Faults a call survives"), not when the 8 s window has forgotten it (8 s, then
+    10 ms/s), and down at the target, not a frame above it at the band's edge."""
+    jb = JitterBuffer(F, min_delay=0.02, max_delay=0.3)
+    drive = Driver(jb, _spell_arrivals(amount))
+    drive.run_until(5.9)
+    before, target_before = jb.stats.current_delay, jb.target_delay
+    drive.run_until(11.9)
+    assert jb.target_delay > target_before + 0.6 * amount  # the spell was covered while it lasted
+    drive.run_until(17.0)
+    assert jb.target_delay == pytest.approx(target_before, abs=0.005)
+    assert jb.stats.current_delay <= jb.target_delay + 0.75 * F
+    assert abs(jb.stats.current_delay - before) <= F / 2
+    skipped, stretched = jb.stats.skipped, jb.stats.stretched
+    drive.run_until(30.0)
+    assert jb.stats.skipped - skipped <= 1 and jb.stats.stretched - stretched <= 1  # it stays there
+    assert jb.stats.late_drops == 0
+    played = [f.seq for f in drive.frames if f.kind == "audio"]
+    assert played == sorted(played)
+
+
+def test_a_recurring_spell_is_not_given_back() -> None:
+    """Jitter for a second every three is the network's: it stays covered between its spells."""
+    rng = np.random.default_rng(9)
+    arrivals, last = [], 0.0
+    for k in range(int(30.0 / F)):
+        at = (k + 1) * F + 0.01 + rng.uniform(0, 0.004)
+        if k * F >= 6.0 and (k * F) % 3.0 < 1.0:
+            at += rng.uniform(0, 0.1)
+        last = max(last, at)
+        arrivals.append((last, packet(k)))
+    jb = JitterBuffer(F, min_delay=0.02, max_delay=0.3)
+    drive = Driver(jb, arrivals)
+    targets = []
+    for t in np.arange(16.0, 30.0, 0.5):
+        drive.run_until(float(t))
+        targets.append(jb.target_delay)
+    assert min(targets) > 0.08
+
+
+def test_after_a_stall_the_output_catches_up_to_the_target() -> None:
+    """The link held 0.5 s of packets and then delivered them at once: the frames the output
+    stalled for are skipped, two frames in two at most, down to the target's band and no further."""
+    rng = np.random.default_rng(3)
+    arrivals = []
+    for k in range(int(30.0 / F)):
+        at = (k + 1) * F + 0.01 + rng.uniform(0, 0.004)
+        arrivals.append((10.5 if 10.0 <= at < 10.5 else at, packet(k)))
+    jb = JitterBuffer(F, min_delay=0.06, max_delay=0.4)
+    drive = Driver(jb, arrivals)
+    drive.run_until(9.9)
+    drive.run_until(12.5)
+    assert jb.stats.underruns >= 20 and jb.stats.skipped >= 20 and jb.stats.late_drops == 0
+    assert jb.target_delay - F / 4 <= jb.stats.current_delay <= jb.target_delay + 0.75 * F
+    stretched = jb.stats.stretched
+    drive.run_until(30.0)
+    assert jb.stats.stretched == stretched

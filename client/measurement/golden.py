@@ -298,6 +298,9 @@ def timeline_vectors(rng: random.Random) -> list[dict[str, Any]]:
 
 
 def jitter_vectors(rng: random.Random) -> list[dict[str, Any]]:
+    """Arrivals and pulls in, frames out: steady, drifting, lossy, an outage; then, on a random
+    source of their own (the vectors after them stay as they were), a spell of jitter that ends, a
+    start held for the peer's face and released, and a hold that runs out."""
     out = []
     for k, (jitter, drift, loss) in enumerate(
         [(0.0, 0.0, 0.0), (0.06, 0.001, 0.02), (0.15, -0.001, 0.05), (0.02, 0.0, 0.0)]
@@ -338,7 +341,50 @@ def jitter_vectors(rng: random.Random) -> list[dict[str, Any]]:
                 "stats": asdict(jb.stats),
             }
         )
+    own = random.Random(31)
+    for hold, release in ((None, None), (1.0, 0.5), (0.3, None)):
+        out.append(_jitter_held_vector(own, hold, release))
     return out
+
+
+def _jitter_held_vector(rng: random.Random, hold: float | None, release: float | None) -> dict[str, Any]:
+    """A spell of jitter from 4 to 8 s, calm around it; optionally a start held for `hold` s at
+    most and released `release` s in (or never)."""
+    jb = JitterBuffer(0.02, min_delay=0.1, max_delay=0.3)
+    offset = 2000.0 + rng.random()
+    arrivals = []
+    last = 0.0
+    for seq in range(700):
+        media = seq * 0.02
+        delay = 0.01 + rng.random() * 0.004 + (rng.random() * 0.15 if 4.0 <= media < 8.0 else 0.0)
+        last = max(last, offset + media + delay)  # in order, as over one connection
+        arrivals.append((last, seq, media))
+    events: list[dict[str, Any]] = []
+    if hold is not None:
+        jb.hold_start(hold)
+        events.append({"hold": hold})
+    frames = []
+    now = offset
+    i = 0
+    while now < offset + 14.0:
+        if release is not None and now >= offset + release and jb.held:
+            jb.release_start()
+            events.append({"release": True})
+        while i < len(arrivals) and arrivals[i][0] <= now:
+            arrival, seq, media = arrivals[i]
+            jb.add(AudioPacket(seq, media, b""), arrival)
+            events.append({"add": [seq, media, arrival]})
+            i += 1
+        frame = jb.pop(now)
+        events.append({"pop": now})
+        frames.append(None if frame is None else [frame.kind, frame.seq, frame.media_time, frame.underrun])
+        now += 0.02
+    return {
+        "options": {"min_delay": 0.1, "max_delay": 0.3},
+        "events": events,
+        "frames": frames,
+        "stats": asdict(jb.stats),
+    }
 
 
 def receiver_vectors(rng: random.Random) -> list[dict[str, Any]]:

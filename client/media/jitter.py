@@ -16,12 +16,15 @@ media_time`` (the sender's clock offset plus the network delay):
   comparable over the longer `window`.
 - **Target delay.** How far behind the base playout runs: the `quantile`
   (99 %) of the jitter over the last `window` seconds, the worst second of
-  arrivals left out (`jitter`: a one-off stall is not jitter), plus `margin`, never
+  arrivals left out (`jitter`: a one-off stall is not jitter), or, once it
+  is over, the spell of seconds of jitter around it (a network that was
+  busy for a while and is not now), plus `margin`, never
   below `min_delay` (the scheduler's look-ahead raises it through that),
   never above `max_delay`. It rises at once and falls by at most `decay`
   seconds per second (10 ms/s), so the noise of a quantile estimate does
   not turn into skips and stalls; more than `fast_above` (60 ms) above what
-  the jitter now asks for, it falls at `fast_decay` (100 ms/s), so that one
+  the jitter now asks for, or more than a frame above the floor it comes
+  down to, it falls at `fast_decay` (100 ms/s), so that one
   burst (a stalled sender, a busy network) is forgotten in seconds. Until
   `warmup` packets have been seen it is at least `initial_delay`: a handful
   of packets says little about the jitter to come.
@@ -42,6 +45,11 @@ media_time`` (the sender's clock offset plus the network delay):
   the sound for 100 ms); the band is 1.5 frames wide, more than the
   one-frame step, so the control never oscillates. This is what absorbs
   +-1000 ppm of drift (one frame every 20 s) and changes of the target.
+  A delay coming down (catching up, or a target falling fast) would stop
+  at the band's upper edge, a frame above where a delay that grew stops:
+  for `lowering` seconds after such a skip the upper edge is ``target +
+  0.75 frame``, so it comes down to the target (a frame above the lower
+  edge still: no oscillation), and a stretch ends that at once.
 - **Missing packets.** When the awaited packet is not there at its turn but
   a later one is, it is lost or later than the target allows: the frame is
   concealed (the decoder's PLC) and the packet, if it comes, is dropped as
@@ -138,6 +146,7 @@ class JitterBuffer:
         skip_spacing: int = 10,
         stretch_spacing: int = 3,
         catch_up_frames: int = 4,
+        lowering: float = 2.0,
     ) -> None:
         if not frame_duration > 0:
             raise InvalidInput(f"frame duration must be positive, got {frame_duration}")
@@ -153,6 +162,9 @@ class JitterBuffer:
         self.base_window = base_window
         self.skip_spacing = skip_spacing
         self.catch_up_frames = catch_up_frames
+        self.lowering = lowering
+        self._lowering_until = -np.inf  # after a skip, until then: skip down to the target
+        self._falling = False  # the target is coming down at `fast_decay`
         self.stretch_spacing = stretch_spacing
         self._since_stretch = stretch_spacing
         self.decay = decay
@@ -253,27 +265,60 @@ class JitterBuffer:
 
     @property
     def jitter(self) -> float:
-        """The `quantile` of the transit above the base over the window, its worst second left out.
+        """The `quantile` of the transit above the base over the window, its worst spell left out.
 
         One stall (a sender that froze, a network that held packets and then
         burst) lands in one second of arrivals: left out, it costs the packets
         it delayed once, instead of raising the delay of every packet after it
         for the whole window. Stalls that recur fall in two seconds or more
-        and are covered.
+        and are covered. A spell of jitter that lasted seconds is left out
+        the same way once it is over (`_worst_spell`), so the delay it asked
+        for is given back a second after it ends, not when the window has
+        forgotten it.
         """
         if self._target_cache is None or self._target_cache[0] != self._changes:
             value = 0.0
             if self._jitters:
                 arrivals = np.fromiter((a for a, _ in self._jitters), dtype=float)
                 values = np.fromiter((j for _, j in self._jitters), dtype=float)
-                seconds = np.floor(arrivals)
-                worst = seconds[int(np.argmax(values))]
-                rest = values[seconds != worst]
+                rest = values[~self._worst_spell(np.floor(arrivals), values)]
                 if rest.size >= 10:
                     values = rest
                 value = float(np.quantile(values, self.quantile))
             self._target_cache = (self._changes, value)
         return self._target_cache[1]
+
+    def _worst_spell(self, seconds: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """Which samples to leave out: the second of the worst one, or the spell around it, once over.
+
+        The spell is the run of consecutive seconds around the worst one whose
+        median jitter is at least half that second's, with the seconds it
+        began and ended in. It is left out once a whole second outside it
+        has passed, if even its calmest second's median stands above the
+        `quantile` of the rest: a spell of jitter, not the tail of the usual
+        one. Otherwise only the worst second is, over or not (one stall is
+        not jitter).
+        """
+        worst = seconds[int(np.argmax(values))]
+        alone: np.ndarray = seconds == worst
+        if seconds[-1] < worst + 2:  # not a whole second since it: it may go on
+            return alone
+        medians = {float(s): float(np.quantile(values[seconds == s], 0.5)) for s in np.unique(seconds)}
+        half = medians[float(worst)] / 2
+        lo = hi = float(worst)
+        while medians.get(lo - 1, -1.0) >= half:
+            lo -= 1
+        while medians.get(hi + 1, -1.0) >= half:
+            hi += 1
+        if seconds[-1] < hi + 2:
+            return alone
+        calmest = min(medians[s] for s in medians if lo <= s <= hi)
+        spell: np.ndarray = (seconds >= lo - 1) & (seconds <= hi + 1)  # and the seconds it began and ended in
+        if np.count_nonzero(~spell) < 10:
+            return alone
+        if float(np.quantile(values[~spell], self.quantile)) >= calmest:
+            return alone
+        return spell
 
     def _raw_target(self) -> float:
         floor = self._min_delay
@@ -288,10 +333,16 @@ class JitterBuffer:
 
     def _update_target(self, now: float) -> float:
         raw = self._raw_target()
+        self._falling = False
         if self._target is None or raw >= self._target or self._last_pop is None:
             self._target = raw
         else:
-            rate = self.fast_decay if self._target - raw > self.fast_above else self.decay
+            # The floor is the scheduler's look-ahead, smoothed already: when it is what the target
+            # comes down to, a frame's fall is followed as fast as a fall from far above.
+            excess = self._target - raw
+            on_floor = raw == self._min_delay and excess > self.frame_duration
+            self._falling = excess > self.fast_above or on_floor
+            rate = self.fast_decay if self._falling else self.decay
             self._target = max(raw, self._target - rate * max(0.0, now - self._last_pop))
         self._last_pop = now
         return self._target
@@ -348,13 +399,17 @@ class JitterBuffer:
             self.stats.gap_jumps += 1
         if delay < target - fd / 4 and self._since_stretch >= self.stretch_spacing:
             self._since_stretch = 0
+            self._lowering_until = -np.inf
             self.stats.stretched += 1
             return PlayoutFrame("stall", seq, self._next_media, None)
         spacing = 2 if delay > target + self.catch_up_frames * fd else self.skip_spacing
-        if delay > target + 1.25 * fd and self._since_skip >= spacing and seq + 1 in self._packets:
+        edge = 0.75 * fd if now < self._lowering_until else 1.25 * fd
+        if delay > target + edge and self._since_skip >= spacing and seq + 1 in self._packets:
             self._packets.pop(seq, None)
             self.stats.skipped += 1
             self._since_skip = 0
+            if self._falling or spacing == 2:
+                self._lowering_until = now + self.lowering
             seq += 1
             self._next_seq = seq
         packet = self._packets.pop(seq, None)
