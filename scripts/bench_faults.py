@@ -32,9 +32,13 @@ into A's speech (the proxy's clock starts at A's first packet):
   at once, empty), **redis-gone-10s** (stopped, started 10 s later),
   **relay-kill** (relay 1 killed with SIGKILL; A, given both URLs, comes back
   through relay 2). Counted from when Redis answered again (for the kill:
-  when B was told A had joined again, "back s" after the kill); "other
-  room" is what reached a party alone in another room on either relay, and
-  "1013" A's refusals as a party whose relay is not answering.
+  when B was told A had joined again, "back s" after the kill); "1013" is
+  A's refusals as a party whose relay is not answering.
+
+In every row a bystander, a party alone in another room on each relay of
+the call (`client.measurement.bystander`), is let in before the call and
+stays until it ends: "other room" is what reached it, anything but its
+welcome (the target: nothing, whatever the fault).
 
 Per row: the longest gap in the sound and the media never played (lost,
 skipped), packets played twice, underruns; when the face follows the voice
@@ -159,6 +163,7 @@ def _m2e_back(row: str) -> Callable[[Any], Any]:
 def targets(names: list[str]) -> list[Target]:
     out: list[Target] = []
     for name in names:
+        out.append(Target(f"{name}: frames in another room", _fig(name, "reached_another_room"), "==", 0))
         if name == "none":
             continue
         if name == "kill-party":  # A is gone: nothing to follow, the peer must be told
@@ -168,8 +173,6 @@ def targets(names: list[str]) -> list[Target]:
             Target(f"{name}: face follows the voice after", _fig(name, "face_follows_after_s"), "<=", 1, "s")
         )
         out.append(Target(f"{name}: |m2e 5 s after - before|", _m2e_back(name), "|x| <=", 20, "ms"))
-        if name in CLUSTER_ROWS:
-            out.append(Target(f"{name}: frames in another room", _fig(name, "reached_another_room"), "==", 0))
         if name == "stall-0.5":
             out.append(
                 Target(f"{name}: longest gap in the sound", _fig(name, "longest_gap_ms"), "<=", 500, "ms")

@@ -19,9 +19,9 @@ makes the faults it is given, each some seconds into A's speech:
 or, for the kill, when B is told that A has joined again. `run_row` runs
 one of the benchmark's `ROWS` (`none`, `redis-restart`, `redis-gone-10s`,
 `relay-kill`; the fault `FAULT_AT` s in) and returns
-`fault_call.fault_figures` with, besides: `reached_another_room`, what
-reached two bystanders, each alone in a room of its own on one relay
-(anything but its welcome: must be 0); the refusals with 1013 and 4003
+`fault_call.fault_figures` (whose `reached_another_room` is what reached
+two bystanders here, each alone in a room of its own on one relay: must be
+0) with, besides: the refusals with 1013 and 4003
 that the relays logged (A's, while it reconnected); when the fault's cause
 was gone; `fu_late_p50_*_ms`, the media time heard when each FU arrived
 minus its start, before the fault and from 1 s after `back` (an FU stream
@@ -44,14 +44,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from websockets.asyncio.client import connect
-from websockets.exceptions import ConnectionClosed
-
 from lipsynch.client.call.participant import Participant
-from lipsynch.common import wire
 from lipsynch.common.errors import CallError
 from lipsynch.common.events import FuEvent
 
+from .bystander import Bystander
 from .fault_call import ExternalRelays, FaultCall, FaultCallOptions, Progress, fault_figures, run_fault_call
 from .fault_proxy import FaultProxy
 
@@ -200,44 +197,6 @@ def cluster(folder: Path, relays: int = 2) -> Iterator[Cluster]:
 
 
 @dataclass
-class Bystander:
-    """A party alone in a room of its own: whatever reaches it but its welcome came from another room."""
-
-    url: str
-    room: str
-    token: str
-    received: list[str] = field(default_factory=list)
-    welcomed: bool = False
-
-    async def run(self) -> None:
-        try:
-            async with connect(self.url, open_timeout=10) as ws:
-                await ws.send(wire.encode(wire.Hello(self.room, self.token, "bystander")))
-                prober = asyncio.create_task(self._probe(ws))
-                try:
-                    async for data in ws:
-                        if isinstance(data, str):
-                            self.received.append("text")
-                            continue
-                        msg = wire.parse(data)
-                        if isinstance(msg, wire.Welcome) and not self.welcomed:
-                            self.welcomed = True
-                        else:
-                            self.received.append(msg.TYPE)
-                finally:
-                    prober.cancel()
-        except (ConnectionClosed, OSError):
-            pass  # its relay was killed, or the call is over
-
-    async def _probe(self, ws: Any) -> None:
-        """A probe now and then: it keeps the connection from idling out, and must reach nobody."""
-        with contextlib.suppress(ConnectionClosed):
-            for i in range(1_000_000):
-                await asyncio.sleep(2.0)
-                await ws.send(wire.encode(wire.Ping(i, {"tx": time.time()})))
-
-
-@dataclass
 class FaultTimes:
     """One fault made during the call: its kind, when it began and when its cause was gone (the
     plan's clock; `back` None: it never was)."""
@@ -317,7 +276,10 @@ async def run_cluster_call(
         first, second = c.relays
         kill = any(f.kind == "relay-kill" for f in made)
         a_servers = (first.url, second.url) if kill else (first.url,)
-        relays = ExternalRelays(("127.0.0.1", second.port), a_servers, c.token(room))
+        # a bystander alone in a room of its own on each relay (`fault_call` runs them)
+        elsewhere = tuple((r.url, f"elsewhere-{i + 1}", c.token(f"elsewhere-{i + 1}"))
+                          for i, r in enumerate(c.relays))  # fmt: skip
+        relays = ExternalRelays(("127.0.0.1", second.port), a_servers, c.token(room), elsewhere)
 
         receiver: list[Participant] = []
         arrivals: list[tuple[float, float, float]] = []
@@ -332,9 +294,6 @@ async def run_cluster_call(
             audio, out, nominal=(FAULT_AT, FAULT_AT), width=size[0], height=size[1], room=room,
             relays=relays, during=make,
         )  # fmt: skip
-        bystanders = [Bystander(r.url, f"elsewhere-{i + 1}", c.token(f"elsewhere-{i + 1}"))
-                      for i, r in enumerate(c.relays)]  # fmt: skip
-        watching = [asyncio.create_task(x.run()) for x in bystanders]
         try:
             call = await run_fault_call(options, progress)
         except CallError as exc:
@@ -343,11 +302,7 @@ async def run_cluster_call(
             b = receiver[0]  # what B's call ended on says why
             raise CallError(f"{exc} (B: {b.result.ended_by or 'failed'}; its peer: "
                             f"{b.receiver.stats.peer_left or 'there'})") from None  # fmt: skip
-        finally:
-            for task in watching:
-                task.cancel()
-            await asyncio.gather(*watching, return_exceptions=True)
-    row = ClusterFaultCall(name, call, made, bystanders, [r.log for r in c.relays], arrivals)
+    row = ClusterFaultCall(name, call, made, call.bystanders, [r.log for r in c.relays], arrivals)
     if made:  # the figures count "after" from when the fault's cause was gone
         call.options.nominal = row.window(0)
     return row
@@ -391,9 +346,6 @@ def cluster_figures(row: ClusterFaultCall, *, pixels: bool = True) -> dict[str, 
             "fu_late_p50_before_ms": _p50_ms(row.fu_lateness(0.0, start)),
             "fu_late_p50_after_ms": _p50_ms(row.fu_lateness(back + 1.0, until)),
             "row": row.name,
-            "reached_another_room": sum(len(b.received) for b in row.bystanders),
-            "reached_types": sorted({t for b in row.bystanders for t in b.received}),
-            "bystanders_welcomed": sum(b.welcomed for b in row.bystanders),
             "back_after_s": round(back - start, 2) if row.faults and row.faults[0].back is not None else None,
             # (the relays log every refusal; a client retries a full room without a word)
             "a_refused_1013": sum(_log(path).count(" closed 1013 ") for path in row.logs),

@@ -2,7 +2,8 @@
 
 As the loopback (`loopback.py`): a relay on 127.0.0.1, party A a `lipsynch
 call` process sending a file (probing every packet by default), party B in
-this process recording what it shows and plays to `call.mp4`. B's link goes
+this process recording what it shows and plays to `call.mp4`, and a
+`Bystander` alone in another room on each relay. B's link goes
 through a `FaultProxy`; the plan's clock starts when B receives A's first
 audio packet, so a fault at 6 s comes 6 s into A's speech whatever the
 start-up took. B ends the call as any participant does (A left, or A's
@@ -26,7 +27,8 @@ accepted after a drop), on the plan's clock:
 - mouth-to-ear: the p50 of the packets captured in the 5 s before `start`,
   during the fault, and from 4 to 6 s after `back`; and how long after
   `back` its p50 over 1 s of captures is back within 20 ms of the level
-  before and stays there for 2 s.
+  before and stays there for 2 s;
+- another room: what reached the bystanders (anything but their welcome).
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ from lipsynch.client.receiver.core import ReceiverCore
 from lipsynch.client.receiver.latency import LatencyLog
 from lipsynch.common.errors import CallError
 
+from .bystander import Bystander, bystander_figures
 from .fault_proxy import FaultPlan, FaultProxy, ProxyStats
 from .process_faults import (
     ProcessFault,
@@ -107,6 +110,8 @@ class ExternalRelays:
     b_upstream: tuple[str, int]
     a_servers: tuple[str, ...]
     token: str
+    #: a bystander's (relay URL, room, token) on each relay: another room, which must get nothing
+    elsewhere: tuple[tuple[str, str, str], ...] = ()
 
 
 @dataclass
@@ -158,6 +163,10 @@ class FaultCall:
     delays: list[tuple[float, float, float, float]] = field(default_factory=list)
     #: what party A wrote to its stderr (its warnings: reconnects, refusals)
     sender_stderr: str = ""
+    #: the parties alone in other rooms on the call's relays, and what reached them
+    bystanders: list[Bystander] = field(default_factory=list)
+    #: per restart of B's render process, whether its standby took over (`ProcessSink.taken_over`)
+    render_taken_over: list[bool] = field(default_factory=list)
 
 
 def sender_argv(audio: Path, url: str | Sequence[str], room: str, token: str, probe_every: int) -> list[str]:
@@ -193,7 +202,13 @@ async def _relays(options: FaultCallOptions) -> AsyncIterator[ExternalRelays]:
     from lipsynch.server.relay import RelayServer
 
     async with RelayServer(ServerConfig(host="127.0.0.1", port=0)) as server:
-        yield ExternalRelays(("127.0.0.1", server.port), (server.url,), server.token_for(options.room))
+        other = f"{options.room}-elsewhere"
+        yield ExternalRelays(
+            ("127.0.0.1", server.port),
+            (server.url,),
+            server.token_for(options.room),
+            ((server.url, other, server.token_for(other)),),
+        )
 
 
 async def run_fault_call(options: FaultCallOptions, progress: Progress | None = None) -> FaultCall:
@@ -208,7 +223,7 @@ async def run_fault_call(options: FaultCallOptions, progress: Progress | None = 
     wall_offset = time.time() - time.monotonic()
     latency = _TimedLatency()
     delays: list[tuple[float, float, float, float]] = []
-    async with _relays(options) as relays:
+    async with _relays(options) as relays, _watching(relays) as bystanders:
         token = relays.token
         async with FaultProxy(relays.b_upstream, options.plan) as proxy:
             sink = ProcessSink(
@@ -273,7 +288,27 @@ async def run_fault_call(options: FaultCallOptions, progress: Progress | None = 
         time.monotonic() - began,
         delays,
         sender_stderr,
+        bystanders,
+        list(sink.taken_over),
     )
+
+
+@contextlib.asynccontextmanager
+async def _watching(relays: ExternalRelays) -> AsyncIterator[list[Bystander]]:
+    """A bystander on each of `relays.elsewhere`, there from before the call until after it."""
+    bystanders = [Bystander(url, room, token) for url, room, token in relays.elsewhere]
+    tasks = [asyncio.create_task(b.run()) for b in bystanders]
+    deadline = time.monotonic() + 10.0
+    while not all(b.welcomed for b in bystanders) and time.monotonic() < deadline:
+        if all(t.done() for t in tasks):
+            break
+        await asyncio.sleep(0.01)  # let in before the call starts: all of it is watched
+    try:
+        yield bystanders
+    finally:
+        for task in tasks:
+            task.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
 
 
 async def _drive(
@@ -526,6 +561,7 @@ def fault_figures(call: FaultCall, *, pixels: bool = True) -> dict[str, Any]:
     }
     figures.update(delay_figures(call, start, back))
     figures.update(process_figures(call.options.process_log))
+    figures.update(bystander_figures(call.bystanders))
     if pixels:
         figures.update(face_figures(call, start, back))
     return figures
