@@ -6,17 +6,27 @@ through the fault proxy, the fault 3 s into A's speech; one call also kills
 and stops the parties' processes for real (`process_faults`). The bounds
 are what would be a bug on any machine, however busy: a call that ends at a
 stall, no sound after the link came back, a face that stopped following it
-or moving, a process not started again, audio played twice.
+or moving, a process not started again, audio played twice. One test kills
+render processes alone: each time the standby, built beforehand, takes over
+with the peer's face and draws the next frame.
 """
 
 from __future__ import annotations
 
+import os
+import queue
+import signal
+import time
 import wave
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
+from lipsynch.client.call import render_process
+from lipsynch.client.call.render_process import ProcessSink, SinkSpec
+from lipsynch.client.face import FaceRenderer
 from lipsynch.client.measurement.fault_call import (
     FaultCall,
     FaultCallOptions,
@@ -27,7 +37,7 @@ from lipsynch.client.measurement.fault_call import (
 from lipsynch.client.measurement.fault_proxy import Drop, FaultPlan, Stall
 from lipsynch.client.measurement.mouth_pixels import mouth_opening_px
 from lipsynch.client.measurement.process_faults import ProcessFault
-from lipsynch.client.measurement.sync_check import scan_mp4
+from lipsynch.client.measurement.sync_check import read_mp4, scan_mp4
 
 from .conftest import LIBRIVOX
 
@@ -143,8 +153,49 @@ async def test_a_3_s_stall_and_processes_killed_or_starved_do_not_end_the_call(t
     killed = call.origin + made["kill-analysis"][0] + log.analysis_back_after
     assert any(t > killed for t, _ in call.latency.fu_heard), f"no FU came after the restart: {summary}"
     assert log.render_back_after is not None and len(log.segments) == 2, log.segments
+    assert call.render_taken_over == [True], "the render process's standby did not take over"
     assert log.segments[1][1] is not None, f"the new render process showed no frame: {summary}"
     # the face moves again in the new process's recording (whether in step with the voice is the
     # benchmark's figure: on a machine this busy the restart alone can take most of the call)
     openings, _, _, _ = scan_mp4(log.segments[1][0], mouth_opening_px)
     assert max(openings) - min(openings) >= 3, f"the mouth did not move after the restart: {summary}"
+
+
+def test_a_killed_render_process_gives_way_to_its_standby_which_draws_the_same_face(
+    fitted_face: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Two kills: each time the standby (built beforehand, given the peer's face) draws the next frame,
+    the same picture as the process it replaces; a new standby follows each takeover."""
+    monkeypatch.setattr(render_process, "STANDBY_AFTER", 0.0)  # the next standby at once
+    answers: queue.Queue[str | None] = queue.Queue()
+    path = tmp_path / "r.mp4"
+    sink = ProcessSink(SinkSpec("recording", 320, 240, path=str(path)))
+    pose = {"jaw": 100.0}
+    try:
+        sink.prepare()
+        sink.load_face(fitted_face.data, lambda failure, seconds: answers.put(failure))
+        assert answers.get(timeout=120) is None
+        sink.show(sink.render(pose))
+        for _ in range(2):
+            deadline = time.monotonic() + 120
+            while not sink.standby_ready:  # built, and the peer's face built there too
+                assert time.monotonic() < deadline, "no standby was ready within 120 s"
+                sink.show(sink.render(pose))  # frames go on meanwhile (a new standby starts from one)
+                time.sleep(0.05)
+            standby, killed = sink.standby_pid, sink.pid
+            assert killed is not None
+            os.kill(killed, signal.SIGKILL)
+            while sink._child.alive:
+                time.sleep(0.01)
+            sink.show(sink.render(pose))  # drawn by the standby
+            assert sink.pid == standby != killed
+        sink.audio(np.zeros(1600, np.int16))  # (a recording has its sound)
+    finally:
+        sink.close()
+    assert sink.taken_over == [True, True] and len(sink.segments) == 3
+    seen = read_mp4(sink.segments[-1][0])[0][-1].astype(int)  # (the killed ones' files are cut short)
+    with FaceRenderer(320, 240) as r:
+        default = r.render(pose).astype(int)
+    with FaceRenderer(320, 240, model=fitted_face.model(), texture=fitted_face.texture()) as r:
+        own = r.render(pose).astype(int)
+    assert np.abs(seen - own).mean() + 3 < np.abs(seen - default).mean()  # the peer's face, not the default

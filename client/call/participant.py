@@ -31,6 +31,11 @@ the call shows the peer's own face. Once playout has started nothing waits
 (a peer that comes back mid-call is shown with the default head until its
 face is built); a face that cannot be built, or is not ready in time, leaves
 the default head, and the participant says so.
+
+With `self_view`, a participant that sends also shows its own face as the
+peer sees it, small in a corner of its window or recording (`SelfView`,
+fed with every FU, expression and head message as it goes, and with each
+block's capture); "self-view" from the window's key V hides and shows it.
 """
 
 from __future__ import annotations
@@ -64,6 +69,7 @@ from .face_transfer import FaceAssembler, PeerFace, load_peer_face
 from .head_pose_sender import HeadScript
 from .link import CallLink, LinkClosed
 from .playout_loop import AudioOut, FrameSink, PlayoutLoop
+from .self_view import SelfView
 from .sender import Analysis, SenderCore
 
 if TYPE_CHECKING:
@@ -104,6 +110,9 @@ class ParticipantOptions:
     probe_every: int = 5
     #: How long past its time the start of playout may wait for the peer's face (`FACE_WAIT`).
     face_wait: float = FACE_WAIT
+    #: Show this party's own face as the peer sees it, small in a corner (needs a source and a sink
+    #: that draws it: `render_process.ProcessSink`).
+    self_view: bool = False
 
 
 @dataclass
@@ -218,6 +227,12 @@ class Participant:
         self._face_tasks: set[asyncio.Task[None]] = set()
         self._face_epoch = 0  # a face started to arrive (a later one replaces the default head's return)
         self._run_started = now()
+        #: this party's own face as its peer sees it (None: no self-view)
+        self.self_view: SelfView | None = None
+        shows_self = getattr(sink, "set_self_view", None)
+        if options.self_view and source is not None and shows_self is not None:
+            view = self.self_view = SelfView(options.fps)
+            shows_self(lambda: view.pose(self.now()), own_face)
 
     def _link_state(self, state: str) -> None:
         if state == "connected" and self.link.reconnects:
@@ -229,9 +244,14 @@ class Participant:
         self.on_state(state)
 
     def press_key(self, key: str) -> None:
-        """A key of the live window (1-6, or the expression it asks for; "mute" for M); from any thread."""
+        """A key of the live window (1-6, or the expression it asks for; "mute" for M, "self-view" for
+        V); from any thread."""
         if key == "mute":
             self.toggle_mute()
+        elif key == "self-view":
+            if self.self_view is not None:
+                shown = self.self_view.toggle()
+                self.on_state("self-view shown" if shown else "self-view hidden")
         elif self._loop is not None:
             self._loop.call_soon_threadsafe(self._keys.put_nowait, key)
 
@@ -465,17 +485,19 @@ class Participant:
                 probe = sender.probe(seq, captured, sent)
                 if probe is not None:
                     await self.link.send(probe)
+                if self.self_view is not None:
+                    self.self_view.captured(block.end, self.now())
                 for msg in sender.due_expressions():
-                    await self.link.send(msg)
+                    await self._send_drawn(msg)
                 for head in sender.head_poses():  # an old peer does not know them: sent to one that does
                     if self._peer_turns_head:
-                        await self.link.send(head)
+                        await self._send_drawn(head)
                 if self.camera is not None:  # never waits: takes what the camera's thread has
                     for msg in sender.expressions(self.camera.advance(block.end)):
-                        await self.link.send(msg)
+                        await self._send_drawn(msg)
                 while not self._keys.empty():
                     for msg in sender.key(self._keys.get_nowait()):
-                        await self.link.send(msg)
+                        await self._send_drawn(msg)
                 if worker is not None:
                     await worker.put(block)
                 self.result.sent_blocks += 1
@@ -487,8 +509,14 @@ class Participant:
                 await fu_task
         if fu_task is None:  # no analysis: the end of the stream goes all the same (a rest)
             for msg in sender.close_stream():
-                await self.link.send(msg)
+                await self._send_drawn(msg)
         self._sending_done.set()
+
+    async def _send_drawn(self, msg: wire.Message) -> None:
+        """Send a message the peer's face is drawn from; the self-view reads it as the peer does."""
+        await self.link.send(msg)
+        if self.self_view is not None:
+            self.self_view.sent(msg, self.now())
 
     def _start_analysis(self) -> Analysis | None:
         return self.analysis_factory() if self.analysis_factory is not None else None
@@ -520,12 +548,12 @@ class Participant:
             batch = [e for e in pending if self._sends_block(e.start)]  # none while muted
             pending.clear()
             for msg in self.sender.fus(batch):
-                await self.link.send(msg)
+                await self._send_drawn(msg)
             if reader.done() and not pending:
                 reader.result()
                 break
         for msg in self.sender.close_stream():
-            await self.link.send(msg)
+            await self._send_drawn(msg)
 
     async def _end_watch(self) -> None:
         """Set `_stop` once both halves are done (see the module docstring)."""

@@ -7,13 +7,18 @@ render thread overshot by 5 ms at the median and 23 ms at p95, which the
 jitter buffer saw as network jitter and answered with more delay. In a
 child process the renderer shares nothing with the call but a pipe.
 
-A child that dies (killed, a crash in the GL driver) is started again
-from the next frame, at most `MAX_RESTARTS` times a call; the sound never
-waits for it. The new child shows the peer's face again (its bytes are
-kept and built once more) and draws at the same size; a recording goes on
-in a new file beside the first (``call.1.mp4``: the old one ends where its
-process died), from the death on: the sound heard while the new child
-started, over the last picture (frozen meanwhile, as on a screen).
+A child that dies (killed, a crash in the GL driver) is replaced from the
+next frame, at most `MAX_RESTARTS` times a call; the sound never waits for
+it. The replacement is a standby: a second child started with the first,
+which builds what it draws with (imports, the default head, its GL context
+or a hidden window, a first frame) and then idles, given the peer's face,
+the drawing's size and the mark as they change; taking over costs it only
+its sink (``activate``). A new standby is started `STANDBY_AFTER` seconds
+after a takeover; with none left, a child is started from nothing, as
+before (1.3-4 s on two busy cores, the face frozen meanwhile). A recording
+goes on in a new file beside the first (``call.1.mp4``: the old one ends
+where its process died), from the death on: the sound heard while the new
+child took over, over the last picture (frozen meanwhile, as on a screen).
 
 The child builds the real sink from a `SinkSpec` (an MP4 `RecordingSink`
 or a GLFW `WindowSink`) and obeys commands in order: ``prepare``,
@@ -23,8 +28,11 @@ earlier), ``audio`` (heard PCM, for the recording), ``face_data`` (the
 peer's `.face` bytes: built here, beside the drawing, and shown from the
 frame after; answered with ``face_ready``), ``face`` (a built face, or None:
 the default head), ``scale`` (the drawing's size), ``mark`` (a mark about the
-peer, "microphone muted": a window's title shows it), ``close``. A window's
-keys and its close button travel back as messages. The parent's
+peer, "microphone muted": a window's title shows it), ``own_face`` (the
+caller's own `.face` bytes, for the self-view: an inset drawn in the pose
+each ``render`` carries beside the peer's, `face.inset`), ``activate`` (a
+standby takes over), ``close``. A window's keys and its close button travel
+back as messages. The parent's
 `ProcessSink` has the `FrameSink` interface, so the playout is unchanged.
 
 Why the peer's face is built here: this process has already built the
@@ -44,6 +52,7 @@ import multiprocessing
 import os
 import queue
 import signal
+import sys
 import threading
 import time
 from collections import OrderedDict
@@ -73,6 +82,18 @@ MAX_RESTARTS = 3
 #: analysis's one heavy burst) ran at +10; a machine too slow for 30 fps shows
 #: fewer frames (`receiver.pacing`).
 NICE_STEPS = 0
+#: The nice steps of the numpy work of a standby started mid-call (its thread only, on Linux): idle
+#: CPU, never the call's. The first standby, started with the sink and built while the call begins,
+#: is not niced: on two cores at load 6, niced, it was not ready 10 s later, when the first process
+#: was killed.
+STANDBY_NICE = 10
+#: Seconds after a standby took over before the next is started: the restart's first seconds are
+#: the drawing's, and the call's, to catch up in.
+STANDBY_AFTER = 2.0
+#: New poses a second for the self-view's inset (between them it is copied as last drawn): a new one
+#: costs 12-18 ms of one core (the mesh's vertices at any size), a copy next to nothing; the page
+#: draws at most 12.
+INSET_RATE = 12.0
 
 
 @dataclass(frozen=True)
@@ -87,23 +108,78 @@ class SinkSpec:
     title: str = "lipsynch"
 
 
-def _build(spec: SinkSpec, send: Callable[[tuple[str, Any]], None]) -> Any:
+def _build(spec: SinkSpec, send: Callable[[tuple[str, Any]], None], built: Any = None) -> Any:
+    """The sink `spec` asks for, around `built` (a standby's renderer or hidden window) if given."""
     from .sinks import RecordingSink, WindowSink
 
     if spec.kind == "recording":
         assert spec.path is not None
-        return RecordingSink(spec.path, width=spec.width, height=spec.height, fps=spec.fps)
+        return RecordingSink(spec.path, width=spec.width, height=spec.height, fps=spec.fps, renderer=built)
     return WindowSink(
         width=spec.width,
         height=spec.height,
         title=spec.title,
         on_key=lambda key: send(("key", key)),
         on_close=lambda: send(("closed", None)),
+        window=built,
     )
+
+
+def _nice_this_thread(nice: int) -> None:
+    """`nice` steps down for the calling thread alone (Linux's nice is per thread; elsewhere it would
+    be the whole process's, so nothing is done there)."""
+    if nice and sys.platform == "linux":
+        with contextlib.suppress(OSError):
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
+
+
+def _warm_caches(kind: str, nice: int) -> None:
+    """The numpy half of a standby's start (the default head's mesh, muscle fields and painted atlas,
+    the encoder's imports), `nice` steps down for this thread only: the drawing beside it, and the
+    call, keep the CPU they need; the thread ends with it, the process keeps its priority."""
+    _nice_this_thread(nice)
+    from lipsynch.client.face.model import FaceModel
+    from lipsynch.client.face.texture import face_texture
+
+    if kind == "recording":
+        from lipsynch.client.video import Mp4Writer  # noqa: F401 - imported ahead
+    FaceModel()
+    face_texture()
+
+
+def _warm_face_builds() -> None:
+    """What a peer's face is built from, once a standby is ready (a head start, `STANDBY_NICE`)."""
+    _nice_this_thread(STANDBY_NICE)
+    _FaceBuilds.warm()
+
+
+def _warm(spec: SinkSpec, nice: int) -> Any:
+    """What a standby draws with once it takes over, built now: a headless renderer that has drawn
+    once, or a hidden window. The GL part is made in this (the drawing) thread, as it must be."""
+    warming = threading.Thread(target=_warm_caches, args=(spec.kind, nice), name="lipsynch-warm", daemon=True)
+    warming.start()
+    warming.join()
+    if spec.kind == "recording":
+        from lipsynch.client.face.renderer import FaceRenderer
+
+        renderer = FaceRenderer(spec.width, spec.height, backend="headless")
+        renderer.render({}, stretch=False)
+        renderer.render({"jaw": 100.0}, stretch=False)  # a mouth moved once: what deforming first builds
+        return renderer
+    from lipsynch.client.face.window import FaceWindow
+
+    return FaceWindow(spec.width, spec.height, title=spec.title, visible=False)
 
 
 def _same_pose(a: Pose | None, b: Pose) -> bool:
     return a is not None and a.keys() == b.keys() and all(abs(a[k] - b[k]) < 1e-4 for k in b)
+
+
+def _same_poses(a: tuple[Pose, Pose | None], b: tuple[Pose, Pose | None]) -> bool:
+    """The same face and the same inset (both without one, or both in the same pose)."""
+    if (a[1] is None) != (b[1] is None):
+        return False
+    return _same_pose(a[0], b[0]) and (b[1] is None or _same_pose(a[1], b[1]))
 
 
 #: OpenBLAS threads in the child. Its numpy work is small (a fitted face's 113-point warp, the
@@ -166,7 +242,7 @@ class _FaceBuilds:
         return self.wanted is not None
 
 
-def _child(conn: Connection, spec: SinkSpec) -> None:
+def _child(conn: Connection, spec: SinkSpec, standby: bool = False, nice: int = 0) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     # One llvmpipe thread: measured 15 ms of one core a frame at 640x480, against 13 ms of wall
     # time on two; in a call the other core is the peer's, the analysis's and the encoder's.
@@ -176,9 +252,13 @@ def _child(conn: Connection, spec: SinkSpec) -> None:
             os.nice(NICE_STEPS)
         except OSError:
             pass
+    from .sinks import set_own_face, set_peer_face
+
     frames: OrderedDict[int, object] = OrderedDict()
     sink: Any = None
-    last: tuple[Pose, object] | None = None
+    warm: Any = None  # a standby's renderer or hidden window, until it takes over
+    held: dict[str, Any] = {}  # the scale and mark a standby was given, for its sink
+    last: tuple[tuple[Pose, Pose | None], object] | None = None
     # Encoding (libx264 releases the GIL) runs beside the drawing, on the other core.
     writes: queue.Queue[tuple[Callable[[Any], None], object] | None] = queue.Queue()
     failed: list[BaseException] = []
@@ -194,6 +274,30 @@ def _child(conn: Connection, spec: SinkSpec) -> None:
     writer = threading.Thread(target=write, name="lipsynch-encode", daemon=True)
     writer.start()
     builds = _FaceBuilds()
+    own = _FaceBuilds()  # the caller's own face, for the self-view inset
+
+    def show_face(face: Any) -> None:
+        if sink is not None:
+            sink.set_face(face)
+        else:  # a standby: on what it will draw with, so that taking over costs nothing
+            set_peer_face(warm, face)
+
+    def show_own() -> None:
+        nonlocal last
+        try:
+            gen, result, _ = own.done.get_nowait()
+        except queue.Empty:
+            return
+        if gen != own.wanted:
+            return
+        own.wanted = None
+        if isinstance(result, str):  # the inset keeps the default head
+            conn.send(("own_face_failed", result.replace("the peer's", "your own")))
+        elif sink is not None:
+            sink.set_own_face(result)
+        else:
+            set_own_face(warm, result)  # type: ignore[arg-type]  # a built PeerFace (not a str)
+        last = None
 
     def built() -> None:
         """Show a face the thread has built (if it is still the one wanted), between two frames."""
@@ -209,26 +313,34 @@ def _child(conn: Connection, spec: SinkSpec) -> None:
             if isinstance(result, str):
                 conn.send(("face_ready", (gen, result, seconds)))
                 continue
-            sink.set_face(result)
-            sink.prepare()  # the face's GL objects made now, not in the next frame's time
+            show_face(result)
+            if sink is not None:
+                sink.prepare()  # the face's GL objects made now, not in the next frame's time
             last = None
             conn.send(("face_ready", (gen, None, seconds)))
 
     try:
-        sink = _build(spec, conn.send)
+        if standby:
+            warm = _warm(spec, nice)
+            conn.send(("standby_ready", None))
+            threading.Thread(target=_warm_face_builds, name="lipsynch-warm", daemon=True).start()
+        else:
+            sink = _build(spec, conn.send)
         while True:
-            if builds.pending:
+            if builds.pending or own.pending:
                 while not conn.poll(0.01):
                     built()
+                    show_own()
                 built()
+                show_own()
             op, arg = conn.recv()
             if op == "render":
-                fid, pose = arg
-                if spec.kind == "recording" and last is not None and _same_pose(last[0], pose):
+                fid, pose, inset = arg
+                if spec.kind == "recording" and last is not None and _same_poses(last[0], (pose, inset)):
                     frames[fid] = last[1]  # a still face (a pause) is the same picture: not drawn again
                 else:
-                    frames[fid] = sink.render(pose)
-                    last = (pose, frames[fid])
+                    frames[fid] = sink.render(pose, inset) if inset is not None else sink.render(pose)
+                    last = ((pose, inset), frames[fid])
                 while len(frames) > KEEP_FRAMES:
                     frames.popitem(last=False)
                 conn.send(("rendered", fid))
@@ -237,16 +349,31 @@ def _child(conn: Connection, spec: SinkSpec) -> None:
             elif op == "audio":
                 writes.put((sink.audio, np.frombuffer(arg, dtype=np.int16)))
             elif op == "mark":  # a mark about the peer: a window shows it in its title
-                if hasattr(sink, "set_mark"):
+                if sink is None:
+                    held["mark"] = arg
+                elif hasattr(sink, "set_mark"):
                     sink.set_mark(arg)
             elif op == "scale":  # draw at this share of each side from the next frame
-                sink.set_render_scale(arg)
+                if sink is None:
+                    held["scale"] = arg
+                else:
+                    sink.set_render_scale(arg)
             elif op == "face_data":  # the peer's .face bytes: built beside the drawing
                 builds.start(*arg)
+            elif op == "own_face":  # the caller's own .face bytes, for the self-view: the same way
+                own.start(*arg)
             elif op == "face":  # the peer's own face (or None: the default head), from the next frame
                 builds.wanted = None
-                sink.set_face(arg)
+                show_face(arg)
                 last = None
+            elif op == "activate":  # a standby takes over: its sink, around what it built
+                spec, warm, sink = arg, None, _build(arg, conn.send, warm)
+                if "scale" in held:
+                    sink.set_render_scale(held["scale"])
+                if held.get("mark") is not None and hasattr(sink, "set_mark"):
+                    sink.set_mark(held["mark"])
+                sink.prepare()
+                conn.send(("prepared", None))
             elif op == "prepare":
                 sink.prepare()
                 builds.warm()
@@ -256,7 +383,8 @@ def _child(conn: Connection, spec: SinkSpec) -> None:
                 writer.join()
                 if failed:
                     raise failed[0]
-                sink.close()
+                if sink is not None:
+                    sink.close()
                 sink = None
                 conn.send(("closed_ok", None))
                 return
@@ -268,15 +396,87 @@ def _child(conn: Connection, spec: SinkSpec) -> None:
         except (OSError, ValueError):
             pass
     finally:
-        if sink is not None:
-            try:
-                sink.close()
-            except Exception:  # noqa: BLE001 - closing after a failure: the first error is the one reported
-                pass
+        for left in (sink, warm):
+            if left is not None:
+                try:
+                    left.close()
+                except Exception:  # noqa: BLE001 - closing after a failure: the first error is the one reported
+                    pass
+
+
+#: What a standby has been given: (scale, mark, the peer's face as sent, the caller's own face).
+_Given = tuple[float, str | None, tuple[str, object] | None, bytes | None]
+
+
+class _RenderChild:
+    """One render process as the parent holds it: its pipe, and a thread reading its replies."""
+
+    def __init__(
+        self,
+        spec: SinkSpec,
+        standby: bool,
+        on_message: Callable[[_RenderChild, str, Any], bool],
+        nice: int = 0,
+    ) -> None:
+        ctx = multiprocessing.get_context("spawn")
+        self.conn, child_conn = ctx.Pipe()
+        self.process = ctx.Process(
+            target=_child, args=(child_conn, spec, standby, nice), name="lipsynch-render", daemon=True
+        )
+        with _blas_threads_for_the_child():
+            self.process.start()
+        child_conn.close()
+        self.standby = standby
+        self.started = time.monotonic()
+        #: a standby has built what it draws with and reads its pipe (at `ready_at`, monotonic)
+        self.ready = threading.Event()
+        self.ready_at: float | None = None
+        self.replies: queue.Queue[tuple[str, Any]] = queue.Queue()
+        #: what a standby has been given: (scale, mark, the `_face_sent` entry, the caller's own face)
+        self.given: _Given = (1.0, None, None, None)
+        #: the build of the peer's face it was given (its number), and whether it is done
+        self.face_gen: int | None = None
+        self.face_built = True
+        self._on_message = on_message
+        threading.Thread(target=self._read, name="lipsynch-render-out", daemon=True).start()
+
+    def _read(self) -> None:
+        try:
+            while True:
+                kind, arg = self.conn.recv()
+                if kind == "standby_ready":
+                    self.ready_at = time.monotonic()
+                    self.ready.set()
+                elif not self._on_message(self, kind, arg):
+                    self.replies.put((kind, arg))
+        except (EOFError, OSError):
+            self.process.join(1.0)
+            self.replies.put(("error", f"the render process exited (code {self.process.exitcode})"))
+
+    @property
+    def alive(self) -> bool:
+        return self.process.is_alive()
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """End a process that has nothing to flush (a standby): asked to close, then terminated."""
+        with contextlib.suppress(OSError, ValueError):
+            self.conn.send(("close", None))
+        self.process.join(timeout)
+        if self.process.is_alive():
+            self.process.terminate()
+            self.process.join(2.0)
+        self.conn.close()
 
 
 class ProcessSink:
-    """A `FrameSink` whose drawing, encoding and window live in a child process."""
+    """A `FrameSink` whose drawing, encoding and window live in a child process.
+
+    With `standby` (the default) a second process is kept built and idle beside it (`STANDBY_NICE`
+    for its numpy work, nothing drawn), given the peer's face, the scale and the mark as they
+    change; when the first dies it takes over between two frames, and a new standby is started
+    `STANDBY_AFTER` seconds later. Measured on two busy cores, a process started from nothing took
+    1.3-4 s to draw (1.4-4 s of it the default head's mesh, fields, atlas and GL objects).
+    """
 
     def __init__(
         self,
@@ -284,6 +484,7 @@ class ProcessSink:
         *,
         on_key: Callable[[str], None] | None = None,
         on_close: Callable[[], None] | None = None,
+        standby: bool = True,
     ) -> None:
         self.spec = spec
         self.shows_at_slot = spec.kind == "recording"
@@ -300,72 +501,166 @@ class ProcessSink:
         self._face_sent: tuple[str, object] | None = None
         self._scale = 1.0
         self._mark: str | None = None
+        #: the self-view: the inset's pose now (None: hidden), and the caller's own `.face` bytes
+        self._inset_pose: Callable[[], Pose | None] | None = None
+        self._inset_last: tuple[float, Pose | None] = (-1e9, None)  # (when asked, the pose then)
+        self._own_face: bytes | None = None
         self.restarts = 0
         #: every restart: (monotonic time the death was seen, time the new child was ready)
         self.restarted: list[tuple[float, float]] = []
+        #: per restart, whether a standby took over (False: a process was started from nothing)
+        self.taken_over: list[bool] = []
         #: each recording file and the monotonic time its start stands for (None: nothing shown yet)
         self.segments: list[tuple[Path, float | None]] = [(self.path, None)] if self.path else []
         self._first_fid = 0  # frames drawn before this, by a child that died, are not shown
         self._held_audio: list[bytes] = []  # heard while a new process starts (the writer thread's)
         self._segment_t0 = 0.0
         self._segment_started = True
-        self._spawn(spec)
-
-    def _spawn(self, spec: SinkSpec) -> None:
-        ctx = multiprocessing.get_context("spawn")
-        self._conn, child_conn = ctx.Pipe()
-        self._process = ctx.Process(
-            target=_child, args=(child_conn, spec), name="lipsynch-render", daemon=True
-        )
-        with _blas_threads_for_the_child():
-            self._process.start()
-        child_conn.close()
-        self._replies: queue.Queue[tuple[str, Any]] = queue.Queue()
-        self._reader = threading.Thread(
-            target=self._read,
-            args=(self._conn, self._replies, self._process),
-            name="lipsynch-render-out",
-            daemon=True,
-        )
-        self._reader.start()
+        self._use_standby = standby
+        self._standby: _RenderChild | None = None
+        self._standby_due: float | None = None  # when to start a standby (None: not now)
+        self._child = _RenderChild(spec, False, self._message)
+        if standby:  # the first one beside it from the start: the time a call takes to begin is its
+            self._standby = _RenderChild(spec, True, self._message)
 
     @property
     def pid(self) -> int | None:
         """The render process's id (a new one after a restart)."""
-        return self._process.pid
+        return self._child.process.pid
 
-    def _read(self, conn: Connection, replies: queue.Queue[tuple[str, Any]], process: Any) -> None:
-        try:
-            while True:
-                kind, arg = conn.recv()
-                if kind == "key":
-                    self.on_key(arg)
-                elif kind == "closed":
-                    self.on_close()
-                elif kind == "face_ready":
-                    gen, failure, seconds = arg
-                    done = self._face_done.pop(gen, None)
-                    if done is not None:
-                        done(failure, seconds)
-                else:
-                    replies.put((kind, arg))
-        except (EOFError, OSError):
-            process.join(1.0)
-            replies.put(("error", f"the render process exited (code {process.exitcode})"))
+    @property
+    def standby_pid(self) -> int | None:
+        """The standby's process id (None: there is none now)."""
+        return self._standby.process.pid if self._standby is not None else None
+
+    @property
+    def standby_ready(self) -> bool:
+        """Whether a standby is ready to take over with what is drawn now (the peer's face built)."""
+        standby = self._standby
+        return (
+            standby is not None
+            and standby.ready.is_set()
+            and standby.given[2] is self._face_sent
+            and standby.face_built
+        )
+
+    @property
+    def pids(self) -> list[int]:
+        """Every render process of this sink: the one drawing and its standby."""
+        children = [self._child, *([self._standby] if self._standby is not None else [])]
+        return [c.process.pid for c in children if c.process.pid is not None]
+
+    def _message(self, child: _RenderChild, kind: str, arg: Any) -> bool:
+        """A message of a child that is not a reply: a key, the window closed, a face shown."""
+        if kind == "key":
+            self.on_key(arg)
+        elif kind == "closed":
+            self.on_close()
+        elif kind == "own_face_failed":
+            log.warning("%s; the self-view shows the default head", arg)
+        elif kind == "face_ready":
+            gen, failure, seconds = arg
+            if gen == child.face_gen:
+                child.face_built = True
+            done = self._face_done.pop(gen, None)  # (a standby's builds are nobody's to wait for)
+            if done is not None:
+                done(failure, seconds)
+        else:
+            return False
+        return True
 
     def _gone(self) -> bool:
-        return not self._closed and not self._process.is_alive()
+        return not self._closed and not self._child.alive
+
+    def _send(self, op: str, arg: object) -> None:
+        try:
+            with self._send_lock:
+                self._child.conn.send((op, arg))
+        except (OSError, ValueError) as exc:
+            raise RenderError(f"the render process is gone ({exc})") from None
+
+    def _wait(self, expected: str, timeout: float | None = None) -> Any:
+        replies = self._child.replies
+        try:
+            kind, arg = replies.get(timeout=timeout)
+        except queue.Empty:
+            raise RenderError(f"the render process did not answer within {timeout:.0f} s") from None
+        if kind == "error":
+            replies.put((kind, arg))  # every later call fails the same way
+            raise RenderError(f"rendering failed: {arg}")
+        if kind != expected:
+            raise RenderError(f"the render process answered {kind!r}, expected {expected!r}")
+        return arg
+
+    # -- the standby ---------------------------------------------------------------------------
+
+    def _standby_work(self) -> None:
+        """In the GL thread, between two frames: start a standby when one is due, and give a ready
+        one what changed (a face only once no build is waited for: two at once would share the CPU)."""
+        if self._standby is None:
+            if self._standby_due is not None and time.monotonic() >= self._standby_due:
+                self._standby_due = None
+                self._standby = _RenderChild(self.spec, True, self._message, STANDBY_NICE)
+            return
+        standby = self._standby
+        if not standby.ready.is_set():
+            if not standby.alive:  # it failed to start: no standby this call (a restart starts cold)
+                self._standby = None
+                standby.stop(0.0)
+            return
+        self._give(standby)
+
+    def _give(self, standby: _RenderChild) -> None:
+        """Send a ready standby the scale, the mark and the peer's face it has not been given."""
+        scale, mark, face, own = standby.given
+        face_now = face if self._face_done else self._face_sent
+        if (scale, mark, own) == (self._scale, self._mark, self._own_face) and face_now is face:
+            return  # (a face: the same one)
+        try:
+            with self._send_lock:
+                if scale != self._scale:
+                    standby.conn.send(("scale", self._scale))
+                if mark != self._mark:
+                    standby.conn.send(("mark", self._mark))
+                if face_now is not face and face_now is not None:
+                    op, arg = face_now
+                    built = op != "face_data"  # (a built face is shown from the next frame)
+                    if not built:
+                        self._face_gen += 1
+                        arg = (-self._face_gen, arg)  # a build nobody waits for
+                    standby.face_gen, standby.face_built = None if built else -self._face_gen, built
+                    standby.conn.send((op, arg))
+                if own is not self._own_face and self._own_face is not None:
+                    self._face_gen += 1
+                    standby.conn.send(("own_face", (self._face_gen, self._own_face)))
+        except (OSError, ValueError):
+            return  # it died: seen at the next frame
+        standby.given = (self._scale, self._mark, face_now, self._own_face)
+
+    # -- a restart -----------------------------------------------------------------------------
 
     def _restart(self) -> None:
-        """Start a new child in place of one that died (in the GL thread, between two frames)."""
-        code = self._process.exitcode
+        """Put a new child in place of one that died (in the GL thread, between two frames): the
+        standby, or one started from nothing."""
+        code = self._child.process.exitcode
         if self.restarts >= MAX_RESTARTS:
             raise RenderError(f"the render process exited (code {code}), {self.restarts} restarts already")
         self.restarts += 1
         died = time.monotonic()
+        standby = self._standby
+        self._standby = None
+        if standby is not None and not (standby.alive and standby.ready.wait(START_TIMEOUT)):
+            standby.stop(0.0)
+            standby = None
+        how = "starting it again"
+        if standby is not None:
+            assert standby.ready_at is not None
+            how = f"its standby takes over (ready {standby.ready_at - standby.started:.1f} s after its start"
+            how += f", {standby.ready_at - died:.2f} s after the death)" if standby.ready_at > died else ")"
         log.warning(
-            "the render process exited (code %s); starting it again (restart %d of %d)",
+            "the render process exited (code %s); %s (restart %d of %d)",
             code,
+            how,
             self.restarts,
             MAX_RESTARTS,
         )
@@ -375,43 +670,48 @@ class ProcessSink:
             spec = dataclasses.replace(spec, path=str(path))
             self.segments.append((path, None))
         with self._send_lock:
-            self._conn.close()
+            self._child.conn.close()
             self._first_fid = self._next_id
             self._segment_t0 = died  # the new recording starts here: its sound is held from now
             self._segment_started = False
-            self._spawn(spec)
-        self.prepare()
-        if self._scale != 1.0:
-            self._send("scale", self._scale)
-        if self._mark is not None:
-            self._send("mark", self._mark)
-        if self._face_sent is not None:
-            op, arg = self._face_sent
-            if op == "face_data":
+            self._child = standby if standby is not None else _RenderChild(spec, False, self._message)
+        if standby is not None:
+            self._give(standby)  # what changed since it was last given anything
+            self._send("activate", spec)
+            self._wait("prepared", START_TIMEOUT)
+            given = standby.given[2]
+        else:
+            self.prepare()
+            if self._scale != 1.0:
+                self._send("scale", self._scale)
+            if self._mark is not None:
+                self._send("mark", self._mark)
+            if self._own_face is not None:
                 self._face_gen += 1
+                self._send("own_face", (self._face_gen, self._own_face))
+            given = None
+        if self._face_sent is not None and (self._face_done or given is not self._face_sent):
+            op, arg = self._face_sent
+            if op == "face_data":  # the build the participant waits for (if any) is this one now
+                self._face_gen += 1
+                waiting = list(self._face_done.values())
+                self._face_done.clear()
+                if waiting:
+                    self._face_done[self._face_gen] = waiting[-1]
                 arg = (self._face_gen, arg)
             self._send(op, arg)
         self.restarted.append((died, time.monotonic()))
-        log.warning("the render process is back (restart %d of %d)", self.restarts, MAX_RESTARTS)
+        self.taken_over.append(standby is not None)
+        if self._use_standby:
+            self._standby_due = time.monotonic() + STANDBY_AFTER
+        log.warning(
+            "the render process is back (restart %d of %d, %.2f s)",
+            self.restarts,
+            MAX_RESTARTS,
+            self.restarted[-1][1] - died,
+        )
 
-    def _send(self, op: str, arg: object) -> None:
-        try:
-            with self._send_lock:
-                self._conn.send((op, arg))
-        except (OSError, ValueError) as exc:
-            raise RenderError(f"the render process is gone ({exc})") from None
-
-    def _wait(self, expected: str, timeout: float | None = None) -> Any:
-        try:
-            kind, arg = self._replies.get(timeout=timeout)
-        except queue.Empty:
-            raise RenderError(f"the render process did not answer within {timeout:.0f} s") from None
-        if kind == "error":
-            self._replies.put((kind, arg))  # every later call fails the same way
-            raise RenderError(f"rendering failed: {arg}")
-        if kind != expected:
-            raise RenderError(f"the render process answered {kind!r}, expected {expected!r}")
-        return arg
+    # -- the FrameSink -------------------------------------------------------------------------
 
     def prepare(self) -> None:
         self._send("prepare", None)
@@ -420,10 +720,12 @@ class ProcessSink:
     def render(self, pose: Pose) -> object:
         if self._gone():
             self._restart()
+        self._standby_work()
+        drawn = (dict(pose), self._inset())
         fid = self._next_id
         self._next_id += 1
         try:
-            self._send("render", (fid, dict(pose)))
+            self._send("render", (fid, *drawn))
             self._wait("rendered")
         except RenderError:
             if not self._gone():
@@ -431,9 +733,32 @@ class ProcessSink:
             self._restart()  # it died drawing this frame: the new one draws it
             fid = self._next_id
             self._next_id += 1
-            self._send("render", (fid, dict(pose)))
+            self._send("render", (fid, *drawn))
             self._wait("rendered")
         return fid
+
+    def _inset(self) -> Pose | None:
+        """The self-view's pose for this frame: a new one at most `INSET_RATE` times a second."""
+        if self._inset_pose is None:
+            return None
+        now = time.monotonic()
+        at, pose = self._inset_last
+        if now - at >= 1.0 / INSET_RATE:
+            got = self._inset_pose()
+            self._inset_last = (now, None if got is None else dict(got))
+        elif pose is not None and self._inset_pose() is None:
+            self._inset_last = (now, None)  # hidden: from this frame
+        return self._inset_last[1]
+
+    def set_self_view(self, pose: Callable[[], Pose | None], own_face: bytes | None = None) -> None:
+        """Draw the self-view from the next frame: the caller's own face (its `.face` bytes, built in
+        the render process; None: the default head) small in a corner, in the pose `pose()` gives
+        as each frame is drawn (None: hidden)."""
+        self._inset_pose = pose
+        if own_face is not None:
+            self._own_face = bytes(own_face)
+            self._face_gen += 1
+            self._send("own_face", (self._face_gen, self._own_face))
 
     def show(self, frame: object) -> None:
         if isinstance(frame, int) and frame < self._first_fid:
@@ -497,16 +822,20 @@ class ProcessSink:
                 raise
 
     def close(self) -> None:
-        """Flush and close the recording or window, then let the child exit."""
+        """Flush and close the recording or window, then let the child exit (and the standby)."""
         if self._closed:
             return
         self._closed = True
+        standby, self._standby = self._standby, None
         try:
+            if standby is not None:
+                standby.stop(5.0 if standby.ready.is_set() else 0.0)
             self._send("close", None)
             self._wait("closed_ok", 60.0)
         finally:
-            self._process.join(10.0)
-            if self._process.is_alive():
-                self._process.terminate()
-                self._process.join(2.0)
-            self._conn.close()
+            process = self._child.process
+            process.join(10.0)
+            if process.is_alive():
+                process.terminate()
+                process.join(2.0)
+            self._child.conn.close()

@@ -3,7 +3,8 @@
 Both render with the same `FaceRenderer` drawing code; `render` runs in the
 playout's GL thread (a GL context belongs to the thread that made it, so
 the context is created lazily there), `show` and `audio` in its writer
-thread.
+thread. Either can be given what it draws with already built (a standby
+render process builds it before it is needed: `render_process`).
 """
 
 from __future__ import annotations
@@ -23,15 +24,16 @@ if TYPE_CHECKING:
 
 
 class FaceTarget(Protocol):
-    """What draws the peer's own face: the renderer or the window."""
+    """What draws the peer's own face (and the caller's, in the self-view): the renderer or the window."""
 
     def set_face(self, model: FaceModel | None, texture: np.ndarray | None) -> None: ...
+    def set_inset_face(self, model: FaceModel | None, texture: np.ndarray | None) -> None: ...
 
 
 class Renderer(FaceTarget, Protocol):
     """The headless renderer the recording draws with (`lipsynch.client.face.renderer.FaceRenderer`)."""
 
-    def render(self, pose: Pose, *, stretch: bool = ...) -> np.ndarray: ...
+    def render(self, pose: Pose, *, stretch: bool = ..., inset: Pose | None = ...) -> np.ndarray: ...
     def set_scale(self, scale: float) -> None: ...
     def close(self) -> None: ...
 
@@ -43,7 +45,8 @@ class Window(FaceTarget, Protocol):
 
     @property
     def should_close(self) -> bool: ...
-    def show(self, pose: Pose) -> None: ...
+    def reveal(self) -> None: ...
+    def show(self, pose: Pose, inset: Pose | None = ...) -> None: ...
     def poll_expression_keys(self) -> list[str]: ...
     def close(self) -> None: ...
 
@@ -51,7 +54,9 @@ class Window(FaceTarget, Protocol):
 class RecordingSink:
     """Renders headless through EGL and writes the face and the heard audio to one MP4.
 
-    A frame is seen at its time stamp in the file, whenever it was rendered.
+    A frame is seen at its time stamp in the file, whenever it was rendered. A
+    frame rendered with an `inset` pose shows the caller's own face small in a
+    corner (the self-view: `set_own_face`), as the window does.
     """
 
     shows_at_slot = True
@@ -64,20 +69,27 @@ class RecordingSink:
         height: int = 480,
         fps: float = 30.0,
         audio_rate: int = 16000,
+        renderer: Renderer | None = None,
     ) -> None:
         from lipsynch.client.video import Mp4Writer
 
         self.path = Path(path)
         self.width, self.height, self.fps = width, height, fps
         self._writer = Mp4Writer(self.path, fps=fps, width=width, height=height, audio_rate=audio_rate)
-        self._renderer: Renderer | None = None
+        #: a headless renderer of this size made in this thread, or None: made at the first frame
+        self._renderer: Renderer | None = renderer
         self._pending_face: list[PeerFace | None] = []
+        self._pending_own: list[PeerFace | None] = []
         self._scale = 1.0
         self.frames = 0
 
     def set_face(self, face: PeerFace | None) -> None:
         """Show the peer's own face (a `PeerFace`), or None for the default head, from the next frame."""
         self._pending_face.append(face)
+
+    def set_own_face(self, face: PeerFace | None) -> None:
+        """The caller's own face for the self-view inset (None: the default head), from the next frame."""
+        self._pending_own.append(face)
 
     def _face(self) -> Renderer:
         if self._renderer is None:
@@ -89,7 +101,10 @@ class RecordingSink:
         if self._pending_face:
             face = self._pending_face.pop()
             self._pending_face.clear()
-            _set_face(renderer, face)
+            set_peer_face(renderer, face)
+        if self._pending_own:
+            set_own_face(renderer, self._pending_own[-1])
+            self._pending_own.clear()
         return renderer
 
     def prepare(self) -> None:
@@ -101,8 +116,8 @@ class RecordingSink:
         if self._renderer is not None:
             self._renderer.set_scale(scale)
 
-    def render(self, pose: Pose) -> object:
-        return self._face().render(pose, stretch=False)
+    def render(self, pose: Pose, inset: Pose | None = None) -> object:
+        return self._face().render(pose, stretch=False, inset=inset)
 
     def show(self, frame: object) -> None:
         assert isinstance(frame, np.ndarray)
@@ -118,7 +133,7 @@ class RecordingSink:
             self._renderer.close()
 
 
-def _set_face(target: FaceTarget, face: PeerFace | None) -> None:
+def set_peer_face(target: FaceTarget, face: PeerFace | None) -> None:
     """Give a renderer or window the peer's face: a `PeerFace` (model and texture), or None."""
     if face is None:
         target.set_face(None, None)
@@ -126,11 +141,20 @@ def _set_face(target: FaceTarget, face: PeerFace | None) -> None:
         target.set_face(face.model, face.texture)
 
 
+def set_own_face(target: FaceTarget, face: PeerFace | None) -> None:
+    """Give a renderer or window the caller's own face for the self-view inset (None: the default)."""
+    if face is None:
+        target.set_inset_face(None, None)
+    else:
+        target.set_inset_face(face.model, face.texture)
+
+
 class WindowSink:
     """A resizable GLFW window: mouse to orbit, keys 1-6 for expressions, Esc or close to hang up.
 
     `on_key` gets the expression a key asked for (smile, surprise, frown,
-    sadness, anger, blink); `on_close` is called when the user closes it.
+    sadness, anger, blink), "mute" for M and "self-view" for V; `on_close` is
+    called when the user closes it.
     """
 
     def __init__(
@@ -141,12 +165,16 @@ class WindowSink:
         title: str = "lipsynch",
         on_key: Callable[[str], None] | None = None,
         on_close: Callable[[], None] | None = None,
+        window: Window | None = None,
     ) -> None:
         self.width, self.height, self.title = width, height, title
         self.on_key = on_key or (lambda key: None)
         self.on_close = on_close or (lambda: None)
-        self._window: Window | None = None
+        #: a window made hidden in this thread (shown at the first frame), or None: opened then
+        self._window: Window | None = window
+        self._revealed = window is None
         self._pending_face: list[PeerFace | None] = []
+        self._pending_own: list[PeerFace | None] = []
         self._scale = 1.0
         self._mark: str | None = None
         self._mark_shown: str | None = None
@@ -159,6 +187,10 @@ class WindowSink:
         """Show the peer's own face (a `PeerFace`), or None for the default head, from the next frame."""
         self._pending_face.append(face)
 
+    def set_own_face(self, face: PeerFace | None) -> None:
+        """The caller's own face for the self-view inset (None: the default head), from the next frame."""
+        self._pending_own.append(face)
+
     def set_mark(self, mark: str | None) -> None:
         """A mark about the peer (e.g. "microphone muted") in the window's title, from the next frame."""
         self._mark = mark
@@ -169,22 +201,28 @@ class WindowSink:
 
             self._window = FaceWindow(self.width, self.height, title=self.title)
         window = self._window
+        if not self._revealed:
+            window.reveal()
+            self._revealed = True
         if self._mark != self._mark_shown and hasattr(window, "set_title"):
             window.set_title(self.title if self._mark is None else f"{self.title} - {self._mark}")
             self._mark_shown = self._mark
         if self._pending_face:
             face = self._pending_face.pop()
             self._pending_face.clear()
-            _set_face(window, face)
+            set_peer_face(window, face)
+        if self._pending_own:
+            set_own_face(window, self._pending_own[-1])
+            self._pending_own.clear()
         return window
 
     def prepare(self) -> None:
         self._open()
 
-    def render(self, pose: Pose) -> object:
+    def render(self, pose: Pose, inset: Pose | None = None) -> object:
         window = self._open()
         window.scale = self._scale
-        window.show(pose)
+        window.show(pose, inset)
         for name in window.poll_expression_keys():
             self.on_key(name)
         if window.should_close:

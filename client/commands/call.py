@@ -7,7 +7,11 @@ The sender side streams the audio (Opus), the FUs its analysis recognises
 and expression events: keys 1-6 in the window (smile, surprise, frown,
 sadness, anger, blink), a scripted timeline (--expressions), and automatic
 blinks and brow raises from the voice; M in the window mutes the microphone
-(nothing of it is sent, the peer shows it muted) and unmutes it. The
+(nothing of it is sent, the peer shows it muted) and unmutes it. With
+--self-view your own face as the peer sees it (driven by the FUs,
+expressions and head poses you send, on your own capture clock less the
+peer's look-ahead) is shown small in the lower right corner of the window
+(or of the --record file); V in the window hides it and shows it again. The
 receiver side plays the peer's audio and shows the peer's face posed on the
 audio clock: in a GLFW window, or headless (--headless), recorded with
 --record. When drawing cannot keep
@@ -151,6 +155,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     face.add_argument("--model", metavar="FILE.face", help="send this fitted face ('lipsynch model') instead")
     parser.add_argument(
+        "--self-view",
+        action="store_true",
+        help="show your own face as the peer sees it, small in the lower right corner (driven by "
+        "what you send; your --photo or --model face, else the default head); V in the window hides "
+        "and shows it; needs --audio or --mic, and a window or --record",
+    )
+    parser.add_argument(
         "--face-wait",
         type=float,
         metavar="S",
@@ -180,6 +191,10 @@ def run(args: argparse.Namespace) -> int:
         raise InvalidSpec(f"--probe-every must be at least 1, got {args.probe_every}")
     if args.face_wait is not None and not args.face_wait >= 0:
         raise InvalidSpec(f"--face-wait must be at least 0, got {args.face_wait}")
+    if args.self_view and not (args.audio or args.mic):
+        raise InvalidSpec("--self-view needs --audio or --mic: it shows your face driven by what you send")
+    if args.self_view and args.headless and not args.record:
+        raise InvalidSpec("--self-view needs a window, or --record with --headless: nothing is drawn")
     width, height = parse_size(args.size)
     script = load_expression_script(args.expressions) if args.expressions else ()
     head_keys = HeadScript.load(args.head_script).keys if args.head_script else ()
@@ -205,6 +220,7 @@ def run(args: argparse.Namespace) -> int:
         wait_peer=args.wait_peer,
         probe_every=args.probe_every,
         face_wait=FACE_WAIT if args.face_wait is None else args.face_wait,
+        self_view=args.self_view,
     )
     participant: Participant | None = None
 

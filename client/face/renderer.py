@@ -19,6 +19,7 @@ from lipsynch.common.head_pose import without_head
 
 from .camera import Camera
 from .head_turn import head_matrix
+from .inset import Inset
 from .model import FaceModel
 from .reduced import MIN_SCALE, ReducedDraw
 from .scene import FaceScene
@@ -67,6 +68,7 @@ class FaceRenderer:
         #: the share of each side the face is drawn at before it is stretched over the frame
         self.scale = 1.0
         self._reduced: ReducedDraw | None = None
+        self._inset: Inset | None = None  # a second, small face in a corner (`render(inset=)`)
         if backend == "headless":
             self.ctx = create_headless_context()
             self._fbo: moderngl.Framebuffer | None = self.ctx.simple_framebuffer(
@@ -92,13 +94,17 @@ class FaceRenderer:
         #: the OpenGL renderer's name, e.g. "llvmpipe (LLVM 15.0.6, 256 bits)"
         self.gl_renderer = str(self.ctx.info.get("GL_RENDERER", "unknown"))
 
-    def render(self, pose: Mapping[str, float], *, stretch: bool = True) -> np.ndarray:
+    def render(
+        self, pose: Mapping[str, float], *, stretch: bool = True, inset: Mapping[str, float] | None = None
+    ) -> np.ndarray:
         """The face in `pose` as (H, W, 3) uint8 RGB, top row first.
 
         Drawn at a reduced `scale`, the frame is stretched to the full size,
         or with ``stretch=False`` returned as drawn (smaller), for a caller
         that scales while it encodes. The head turns as the pose's
-        `common.head_pose.HEAD_KEYS` say (`head_turn`).
+        `common.head_pose.HEAD_KEYS` say (`head_turn`). With `inset`, the
+        inset's face (`set_inset_face`) is drawn in that pose in the lower
+        right corner (`face.inset`).
         """
         self.scene.head = head_matrix(pose)
         muscles = without_head(pose)
@@ -108,7 +114,7 @@ class FaceRenderer:
             self._last_mesh = (positions, self.model.normals(positions))
             self._last_key = key
         assert self._last_mesh is not None
-        return self.draw_and_read(*self._last_mesh, stretch=stretch)
+        return self.draw_and_read(*self._last_mesh, stretch=stretch, inset=inset)
 
     def render_positions(self, positions: np.ndarray) -> np.ndarray:
         """Render vertex positions from `FaceModel.deform` (or a deformation of your own)."""
@@ -121,25 +127,54 @@ class FaceRenderer:
             self.window.scale = self.scale
 
     def draw_and_read(
-        self, positions: np.ndarray, normals: np.ndarray, *, stretch: bool = True
+        self,
+        positions: np.ndarray,
+        normals: np.ndarray,
+        *,
+        stretch: bool = True,
+        inset: Mapping[str, float] | None = None,
     ) -> np.ndarray:
         if self.window is not None:
-            return self.window.draw_positions(positions, normals, read=True)
+            return self.window.draw_positions(positions, normals, read=True, inset=inset)
         assert self._fbo is not None
+        size = (self.width, self.height)
         with self.ctx:  # make our context current: another renderer may have taken over
             if self.scale < 1.0:
                 if self._reduced is None:
                     self._reduced = ReducedDraw(self.ctx)
-                small = self._reduced.framebuffer((self.width, self.height), self.scale)
+                small = self._reduced.framebuffer(size, self.scale)
                 self.scene.draw(small, positions, normals, self.camera)
                 if not stretch:
+                    self._draw_inset(small, small.size, inset)
                     return _rgb(small.read(components=3, alignment=1), small.size)
-                self._reduced.stretch(self._fbo, (self.width, self.height))
+                self._reduced.stretch(self._fbo, size)
+                self._draw_inset(self._fbo, size, inset)
             else:
-                self.scene.draw(self._msaa or self._fbo, positions, normals, self.camera)
+                target = self._msaa or self._fbo
+                self.scene.draw(target, positions, normals, self.camera)
+                self._draw_inset(target, size, inset)
                 if self._msaa is not None:
                     self.ctx.copy_framebuffer(self._fbo, self._msaa)
             return _rgb(self._fbo.read(components=3, alignment=1), self._fbo.size)
+
+    def _draw_inset(
+        self, framebuffer: moderngl.Framebuffer, size: tuple[int, int], pose: Mapping[str, float] | None
+    ) -> None:
+        if pose is None:
+            return
+        if self._inset is None:
+            self._inset = Inset(self.ctx)
+        self._inset.draw(framebuffer, size, pose)
+
+    def set_inset_face(self, model: FaceModel | None, texture: np.ndarray | None = None) -> None:
+        """The face `render(inset=...)` draws (None: the default head), from the next frame."""
+        if self.window is not None:
+            self.window.set_inset_face(model, texture)
+            return
+        with self.ctx:
+            if self._inset is None:
+                self._inset = Inset(self.ctx)
+            self._inset.set_face(model, texture)
 
     def set_face(self, model: FaceModel | None, texture: np.ndarray | None = None) -> None:
         """Draw another face from the next frame (None: the default head); the context stays."""
@@ -170,6 +205,8 @@ class FaceRenderer:
                 self.scene.release()
                 if self._reduced is not None:
                     self._reduced.release()
+                if self._inset is not None:
+                    self._inset.release()
                 for fbo in (self._fbo, self._msaa):
                     if fbo is not None:
                         fbo.release()

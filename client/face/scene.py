@@ -95,13 +95,19 @@ class FaceScene:
         normals: np.ndarray,
         camera: Camera,
         size: tuple[int, int] | None = None,
+        viewport: tuple[int, int, int, int] | None = None,
     ) -> None:
-        """Draw the posed face (vertex positions and normals) into `framebuffer` (of `size`)."""
+        """Draw the posed face (vertex positions and normals) into `framebuffer` (of `size`), or
+        into only its `viewport` (x, y from the bottom left, w, h: an inset over another face)."""
         ctx = self.ctx
         width, height = size or framebuffer.size
         framebuffer.use()
-        framebuffer.clear(depth=1.0)
-        ctx.viewport = (0, 0, width, height)
+        if viewport is not None:
+            framebuffer.clear(depth=1.0, viewport=viewport)
+            width, height = viewport[2], viewport[3]
+        else:
+            framebuffer.clear(depth=1.0)
+        ctx.viewport = viewport or (0, 0, width, height)
         # a moderngl Context has no depth_mask (a Framebuffer has): these three assignments only set a
         # Python attribute, and GL keeps writing depth
         ctx.depth_mask = True  # type: ignore[attr-defined]  # see above

@@ -6,8 +6,9 @@ frown, sadness, anger, blink, in `EXPRESSION_KEYS` order): the window does
 not pose the face itself, it queues the request; the caller reads
 `poll_expression_keys()` (or passes `on_expression`) and turns each into an
 expression event, as the live call does. M is queued the same way as
-`MUTE_KEY` (the call mutes or unmutes the microphone). Esc or Q closes the
-window.
+`MUTE_KEY` (the call mutes or unmutes the microphone), V as
+`SELF_VIEW_KEY` (the call hides or shows its self-view, an inset of the
+caller's own face: `show(pose, inset=...)`). Esc or Q closes the window.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from lipsynch.common.head_pose import without_head
 
 from .camera import Camera
 from .head_turn import head_matrix
+from .inset import Inset
 from .model import FaceModel
 from .reduced import ReducedDraw
 from .scene import FaceScene
@@ -35,6 +37,8 @@ EXPRESSION_KEYS: tuple[str, ...] = ("smile", "surprise", "frown", "sadness", "an
 _DIGITS = {glfw.KEY_1 + i: name for i, name in enumerate(EXPRESSION_KEYS)}
 #: What key M asks for: a call mutes (or unmutes) its microphone.
 MUTE_KEY = "mute"
+#: What key V asks for: a call hides (or shows again) its self-view.
+SELF_VIEW_KEY = "self-view"
 _DIGITS.update({glfw.KEY_KP_1 + i: name for i, name in enumerate(EXPRESSION_KEYS)})
 
 
@@ -82,6 +86,7 @@ class FaceWindow:
         #: the share of each side the face is drawn at before it is stretched over the window
         self.scale = 1.0
         self._reduced: ReducedDraw | None = None
+        self._inset: Inset | None = None
         self.on_expression = on_expression
         self._keys: deque[str] = deque()
         self._dragging = False
@@ -108,6 +113,8 @@ class FaceWindow:
             self.press_expression(_DIGITS[key])
         elif key == glfw.KEY_M:
             self.press_expression(MUTE_KEY)
+        elif key == glfw.KEY_V:
+            self.press_expression(SELF_VIEW_KEY)
         elif key in (glfw.KEY_ESCAPE, glfw.KEY_Q):
             glfw.set_window_should_close(self._window, True)
         elif key == glfw.KEY_R:
@@ -142,6 +149,10 @@ class FaceWindow:
     def set_title(self, title: str) -> None:
         glfw.set_window_title(self._window, title)
 
+    def reveal(self) -> None:
+        """Show a window made hidden (`visible=False`: built ahead of when it is needed)."""
+        glfw.show_window(self._window)
+
     def poll_expression_keys(self) -> list[str]:
         """The expressions asked for (keys 1-6) since the last call, oldest first."""
         out = list(self._keys)
@@ -159,13 +170,27 @@ class FaceWindow:
         w, h = glfw.get_framebuffer_size(self._window)
         return int(w), int(h)
 
-    def show(self, pose: Mapping[str, float]) -> None:
-        """Pose the face (and turn its head: `head_turn`), draw it, present the frame, process events."""
+    def show(self, pose: Mapping[str, float], inset: Mapping[str, float] | None = None) -> None:
+        """Pose the face (and turn its head: `head_turn`), draw it, present the frame, process events;
+        with `inset`, the inset's face (`set_inset_face`) in that pose in the lower right corner."""
         self.scene.head = head_matrix(pose)
         positions = self.model.deform(without_head(pose))
-        self.draw_positions(positions, self.model.normals(positions))
+        self.draw_positions(positions, self.model.normals(positions), inset=inset)
 
-    def draw_positions(self, positions: np.ndarray, normals: np.ndarray, read: bool = False) -> np.ndarray:
+    def set_inset_face(self, model: FaceModel | None, texture: np.ndarray | None) -> None:
+        """The face an inset shows (None, None: the default head), from the next frame."""
+        glfw.make_context_current(self._window)
+        if self._inset is None:
+            self._inset = Inset(self.ctx)
+        self._inset.set_face(model, texture)
+
+    def draw_positions(
+        self,
+        positions: np.ndarray,
+        normals: np.ndarray,
+        read: bool = False,
+        inset: Mapping[str, float] | None = None,
+    ) -> np.ndarray:
         """Draw posed vertices; with `read` return the frame as (H, W, 3) RGB (else an empty array)."""
         glfw.make_context_current(self._window)
         size = self.framebuffer_size
@@ -180,6 +205,10 @@ class FaceWindow:
             )
         else:
             self.scene.draw(self.ctx.screen, positions, normals, self.camera, size=size)
+        if inset is not None:
+            if self._inset is None:
+                self._inset = Inset(self.ctx)
+            self._inset.draw(self.ctx.screen, size, inset)
         pixels = self.read_pixels() if read else np.empty((0, 0, 3), np.uint8)
         glfw.swap_buffers(self._window)
         glfw.poll_events()
@@ -203,6 +232,8 @@ class FaceWindow:
         self.scene.release()
         if self._reduced is not None:
             self._reduced.release()
+        if self._inset is not None:
+            self._inset.release()
         self.ctx.release()
         glfw.destroy_window(self._window)
         self._window = None  # type: ignore[assignment]  # closed: only an open window uses it

@@ -165,8 +165,7 @@ def _sink(b: Participant) -> ProcessSink:
 
 
 def _render_pid(b: Participant) -> list[int]:
-    pid = _sink(b).pid
-    return [pid] if pid is not None else []
+    return _sink(b).pids  # the one drawing and its standby: a frozen machine stops both
 
 
 async def _kill_analysis(a_pid: int, elapsed: Callable[[], float], log: ProcessFaultLog) -> None:

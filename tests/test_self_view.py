@@ -1,0 +1,155 @@
+"""The self-view: the caller's own face as the peer sees it, drawn small in a corner, and hidden.
+
+A pure check of `SelfView` (the FU stream as sent, read back and posed on
+the caller's capture clock), then a real call: a relay on 127.0.0.1, party
+B a `lipsynch call` process sending a clip, party A in the test sending a
+shorter clip with the self-view on and recording what it shows. In A's
+recording the inset must be there, its mouth moving with A's own speech
+(the mouth's pixels against A's own clip) and resting once A is silent, and
+gone after the key that hides it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lipsynch.client.call.self_view import SelfView
+from lipsynch.common import wire
+from lipsynch.common.events import FuEvent
+from lipsynch.common.fu_stream import FuStreamEncoder
+from lipsynch.common.muscles import JAW_CLOSED
+
+from .conftest import LIBRIVOX
+from .test_call_fault_recovery import joined
+
+A_CLIP = LIBRIVOX / "sense_and_sensibility_01_austen_64kb-0920.wav"  # 6.4 s
+
+
+def test_the_self_view_poses_what_was_sent_on_the_callers_capture_clock() -> None:
+    view = SelfView(30.0)
+    assert view.pose(0.0) == view.scheduler.pose(0.0)  # nothing captured yet: at rest
+    encoder = FuStreamEncoder()
+    events = [FuEvent("rest", 0.0, None, 0, 0, 0.09), FuEvent("AA", 0.5, None, 1, 0, 0.59)]
+    events.append(FuEvent("rest", 1.0, 1.2, 2, 0, 1.09))
+    for event in events:  # each sent 90 ms after its start, as the recogniser emits it
+        view.sent(
+            wire.FuBatch(tuple(encoder.encode([event], final=event.end is not None))),
+            10.0 + event.start + 0.09,
+        )
+    view.captured(0.7, 10.7)  # the block ending at 0.7 s of media time was captured at 10.7 s
+    delay = view.scheduler.playout_delay
+    assert 0.05 < delay < 0.2
+    shown = view.media_time(10.7)
+    assert shown is not None and abs(shown - (0.7 - delay)) < 1e-9  # captured, less the look-ahead
+    open_pose = view.pose(10.7)
+    assert open_pose is not None and open_pose["jaw"] > JAW_CLOSED + 3  # the AA from 0.5 s
+    assert view.media_time(30.0) == pytest.approx(0.7 + 0.06 - delay)  # no capture: the clock holds
+    assert not view.toggle() and view.pose(10.7) is None  # hidden: nothing drawn
+    assert view.toggle() and view.pose(10.7) is not None
+
+
+async def _speaker(url: str, token: str, clip: Path) -> asyncio.subprocess.Process:
+    return await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "lipsynch.client.cli", "call", "--server", url, "--room", "sv",
+        f"--token={token}", "--party", "B", "--audio", str(clip), "--headless",
+        stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE,
+    )  # fmt: skip
+
+
+@pytest.mark.slow
+async def test_the_callers_own_face_is_drawn_in_a_corner_moving_with_its_speech_and_hides(
+    tmp_path: Path,
+) -> None:
+    from lipsynch.client.analysis.process import start_analysis
+    from lipsynch.client.audio.files import read_audio_file
+    from lipsynch.client.audio.sources import FileAudioSource
+    from lipsynch.client.call.participant import Participant, ParticipantOptions
+    from lipsynch.client.call.render_process import ProcessSink, SinkSpec
+    from lipsynch.client.face.inset import inset_rect
+    from lipsynch.client.measurement.mouth_pixels import mouth_opening_px
+    from lipsynch.client.measurement.sync_check import audio_envelope, best_lag, scan_mp4
+    from lipsynch.client.video.png import write_png
+    from lipsynch.server.config import ServerConfig
+    from lipsynch.server.relay import RelayServer
+
+    mp4 = tmp_path / "a.mp4"
+    async with RelayServer(ServerConfig(port=0)) as server:
+        token = server.token_for("sv")
+        a = Participant(
+            ParticipantOptions(server.url, "sv", token, party="A", self_view=True, auto_expressions=False),
+            source=FileAudioSource(A_CLIP, realtime=True),
+            analysis=start_analysis,
+            sink=ProcessSink(SinkSpec("recording", 640, 480, 30.0, path=str(mp4)), standby=False),
+        )
+        assert a.self_view is not None
+        first: list[tuple[float, float]] = []  # (media end, pacing time) of A's first captured block
+        captured = a.self_view.captured
+
+        def capture(media_end: float, at: float) -> None:
+            if not first:
+                first.append((media_end, at))
+            captured(media_end, at)
+
+        a.self_view.captured = capture  # type: ignore[method-assign]  # records, then does the same
+        speaker = await _speaker(server.url, token, joined(tmp_path / "b.wav"))
+        calling = asyncio.create_task(a.run())
+        said = len(read_audio_file(A_CLIP)) / 16000
+        while a.result.media_seconds_sent < said - 0.05 and not calling.done():
+            await asyncio.sleep(0.05)
+        await asyncio.sleep(1.2)  # A silent for a while, its inset at rest
+        hidden_at = a.now()
+        a.press_key("self-view")
+        drawn = a.receiver.stats.frames_shown
+        while a.receiver.stats.frames_shown < drawn + 15 and not calling.done():
+            await asyncio.sleep(0.05)  # frames drawn after the key (a busy machine draws few)
+        await asyncio.wait_for(calling, 60)
+        _, err = await asyncio.wait_for(speaker.communicate(), 30)
+    assert speaker.returncode == 0, err.decode()
+    assert a.playout is not None and a.playout.t0 is not None and first
+
+    x, y, w, h = inset_rect(640, 480)
+    kept: dict[int, np.ndarray] = {}  # every 15th frame, for a look at them
+    count = [0]
+
+    def measure(frame: np.ndarray) -> tuple[float, float]:
+        """(the inset's border brightness above it, the inset's mouth opening in pixels)."""
+        if count[0] % 15 == 0:
+            kept[count[0]] = frame
+        count[0] += 1
+        border = float(frame[y - 2 : y, x + 10 : x + w - 10].mean())
+        return border, float(mouth_opening_px(frame[y : y + h, x : x + w]))
+
+    measures, fps, _, _ = scan_mp4(mp4, measure)
+    border = np.array([m[0] for m in measures])
+    opening = np.array([m[1] for m in measures])
+    t0 = a.playout.t0
+    times = t0 + np.arange(len(measures)) / fps  # each frame's pacing time
+    # A's media time each frame showed: captured then (the first block ends at `first` then), less
+    # the look-ahead (about 0.1 s; the best lag below takes what it was)
+    media = first[0][0] + times - first[0][1]
+    shown = times < hidden_at
+    speaking = shown & (media > 0.3) & (media < said)
+    silent = shown & (media > said + 0.5)
+    after = times > hidden_at + 0.2
+    summary = f"{speaking.sum()} frames speaking, {silent.sum()} silent, {after.sum()} after hiding"
+    assert speaking.sum() > 45 and silent.sum() > 10 and after.sum() > 15, summary
+    assert border[shown].min() > 170, "the inset's border is missing while it is shown"
+    gone = border[after] < 150
+    # hidden from the first frame drawn after the key (the frames before may stand for later slots)
+    assert gone.sum() >= 5 and gone[int(np.argmax(gone)) :].all(), f"the inset is not hidden: {border[after]}"
+    span = opening[speaking].max() - opening[speaking].min()
+    assert span >= 4, f"the inset's mouth hardly moves while A speaks ({span} px): {summary}"
+    assert opening[silent].max() <= 2, "the inset's mouth is not at rest while A is silent"
+    samples = read_audio_file(A_CLIP)
+    envelope = audio_envelope(samples, 16000, fps, int(said * fps))
+    index = np.clip(np.round(media * fps).astype(int), 0, len(envelope) - 1)
+    lag, corr = best_lag(opening[speaking], envelope[index[speaking]], fps, 0.4)
+    print(f"self-view: {summary}; mouth span {span} px, correlation {corr:.2f} at lag {lag:.2f} s")
+    assert corr > 0.2, f"the inset's mouth does not follow A's own speech (correlation {corr:.2f})"
+    for i, frame in kept.items():  # for a look at them
+        write_png(tmp_path / f"frame-{i:03d}.png", frame)
