@@ -458,12 +458,33 @@ def relay_in_a_thread() -> Iterator[Any]:
         loop.close()
 
 
+#: Installed in the call page before the peer's face comes: what was drawn when the first audio frame played.
+FIRST_HEARD_HOOK = """() => {
+  const call = window.lipsynch.call;
+  const started = call.audio.onStarted;
+  window.firstHeard = null;
+  call.audio.onStarted = (report, wall) => {
+    const face = call.peerFace;
+    if (window.firstHeard === null && report.kind === "audio")
+      window.firstHeard = { state: face.state, fitted: call.face.model !== face.defaultModel };
+    started(report, wall);
+  };
+}"""
+
+
 def test_the_call_page_shows_the_fitted_face_a_caller_sends(browser: Any, fitted_face: Any) -> None:
-    """Through a real relay: a caller that sends its .face as the page joins, before any audio (as a
-    Python caller with --photo does); the call page builds it and draws it instead of the default head."""
+    """Through a real relay: a caller that sends its .face as the page joins, then its audio at once (as a
+    Python caller with --photo does); the call page builds the face and draws it instead of the default
+    head, and the start of playout waits for it: the first frame heard is drawn with the fitted face."""
+    import time
+
     from PIL import Image
     from websockets.sync.client import connect
 
+    from lipsynch.client.media.opus import OpusEncoder
+
+    encoder = OpusEncoder()
+    tone = (8000 * np.sin(2 * np.pi * 220 * np.arange(320) / 16000)).astype(np.int16)
     with relay_in_a_thread() as relay:
         with connect(f"ws://127.0.0.1:{relay.port}/ws", max_size=None) as caller:
             hello = wire.Hello("r", relay.token_for("r"), "py", capabilities=("audio:opus", "fu"))
@@ -476,19 +497,46 @@ def test_the_call_page_shows_the_fitted_face_a_caller_sends(browser: Any, fitted
                 )
                 while not isinstance(wire.parse(caller.recv(20)), wire.PeerJoined):
                     pass
+                page.wait_for_function(
+                    "() => window.lipsynch.call && window.lipsynch.call.audio", timeout=30_000
+                )
+                page.evaluate(FIRST_HEARD_HOOK)
+                page.keyboard.press("Shift")  # a key: the page may start its sound (autoplay)
+                page.wait_for_function("() => window.lipsynch.call.ctx.state === 'running'", timeout=10_000)
                 for chunk in wire.face_chunks(fitted_face.data):
                     caller.send(wire.encode(chunk))
+                start = time.monotonic()
+                for seq in range(100):  # 2 s of sound, paced, from right after the face
+                    time.sleep(max(0.0, start + seq * 0.02 - time.monotonic()))
+                    caller.send(wire.encode(wire.Audio(seq, seq * 0.02, encoder.encode(tone))))
                 page.wait_for_function(
                     "() => { const f = window.lipsynch.stats().peer_face; return f && f.state !== 'building'"
                     " && f.state !== 'default'; }",
                     timeout=60_000,
                 )
+                page.wait_for_function(
+                    "() => window.firstHeard !== null && window.lipsynch.call.audio.jitter?.played > 50",
+                    timeout=30_000,
+                )
+                first = page.evaluate("window.firstHeard")
+                held = page.evaluate("window.lipsynch.call.audio.jitter")
                 s = page.evaluate("window.lipsynch.stats()")
                 shown = page.locator("#face").screenshot()
             finally:
                 page.close()
     assert s["peer_face"]["state"] == "fitted", s["peer_face"]
-    print("the page built the caller's face in", s["peer_face"]["build_ms"], "ms")
+    print(
+        "the page built the caller's face in",
+        s["peer_face"]["build_ms"],
+        "ms; its start was held for",
+        round(1000 * held["start_held"]),
+        "ms",
+    )
+    if held["hold_expired"]:  # built more than FACE_WAIT after the start was due: the wait ended there
+        assert held["start_held"] == pytest.approx(1.0, abs=0.05) and s["peer_face"]["build_ms"] > 900
+    else:  # the first words with the caller's own face
+        assert first == {"state": "fitted", "fitted": True}, (first, held)
+        assert 0.0 <= held["start_held"] < 1.0
     FITTED_RENDERS.mkdir(parents=True, exist_ok=True)
     (FITTED_RENDERS / "call_page.png").write_bytes(shown)
     with Image.open(io.BytesIO(shown)) as image:

@@ -65,6 +65,12 @@ export class AudioOut {
     this.node.port.postMessage({ minDelay: seconds });
   }
 
+  /** Hold the start of playout (the peer's face is being built), at most `limit` s past its time (JitterBuffer.holdStart). */
+  holdStart(limit) { this.node.port.postMessage({ holdStart: limit }); }
+
+  /** End the hold: playout starts at its time (now, if that has passed). */
+  releaseStart() { this.node.port.postMessage({ releaseStart: true }); }
+
   /** A packet arrived ({seq, media_time, payload}): to the decoder, and from there to the jitter buffer. */
   add(packet) {
     this.decoder.postMessage({ seq: packet.seq, media_time: packet.media_time, payload: packet.payload });

@@ -193,7 +193,8 @@ class Call {
       // sized to the layout's canvas, and again whenever that changes
       fitFace(canvas, this.face, { scale: this.faceScale, software: SOFTWARE_GL.test(this.faceStatus), redraw: () => this.redraw() });
       // the peer's fitted face once its chunks are in (the default head until then)
-      this.peerFace = new PeerFace(this.face, { baseUrl: new URL("./face/", location.href).href, say: (text, kind) => this.message(text, kind), redraw: () => this.redraw() });
+      this.peerFace = new PeerFace(this.face, { baseUrl: new URL("./face/", location.href).href, say: (text, kind) => this.message(text, kind), redraw: () => this.redraw(),
+        holdStart: (limit) => this.audio?.holdStart(limit), releaseStart: () => this.audio?.releaseStart() }); // playout waits for the face
     } catch (e) {
       this.face = null;
       this.faceStatus = `no face: ${e.message}`;

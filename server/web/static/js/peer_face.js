@@ -1,9 +1,15 @@
 // The peer's fitted face in the page (client/call/face_transfer.py): its `face` chunks joined, the
 // head built from the `.face` file (face/fitted.js) and drawn from then on. Until it is in, and if
 // it cannot be used (one line says why), the default head. A peer that joins starts with the default
-// head; one that leaves keeps its face (what it said last is still being heard).
+// head; one that leaves keeps its face (what it said last is still being heard). As in the Python
+// participant, the start of playout waits for the face from its first chunk until it is drawn (or
+// refused), at most FACE_WAIT past the moment it would have started, so the first words are heard
+// with the peer's own face; once playout has started nothing waits.
 
 import { WireError } from "./wire.js";
+
+/** How long past its time the start of playout may wait for the peer's face (client/call/participant.py's FACE_WAIT). */
+export const FACE_WAIT = 1.0;
 
 /** `add(chunk)` returns the whole file's bytes once every chunk of it is in (FaceAssembler). */
 export class FaceAssembler {
@@ -34,10 +40,11 @@ export class FaceAssembler {
 export class PeerFace {
   /**
    * `face`: what face.js's createFace made; `baseUrl`: where its files are; `say(text, kind)`: a line
-   * for the person; `redraw()`: draw the frame again (a still pose is not drawn twice otherwise).
+   * for the person; `redraw()`: draw the frame again (a still pose is not drawn twice otherwise);
+   * `holdStart(limit)`, `releaseStart()`: the jitter buffer's (JitterBuffer.holdStart), through the audio output.
    */
-  constructor(face, { baseUrl, say = () => {}, redraw = () => {} }) {
-    Object.assign(this, { face, baseUrl, say, redraw });
+  constructor(face, { baseUrl, say = () => {}, redraw = () => {}, holdStart = () => {}, releaseStart = () => {} }) {
+    Object.assign(this, { face, baseUrl, say, redraw, holdStart, releaseStart });
     this.defaultModel = face.model;
     this.assembler = new FaceAssembler();
     this.state = "default"; // "building", "fitted", or "default: <why>"
@@ -47,10 +54,13 @@ export class PeerFace {
 
   onMessage(msg) {
     if (msg.type === "peer_joined") { this.assembler.reset(); this.useDefault(); return; }
+    if (msg.type === "peer_left") { this.releaseStart(); return; }
     if (msg.type !== "face") return;
+    if (!this.assembler.parts.size) this.holdStart(FACE_WAIT); // a face is coming: playout waits for it
     let bytes;
     try { bytes = this.assembler.add(msg); } catch (e) {
       if (!(e instanceof WireError)) throw e;
+      this.releaseStart();
       this.say(`The peer's face model was refused (${e.message}); showing the default head.`, "error");
       return;
     }
@@ -69,8 +79,10 @@ export class PeerFace {
       this.state = "fitted";
       this.buildMs = Math.round(performance.now() - t0);
       this.redraw();
+      this.releaseStart(); // drawn from the next frame: playout may start
     } catch (e) {
       if (generation !== this.generation) return;
+      this.releaseStart();
       this.state = `default: ${e.message}`;
       this.say(`The peer's face cannot be shown (${e.message}); showing the default head.`, "error");
     }

@@ -19,10 +19,13 @@ class LipsynchPlayer extends AudioWorkletProcessor {
     this.current = null;
     this.currentStart = 0;
     this.frames = 0;
-    // the page's port: the buffer's floor, and the port the decoder's worker sends the packets on
+    // the page's port: the buffer's floor, a hold of its start (the peer's face is being built), and
+    // the port the decoder's worker sends the packets on
     this.port.onmessage = (e) => {
       const m = e.data;
       if (m.minDelay !== undefined) this.buffer.minDelay = m.minDelay;
+      if (m.holdStart !== undefined) this.buffer.holdStart(m.holdStart);
+      if (m.releaseStart) this.buffer.releaseStart();
       if (m.decoded) m.decoded.onmessage = (d) => this.packet(d.data);
     };
   }
