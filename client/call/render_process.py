@@ -154,8 +154,9 @@ def _warm_face_builds() -> None:
 
 
 def _warm(spec: SinkSpec, nice: int) -> Any:
-    """What a standby draws with once it takes over, built now: a headless renderer that has drawn
-    once, or a hidden window. The GL part is made in this (the drawing) thread, as it must be."""
+    """What a standby draws with once it takes over, built now: a headless renderer or a hidden
+    window that has drawn a frame, with a self-view inset (its default head: a call may show it).
+    The GL part is made in this (the drawing) thread, as it must be."""
     warming = threading.Thread(target=_warm_caches, args=(spec.kind, nice), name="lipsynch-warm", daemon=True)
     warming.start()
     warming.join()
@@ -164,11 +165,13 @@ def _warm(spec: SinkSpec, nice: int) -> Any:
 
         renderer = FaceRenderer(spec.width, spec.height, backend="headless")
         renderer.render({}, stretch=False)
-        renderer.render({"jaw": 100.0}, stretch=False)  # a mouth moved once: what deforming first builds
+        renderer.render({"jaw": 100.0}, stretch=False, inset={})  # a mouth moved: what deforming builds
         return renderer
     from lipsynch.client.face.window import FaceWindow
 
-    return FaceWindow(spec.width, spec.height, title=spec.title, visible=False)
+    window = FaceWindow(spec.width, spec.height, title=spec.title, visible=False)
+    window.show({"jaw": 100.0}, inset={})
+    return window
 
 
 def _same_pose(a: Pose | None, b: Pose) -> bool:
