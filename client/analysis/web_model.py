@@ -139,7 +139,7 @@ def write(directory: Path, export: WebRecogniser) -> list[Path]:
         raise LipsynchError(f"{directory} is not a directory")
     directory.mkdir(parents=True, exist_ok=True)
     paths = [directory / JSON_NAME, directory / BINARY_NAME]
-    paths[0].write_text(json.dumps(export.description, indent=1) + "\n", encoding="utf-8")
+    paths[0].write_text(json.dumps(export.description, separators=(",", ":")) + "\n", encoding="utf-8")
     paths[1].write_bytes(zlib.compress(_planes(export.binary), 9))
     return paths
 
