@@ -100,7 +100,9 @@ async def python_to_browser(
         "output_latency_ms": s["output_latency_ms"],
         "face": s["face"],
         "face_buffer": s.get("face_buffer"),
+        "drawing": s.get("drawing"),
         "underruns": s["jitter"]["underruns"] if s.get("jitter") else None,
+        "jitter_target_ms": s["jitter"]["target_delay_ms"] if s.get("jitter") else None,
     }
 
 
@@ -240,6 +242,14 @@ def main(argv: list[str] | None = None) -> int:
                 f"{r.get('recording_lag_ms', '-')!s:>8} {r.get('recording_correlation', '-')!s:>8} "  # type: ignore[attr-defined]
                 f"{r.get('pattern_lag_ms', '-')!s:>8}"
             )  # type: ignore[attr-defined]
+        down = results.get("python_to_browser")
+        if down:
+            drawing = down.get("drawing") or {}  # type: ignore[attr-defined]
+            print(
+                f"    the page drew into {down['face_buffer']} (default {drawing.get('full_buffer')}), "  # type: ignore[index]
+                f"frames at each size {drawing.get('frames_at')}, {drawing.get('changes')} changes; "
+                f"{down['underruns']} underruns, jitter buffer target {down['jitter_target_ms']} ms"  # type: ignore[index]
+            )
         probes = results.get("browser_to_python", {}).get("probes")  # type: ignore[attr-defined]
         if probes:
             print(

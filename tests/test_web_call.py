@@ -19,11 +19,13 @@ from .browser import launch_chromium_async as launch_chromium
 from .web_support import (
     CLIP,
     RelayProcess,
+    drawn_sync,
     face_opening,
     finish,
     page_sync,
     play_sync_pattern,
     probe_figures,
+    recording_against_drawn,
     screenshot_opening,
     start,
     start_recording,
@@ -46,8 +48,13 @@ MOUTH_TO_EAR_BOUND = 600
 #: from the page's WebM (20-37 in this test). Two frames (of 30 a second, or of what the page drew when it
 #: drew fewer): a picture several frames behind fails.
 PAGE_PICTURE_LAG_BOUND = 67
-#: The page's known case measured from its recording (ms): in step within a frame and a half (measured -3
-#: to 19; 34 on a slow machine that held frames longer), and the late one still told from it (100 ms).
+#: A recording of the page against the page's own log of the frames it drew (ms): within a frame. The
+#: known cases measured -7.5 to 4.8 ms from what was drawn under load average 16 (two busy loops beside
+#: other work), the picture against the log -1.4. A page that stalls (0.35-0.6 s gaps measured there)
+#: draws the known case late and out of step (correlation 0.55-0.75): the recording must say the same.
+RECORDING_ERROR_BOUND = 25
+#: How far the page draws its known case from the tones (ms): in step within a frame and a half (measured
+#: 17-28), or within its longest gap between frames when it stalled; the late one 100 ms later.
 PATTERN_LAG_BOUND = 50
 #: How late the page's second known case draws its mouth (s): the method must measure it.
 PATTERN_LATE = 0.1
@@ -132,7 +139,10 @@ async def test_a_python_party_talks_to_a_browser_party(tmp_path: Path) -> None:
     assert calm["mouth_to_ear_ms"]["count"] >= 20, calm
     assert calm["mouth_to_ear_ms"]["p95"] <= MOUTH_TO_EAR_BOUND, calm
     assert calm["display_fps"] >= DISPLAY_FPS_BOUND, calm
-    assert calm["face_buffer"] == [400, 300], calm  # a CPU renderer draws 0.625 of the 640x480 face
+    assert calm["drawing"]["full_buffer"] == [400, 300], calm  # a CPU renderer draws 0.625 of 640x480
+    share = calm["drawing"]["scale"]  # smaller when its frames came late (js/render_scale.js), and said
+    assert calm["face_buffer"] == [round(400 * share), round(300 * share)], calm
+    assert (share < 1) == (calm["drawing"]["note"] is not None), calm
     assert seen == 0
     # Captures of the face mid-word, from pixels: open during vowels, closed in silence.
     expected = np.array([expected_opening(reference, media) for media, _ in shots])
@@ -147,10 +157,25 @@ async def test_a_python_party_talks_to_a_browser_party(tmp_path: Path) -> None:
         assert np.corrcoef(expected, measured)[0, 1] > 0.3, pairs
     # The recording, from pixels and samples: the known cases measured as they were made, then the call.
     (in_step, late), call = await asyncio.to_thread(page_sync, webm, recorded_at, patterns)
-    print("page's recording: known cases", in_step, late, "call", call)
-    assert in_step.envelope_correlation > 0.8 and late.envelope_correlation > 0.8, (in_step, late)
-    assert abs(in_step.envelope_lag_ms) <= PATTERN_LAG_BOUND, in_step
-    assert abs(late.envelope_lag_ms - 1000 * PATTERN_LATE) <= PATTERN_LAG_BOUND, late
+    drawn = [drawn_sync(pattern) for pattern in patterns]  # (lag ms, correlation, longest gap ms)
+    shown = await asyncio.to_thread(recording_against_drawn, webm, recorded_at)
+    print("page's recording: known cases", in_step, late, "as drawn", drawn, "call", call)
+    print("the recording's picture against the page's log of its frames (lag ms, correlation):", shown)
+    # The recording shows what the page drew, when it drew it (its picture against the page's log) ...
+    assert abs(shown[0]) <= RECORDING_ERROR_BOUND and shown[1] > 0.8, shown
+    # ... and on its sound's clock: a known case the page drew in step (a stall leaves too few frames to
+    # time either measure by: correlation 0.5 and lags 50 ms apart) measures as drawn.
+    cases = zip((in_step, late), drawn, strict=True)
+    steady = [(known, lag) for known, (lag, corr, _) in cases if corr >= 0.8]
+    assert steady, drawn
+    for known, lag in steady:
+        assert abs(known.envelope_lag_ms - lag) <= RECORDING_ERROR_BOUND, (known, drawn)
+        assert known.envelope_correlation > 0.6, (known, drawn)
+    # The page drew the known cases as made: the mouth open with the tone, then PATTERN_LATE after it.
+    (in_lag, in_corr, in_gap), (late_lag, late_corr, late_gap) = drawn
+    assert in_corr > 0.4 and late_corr > 0.4, drawn
+    assert abs(in_lag) <= max(PATTERN_LAG_BOUND, in_gap), drawn
+    assert abs(late_lag - 1000 * PATTERN_LATE) <= max(PATTERN_LAG_BOUND, late_gap), drawn
     assert call.model_correlation > 0.3, call  # the face moved with the voice
     # within two of the frames the page drew: 67 ms at 30 fps; a slow machine that drew 13 fps (93 frames
     # in the call) measured 130 ms
@@ -199,8 +224,10 @@ async def test_a_browser_party_talks_to_a_python_party_that_records(tmp_path: Pa
     # The page's probes: every 5th packet, each stamped when its block was captured, on the sample clock.
     probes = probe_figures(report, sent)
     print("the page's probes:", json.dumps({k: v for k, v in probes.items() if k != "timeline"}))
-    # most of them arrive (73 of 126 in a busy suite, where the call's last ones are cut off by its end)
-    assert probes["sent"] >= s["sent_packets"] // 5 - 1 and probes["count"] >= 0.4 * probes["sent"], probes
+    # most of those sent once the peer was there arrive (73 of 126 in a busy suite, where the call's last ones
+    # are cut off by its end; on a busy machine the peer joined long after the page started sending)
+    assert probes["sent"] >= s["sent_packets"] // 5 - 1, probes
+    assert probes["count"] >= 0.4 * probes["sent_in_call"], probes
     assert probes["distinct_captures"] == probes["sent"], probes  # no capture stamp used twice
     low, high = probes["capture_vs_samples_ms"]
     # each stamp on the sample clock: measured within +-3 ms on an idle machine; in a busy suite on a slow

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import base64
 import io
+import json
 import subprocess
 import sys
 import tempfile
@@ -163,10 +164,30 @@ async def play_sync_pattern(page: Any, late: float = 0.0) -> dict[str, Any]:
 
 
 async def stop_recording(page: Any, path: Path) -> Path:
-    """Stop the page's recording and write it (WebM) to `path`."""
+    """Stop the page's recording and write it (WebM) to `path`, and beside it (.frames.json) the page's
+    log of the frames it drew meanwhile ([speaker clock, jaw opening])."""
     recording = await page.evaluate("window.lipsynch.stopRecording()")
     path.write_bytes(base64.b64decode(recording["webm"]))
+    path.with_suffix(".frames.json").write_text(json.dumps(recording["frames"]))
     return path
+
+
+def recording_against_drawn(path: Path, recorded_at: float, start: float = 0.0) -> tuple[float, float]:
+    """(lag ms, correlation) of a recording's picture (the mouth in pixels) against the page's log of what
+    it drew (`stop_recording`), from `start` s into the recording: a recording that shows each frame when
+    it was drawn measures about 0, whatever the page's speed."""
+    from lipsynch.client.measurement.mouth_pixels import mouth_opening_px
+    from lipsynch.client.measurement.sync_check import GRID_HZ, best_lag, held, scan_timed
+
+    log = json.loads(path.with_suffix(".frames.json").read_text())
+    frames = np.array(log, dtype=np.float64).reshape(-1, 2)
+    openings, times, _, audio, rate, audio_start = scan_timed(path, mouth_opening_px)
+    order = np.argsort(times, kind="stable")
+    grid = np.arange(start, audio.size / rate, 1 / GRID_HZ)
+    recorded = held(times[order] - audio_start, np.array(openings, dtype=np.float64)[order], grid)
+    drawn = held(frames[:, 0] - recorded_at, frames[:, 1], grid)
+    lag, correlation = best_lag(recorded, drawn, GRID_HZ)
+    return 1000 * lag, correlation
 
 
 def page_sync(path: Path, recorded_at: float, patterns: list[dict[str, Any]]) -> tuple[list[Any], Any]:
@@ -183,6 +204,25 @@ def page_sync(path: Path, recorded_at: float, patterns: list[dict[str, Any]]) ->
     return known, check_page_recording(path, end + 0.2)
 
 
+def drawn_sync(pattern: dict[str, Any], shown_after: float = 1 / 30) -> tuple[float, float, float]:
+    """(lag ms, correlation, longest gap between frames ms) of what the page drew for a known pattern
+    (its own log: each frame's speaker clock and whether the mouth was open) against its tones, by the
+    recording's method (`check_page_recording`: the picture held between frames, seen `shown_after`
+    after it is drawn, on its grid). A recording of the page must measure the same: the page's own
+    lateness (a busy machine draws fewer, later frames) is then told from the recording's error."""
+    from lipsynch.client.measurement.sync_check import GRID_HZ, best_lag, held
+
+    frames = np.array(pattern["frames"], dtype=np.float64).reshape(-1, 2)
+    if len(frames) < 2:
+        raise AssertionError(f"the page drew {len(frames)} frames for its pattern")
+    start = pattern["start"]
+    grid = start - 0.1 + np.arange(int((pattern["duration"] + pattern["late"] + 0.1) * GRID_HZ)) / GRID_HZ
+    picture = held(frames[:, 0] + shown_after, frames[:, 1], grid)
+    tone = np.array([any(a <= t - start < b for a, b in pattern["spans"]) for t in grid], dtype=np.float64)
+    lag, correlation = best_lag(picture, tone, GRID_HZ)
+    return 1000 * lag, correlation, 1000 * float(np.diff(frames[:, 0]).max())
+
+
 def probe_figures(report: dict[str, Any], sent: list[list[float]]) -> dict[str, Any]:
     """What a browser sender's probes gave its Python peer (`--stats` report) and how the page stamped
     them (`window.lipsynch.probesSent()`: [seq, capture, send]): mouth-to-ear's count, p5/p50/p95/max
@@ -193,6 +233,7 @@ def probe_figures(report: dict[str, Any], sent: list[list[float]]) -> dict[str, 
     capture = np.array([s[1] for s in sent], dtype=np.float64)
     send = np.array([s[2] for s in sent], dtype=np.float64)
     drift = 1000 * ((capture - capture[0]) - (seq - seq[0]) * 0.02) if len(sent) else np.zeros(0)
+    heard = min(report["timeline"]["media_s"], default=np.inf)
 
     def q(a: np.ndarray, p: float) -> float | None:
         return round(float(np.percentile(a, p)), 2) if a.size else None
@@ -206,6 +247,8 @@ def probe_figures(report: dict[str, Any], sent: list[list[float]]) -> dict[str, 
         "distinct": len({round(v, 1) for v in m2e.tolist()}),
         "timeline": list(zip(report["timeline"]["media_s"], m2e.tolist(), strict=True)),
         "sent": len(sent),
+        # sent from the first the peer heard on (before it joined, the relay had no one to give them to)
+        "sent_in_call": int(np.sum(seq * 0.02 >= heard - 1e-6)),
         "distinct_captures": len({round(c, 4) for c in capture.tolist()}),
         "capture_vs_samples_ms": [q(drift, 5), q(drift, 95)],
         "send_after_capture_ms": [q(1000 * (send - capture), 50), q(1000 * (send - capture), 95)],

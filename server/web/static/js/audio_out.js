@@ -1,6 +1,6 @@
 // The peer's audio out of the speaker, and the audio clock that poses the face.
 //
-// Packets are decoded by WebCodecs' AudioDecoder in a worker as they arrive (js/decoder_worker.js)
+// Packets are decoded by WebCodecs' AudioDecoder in a worker as they arrive (js/link_worker.js)
 // and handed from there to the player worklet, which runs the jitter buffer on the audio thread and
 // pulls a frame at each frame instant of the context's sample clock: the sound's path never waits
 // for the page's main thread. The worklet reports every frame it starts;
@@ -32,12 +32,13 @@ export class AudioOut {
     this.node.port.onmessage = (e) => this.started(e.data);
     const channel = new MessageChannel(); // the decoder's packets go to the worklet directly
     this.node.port.postMessage({ decoded: channel.port1 }, [channel.port1]);
-    this.decoder = new Worker(new URL("./decoder_worker.js", import.meta.url));
-    this.decoder.onmessage = (e) => {
-      Object.assign(this.stats, { decoded: e.data.decoded, decode_errors: e.data.decode_errors });
-      if (e.data.error) console.warn(`Opus decoder: ${e.data.error}`);
-    };
-    this.decoder.postMessage({ port: channel.port2, sampleRate: this.ctx.sampleRate }, [channel.port2]);
+    this.worker = new Worker(new URL("./link_worker.js", import.meta.url), { type: "module" }); // and the link's
+    this.worker.addEventListener("message", ({ data: m }) => {
+      if (m.decoded === undefined) return;
+      Object.assign(this.stats, { decoded: m.decoded, decode_errors: m.decode_errors });
+      if (m.error) console.warn(`Opus decoder: ${m.error}`);
+    });
+    this.worker.postMessage({ player: channel.port2, sampleRate: this.ctx.sampleRate }, [channel.port2]);
   }
 
   /** The context time at the speaker now (interpolated between render quanta). */
@@ -71,9 +72,9 @@ export class AudioOut {
   /** End the hold: playout starts at its time (now, if that has passed). */
   releaseStart() { this.node.port.postMessage({ releaseStart: true }); }
 
-  /** A packet arrived ({seq, media_time, payload}): to the decoder, and from there to the jitter buffer. */
+  /** A packet ({seq, media_time, payload}) to the decoder; without a payload the link's worker had it. */
   add(packet) {
-    this.decoder.postMessage({ seq: packet.seq, media_time: packet.media_time, payload: packet.payload });
+    if (packet.payload) this.worker.postMessage({ seq: packet.seq, media_time: packet.media_time, payload: packet.payload });
   }
 
   started(report) {

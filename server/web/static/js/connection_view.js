@@ -37,7 +37,8 @@ export class ConnectionView {
     const why = verdict.reasons.length ? `${verdict.reasons.join("; ")}. ` : "";
     this.badge.dataset.state = verdict.state;
     this.label.textContent = verdict.label;
-    this.tip.textContent = BEFORE_FIGURES[verdict.state] ?? `${why}${figures[0].toUpperCase()}${figures.slice(1)} (last ${this.meter.window} s).`;
+    const drawing = input.drawing ? ` ${input.drawing[0].toUpperCase()}${input.drawing.slice(1)}.` : ""; // js/render_scale.js
+    this.tip.textContent = BEFORE_FIGURES[verdict.state] ?? `${why}${figures[0].toUpperCase()}${figures.slice(1)} (last ${this.meter.window} s).${drawing}`;
     if (verdict.changed && verdict.state !== "connecting") {
       // Only changes are announced, in a sentence that stands alone.
       this.announcer.textContent = `${verdict.label}${verdict.reasons.length ? `: ${verdict.reasons.join("; ")}` : ""}.`;

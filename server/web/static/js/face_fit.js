@@ -25,16 +25,22 @@ export function bufferSize(cssWidth, cssHeight, ratio, scale, cap = null) {
 
 /**
  * Keep `face` (createFace's) sized to `canvas`: `scale` the page's drawing scale, `software` whether the
- * renderer draws on the CPU, `redraw()` draws the frame on screen again after a resize.
+ * renderer draws on the CPU, `redraw()` draws the frame on screen again after a resize. The returned
+ * `fit` has `fit.reduce(share)`: draw at `share` of each side of that size (js/render_scale.js), and
+ * `fit.full`, the size at share 1.
  */
 export function fitFace(canvas, face, { scale = 1, software = false, redraw = () => {} } = {}) {
+  let share = 1;
   const fit = () => {
     const box = canvas.getBoundingClientRect();
-    const [w, h] = bufferSize(box.width || 640, box.height || 480, devicePixelRatio || 1, scale, software ? SOFTWARE_CAP : null);
+    const size = (k) => bufferSize(box.width || 640, box.height || 480, devicePixelRatio || 1, k, software ? SOFTWARE_CAP : null);
+    fit.full = size(scale);
+    const [w, h] = size(scale * share);
     if (w === canvas.width && h === canvas.height) return;
     face.resize(w, h);
     redraw();
   };
+  fit.reduce = (k) => { share = k; fit(); };
   fit();
   new ResizeObserver(fit).observe(canvas);
   return fit;

@@ -10,12 +10,13 @@ import { Controls } from "./controls.js";
 import { ConnectionView } from "./connection_view.js";
 import { fitFace } from "./face_fit.js";
 import { forgetToken, keepToken, sessionStorageOrNull, takeInvite } from "./invite.js";
-import { Link } from "./link.js";
+import { WorkerLink } from "./worker_link.js";
 import { loadModel } from "./model.js";
 import { explain, tokenUseless } from "./notices.js";
 import { FramePace } from "./pacing.js";
 import { ReceiverCore } from "./receiver.js";
 import { RecogniserWorker } from "./recogniser.js";
+import { RenderScale } from "./render_scale.js";
 import { PeerFace } from "./peer_face.js";
 import { PageRecorder, SyncPattern, blobBase64 } from "./recorder.js";
 import { SelfView } from "./self_view.js";
@@ -80,6 +81,8 @@ class Call {
     this.fps = new RateMeter();
     this.rafs = new RateMeter(); // animation frames offered, drawn or not
     this.pace = new FramePace(MAX_FPS);
+    this.renderScale = new RenderScale(MAX_FPS); // smaller when frames come late
+    this.lastShown = null; // the last frame's time stamp (ms)
     this.sender = new SenderCore();
     this.probesSent = []; // [seq, capture, send] of every probe sent, for tools
     this.posed = null;
@@ -143,11 +146,13 @@ class Call {
     const p = this.params;
     const capabilities = this.analysis.by === "analyst" ? ANALYST_CAPABILITIES : CAPABILITIES;
     const hello = { type: "hello", room: p.get("room"), token: p.get("token"), party: (p.get("name") || "browser").slice(0, 64), capabilities };
-    this.link = new Link(relayUrl(p), hello, {
+    const handlers = {
       onMessage: (msg) => this.received(msg),
       onState: (state, detail, why) => this.linkState(state, detail, why),
       onReconnected: () => { this.receiver.restartStream(); this.sender.restartStream(); },
-    });
+    };
+    // in the decoder's worker (js/link_worker.js): the peer's audio past this busy thread
+    this.link = new WorkerLink(relayUrl(p), hello, handlers, { worker: this.audio.worker, inventory: model.inventory });
     this.controls = new Controls(this); // mute, leave, devices, expression buttons (js/controls.js)
     addEventListener("keydown", (e) => this.key(e.key));
     requestAnimationFrame((t) => this.frame(t));
@@ -168,7 +173,10 @@ class Call {
     if (!this.face || !this.posed) return;
     this.face.render(this.posed.pose);
     this.selfView?.draw();
+    this.recorder?.drawn(this.audio.now(), this.jaw(this.posed.pose));
   }
+
+  jaw(pose) { return (pose[this.model.jaw] ?? this.model.jawClosed) - this.model.jawClosed; }
 
   /** Self-view (js/self_view.js): every message sent from now on also goes to it, as the peer gets it. */
   startSelfView() {
@@ -191,7 +199,7 @@ class Call {
       const asked = Number(this.params.get("scale"));
       this.faceScale = asked > 0 && asked <= 2 ? asked : SOFTWARE_GL.test(this.faceStatus) ? SOFTWARE_SCALE : 1;
       // sized to the layout's canvas, and again whenever that changes
-      fitFace(canvas, this.face, { scale: this.faceScale, software: SOFTWARE_GL.test(this.faceStatus), redraw: () => this.redraw() });
+      this.fit = fitFace(canvas, this.face, { scale: this.faceScale, software: SOFTWARE_GL.test(this.faceStatus), redraw: () => this.redraw() });
       // the peer's fitted face once its chunks are in (the default head until then)
       this.peerFace = new PeerFace(this.face, { baseUrl: new URL("./face/", location.href).href, say: (text, kind) => this.message(text, kind), redraw: () => this.redraw(),
         holdStart: (limit) => this.audio?.holdStart(limit), releaseStart: () => this.audio?.releaseStart() }); // playout waits for the face
@@ -276,7 +284,7 @@ class Call {
   }
 
   received(msg) {
-    const arrival = this.audio.now();
+    const arrival = this.audio.now(); // when the scheduler has it: FUs that reach this thread late are late
     if (msg.type === "peer_joined") { this.peer = msg.party; this.sender.restartStream(); this.setState("in call", `with ${msg.party}`); }
     if (msg.type === "peer_left") { this.peer = null; this.setState("waiting for the peer", msg.reason); }
     if (msg.type === "error") { this.message(`server: ${msg.reason} (${msg.code})`, "error"); return; }
@@ -319,7 +327,7 @@ class Call {
     this.rafs.tick(stamp / 1000);
     // A hidden tab (behind another in its window) is not seen: drawing it only takes the CPU from the
     // tab that is (measured: a hidden tab still drew about 4 frames a second). The sound goes on.
-    if (!this.receiver || document.hidden) return;
+    if (!this.receiver || document.hidden) { this.lastShown = null; return; }
     const now = this.audio.now();
     if (this.posed !== null && this.audio.history.frames.length) {
       // The frame posed last time is on screen now: compare with what is heard now.
@@ -332,12 +340,16 @@ class Call {
     const interval = this.lastStamp ? Math.min(0.05, (stamp - this.lastStamp) / 1000) : 1 / MAX_FPS;
     this.lastStamp = stamp;
     const media = this.audio.mediaTime(now + interval); // posed for when it will be seen
-    const pose = this.pattern ? this.patternPose(now + interval) : this.receiver.poseFor(media);
+    const pose = this.pattern ? this.patternPose(now, interval) : this.receiver.poseFor(media);
     if (this.face) {
       const selfDue = this.selfView !== null && this.selfView.due(stamp); // a new pose of the self-view's
-      if (selfDue || !samePose(pose, this.posed && this.posed.pose)) { // a still face stays drawn
+      const share = this.lastShown === null ? null : this.renderScale.shown((stamp - this.lastShown) / 1000);
+      this.lastShown = stamp;
+      if (share !== null) this.fit.reduce(share); // before this frame's drawing, which it clears
+      if (share !== null || selfDue || !samePose(pose, this.posed && this.posed.pose)) { // a still face stays drawn
         this.face.render(pose);
         this.selfView?.draw(); // in the corner, over the frame just drawn
+        this.recorder?.drawn(now, this.jaw(pose));
       }
       this.fps.tick(stamp / 1000);
     }
@@ -359,17 +371,17 @@ class Call {
     return this.ctx.currentTime;
   }
 
-  /** Stop recording: {webm (base64), type}. */
+  /** Stop recording: {webm (base64), type, bytes, frames ([speaker clock, jaw opening] of each drawn)}. */
   async stopRecording() {
     const recorder = this.recorder;
     this.recorder = null;
     const blob = await recorder.stop();
-    return { webm: await blobBase64(blob), type: blob.type, bytes: blob.size };
+    return { webm: await blobBase64(blob), type: blob.type, bytes: blob.size, frames: recorder.frames };
   }
 
   /**
    * Play the known case (`SyncPattern`: tone bursts, the mouth open while each is heard, or `late`
-   * seconds after) into the speaker and the recording; resolves with its context times once played.
+   * seconds after) into the speaker and the recording; resolves with its context times and frames once played.
    */
   syncTest(late = 0) {
     const pattern = new SyncPattern(this.ctx);
@@ -377,8 +389,9 @@ class Call {
     this.openPose = { ...this.model.restPose(), ...this.model.keyPositions("AA")[0] };
     this.pattern = pattern;
     this.patternLate = late;
+    this.patternFrames = []; // [speaker clock, mouth open] of each frame
     return new Promise((resolve, reject) => {
-      const info = { start: pattern.start, duration: pattern.duration, late, spans: pattern.spans };
+      const info = { start: pattern.start, duration: pattern.duration, late, spans: pattern.spans, frames: this.patternFrames };
       // frames stop when the tab is hidden: then the pattern was not shown, and says so
       const timer = setTimeout(() => { this.pattern = null; reject(new Error("the pattern was not drawn")); },
         1000 * (pattern.start - this.ctx.currentTime + pattern.duration + late) + 2000);
@@ -386,10 +399,12 @@ class Call {
     });
   }
 
-  patternPose(seen) {
-    const pattern = this.pattern;
+  patternPose(now, interval) {
+    const pattern = this.pattern, seen = now + interval;
     if (pattern.done(seen - this.patternLate)) { this.pattern = null; this.patternDone(); }
-    return pattern.on(seen - this.patternLate) ? this.openPose : this.model.restPose();
+    const open = pattern.on(seen - this.patternLate);
+    this.patternFrames.push([now, open ? 1 : 0]);
+    return open ? this.openPose : this.model.restPose();
   }
 
   /**
@@ -420,6 +435,7 @@ class Call {
       face: this.faceStatus,
       peer_face: this.peerFace ? { state: this.peerFace.state, build_ms: this.peerFace.buildMs } : null,
       face_buffer: this.face ? [$("face").width, $("face").height] : null,
+      drawing: this.face ? { ...this.renderScale.summary(), full_buffer: this.fit.full, note: this.renderScale.describe() } : null,
       mouth_to_ear_ms: this.m2e.summary(),
       av_sync_ms: { ...this.avSync.summary(), p95_abs: this.avSync.count ? Math.round(10000 * Math.max(Math.abs(this.avSync.q(0.05)), Math.abs(this.avSync.q(0.95)))) / 10 : null },
       display_fps: Math.round(this.fps.rate * 10) / 10,
@@ -444,12 +460,12 @@ class Call {
 
   show() {
     const jitter = this.audio ? this.audio.jitter : null;
-    this.connection.update(performance.now() / 1000, { call: this.state, jitter, reconnects: this.link ? this.link.reconnects : 0 });
+    this.connection.update(performance.now() / 1000, { call: this.state, jitter, reconnects: this.link ? this.link.reconnects : 0, drawing: this.renderScale.describe() });
     const s = this.stats();
     $("state").textContent = s.state + (s.detail ? ` (${s.detail})` : "");
     $("state").dataset.state = s.state;
     $("m2e").textContent = s.mouth_to_ear_ms.p50 === null ? "-" : `${s.mouth_to_ear_ms.p50} ms (p95 ${s.mouth_to_ear_ms.p95})`;
-    $("fps").textContent = `${s.display_fps.toFixed(1)} fps`;
+    $("fps").textContent = `${s.display_fps.toFixed(1)} fps${this.renderScale.level ? `, face at ${Math.round(100 * this.renderScale.scale)} %` : ""}`;
     $("mic").textContent = s.mic;
     const a = s.analysis;
     const by = a.by === "page" ? "this page" : a.by === "analyst" ? "the relay's analyst" : "-";

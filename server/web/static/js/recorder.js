@@ -1,6 +1,6 @@
 // A recording of what the page shows and plays, for checking its lip sync from pixels and samples
-// outside the page: the face canvas's frames (`captureStream`, a frame each time the face is drawn)
-// and the sound after the jitter buffer (the player worklet's output, tapped into a
+// outside the page: the face copied, at its first size, into a canvas of the recorder's own each time
+// it is drawn (`drawn()`), and the sound after the jitter buffer (the player worklet's output, tapped into a
 // MediaStreamAudioDestinationNode beside the speaker), muxed by MediaRecorder as WebM (VP8 + Opus).
 // `SyncPattern` is the known case the recording is checked against: tone bursts and an open mouth
 // at the same instants of the audio clock the call's frames are posed on.
@@ -19,15 +19,28 @@ export class PageRecorder {
   start() {
     this.tap = this.ctx.createMediaStreamDestination();
     for (const source of this.sources) source.connect(this.tap);
-    this.video = this.canvas.captureStream();
+    // the face's buffer shrinks when frames are late (js/render_scale.js): one size, and no cleared frame
+    this.shown = document.createElement("canvas");
+    [this.shown.width, this.shown.height] = [this.canvas.width, this.canvas.height];
+    this.shownContext = this.shown.getContext("2d");
+    this.video = this.shown.captureStream(0);
     const stream = new MediaStream([...this.video.getVideoTracks(), ...this.tap.stream.getAudioTracks()]);
     this.type = TYPES.find((t) => MediaRecorder.isTypeSupported(t));
     if (!this.type) throw new Error("MediaRecorder cannot write WebM here");
     this.chunks = [];
+    this.frames = [];
     // A high video rate: the mouth is read from pixels, which coarse VP8 blocks would smear.
     this.recorder = new MediaRecorder(stream, { mimeType: this.type, videoBitsPerSecond: 4e6, audioBitsPerSecond: 96000 });
     this.recorder.ondataavailable = (e) => { if (e.data.size) this.chunks.push(e.data); };
     this.recorder.start(500);
+  }
+
+  /** The face was just drawn (in this task): a frame; [`at` (speaker clock), jaw `opening`] to `frames`. */
+  drawn(at, opening) {
+    if (!this.recorder) return;
+    this.frames.push([at, opening]);
+    this.shownContext.drawImage(this.canvas, 0, 0, this.shown.width, this.shown.height);
+    this.video.getVideoTracks()[0].requestFrame();
   }
 
   /** Connect one more source (a test pattern) to the recording. */
