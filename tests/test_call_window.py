@@ -40,16 +40,18 @@ async def party(
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("face", ["default", "fitted"])
+@pytest.mark.parametrize("face", ["default", "fitted", "self-view"])
 async def test_the_window_shows_the_peer_for_the_length_of_its_speech(
     xvfb: str, face: str, request: pytest.FixtureRequest
 ) -> None:
-    """With the default head, and with the speaker's own fitted face sent once and drawn by the viewer."""
+    """With the default head, with the speaker's own fitted face sent once and drawn by the viewer,
+    and with the viewer talking too, its own face in a corner (--self-view)."""
     env = {**os.environ, "DISPLAY": xvfb}
-    own = [] if face == "default" else ["--model", str(request.getfixturevalue("face_file"))]
+    own = ["--model", str(request.getfixturevalue("face_file"))] if face == "fitted" else []
+    talks = ["--audio", str(CLIP), "--self-view"] if face == "self-view" else []
     async with RelayServer(ServerConfig(port=0)) as server:
         token = server.token_for("w")
-        viewer = await party(server.url, token, "B", "--fps", "30", env=env)
+        viewer = await party(server.url, token, "B", "--fps", "30", *talks, env=env)
         speaker = await party(server.url, token, "A", "--headless", "--audio", str(CLIP), *own, env=env)
         _, speaker_err = await asyncio.wait_for(speaker.communicate(), 60)
         _, viewer_err = await asyncio.wait_for(viewer.communicate(), 60)
