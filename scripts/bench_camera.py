@@ -1,7 +1,7 @@
 """The camera's figures: tracked frames a second on one core at 640x480, and the round trip.
 
     .venv/bin/python scripts/bench_camera.py [--frames 150] [--core 1] [--no-call] [--no-roundtrip]
-        [--photo tests/data/photos/astronaut.jpg] [--json out.json]
+        [--no-bitrate] [--photo tests/data/photos/astronaut.jpg] [--json out.json]
 
 Tracking: frames of the default head (turning, smiling, blinking) are drawn
 first, then this process is pinned to one core (`--core`; MediaPipe's own
@@ -11,6 +11,21 @@ beside a running call: a `lipsynch loopback` pinned to the other cores. The
 frame rate counts the wall time of tracking and estimating only (a camera
 delivers its frames decoded). Round trip: `client/measurement/camera_roundtrip.py`
 (its script is `camera_script.json`, 240 frames).
+
+Bit rate: the default head drawn by a script, tracked at 15 frames a second
+(every other frame, as the camera's process takes a 30 fps camera), and what
+the camera makes of it sent through the call's own `SenderCore` (expressions
+and the head-pose filter) block by block of 20 ms: the bytes of each `expr`
+and `head` frame as `wire.encode` makes them, with websocket framing (what
+`bitrate.json`'s `expr_head_ws_bps` counts), over the script's seconds. Two
+scripts: the round trip's (8 s, a new expression every second, five blinks,
+the head never still) and a conversation's (`camera_script_talking.json`,
+24.7 s: six expressions a few seconds apart, eight blinks, the talking
+head's turns and nods). Beside the bits, how far the face the receiver shows
+is from the estimates the camera made (the receiver replaces each channel's
+envelope as it arrives and is `DELAY` s behind; the blink channel aside,
+which goes as whole blinks): p95 and max over the frames, and the onsets
+it shows later than the estimate (more than one camera frame is a bug).
 """
 
 from __future__ import annotations
@@ -27,11 +42,20 @@ from typing import Any
 
 import numpy as np
 
-from lipsynch.client.camera.expression import ExpressionEstimator
+from lipsynch.client.camera.envelopes import CHANNELS, CameraExpressions
+from lipsynch.client.camera.expression import ExpressionEstimator, Reading
 from lipsynch.client.camera.tracker import FaceTracker
 
 REPO = Path(__file__).resolve().parents[1]
 CLIP = REPO / "client" / "data" / "sense_and_sensibility_01_austen_64kb-0920.wav"
+SCRIPTS = {
+    "round trip": REPO / "client" / "measurement" / "camera_script.json",
+    "conversation": REPO / "client" / "measurement" / "camera_script_talking.json",
+}
+#: How far the receiver's shown media time is behind the sender's capture (its playout delay).
+DELAY = 0.15
+#: An expression starts where its estimate, 0 before, reaches this.
+ONSET = 0.25
 
 
 def frames_to_track(count: int) -> list[np.ndarray]:
@@ -96,14 +120,136 @@ def wait_in_call(call: subprocess.Popen[bytes], timeout: float = 120.0) -> None:
     raise SystemExit("the loopback call did not start")
 
 
+def tracked_at_15_fps(script: Path) -> tuple[list[Reading], float]:
+    """The readings of the script's frames as the camera's process takes them, and the seconds."""
+    from lipsynch.client.measurement.camera_roundtrip import drawn_frames, render
+
+    spec = json.loads(script.read_text())
+    fps = float(spec["fps"])
+    frames = render(drawn_frames(script))
+    step = max(1, round(fps / 15))
+    estimator = ExpressionEstimator()
+    with FaceTracker() as tracker:
+        readings = [
+            estimator.update(k / fps, tracker.track(frames[k]).points) for k in range(0, len(frames), step)
+        ]
+    return readings, float(spec["seconds"])
+
+
+def send(readings: list[Reading], seconds: float) -> list[tuple[float, Any]]:
+    """The camera's messages as a call sends them: (media time sent, message), 20 ms blocks."""
+    from lipsynch.client.call.sender import SenderCore
+
+    sender = SenderCore(auto_expressions=False)
+    envelopes = CameraExpressions()
+    pending = list(readings)
+    out: list[tuple[float, Any]] = []
+    for k in range(int(round(seconds / 0.02)) + 1):
+        now = k * 0.02
+        due = []
+        while pending and pending[0].t <= now - 0.02:  # a frame's reading is taken a block after it
+            due.append(pending.pop(0))
+        for r in due:
+            if r.pose is not None:
+                sender.head.put(r.t, r.pose.yaw, r.pose.pitch, r.pose.roll)
+        sender.media_time = now
+        out += [(now, m) for m in sender.expressions(envelopes.update(due))]
+        out += [(now, m) for m in sender.head_poses()]
+    out += [(seconds, m) for m in sender.head.flush()]
+    return out
+
+
+def shown_channels(sent: list[tuple[float, Any]], times: np.ndarray) -> dict[str, np.ndarray]:
+    """Each wire name's intensity the receiver shows at `times`, knowing what was sent `DELAY` s before."""
+    from lipsynch.common import wire
+
+    exprs = sorted(((m, msg) for m, msg in sent if isinstance(msg, wire.Expr)), key=lambda x: x[0])
+    out: dict[str, np.ndarray] = {}
+    for i, t in enumerate(times):
+        latest: dict[int, Any] = {}
+        for m, msg in exprs:
+            if m > t + DELAY:
+                break
+            latest[msg.seq] = msg
+        for msg in latest.values():
+            event = msg.to_event()
+            value = event.intensity_at(t) if event.start <= t <= event.end else 0.0
+            row = out.setdefault(msg.name, np.zeros(len(times)))
+            row[i] = max(row[i], value)
+    return out
+
+
+def bitrate_row(readings: list[Reading], seconds: float) -> dict[str, Any]:
+    from lipsynch.client.measurement.bitrate import ws_frame_overhead
+    from lipsynch.common import wire
+
+    sent = send(readings, seconds)
+    bits = {"expr": 0, "head": 0}
+    count = {"expr": 0, "head": 0}
+    for _, msg in sent:
+        size = len(wire.encode(msg))
+        bits[msg.TYPE] += 8 * (size + ws_frame_overhead(size))
+        count[msg.TYPE] += 1
+    calibrated = min((r.t for r in readings if any(r.weights.values())), default=seconds)
+    times = np.arange(round(calibrated * 30), round(seconds * 30)) / 30
+    shown = shown_channels(sent, times)
+    values = CameraExpressions()
+    stamps = np.array([r.t for r in readings])
+    at = np.clip(np.searchsorted(stamps, times, side="right") - 1, 0, len(readings) - 1)
+    wanted = [values.channel_values(readings[i].weights) for i in at]
+    errors: list[float] = []
+    late = onsets = 0
+    frame = 1 / 15
+    for name in sorted({n for outs in CHANNELS.values() for n, _ in outs} - {"blink"}):
+        est = np.array([w[name] for w in wanted])
+        got = shown.get(name, np.zeros(len(times)))
+        errors += list(np.abs(got - est))
+        armed = False
+        for i, value in enumerate(est):
+            if value == 0.0:
+                armed = True
+            elif armed and value >= ONSET:
+                armed = False
+                onsets += 1
+                late += not (got[i : i + int(frame * 30) + 2] > 0).any()  # nothing shown within a frame
+    return {
+        "seconds": seconds,
+        "expr_ws_bps": round(bits["expr"] / seconds, 1),
+        "head_ws_bps": round(bits["head"] / seconds, 1),
+        "expr_head_ws_bps": round((bits["expr"] + bits["head"]) / seconds, 1),
+        "expr_messages": count["expr"],
+        "head_messages": count["head"],
+        "shown_error_p95": round(float(np.quantile(errors, 0.95)), 3) if errors else 0.0,
+        "shown_error_max": round(float(max(errors)), 3) if errors else 0.0,
+        "onsets": onsets,
+        "onsets_late": late,
+    }
+
+
+def print_bitrate(rows: dict[str, dict[str, Any]]) -> None:
+    print("\nthe camera's expressions and head pose on the wire (default head, 15 frames a second, framed)")
+    print(
+        f"{'script':>13} {'s':>5} {'expr bit/s':>10} {'msgs':>5} {'head bit/s':>10} {'msgs':>5} "
+        f"{'together':>8} {'shown p95':>9} {'max':>5} {'late onsets':>11}"
+    )
+    for name, r in rows.items():
+        print(
+            f"{name:>13} {r['seconds']:5.1f} {r['expr_ws_bps']:10.0f} {r['expr_messages']:5d} "
+            f"{r['head_ws_bps']:10.0f} {r['head_messages']:5d} {r['expr_head_ws_bps']:8.0f} "
+            f"{r['shown_error_p95']:9.2f} {r['shown_error_max']:5.2f} {r['onsets_late']:5d} of {r['onsets']}"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--frames", type=int, default=150)
     parser.add_argument("--core", type=int, default=max(os.sched_getaffinity(0)))
+    parser.add_argument("--no-tracking", action="store_true", help="skip the tracking rows")
     parser.add_argument("--no-call", action="store_true", help="skip the row beside a running call")
     parser.add_argument("--no-roundtrip", action="store_true")
+    parser.add_argument("--no-bitrate", action="store_true")
     parser.add_argument(
         "--photo",
         default=str(REPO / "tests" / "data" / "photos" / "astronaut.jpg"),
@@ -112,13 +258,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", metavar="PATH")
     args = parser.parse_args(argv)
     results: dict[str, object] = {}
-    frames = frames_to_track(args.frames)
     others = set(os.sched_getaffinity(0)) - {args.core} or {args.core}
-    os.sched_setaffinity(0, {args.core})
-    print(f"tracking at 640x480 on core {args.core} (load average {os.getloadavg()[0]:.1f} at the start)")
-    print(f"{'condition':>18} {'frames':>6} {'faces':>6} {'fps':>6} {'ms/frame':>9} {'CPU ms':>7}")
-    rows = [("alone", None)] + ([] if args.no_call else [("beside a call", others)])
-    for name, cores in rows:
+    print(f"load average {os.getloadavg()[0]:.1f} at the start")
+    tracking = [] if args.no_tracking else [("alone", None)]
+    tracking += [] if args.no_call or args.no_tracking else [("beside a call", others)]
+    frames = frames_to_track(args.frames) if tracking else []
+    if tracking:
+        os.sched_setaffinity(0, {args.core})
+        print(f"tracking at 640x480 on core {args.core}")
+        print(f"{'condition':>18} {'frames':>6} {'faces':>6} {'fps':>6} {'ms/frame':>9} {'CPU ms':>7}")
+    for name, cores in tracking:
         call = None
         with tempfile.TemporaryDirectory() as tmp:
             if cores is not None:
@@ -148,6 +297,11 @@ def main(argv: list[str] | None = None) -> int:
             rt = run_roundtrip(photo=photo)
             results["roundtrip" if photo is None else "roundtrip_fitted"] = rt
             print_roundtrip(title, rt)
+    if not args.no_bitrate:
+        os.sched_setaffinity(0, others | {args.core})
+        bitrate = {name: bitrate_row(*tracked_at_15_fps(script)) for name, script in SCRIPTS.items()}
+        results["bitrate"] = bitrate
+        print_bitrate(bitrate)
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
     return 0

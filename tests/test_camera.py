@@ -8,6 +8,7 @@ camera, a relay and a `lipsynch call` process for what goes on the wire.
 from __future__ import annotations
 
 import asyncio
+import re
 import sys
 import time
 import wave
@@ -81,7 +82,31 @@ def test_envelopes_follow_the_signal_send_only_changes_and_ease_to_neutral() -> 
     # the camera stops during a smile: the face eases back to neutral on its own
     env2 = CameraExpressions()
     last = [e for k in range(10) for e in env2.update([reading(k / 30, smile=0.6)])][-1]
-    assert last.points[-1][1] == 0.0 and last.points[-1][0] - 9 / 30 < 1.5
+    assert last.points[-1][1] == 0.0 and last.points[-1][0] - 9 / 30 < 3.0
+
+
+def test_flickers_cost_little_and_an_ending_one_message() -> None:
+    env = CameraExpressions()
+    # under the onset (the estimator's noise around its dead zone): nothing
+    assert not [e for k in range(30) for e in env.update([reading(k / 15, smile=0.2 * (k % 2))])]
+    # one frame over it: one message, whose copy at the receiver ends by itself
+    (blip,) = [e for k in range(30, 45) for e in env.update([reading(k / 15, anger=0.4 * (k == 31))])]
+    assert blip.name == "CORR" and blip.points[-1][1] == 0.0 and blip.end - 31 / 15 < 0.5
+    # an expression that rises, holds and falls: its onset goes in the frame it reaches the onset, the
+    # fall in one or two messages that go on to 0, and the receiver's copy is within the band throughout
+    sent: list[tuple[float, tuple[tuple[float, float], ...]]] = []
+    levels = [0.0, 0.3, 0.5, 0.7] + [0.7] * 20 + [0.5, 0.3, 0.1, 0.0, 0.0, 0.0]
+    for k, v in enumerate(levels):
+        t = 4 + k / 15
+        sent += [(t, e.points) for e in env.update([reading(t, smile=v)])]
+    assert sent[0][0] == pytest.approx(4 + 1 / 15)
+    assert len(sent) <= 7
+    for k, v in enumerate(levels):
+        t = 4 + k / 15
+        points = ([p for at, p in sent if at <= t] or [((0.0, 0.0),)])[-1]
+        assert abs(intensity(points, t) - v) <= env.band + 1e-9, t
+    falls = [p for at, p in sent if at >= 4 + 24 / 15]
+    assert 1 <= len(falls) <= 2 and falls[-1][-1] == (pytest.approx(falls[-1][-1][0]), 0.0)
 
 
 def test_head_pose_reads_a_turned_canonical_face() -> None:
@@ -361,7 +386,7 @@ async def test_a_call_with_a_video_sends_its_smile_and_no_image_bytes(
             heads.append(msg)
     assert kinds.get("audio", 0) > 100
     smiles = [m for m in exprs if m.name == "smile"]
-    assert smiles, kinds
+    assert smiles, (said, kinds, [(m.name, m.points) for m in exprs])
     peak = max(v for m in smiles for _, v in m.points)
     # a smile at all, well clear of the 0.15 dead zone: how high it climbs in 0.8 s depends on how many
     # frames a loaded machine let the tracker take (0.4 with two busy loops beside the suite)
@@ -369,6 +394,10 @@ async def test_a_call_with_a_video_sends_its_smile_and_no_image_bytes(
     first = min(t for m in smiles for t, v in m.points if v > 0.3)
     assert 1.8 - 0.1 <= first <= 2.5  # where the video smiled, on the audio's clock
     assert not any(m.name in SPEAKING for m in exprs)
+    # change-only: the expressions and the head pose each cost fewer messages than the frames tracked
+    tracked = re.search(r"camera: (\d+) frames tracked", said)
+    assert tracked is not None, said
+    assert len(exprs) <= int(tracked.group(1)) and len(heads) <= int(tracked.group(1)), (tracked[0], kinds)
     # the head turned where the video did, and the tracker's pose went as head-pose samples
     samples = [sample for m in heads for sample in m.samples]
     turned = [yaw for t, yaw, _, _ in samples if t >= 2.6]

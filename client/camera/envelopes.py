@@ -1,28 +1,37 @@
-"""The camera's weights over time as expression events for the wire (sans I/O), change-only.
+"""The camera's weights as expression events for the wire (sans I/O): what the receiver cannot predict.
 
 The camera's estimate is a signal, not a gesture with an end known in
 advance; the wire's events are envelopes. Each channel (one name the wire
-knows) is one event, re-sent under the same sequence number when its
-signal has moved, so the receiver replaces it (`LookAheadScheduler.add_expression`):
+knows) is one event, re-sent under the same sequence number when the
+receiver's copy would be wrong, and the receiver replaces it
+(`LookAheadScheduler.add_expression`). A message is
 
-    the last knots (`window` s)  ->  now's value  ->  held `hold` s  ->  0 after `ease` s
+    what was sent for the last `window` s  ->  the step to now's value  ->  its tail
 
-The window covers what the receiver has still to show when the event
-arrives (its playout runs about 0.2 s behind capture), so a replacement
-never cuts a stretch it has not shown; the held tail carries the value to
-the next message, and a camera that stops (the video ended, the thread
-died) lets the face ease back to neutral by itself. What is sent is the
-signal at whole tenths: a new knot goes when the value moved by `step`
-(0.1) from the last one sent, at most one message a channel every
-`min_interval` s (the newest value then); a steady non-zero value is
-re-sent every `refresh` s to keep its tail ahead; neutral sends nothing.
-A blink goes once, when the lids close, as a whole blink's envelope (as
-`BlinkGenerator`'s). So a still face costs nothing, a smile a handful of
-messages, a blink one. The 8 s round-trip script, a new expression every
-second and five blinks, with the estimator's noise on our own face, costs
-2.1 kbit/s (7.9 when every frame's change went with the last 0.6 s of
-knots, 2.5 with a dead zone of 0.08): most of it is the noise of estimates
-that flicker around 0.2.
+The window covers what the receiver has still to show when the message
+arrives (its playout runs up to about 0.25 s behind capture), so a
+replacement never changes a stretch it has shown; the step spans the frame
+before, as the face moved. The tail is the prediction the receiver goes on
+from: a value that fell keeps falling at that rate, to 0 (an expression
+ending costs one message, not one a frame); otherwise it holds for `hold` s
+and eases to 0 over `ease` s, so a camera that stops (its process died)
+lets the face go back to neutral by itself.
+
+What goes is decided as `head_pose_sender.HeadPoseFilter` decides for the
+head: a frame's value is sent only when what was sent, read as the receiver
+reads it, misses it by more than `band`, or when a held value is within
+`lead` s of running out. An expression starts once its weight reaches
+`onset`, in the message of that very frame, whose value holds only
+`first_hold` s: a one-frame flicker costs that one message and ends by
+itself, an expression that stays is re-sent at the next frame with the long
+hold. Below `release` it is over; a zero is sent only when the receiver's
+copy would not end soon by itself. Values go in twentieths (`quantum`). A
+blink goes once, when the lids close, as a whole blink's envelope (as
+`BlinkGenerator`'s). So a still face costs nothing, a smile three or four
+messages, a blink one.
+
+Measured by `scripts/bench_camera.py` (the bit-rate table: the default head,
+tracked at 15 frames a second, sent through the call's `SenderCore`).
 
 What each estimate drives (`CHANNELS`): the camera never moves the jaw or
 the lips that speak (the mouth stays the FUs'): of the mouth only the
@@ -34,9 +43,8 @@ Surprise is its brows (the preset's jaw is left out), anger its corrugator
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from lipsynch.common.events import ExpressionEvent
 
@@ -57,14 +65,29 @@ BLINK_THRESHOLD = 0.3
 #: Sequence numbers of the camera's events (the sender renumbers each source's own).
 SEQ_BASE = 5_000_000
 
+Points = tuple[tuple[float, float], ...]
+
+
+def _at(points: Points, t: float) -> float:
+    """The receiver's reading of an envelope: linear between points, 0 outside."""
+    if not points or t < points[0][0] or t > points[-1][0]:
+        return 0.0
+    for (t0, v0), (t1, v1) in zip(points, points[1:], strict=False):
+        if t <= t1:
+            return v0 + (v1 - v0) * (t - t0) / (t1 - t0)
+    return points[-1][1]
+
 
 @dataclass
 class _Channel:
     name: str
     seq: int
-    #: the signal so far, piecewise linear (the last `window` s of it)
-    knots: deque[tuple[float, float]] = field(default_factory=deque)
-    sent_at: float | None = None
+    #: what the receiver has (the last envelope sent), and the reading before this one
+    sent: Points = ()
+    #: until when the sent value holds (its refresh is due before), None when it falls or is 0
+    hold_until: float | None = None
+    last: tuple[float, float] | None = None
+    active: bool = False
 
 
 def _ms(t: float) -> float:
@@ -76,19 +99,25 @@ class CameraExpressions:
 
     def __init__(
         self,
-        window: float = 0.35,
-        hold: float = 1.0,
-        ease: float = 0.3,
-        step: float = 0.1,
-        refresh: float = 0.7,
-        min_interval: float = 0.2,
+        window: float = 0.3,
+        band: float = 0.15,
+        onset: float = 0.25,
+        release: float = 0.12,
+        quantum: float = 0.05,
+        first_hold: float = 0.15,
+        hold: float = 2.5,
+        ease: float = 0.25,
+        lead: float = 0.1,
     ) -> None:
         self.window = window
+        self.band = band
+        self.onset = onset
+        self.release = release
+        self.quantum = quantum
+        self.first_hold = first_hold
         self.hold = hold
         self.ease = ease
-        self.step = step
-        self.refresh = refresh
-        self.min_interval = min_interval
+        self.lead = lead
         names = sorted({name for outs in CHANNELS.values() for name, _ in outs})
         self._channels = {name: _Channel(name, SEQ_BASE + i) for i, name in enumerate(names)}
         self._blink_open = True  # the lids are open: the next closing is a blink
@@ -128,33 +157,69 @@ class CameraExpressions:
         return None
 
     def _advance(self, ch: _Channel, t: float, value: float) -> ExpressionEvent | None:
-        level = round(value / self.step) * self.step if value > 0.0 else 0.0
-        last_t, last = ch.knots[-1] if ch.knots else (None, 0.0)
-        if last_t is not None and t <= last_t:
+        previous, ch.last = ch.last, (t, value)
+        if previous is not None and t <= previous[0]:
             return None  # not after the last frame: nothing new
-        changed = abs(value - last) >= self.step - 1e-9 or (level == 0.0) != (last == 0.0)
-        stale = last > 0.0 and ch.sent_at is not None and t - ch.sent_at >= self.refresh
-        if not (changed or stale):
-            return None
-        if ch.sent_at is not None and t - ch.sent_at < self.min_interval and level != 0.0:
-            return None  # the newest value goes at the next turn
-        if not changed:
-            ch.knots.append((t, last))  # held: the tail moves on
+        if not ch.active:
+            if value < self.onset:
+                return None  # neutral, or under the onset: the receiver shows neutral already
+            ch.active = True
+            first = True
+        elif value < self.release:
+            value = 0.0
+            ch.active = False
+            first = False
         else:
-            plateau = _ms(t - 0.034)
-            if plateau >= 0.0 and (last_t is None or plateau - last_t > 0.015):
-                ch.knots.append((plateau, last))  # the signal held `last` until the frame before this one
-            ch.knots.append((t, round(level, 3)))
-        while len(ch.knots) > 2 and ch.knots[1][0] < t - self.window:
-            ch.knots.popleft()
-        points = list(ch.knots)
-        held = ch.knots[-1][1]
-        if held > 0.0:
-            points += [(_ms(t + self.hold), held), (_ms(t + self.hold + self.ease), 0.0)]
-            ch.sent_at = t
-        else:
-            ch.sent_at = None  # back at neutral: nothing more until it moves
-        return ExpressionEvent(ch.name, tuple(_strictly_increasing(points)), seq=ch.seq)
+            first = False
+        shown = _at(ch.sent, t)
+        level = round(value / self.quantum) * self.quantum
+        if level == 0.0 and (not ch.sent or ch.sent[-1][0] <= t + self.first_hold + self.ease):
+            return None  # over, and the receiver's copy ends by itself soon (a flicker costs one message)
+        running_out = ch.hold_until is not None and t >= ch.hold_until - self.lead
+        if abs(level - shown) <= self.band and not running_out and (level > 0.0 or shown == 0.0):
+            return None  # the receiver's copy is right, near enough
+        return self._send(ch, t, level, previous, self.first_hold if first else self.hold)
+
+    def _send(
+        self, ch: _Channel, t: float, level: float, previous: tuple[float, float] | None, hold: float
+    ) -> ExpressionEvent:
+        points: list[tuple[float, float]] = []
+        since = t - self.window
+        if ch.sent and ch.sent[-1][0] > since:  # the receiver may still show this stretch
+            kept = [(pt, v) for pt, v in ch.sent if since < pt < t]
+            if not kept or kept[0][0] > since:
+                kept.insert(0, (_ms(since), _at(ch.sent, since)))
+            points = kept
+        # the step spans the frame before: the receiver ramps as the face did
+        step_from = previous[0] if previous is not None else t - 0.033
+        if not points or points[-1][0] < step_from - 0.001:
+            points.append((_ms(step_from), _at(ch.sent, step_from)))
+        points.append((t, round(level, 3)))
+        fall = (points[-2][1] - level) / (t - points[-2][0]) if len(points) >= 2 else 0.0
+        ch.hold_until = None
+        if level > 0.0:
+            if fall > 0.0:
+                # falling: the receiver goes on falling at this rate, to 0 (within the ease's bounds)
+                points.append((_ms(t + min(max(level / fall, self.ease / 2), 2 * self.ease)), 0.0))
+            else:
+                points += [(_ms(t + hold), round(level, 3)), (_ms(t + hold + self.ease), 0.0)]
+                ch.hold_until = t + hold
+        ch.sent = tuple(_strictly_increasing(_collinear_dropped(points)))
+        return ExpressionEvent(ch.name, ch.sent, seq=ch.seq)
+
+
+def _collinear_dropped(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """Points the receiver's interpolation would give anyway are left out (fewer bytes)."""
+    out: list[tuple[float, float]] = []
+    for p in points:
+        while len(out) >= 2:
+            (t0, v0), (t1, v1) = out[-2], out[-1]
+            between = v0 + (p[1] - v0) * (t1 - t0) / (p[0] - t0) if p[0] > t0 else v1
+            if abs(between - v1) >= 1e-3:
+                break
+            out.pop()
+        out.append(p)
+    return out
 
 
 def _strictly_increasing(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
