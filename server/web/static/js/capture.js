@@ -1,7 +1,8 @@
 // The browser's microphone to Opus packets: a capture worklet cuts 20 ms blocks at 16 kHz with
 // their sample index; WebCodecs' AudioEncoder makes one Opus packet of each (20 ms frames, as
 // the Python participant sends), time-stamped by that index, so the media time is the sample
-// count. `onPacket(payload, startSample, capturedWall)` gets each packet in order. With an
+// count. The encoder runs in `worker` (js/link_worker.js): WebCodecs on a main thread busy drawing
+// answers late (the peer's packets decoded there came up to 1.2 s late). `onPacket(payload, startSample, capturedWall)` gets each packet in order. With an
 // `analysisPort` (RecogniserWorker.port()), the worklet also posts a copy of every block, with its
 // first sample's index, there: straight from the audio thread to the recogniser's worker.
 
@@ -27,8 +28,9 @@ async function openMicrophone(deviceId) {
 }
 
 export class Capture {
-  constructor({ bitrate = 16000, onPacket, analysisPort = null }) {
+  constructor({ bitrate = 16000, onPacket, analysisPort = null, worker }) {
     this.bitrate = bitrate;
+    this.worker = worker;
     this.onPacket = onPacket;
     this.analysisPort = analysisPort;
     this.captured = new Map(); // chunk timestamp (us) -> wall time of capture
@@ -45,12 +47,12 @@ export class Capture {
     this.node = new AudioWorkletNode(this.ctx, "lipsynch-capture", { processorOptions: { blockSamples: BLOCK }, numberOfOutputs: 0 });
     if (this.analysisPort) this.node.port.postMessage({ type: "analysis", port: this.analysisPort }, [this.analysisPort]);
     source.connect(this.node);
-    this.encoder = new AudioEncoder({
-      output: (chunk) => this.encoded(chunk),
-      error: (e) => { this.stats.encode_errors++; console.warn(`Opus encoder: ${e.message}`); },
+    const config = { codec: "opus", sampleRate: RATE, numberOfChannels: 1, bitrate: this.bitrate, opus: { frameDuration: 20000, application: "voip" } };
+    const error = (message) => { this.stats.encode_errors++; console.warn(`Opus encoder: ${message}`); };
+    this.worker.addEventListener("message", ({ data: m }) => {
+      if (m.encoded) this.encoded(m.encoded.payload, m.encoded.timestamp); else if (m.encodeError) error(m.encodeError);
     });
-    this.encoder.configure({ codec: "opus", sampleRate: RATE, numberOfChannels: 1, bitrate: this.bitrate,
-      opus: { frameDuration: 20000, application: "voip" } });
+    this.worker.postMessage({ encoder: config });
     this.node.port.onmessage = (e) => this.block(e.data);
     if (this.ctx.state !== "running") await this.ctx.resume();
     this.track = this.stream.getAudioTracks()[0];
@@ -66,17 +68,15 @@ export class Capture {
     const timestamp = Math.round(start * 1e6 / RATE);
     this.captured.set(timestamp, wallNow() - Math.max(0, this.ctx.currentTime - at));
     if (this.captured.size > 64) this.captured.delete(this.captured.keys().next().value);
-    this.encoder.encode(new AudioData({ format: "f32", sampleRate: RATE, numberOfFrames: samples.length, numberOfChannels: 1, timestamp, data: samples }));
+    this.worker.postMessage({ encode: { samples, timestamp } }, [samples.buffer]);
   }
 
-  encoded(chunk) {
-    const payload = new Uint8Array(chunk.byteLength);
-    chunk.copyTo(payload);
+  encoded(payload, timestamp) {
     this.stats.packets++;
-    const startSample = Math.round(chunk.timestamp * RATE / 1e6);
-    let wall = this.captured.get(chunk.timestamp);
+    const startSample = Math.round(timestamp * RATE / 1e6);
+    let wall = this.captured.get(timestamp);
     if (wall === undefined) { this.stats.unstamped++; wall = wallNow(); }
-    this.captured.delete(chunk.timestamp);
+    this.captured.delete(timestamp);
     this.onPacket(payload, startSample, wall);
   }
 
@@ -109,6 +109,6 @@ export class Capture {
   get mediaTime() { return this.ctx ? this.stats.blocks * BLOCK / RATE : 0; }
 
   stop() {
-    try { this.node?.disconnect(); this.stream?.getTracks().forEach((t) => t.stop()); this.ctx?.close(); this.encoder?.close(); } catch (e) { /* closing anyway */ }
+    try { this.node?.disconnect(); this.stream?.getTracks().forEach((t) => t.stop()); this.ctx?.close(); } catch (e) { /* closing anyway */ }
   }
 }

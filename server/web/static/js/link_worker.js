@@ -1,13 +1,15 @@
 // The link to the relay (js/link.js) and the peer's Opus decoder in a worker: the sound goes from the
 // socket to the player worklet past the page's main thread, which drawing keeps busy (on SwiftShader its
 // WebCodecs answered 95 ms to 1.2 s late, here 12 ms at p95; its own delays were taken for jitter).
+// The microphone's Opus encoder is here too, for the same reason ({encoder: config}, {encode: {samples,
+// timestamp}} -> {encoded: {payload, timestamp}}, js/capture.js).
 // In: {player, sampleRate}, {open}, {send}, {call, args, id}, a packet. Out: {message} (audio without its
 // payload), {state}, {reconnected}, {done, error}, with {figures}; {decoded, decode_errors}.
 
 import { Link } from "./link.js";
 import { configure } from "./wire.js";
 
-let link = null, player = null, rate = 48000, decoder = null;
+let link = null, player = null, rate = 48000, decoder = null, encoder = null, encoderRate = 16000;
 let pending = []; // packets in the decoder, in order (its output time stamps are its own)
 const stats = { decoded: 0, decode_errors: 0 };
 const figures = () => ({ welcome: link.welcome, reconnects: link.reconnects, lastClose: link.lastClose ?? null, connected: link.connected });
@@ -65,8 +67,23 @@ function open({ url, hello, inventory }) {
   });
 }
 
+function makeEncoder(config) {
+  encoder = new AudioEncoder({
+    output: (chunk) => {
+      const payload = new Uint8Array(chunk.byteLength);
+      chunk.copyTo(payload);
+      postMessage({ encoded: { payload, timestamp: chunk.timestamp } }, [payload.buffer]);
+    },
+    error: (e) => postMessage({ encodeError: e.message }),
+  });
+  encoder.configure(config);
+}
+
 onmessage = async ({ data: m }) => {
-  if (m.player) { player = m.player; rate = m.sampleRate; decoder = makeDecoder(); } else if (m.open) open(m.open);
+  if (m.encode) {
+    const { samples, timestamp } = m.encode;
+    encoder.encode(new AudioData({ format: "f32", sampleRate: encoderRate, numberOfFrames: samples.length, numberOfChannels: 1, timestamp, data: samples }));
+  } else if (m.encoder) { makeEncoder(m.encoder); encoderRate = m.encoder.sampleRate; } else if (m.player) { player = m.player; rate = m.sampleRate; decoder = makeDecoder(); } else if (m.open) open(m.open);
   else if (m.send) link.send(m.send);
   else if (m.call) {
     let error = null;

@@ -254,7 +254,7 @@ class Call {
 
   async startMic() {
     const analysisPort = this.recogniser ? this.recogniser.port() : null;
-    this.capture = new Capture({ onPacket: (payload, start, wall) => this.packet(payload, start, wall), analysisPort });
+    this.capture = new Capture({ onPacket: (payload, start, wall) => this.packet(payload, start, wall), analysisPort, worker: this.audio.worker });
     try {
       await this.capture.start();
       this.mic = `on (${this.capture.track?.label || "default microphone"})`;
