@@ -303,7 +303,7 @@ class JitterBuffer:
         alone: np.ndarray = seconds == worst
         if seconds[-1] < worst + 2:  # not a whole second since it: it may go on
             return alone
-        medians = {float(s): float(np.quantile(values[seconds == s], 0.5)) for s in np.unique(seconds)}
+        medians = self._medians(seconds, values)
         half = medians[float(worst)] / 2
         lo = hi = float(worst)
         while medians.get(lo - 1, -1.0) >= half:
@@ -319,6 +319,17 @@ class JitterBuffer:
         if float(np.quantile(values[~spell], self.quantile)) >= calmest:
             return alone
         return spell
+
+    @staticmethod
+    def _medians(seconds: np.ndarray, values: np.ndarray) -> dict[float, float]:
+        """Each second's median, as ``np.quantile(..., 0.5)`` gives it, in one sort (not one a second)."""
+        order = np.lexsort((values, seconds))
+        ordered, by_second = values[order], seconds[order]
+        starts = np.concatenate(([0], np.flatnonzero(by_second[1:] != by_second[:-1]) + 1))
+        counts = np.diff(np.append(starts, by_second.size))
+        low, high = ordered[starts + (counts - 1) // 2], ordered[starts + counts // 2]
+        middle = high - (high - low) * 0.5  # numpy's interpolation at 0.5: the one value when they are one
+        return dict(zip(by_second[starts].tolist(), middle.tolist(), strict=True))
 
     def _raw_target(self) -> float:
         floor = self._min_delay
