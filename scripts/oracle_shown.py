@@ -1,7 +1,8 @@
 """Where the shown face's error comes from: oracle FUs through the very path a call shows them.
 
-  .venv/bin/python scripts/oracle_shown.py tests/data/librivox \\
-      [--labels out/labels --audio SPEECH/speechocean762 --audio SPEECH/librispeech] [--json PATH]
+  .venv/bin/python scripts/oracle_shown.py tests/data/librivox [--second LABELS] [--json PATH]
+  .venv/bin/python scripts/oracle_shown.py --only test --labels out/labels \\
+      --audio SPEECH/speechocean762 --audio SPEECH/librispeech [--every 4] [--short]
 
 Every row is a per-frame FU sequence (10 ms frames) turned into FU events
 exactly as `NetAnalyzer` emits them (an FU goes out when its first frame is
@@ -11,18 +12,24 @@ call`: replayed through a receiver's `LookAheadScheduler` (shown jaw, lip),
 the settled FUs' own face, closures found and their precision. The rows:
 
 - **network**: the shipped network and decoder (what `eval --search call` scores);
-- **oracle**: the reference's own FUs, emitted at a lag of 0 (known at their start), at the
-  live lag (9 frames: 90 or 100 ms) and at other lags;
+- **oracle**: the reference's own FUs, emitted 10-20 ms after their start, at the live lag
+  (90-100 ms) and at other lags; also shown by a scheduler held at a fixed playout delay;
+- **a second alignment** (`--second`): another forced alignment of the same words, as a
+  recogniser as good as an aligner would be;
 - **oracle, boundaries moved**: every boundary moved by a seeded uniform draw in +-d ms, or all of
-  them d ms late or early;
+  them d ms late or early (each FU still emitted the live lag after its moved start);
 - **oracle, classes wrong**: a seeded share of the FUs replaced by the FU the network most often
   shows in their place (p, b and m count as one), or by rest;
+- **guessing scheduler**: a what-if receiver (`GuessingScheduler`) that, while the next FU is
+  unknown, moves toward a neutral FU instead of holding the last one;
 - **network classes, oracle boundaries**: each reference FU given the decoder state its frames
   score best (the decoder's own emission scores summed over the FU): class errors only;
 - **oracle classes, network boundaries**: each of the decoder's FUs given the reference FU that
   covers most of its frames: timing errors only.
 
-The test speakers (`--labels`) are those of the committed split.
+The test speakers (`--labels`) are those of the committed split; `--every N` takes every N-th
+of their clips and `--short` leaves out the sweeps' outer rows (the pure-Python replay takes
+about 0.03 s per second of audio and row). The model card's "Where the error is" has the table.
 """
 
 from __future__ import annotations
@@ -32,7 +39,7 @@ import json
 import math
 import sys
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,7 +57,7 @@ from lipsynch.client.measurement.shown import mouth_error, shown_trajectory
 from lipsynch.client.receiver.scheduler import LookAheadScheduler
 from lipsynch.common.events import FuEvent
 from lipsynch.common.fu import CLOSED_FUS, REST
-from lipsynch.common.timeline import FuSpan
+from lipsynch.common.timeline import FuSpan, Timeline
 
 FRAME_S = 0.01
 BLOCK_FRAMES = 2  # a call's 20 ms blocks
@@ -128,9 +135,10 @@ class ClipData:
     emission: np.ndarray  # (frames, states) the decoder's per-frame emission scores
     closure_pick: list[str]  # per frame, the likeliest of p, b, m
     states: tuple[str, ...]
+    second: list[str] | None = None  # per-frame FUs of a second alignment of the same clip
 
 
-def prepare(clip: Clip, net: PhoneNet, settings: DecoderSettings) -> ClipData:
+def prepare(clip: Clip, net: PhoneNet, settings: DecoderSettings, second: Path | None = None) -> ClipData:
     x = read_audio_file(clip.audio)
     feats = log_mel(x)
     frames = len(feats)
@@ -143,7 +151,9 @@ def prepare(clip: Clip, net: PhoneNet, settings: DecoderSettings) -> ClipData:
     closure_phones = [i for i, c in enumerate(net.meta.classes) if c in ("P", "B", "M")]
     pick = [("p", "b", "m")[int(np.argmax(row[closure_phones]))] for row in logp]
     reference = per_frame(load_reference(clip.reference), frames)
-    return ClipData(clip, len(x) / RATE, frames, reference, decided, emission, pick, dec.states)
+    other = second / (clip.name + ".phone.json") if second is not None else None
+    aligned = per_frame(load_reference(other), frames) if other is not None and other.exists() else None
+    return ClipData(clip, len(x) / RATE, frames, reference, decided, emission, pick, dec.states, aligned)
 
 
 def confusion_map(data: Sequence[ClipData]) -> dict[str, str]:
@@ -161,7 +171,39 @@ def confusion_map(data: Sequence[ClipData]) -> dict[str, str]:
 
 
 Variant = Callable[[ClipData, np.random.Generator], list[str]]
-Row = tuple[str, Variant, int, float | None]  # name, FUs, frames to their emission, fixed delay
+Scheduler = Callable[[float], LookAheadScheduler]
+Row = tuple[str, Variant, int, Scheduler | None]  # name, FUs, frames to their emission, a scheduler
+
+
+def fixed_delay(delay: float) -> Scheduler:
+    """A scheduler held at one playout delay (the call's chooses it from the FUs' lateness)."""
+    return lambda fps: LookAheadScheduler(fps, initial_delay=delay, min_delay=delay, max_delay=delay)
+
+
+class GuessingScheduler(LookAheadScheduler):
+    """What-if: while the next FU is unknown, the last one moves toward a neutral FU after `after` s.
+
+    The call's scheduler holds the last known FU's key until its successor arrives (about 45 ms
+    before the successor's start at the live lag), so most of every ramp is shown late. Here the
+    open last FU instead gives way, `after` seconds past its start, to `guess` (EH: a half-open
+    mouth, between the vowels and the consonants), which the real successor then corrects.
+    """
+
+    guess = "EH"
+    after = 0.08
+
+    def _build(self) -> tuple[Timeline, float]:
+        timeline, horizon = super()._build()
+        spans = list(timeline.spans)
+        newest = max(self._fus.values(), key=lambda e: (e.start, e.seq), default=None)
+        if not spans or newest is None or newest.end is not None or spans[-1].fu in (REST, self.guess):
+            return timeline, horizon
+        last = spans[-1]
+        cut = last.start + self.after
+        if cut >= last.end:
+            return timeline, horizon
+        spans[-1:] = [FuSpan(last.fu, last.start, cut), FuSpan(self.guess, cut, last.end)]
+        return Timeline(spans, self.fps), horizon
 
 
 def jittered(d_ms: int) -> Variant:
@@ -220,24 +262,22 @@ def oracle_classes(d: ClipData, rng: np.random.Generator) -> list[str]:
 
 def score_rows(
     data: Sequence[ClipData], rows: Sequence[Row], seed: int, fps: float
-) -> list[tuple[str, ClipScore]]:
-    out = []
-    for name, variant, latency, delay in rows:
+) -> Iterator[tuple[str, ClipScore]]:
+    """Each row's pooled scores, as soon as it is done."""
+    for name, variant, latency, scheduler in rows:
         rng = np.random.default_rng(seed)
         scores = []
         for d in data:
             events = frame_events(variant(d, rng), latency)
             s = score(d.clip.name, "streaming", events, d.clip.reference, d.duration, 0.0, fps)
-            if delay is not None:  # the same events shown at a fixed playout delay
-                fixed = LookAheadScheduler(fps, initial_delay=delay, min_delay=delay, max_delay=delay)
-                shown = shown_trajectory(events, d.duration, fps=fps, scheduler=fixed)
+            if scheduler is not None:  # the same events shown by another scheduler
+                shown = shown_trajectory(events, d.duration, fps=fps, scheduler=scheduler(fps))
                 err = mouth_error(shown, trajectory(load_reference(d.clip.reference), d.duration, fps))
                 s.shown_jaw_rmse, s.shown_lip_rmse = err.jaw_rmse, err.lip_rmse
                 settled = trajectory(final_spans(events), d.duration, fps)
                 s.shown_vs_settled_jaw_rmse = mouth_error(shown, settled).jaw_rmse
             scores.append(s)
-        out.append((name, total(scores)))
-    return out
+        yield name, total(scores)
 
 
 def main() -> int:
@@ -248,8 +288,16 @@ def main() -> int:
     parser.add_argument("--labels", metavar="DIR", help="labels of the speech sets: add the test speakers")
     parser.add_argument("--audio", action="append", default=[], metavar="DIR")
     parser.add_argument("--weights", default=str(BUNDLED))
+    parser.add_argument(
+        "--second",
+        metavar="DIR",
+        help="a second alignment of the clips (`lipsynch label CLIPS --out DIR`): a row of its FUs",
+    )
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--limit", type=int, default=0, help="at most this many test-speaker clips")
+    parser.add_argument("--every", type=int, default=1, help="every N-th test-speaker clip only")
+    parser.add_argument(
+        "--short", action="store_true", help="leave out the sweeps' outer rows (lags, 40 ms, 40 %%)"
+    )
     parser.add_argument("--only", choices=("librivox", "test"), help="one set only")
     parser.add_argument("--json", metavar="PATH")
     args = parser.parse_args()
@@ -264,14 +312,15 @@ def main() -> int:
 
         wanted = {f"{c}:{s}" for (c, s), split in read_splits().items() if split == "test"}
         test = [c for c in find_clips([args.labels], args.audio) if c.speaker in wanted]
-        sets["test speakers"] = test[: args.limit] if args.limit else test
+        sets["test speakers"] = test[:: args.every]
     head = (
         f"{'set':<14} {'FUs':<42} {'shown jaw':>9} {'settled':>7} {'vs set.':>7} "
         f"{'closures':>9} {'prec':>5} {'lip':>5}"
     )
     lines, results = [head], []
     for set_name, clips in sets.items():
-        data = [prepare(c, net, settings) for c in clips]
+        second = Path(args.second) if args.second else None
+        data = [prepare(c, net, settings, second) for c in clips]
         print(f"{set_name}: {len(data)} clips prepared", file=sys.stderr, flush=True)
         conf = confusion_map(data)
 
@@ -285,10 +334,25 @@ def main() -> int:
             (f"network (as a call runs it, {at(live)})", ours, live, None),
             (f"network, at {at(0)}", ours, 0, None),
         ]
-        rows += [(f"network, {at(live)}, delay fixed {d:.3f} s", ours, live, d) for d in (0.165, 0.2, 0.25)]
+        rows += [
+            (f"network, {at(live)}, delay fixed {d:.3f} s", ours, live, fixed_delay(d))
+            for d in (0.165, 0.2, 0.25)
+        ]
+        rows += [(f"network, {at(live)}, guessing scheduler", ours, live, GuessingScheduler)]
         rows += [(f"oracle at {at(k)}", ref, k, None) for k in (0, 3, 6, live, 12, 15)]
-        rows += [(f"oracle, {at(live)}, delay fixed {d:.3f} s", ref, live, d) for d in (0.165, 0.2, 0.25)]
-        rows += [(f"oracle, {at(0)}, delay fixed 0.165 s", ref, 0, 0.165)]
+        rows += [
+            (f"oracle, {at(live)}, delay fixed {d:.3f} s", ref, live, fixed_delay(d))
+            for d in (0.165, 0.2, 0.25)
+        ]
+        rows += [(f"oracle, {at(0)}, delay fixed 0.165 s", ref, 0, fixed_delay(0.165))]
+        rows += [(f"oracle, {at(live)}, guessing scheduler", ref, live, GuessingScheduler)]
+        if all(d.second is not None for d in data):
+
+            def aligned(d: ClipData, rng: np.random.Generator) -> list[str]:
+                assert d.second is not None
+                return d.second
+
+            rows += [(f"a second alignment at {at(live)}", aligned, live, None)]
         rows += [(f"oracle, boundaries +-{d} ms", jittered(d), live, None) for d in (10, 20, 40)]
         rows += [(f"oracle, boundaries {d:+d} ms", shifted(d), live, None) for d in (-40, -20, 20, 40)]
         rows += [
@@ -302,6 +366,20 @@ def main() -> int:
             ("network classes, oracle boundaries", network_classes, live, None),
             ("oracle classes, network boundaries", oracle_classes, live, None),
         ]
+        if args.short:
+            outer = (
+                "40-50",
+                "70-80",
+                "130-140",
+                "160-170",
+                "40 ms",
+                "40 %",
+                "20 %",
+                "0.200",
+                "+-20",
+                "network, at",
+            )
+            rows = [r for r in rows if not any(o in r[0] for o in outer)]
         for name, t in score_rows(data, rows, args.seed, 30.0):
             results.append({"set": set_name, "fus": name, **t.as_json()})
             lines.append(
