@@ -606,12 +606,14 @@ class ProcessSink:
                 self._standby = _RenderChild(self.spec, True, self._message, STANDBY_NICE)
             return
         standby = self._standby
-        if not standby.ready.is_set():
-            if not standby.alive:  # it failed to start: no standby this call (a restart starts cold)
-                self._standby = None
-                standby.stop(0.0)
-            return
-        self._give(standby)
+        if not standby.alive:
+            self._standby = None
+            standby.stop(0.0)
+            if standby.ready.is_set():  # it died idle (killed): another, as after a takeover
+                self._standby_due = time.monotonic() + STANDBY_AFTER
+            return  # (one that failed to start is not tried again: a restart starts from nothing)
+        if standby.ready.is_set():
+            self._give(standby)
 
     def _give(self, standby: _RenderChild) -> None:
         """Send a ready standby the scale, the mark and the peer's face it has not been given."""
