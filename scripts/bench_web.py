@@ -30,10 +30,12 @@ from tests.browser import launch_chromium_async as launch_chromium  # noqa: E402
 from tests.web_support import (  # noqa: E402
     CLIP,
     RelayProcess,
+    drawn_sync,
     finish,
     page_sync,
     play_sync_pattern,
     probe_figures,
+    recording_against_drawn,
     start,
     start_recording,
     stats,
@@ -83,7 +85,13 @@ async def python_to_browser(
     recording: dict[str, object] = {}
     if record:
         (known,), call = await asyncio.to_thread(page_sync, webm, recorded_at, patterns)
+        shown = await asyncio.to_thread(recording_against_drawn, webm, recorded_at)
+        drawn_lag, drawn_corr, drawn_gap = drawn_sync(patterns[0])
         recording = {
+            "pattern_drawn_lag_ms": round(drawn_lag, 1),  # the known case as the page's log says it drew it
+            "pattern_drawn_gap_ms": round(drawn_gap, 1),
+            "recording_against_drawn_ms": round(shown[0], 1),  # the recording's picture against that log
+            "recording_against_drawn_correlation": round(shown[1], 2),
             "pattern_lag_ms": round(known.envelope_lag_ms, 1),
             "pattern_correlation": round(known.envelope_correlation, 2),
             "recording_lag_ms": round(call.model_lag_ms, 1),
@@ -250,6 +258,13 @@ def main(argv: list[str] | None = None) -> int:
                 f"frames at each size {drawing.get('frames_at')}, {drawing.get('changes')} changes; "
                 f"{down['underruns']} underruns, jitter buffer target {down['jitter_target_ms']} ms"  # type: ignore[index]
             )
+            if "pattern_drawn_lag_ms" in down:
+                print(
+                    f"    the known case as the page drew it: {down['pattern_drawn_lag_ms']} ms (longest gap "
+                    f"{down['pattern_drawn_gap_ms']} ms); the recording's picture against the page's log of "
+                    f"its frames {down['recording_against_drawn_ms']} ms "
+                    f"(correlation {down['recording_against_drawn_correlation']})"
+                )
         probes = results.get("browser_to_python", {}).get("probes")  # type: ignore[attr-defined]
         if probes:
             print(

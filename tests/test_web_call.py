@@ -48,11 +48,15 @@ MOUTH_TO_EAR_BOUND = 600
 #: from the page's WebM (20-37 in this test). Two frames (of 30 a second, or of what the page drew when it
 #: drew fewer): a picture several frames behind fails.
 PAGE_PICTURE_LAG_BOUND = 67
-#: A recording of the page against the page's own log of the frames it drew (ms): within a frame. The
-#: known cases measured -7.5 to 4.8 ms from what was drawn under load average 16 (two busy loops beside
-#: other work), the picture against the log -1.4. A page that stalls (0.35-0.6 s gaps measured there)
-#: draws the known case late and out of step (correlation 0.55-0.75): the recording must say the same.
+#: The recording's picture against the page's own log of the frames it drew (ms): measured -9 to 4.4 on
+#: llvmpipe and SwiftShader, load average 9-14. A page that stalls (0.35-0.6 s gaps between frames, load
+#: average 16-20) draws its known case late and out of step (correlation 0.55-0.75): the recording then
+#: says the same, and its measure is only as good as those few frames.
 RECORDING_ERROR_BOUND = 25
+#: A known case measured from the recording (its tones and pictures) against the same measure of the
+#: page's log (ms): within a frame. Measured 14-20 ms early on both renderers (the recording's sound is
+#: stamped a little late); the late case's shift from the in-step one agrees within 3 ms.
+KNOWN_CASE_ERROR_BOUND = 33
 #: How far the page draws its known case from the tones (ms): in step within a frame and a half (measured
 #: 17-28), or within its longest gap between frames when it stalled; the late one 100 ms later.
 PATTERN_LAG_BOUND = 50
@@ -169,8 +173,11 @@ async def test_a_python_party_talks_to_a_browser_party(tmp_path: Path) -> None:
     steady = [(known, lag) for known, (lag, corr, _) in cases if corr >= 0.8]
     assert steady, drawn
     for known, lag in steady:
-        assert abs(known.envelope_lag_ms - lag) <= RECORDING_ERROR_BOUND, (known, drawn)
+        assert abs(known.envelope_lag_ms - lag) <= KNOWN_CASE_ERROR_BOUND, (known, drawn)
         assert known.envelope_correlation > 0.6, (known, drawn)
+    if len(steady) == 2:  # the 100 ms between them, as drawn
+        shift = late.envelope_lag_ms - in_step.envelope_lag_ms
+        assert abs(shift - (drawn[1][0] - drawn[0][0])) <= RECORDING_ERROR_BOUND, (in_step, late, drawn)
     # The page drew the known cases as made: the mouth open with the tone, then PATTERN_LATE after it.
     (in_lag, in_corr, in_gap), (late_lag, late_corr, late_gap) = drawn
     assert in_corr > 0.4 and late_corr > 0.4, drawn

@@ -1,6 +1,6 @@
 // A recording of what the page shows and plays, for checking its lip sync from pixels and samples
-// outside the page: the face copied, at its first size, into a canvas of the recorder's own each time
-// it is drawn (`drawn()`), and the sound after the jitter buffer (the player worklet's output, tapped into a
+// outside the page: the face canvas's frames, one each time the face is drawn (`drawn()`, in the task
+// that drew it: `requestFrame`), and the sound after the jitter buffer (the player worklet's output, tapped into a
 // MediaStreamAudioDestinationNode beside the speaker), muxed by MediaRecorder as WebM (VP8 + Opus).
 // `SyncPattern` is the known case the recording is checked against: tone bursts and an open mouth
 // at the same instants of the audio clock the call's frames are posed on.
@@ -19,11 +19,7 @@ export class PageRecorder {
   start() {
     this.tap = this.ctx.createMediaStreamDestination();
     for (const source of this.sources) source.connect(this.tap);
-    // the face's buffer shrinks when frames are late (js/render_scale.js): one size, and no cleared frame
-    this.shown = document.createElement("canvas");
-    [this.shown.width, this.shown.height] = [this.canvas.width, this.canvas.height];
-    this.shownContext = this.shown.getContext("2d");
-    this.video = this.shown.captureStream(0);
+    this.video = this.canvas.captureStream(0); // a frame when asked (drawn()), not a cleared one after a resize
     const stream = new MediaStream([...this.video.getVideoTracks(), ...this.tap.stream.getAudioTracks()]);
     this.type = TYPES.find((t) => MediaRecorder.isTypeSupported(t));
     if (!this.type) throw new Error("MediaRecorder cannot write WebM here");
@@ -35,11 +31,15 @@ export class PageRecorder {
     this.recorder.start(500);
   }
 
-  /** The face was just drawn (in this task): a frame; [`at` (speaker clock), jaw `opening`] to `frames`. */
+  /**
+   * The face was just drawn (in this task): a frame; [`at` (speaker clock), jaw `opening`] to `frames`.
+   * Captured so, on SwiftShader and llvmpipe its frames are within 7 ms of the page's log; a copy into a
+   * 2D canvas of one size was 35-50 ms late on SwiftShader, and the canvas captured on its own gave a
+   * cleared (black) frame at each resize, which the mouth measure read as a 31-49 px opening.
+   */
   drawn(at, opening) {
     if (!this.recorder) return;
     this.frames.push([at, opening]);
-    this.shownContext.drawImage(this.canvas, 0, 0, this.shown.width, this.shown.height);
     this.video.getVideoTracks()[0].requestFrame();
   }
 
