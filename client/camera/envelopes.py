@@ -84,8 +84,6 @@ class _Channel:
     seq: int
     #: what the receiver has (the last envelope sent), and the reading before this one
     sent: Points = ()
-    #: until when the sent value holds (its refresh is due before), None when it falls or is 0
-    hold_until: float | None = None
     last: tuple[float, float] | None = None
     active: bool = False
 
@@ -175,9 +173,10 @@ class CameraExpressions:
         level = round(value / self.quantum) * self.quantum
         if level == 0.0 and (not ch.sent or ch.sent[-1][0] <= t + self.first_hold + self.ease):
             return None  # over, and the receiver's copy ends by itself soon (a flicker costs one message)
-        running_out = ch.hold_until is not None and t >= ch.hold_until - self.lead
-        if abs(level - shown) <= self.band and not running_out and (level > 0.0 or shown == 0.0):
-            return None  # the receiver's copy is right, near enough
+        ahead = _at(ch.sent, t + self.lead)  # a held value about to run out: the copy is easing by then
+        right = abs(level - shown) <= self.band and abs(level - ahead) <= self.band
+        if right and (level > 0.0 or shown == 0.0):
+            return None  # the receiver's copy is right, near enough, and stays so until the next frame
         return self._send(ch, t, level, previous, self.first_hold if first else self.hold)
 
     def _send(
@@ -196,14 +195,12 @@ class CameraExpressions:
             points.append((_ms(step_from), _at(ch.sent, step_from)))
         points.append((t, round(level, 3)))
         fall = (points[-2][1] - level) / (t - points[-2][0]) if len(points) >= 2 else 0.0
-        ch.hold_until = None
         if level > 0.0:
             if fall > 0.0:
                 # falling: the receiver goes on falling at this rate, to 0 (within the ease's bounds)
-                points.append((_ms(t + min(max(level / fall, self.ease / 2), 2 * self.ease)), 0.0))
+                points.append((_ms(t + min(max(level / fall, self.ease), 2 * self.ease)), 0.0))
             else:
                 points += [(_ms(t + hold), round(level, 3)), (_ms(t + hold + self.ease), 0.0)]
-                ch.hold_until = t + hold
         ch.sent = tuple(_strictly_increasing(_collinear_dropped(points)))
         return ExpressionEvent(ch.name, ch.sent, seq=ch.seq)
 

@@ -14,6 +14,17 @@ the mouth stays the FUs', and speaking is not read as an expression. So
 has what a turned head leaves after the alignment (the default head seen
 12 degrees to each side, 8 up and down).
 
+- **Correction**: the tracker's landmarks do not move as the sum of the
+  columns does (a smile seen 12 degrees from the side reads two thirds of
+  itself, sadness's mouth is taken for the lips', anger's for rounding), so
+  the weights are read through a linear map learned on our own renders
+  (`camera_basis.json`'s `correction`, fitted by `scripts/make_camera_basis.py`
+  on seeded sequences of the default head: expressions, blinks, speech and
+  turns at random, tracked as a call tracks): from every column's weight,
+  the displacement itself, the weights times the head's yaw and pitch, and
+  the pose, to each expression's weight but the frown's (`CORRECTED`),
+  clipped to [0, 1].
+
 - **Calibration**: the neutral face is the per-coordinate median over the
   first `calibration_s` seconds of frames with a face; until then every
   weight is 0. The head's pitch then is taken for level: a face's
@@ -43,6 +54,10 @@ from .pose import RIGID_POINTS, HeadPose, head_pose, similarity
 
 #: What the camera estimates (common/expressions' names).
 EXPRESSIONS: tuple[str, ...] = ("smile", "surprise", "frown", "sadness", "anger", "blink")
+#: Those the learned correction reads. Not the frown: the tracker barely sees the default head's
+#: corrugator, and a map trained to find it read sadness's and surprise's brows as frowns (a frown in
+#: 74 of the round trip's 163 frames without one, and weaker where one was drawn).
+CORRECTED: tuple[str, ...] = ("smile", "surprise", "sadness", "anger", "blink")
 #: The mouth's speech motion, explained but never sent (the FUs drive the mouth).
 SPEECH: tuple[str, ...] = ("jaw", "OO", "ILS", "ILI", "MENT", "LIPTUCK")
 #: What a turned head leaves after the alignment (perspective, the mesh's depth): explained, never sent.
@@ -65,6 +80,8 @@ class Basis:
     matrix: np.ndarray  # (2 * len(FEATURE_POINTS), len(columns))
     #: the default head's landmarks on its frontal render: the canonical face of `pose`
     canonical: np.ndarray  # (468, 3)
+    #: `correction_features` -> the weights of `CORRECTED` (None: the solve's own weights)
+    correction: np.ndarray | None = None  # (features, len(CORRECTED))
 
 
 @lru_cache(maxsize=1)
@@ -72,7 +89,16 @@ def default_basis() -> Basis:
     data = json.loads(BASIS_FILE.read_text())
     columns = tuple(data["columns"])
     matrix = np.array([data["displacements"][c] for c in columns], np.float64).T
-    return Basis(columns, matrix, np.array(data["canonical"], np.float64))
+    correction = np.array(data["correction"], np.float64) if "correction" in data else None
+    return Basis(columns, matrix, np.array(data["canonical"], np.float64), correction)
+
+
+def correction_features(weights: np.ndarray, moved: np.ndarray, pose: HeadPose) -> np.ndarray:
+    """What the learned correction reads: every column's weight, the displacement, the weights
+    times |yaw| and |pitch| (tens of degrees), and the pose's own terms (a constant first)."""
+    y, p, r = pose.yaw / 10.0, pose.pitch / 10.0, pose.roll / 10.0
+    terms = np.array([1.0, y, p, r, y * y, p * p, y * p, abs(y), abs(p), abs(r)])
+    return np.concatenate([weights, moved, weights * abs(y), weights * abs(p), terms])
 
 
 def eye_distance(points: np.ndarray) -> float:
@@ -154,11 +180,21 @@ class ExpressionEstimator:
             self.neutral = np.median(np.stack(self._calibrating), axis=0)
             self._calibrating = []
 
-    def raw_weights(self, points: np.ndarray) -> dict[str, float]:
-        """The unsmoothed weights of one frame against the calibrated neutral face."""
+    def solve(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Every column's weight for one frame against the calibrated neutral face, and the
+        displacement they explain."""
         assert self.neutral is not None
-        w = bounded_ridge(self.basis.matrix, displacement(points, self.neutral), self.ridge)
-        return {name: float(w[k]) for name, k in zip(EXPRESSIONS, self._cols, strict=True)}
+        moved = displacement(points, self.neutral)
+        return bounded_ridge(self.basis.matrix, moved, self.ridge), moved
+
+    def raw_weights(self, points: np.ndarray, pose: HeadPose) -> dict[str, float]:
+        """The unsmoothed weights of one frame (`pose`: its head, level as calibrated)."""
+        w, moved = self.solve(points)
+        out = {name: float(w[k]) for name, k in zip(EXPRESSIONS, self._cols, strict=True)}
+        if self.basis.correction is not None:
+            found = correction_features(w, moved, pose) @ self.basis.correction
+            out.update((name, min(max(float(v), 0.0), 1.0)) for name, v in zip(CORRECTED, found, strict=True))
+        return out
 
     def update(self, t: float, points: np.ndarray | None) -> Reading:
         """The reading for a frame at media time `t` (frames in time order)."""
@@ -179,7 +215,8 @@ class ExpressionEstimator:
             for name in EXPRESSIONS:
                 self._smooth[name] *= fade
         else:
-            raw = self.raw_weights(points)
+            assert pose is not None
+            raw = self.raw_weights(points, pose)
             for name in EXPRESSIONS:
                 a = 1.0 if name == "blink" else self.alpha
                 self._smooth[name] += a * (raw[name] - self._smooth[name])
