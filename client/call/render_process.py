@@ -766,23 +766,30 @@ class ProcessSink:
             self._send("own_face", (self._face_gen, self._own_face))
 
     def show(self, frame: object) -> None:
-        if isinstance(frame, int) and frame < self._first_fid:
-            return  # drawn by a render process that died
+        # The check and the sends hold the lock a restart swaps the process under: a frame the dead
+        # one drew, checked before a swap and sent after it, reached the new one, which never drew
+        # it (a KeyError there ended the call; seen once in four kill-render runs with a standby).
         try:
-            if not self._segment_started:
-                # A new recording: the sound heard while its process started, then this frame, which
-                # stands for the slots the restart took (the picture froze meanwhile), as a slow
-                # frame does; so its frames and its audio both start where the old one stopped.
-                for pcm in self._held_audio:
-                    self._send("audio", pcm)
-                self._held_audio = []
-            self._send("show", frame)
-        except RenderError:
+            with self._send_lock:
+                if isinstance(frame, int) and frame < self._first_fid:
+                    return  # drawn by a render process that died
+                conn = self._child.conn
+                starts = not self._segment_started
+                if starts:
+                    # A new recording: the sound heard while its process started, then this frame,
+                    # which stands for the slots the restart took (the picture froze meanwhile), as
+                    # a slow frame does; so its frames and its audio both start where the old one
+                    # stopped.
+                    for pcm in self._held_audio:
+                        conn.send(("audio", pcm))
+                    self._held_audio = []
+                conn.send(("show", frame))
+                self._segment_started = True
+        except (OSError, ValueError) as exc:
             if not self._gone():
-                raise
+                raise RenderError(f"the render process is gone ({exc})") from None
             return  # the drawing thread starts a new one
-        if not self._segment_started:
-            self._segment_started = True
+        if starts:
             path, _ = self.segments[-1] if self.segments else (None, None)
             if path is not None:
                 self.segments[-1] = (path, self._segment_t0)
@@ -817,14 +824,15 @@ class ProcessSink:
 
     def audio(self, samples: np.ndarray) -> None:
         pcm = np.ascontiguousarray(samples, dtype=np.int16).tobytes()
-        if not self._segment_started:
-            self._held_audio.append(pcm)  # a new process is starting: its recording gets it
-            return
         try:
-            self._send("audio", pcm)
-        except RenderError:
+            with self._send_lock:  # (as in `show`: not to a standby before it has taken over)
+                if not self._segment_started:
+                    self._held_audio.append(pcm)  # a new process is starting: its recording gets it
+                    return
+                self._child.conn.send(("audio", pcm))
+        except (OSError, ValueError) as exc:
             if not self._gone():
-                raise
+                raise RenderError(f"the render process is gone ({exc})") from None
 
     def close(self) -> None:
         """Flush and close the recording or window, then let the child exit (and the standby)."""
