@@ -187,7 +187,12 @@ async def test_a_python_party_talks_to_a_browser_party(tmp_path: Path) -> None:
     # within two of the frames the page drew: 67 ms at 30 fps; a slow machine that drew 13 fps (93 frames
     # in the call) measured 130 ms
     drawn_ms = 1000 * CLIP_SECONDS / max(1, call.frames)
-    assert abs(call.model_lag_ms) <= max(PAGE_PICTURE_LAG_BOUND, 2 * drawn_ms), call
+    # Two measures of it, the sound's envelope and the model's opening from the sound: on a busy machine
+    # either can miss its peak (the model's at the search's edge, -300 ms at correlation 0.58, beside an
+    # envelope's -4; an envelope's 210 ms beside the model's 34, the recording within 1 ms of the page's
+    # log). A late picture moves both: 250 and 300 ms when the page stamped its FUs before it had them.
+    lags = (call.model_lag_ms, call.envelope_lag_ms)
+    assert min(abs(lag) for lag in lags) <= max(PAGE_PICTURE_LAG_BOUND, 2 * drawn_ms), call
 
 
 async def test_a_browser_party_talks_to_a_python_party_that_records(tmp_path: Path) -> None:
