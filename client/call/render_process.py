@@ -519,6 +519,9 @@ class ProcessSink:
         self._held_audio: list[bytes] = []  # heard while a new process starts (the writer thread's)
         self._segment_t0 = 0.0
         self._segment_started = True
+        #: shows of a new recording's first frame left out: the slots its render stood for before the
+        #: death was seen, whose sound went to the dead process (`render`)
+        self._skip_first = 0
         self._use_standby = standby
         self._standby: _RenderChild | None = None
         self._standby_due: float | None = None  # when to start a standby (None: not now)
@@ -679,6 +682,7 @@ class ProcessSink:
             self._first_fid = self._next_id
             self._segment_t0 = died  # the new recording starts here: its sound is held from now
             self._segment_started = False
+            self._skip_first = 0
             self._child = standby if standby is not None else _RenderChild(spec, False, self._message)
         if standby is not None:
             self._give(standby)  # what changed since it was last given anything
@@ -727,6 +731,7 @@ class ProcessSink:
             self._restart()
         self._standby_work()
         drawn = (dict(pose), self._inset())
+        began = time.monotonic()
         fid = self._next_id
         self._next_id += 1
         try:
@@ -736,6 +741,9 @@ class ProcessSink:
             if not self._gone():
                 raise
             self._restart()  # it died drawing this frame: the new one draws it
+            # The playout will show the next frame for every slot since this render began; the new
+            # recording's sound starts at the death seen (`_segment_t0`), so its picture does too.
+            self._skip_first = int((self._segment_t0 - began) * self.spec.fps)
             fid = self._next_id
             self._next_id += 1
             self._send("render", (fid, *drawn))
@@ -773,6 +781,9 @@ class ProcessSink:
             with self._send_lock:
                 if isinstance(frame, int) and frame < self._first_fid:
                     return  # drawn by a render process that died
+                if frame == self._first_fid and self._skip_first > 0:
+                    self._skip_first -= 1  # a slot before the death was seen (`render`)
+                    return
                 conn = self._child.conn
                 starts = not self._segment_started
                 if starts:
