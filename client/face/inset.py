@@ -19,7 +19,8 @@ from lipsynch.common.head_pose import without_head
 from .camera import Camera
 from .head_turn import head_matrix
 from .model import FaceModel
-from .scene import FaceScene, load_shader, uniform
+from .reduced import OffscreenBuffer
+from .scene import FaceScene
 
 #: The inset's share of each side of the frame.
 INSET_SHARE = 0.3
@@ -53,15 +54,7 @@ class Inset:
         self.scene: FaceScene | None = None
         self.camera = Camera()
         self._key: tuple[tuple[str, float], ...] | None = None
-        self.program = ctx.program(
-            vertex_shader=load_shader("background.vert.glsl"),
-            fragment_shader=load_shader("stretch.frag.glsl"),
-        )
-        self.vao = ctx.vertex_array(self.program, [])
-        self._size: tuple[int, int] | None = None
-        self._color: moderngl.Texture | None = None
-        self._depth: moderngl.Renderbuffer | None = None
-        self._fbo: moderngl.Framebuffer | None = None
+        self.buffer = OffscreenBuffer(ctx)  # the last pose drawn, at the inset's size
 
     def set_face(self, model: FaceModel | None, texture: np.ndarray | None) -> None:
         """Draw this face from now on (None, None: the default head); the context must be current."""
@@ -71,17 +64,6 @@ class Inset:
         self.scene = FaceScene(self.ctx, self.model, texture)
         self._key = None
 
-    def _buffer(self, size: tuple[int, int]) -> moderngl.Framebuffer:
-        if self._fbo is None or self._size != size:
-            self._release_buffer()
-            self._color = self.ctx.texture(size, 3)
-            self._color.repeat_x = self._color.repeat_y = False
-            self._depth = self.ctx.depth_renderbuffer(size)
-            self._fbo = self.ctx.framebuffer(color_attachments=[self._color], depth_attachment=self._depth)
-            self._size = size
-            self._key = None
-        return self._fbo
-
     def draw(
         self, framebuffer: moderngl.Framebuffer, size: tuple[int, int], pose: Mapping[str, float]
     ) -> None:
@@ -90,7 +72,9 @@ class Inset:
             self.set_face(None, None)
         assert self.scene is not None and self.model is not None
         x, y, w, h = inset_rect(*size)
-        small = self._buffer((w, h))
+        if self.buffer.size != (w, h):
+            self._key = None  # a new buffer holds no pose yet
+        small = self.buffer.framebuffer((w, h))
         key = tuple(sorted(pose.items()))
         if key != self._key:  # a new pose: drawn once into the inset's buffer
             self.scene.head = head_matrix(pose)
@@ -100,25 +84,10 @@ class Inset:
         gl_y = size[1] - y - h  # GL counts rows from the bottom
         b = BORDER_PX
         framebuffer.clear(*BORDER_RGB, depth=1.0, viewport=(x - b, gl_y - b, w + 2 * b, h + 2 * b))
-        framebuffer.use()
-        self.ctx.viewport = (x, gl_y, w, h)
-        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
-        assert self._color is not None
-        self._color.use(0)
-        uniform(self.program, "u_image").value = 0
-        self.vao.render(moderngl.TRIANGLES, vertices=3)
-        self.ctx.enable(moderngl.DEPTH_TEST)
-
-    def _release_buffer(self) -> None:
-        for obj in (self._fbo, self._color, self._depth):
-            if obj is not None:
-                obj.release()
-        self._fbo = self._color = self._depth = None
+        self.buffer.copy_to(framebuffer, (x, gl_y, w, h))
 
     def release(self) -> None:
-        self._release_buffer()
-        self.vao.release()
-        self.program.release()
+        self.buffer.release()
         if self.scene is not None:
             self.scene.release()
             self.scene = None

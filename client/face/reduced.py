@@ -27,8 +27,9 @@ def reduced_size(size: tuple[int, int], scale: float) -> tuple[int, int]:
     return max(16, round(size[0] * scale)), max(16, round(size[1] * scale))
 
 
-class ReducedDraw:
-    """An offscreen colour and depth buffer, and the pass that stretches it over a target."""
+class OffscreenBuffer:
+    """A colour and depth buffer drawn into offscreen, and the pass that copies it over part of a
+    target: the reduced draw stretches it over the whole frame, the self-view's inset into a corner."""
 
     def __init__(self, ctx: moderngl.Context) -> None:
         self.ctx = ctx
@@ -37,23 +38,57 @@ class ReducedDraw:
             fragment_shader=load_shader("stretch.frag.glsl"),
         )
         self.vao = ctx.vertex_array(self.program, [])
-        self._size: tuple[int, int] | None = None
+        #: the buffer's size now (None: none made yet)
+        self.size: tuple[int, int] | None = None
         self._color: moderngl.Texture | None = None
         self._depth: moderngl.Renderbuffer | None = None
         self._fbo: moderngl.Framebuffer | None = None
 
-    def framebuffer(self, size: tuple[int, int], scale: float) -> moderngl.Framebuffer:
-        """The offscreen buffer for a frame of `size` drawn at `scale` of each side."""
-        small = reduced_size(size, max(MIN_SCALE, min(1.0, scale)))
-        if self._fbo is None or self._size != small:
+    def framebuffer(self, size: tuple[int, int]) -> moderngl.Framebuffer:
+        """The buffer, of `size`; made again when the size changes (what it held is then gone)."""
+        if self._fbo is None or self.size != size:
             self._release_buffer()
-            self._color = self.ctx.texture(small, 3)
+            self._color = self.ctx.texture(size, 3)
             self._color.filter = (moderngl.LINEAR, moderngl.LINEAR)
             self._color.repeat_x = self._color.repeat_y = False
-            self._depth = self.ctx.depth_renderbuffer(small)
+            self._depth = self.ctx.depth_renderbuffer(size)
             self._fbo = self.ctx.framebuffer(color_attachments=[self._color], depth_attachment=self._depth)
-            self._size = small
+            self.size = size
         return self._fbo
+
+    def copy_to(self, target: moderngl.Framebuffer, viewport: tuple[int, int, int, int]) -> None:
+        """Stretch what was last drawn into the buffer over `viewport` (GL's x, y, w, h) of `target`."""
+        assert self._color is not None
+        target.use()
+        self.ctx.viewport = viewport
+        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+        self._color.use(0)
+        uniform(self.program, "u_image").value = 0
+        self.vao.render(moderngl.TRIANGLES, vertices=3)
+        self.ctx.enable(moderngl.DEPTH_TEST)
+
+    def _release_buffer(self) -> None:
+        for obj in (self._fbo, self._color, self._depth):
+            if obj is not None:
+                obj.release()
+        self._fbo = self._color = self._depth = None
+        self.size = None
+
+    def release(self) -> None:
+        self._release_buffer()
+        self.vao.release()
+        self.program.release()
+
+
+class ReducedDraw:
+    """The face drawn into an offscreen buffer `scale` times the frame's size, stretched over it."""
+
+    def __init__(self, ctx: moderngl.Context) -> None:
+        self.buffer = OffscreenBuffer(ctx)
+
+    def framebuffer(self, size: tuple[int, int], scale: float) -> moderngl.Framebuffer:
+        """The offscreen buffer for a frame of `size` drawn at `scale` of each side."""
+        return self.buffer.framebuffer(reduced_size(size, max(MIN_SCALE, min(1.0, scale))))
 
     def draw(
         self,
@@ -68,22 +103,7 @@ class ReducedDraw:
 
     def stretch(self, target: moderngl.Framebuffer, size: tuple[int, int]) -> None:
         """Stretch what was last drawn into the offscreen buffer over `target` (of `size`)."""
-        assert self._color is not None
-        target.use()
-        self.ctx.viewport = (0, 0, size[0], size[1])
-        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
-        self._color.use(0)
-        uniform(self.program, "u_image").value = 0
-        self.vao.render(moderngl.TRIANGLES, vertices=3)
-        self.ctx.enable(moderngl.DEPTH_TEST)
-
-    def _release_buffer(self) -> None:
-        for obj in (self._fbo, self._color, self._depth):
-            if obj is not None:
-                obj.release()
-        self._fbo = self._color = self._depth = None
+        self.buffer.copy_to(target, (0, 0, size[0], size[1]))
 
     def release(self) -> None:
-        self._release_buffer()
-        self.vao.release()
-        self.program.release()
+        self.buffer.release()
