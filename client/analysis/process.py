@@ -172,6 +172,8 @@ class AnalysisProcess(EventOutbox):
                         break
             except (EOFError, OSError):
                 error = AnalysisError(f"the analysis process died (exit code {self._process.exitcode})")
+            except RuntimeError:  # the loop closed while events were still coming: the call is over
+                return
             try:
                 loop.call_soon_threadsafe(finished, error)
             except RuntimeError:  # the loop is gone
