@@ -330,9 +330,11 @@ async def test_a_call_with_a_video_sends_its_smile_and_no_image_bytes(
     from lipsynch.server.config import ServerConfig
     from lipsynch.server.relay import RelayServer
 
-    seconds = 3.8
+    # the smile comes 3.4 s in and is held 1.6 s: beside two busy loops the tracker's first face took
+    # about 3 s (every frame before it skipped as late), and then it took fewer than half the frames
+    seconds = 6.2
     audio = short_speech(tmp_path / "a.wav", seconds)
-    frames = [faces["neutral"]] * int(1.8 * FPS) + [faces["smile"]] * int(0.8 * FPS)
+    frames = [faces["neutral"]] * int(3.4 * FPS) + [faces["smile"]] * int(1.6 * FPS)
     frames += [faces["turned"]] * (int(seconds * FPS) - len(frames))
     video = write_video(tmp_path / "a.mp4", frames, FPS)
     async with RelayServer(ServerConfig(host="127.0.0.1", port=0)) as server:
@@ -388,11 +390,11 @@ async def test_a_call_with_a_video_sends_its_smile_and_no_image_bytes(
     smiles = [m for m in exprs if m.name == "smile"]
     assert smiles, (said, kinds, [(m.name, m.points) for m in exprs])
     peak = max(v for m in smiles for _, v in m.points)
-    # a smile at all, well clear of the 0.15 dead zone: how high it climbs in 0.8 s depends on how many
+    # a smile at all, well clear of the 0.15 dead zone: how high it climbs in 1.6 s depends on how many
     # frames a loaded machine let the tracker take (0.4 with two busy loops beside the suite)
     assert peak > 0.3, (said, [m.points for m in smiles])
     first = min(t for m in smiles for t, v in m.points if v > 0.3)
-    assert 1.8 - 0.1 <= first <= 2.5  # where the video smiled, on the audio's clock
+    assert 3.4 - 0.1 <= first <= 4.6  # where the video smiled (3.4-5.0 s), on the audio's clock
     assert not any(m.name in SPEAKING for m in exprs)
     # change-only: the expressions and the head pose each cost fewer messages than the frames tracked
     tracked = re.search(r"camera: (\d+) frames tracked", said)
@@ -400,6 +402,6 @@ async def test_a_call_with_a_video_sends_its_smile_and_no_image_bytes(
     assert len(exprs) <= int(tracked.group(1)) and len(heads) <= int(tracked.group(1)), (tracked[0], kinds)
     # the head turned where the video did, and the tracker's pose went as head-pose samples
     samples = [sample for m in heads for sample in m.samples]
-    turned = [yaw for t, yaw, _, _ in samples if t >= 2.6]
+    turned = [yaw for t, yaw, _, _ in samples if t >= 5.0]
     assert turned and abs(max(turned) - 12.0) < 5.0, (said, samples)
-    assert all(abs(yaw) < 4.0 for t, yaw, _, _ in samples if t < 2.5)
+    assert all(abs(yaw) < 4.0 for t, yaw, _, _ in samples if t < 4.9)
