@@ -96,6 +96,14 @@ async def test_the_callers_own_face_is_drawn_in_a_corner_moving_with_its_speech_
             captured(media_end, at)
 
         a.self_view.captured = capture  # type: ignore[method-assign]  # records, then does the same
+        sent: list[tuple[wire.Message, float]] = []  # what A sent, when: the inset's script
+        send = a.self_view.sent
+
+        def keep(message: wire.Message, at: float) -> None:
+            sent.append((message, at))
+            send(message, at)
+
+        a.self_view.sent = keep  # type: ignore[method-assign]
         speaker = await _speaker(server.url, token, joined(tmp_path / "b.wav"))
         calling = asyncio.create_task(a.run())
         said = len(read_audio_file(A_CLIP)) / 16000
@@ -145,11 +153,25 @@ async def test_the_callers_own_face_is_drawn_in_a_corner_moving_with_its_speech_
     span = opening[speaking].max() - opening[speaking].min()
     assert span >= 4, f"the inset's mouth hardly moves while A speaks ({span} px): {summary}"
     assert opening[silent].max() <= 2, "the inset's mouth is not at rest while A is silent"
+    # What the inset should show: A's FUs as sent, scheduled afresh, the jaw at each frame's media
+    # time. (Against the clip's loudness the inset's mouth correlated only 0.12-0.27: a small face,
+    # posed 12 times a second, against an envelope that is a loose guide to the jaw.)
+    script = SelfView(fps)
+    for message, at in sent:
+        script.sent(message, at)
+    jaw = np.array([script.scheduler.pose(float(m))["jaw"] for m in media[speaking]])
+    lag, corr = best_lag(opening[speaking], jaw, fps, 0.6)
     samples = read_audio_file(A_CLIP)
     envelope = audio_envelope(samples, 16000, fps, int(said * fps))
     index = np.clip(np.round(media * fps).astype(int), 0, len(envelope) - 1)
-    lag, corr = best_lag(opening[speaking], envelope[index[speaking]], fps, 0.4)
-    print(f"self-view: {summary}; mouth span {span} px, correlation {corr:.2f} at lag {lag:.2f} s")
-    assert corr > 0.2, f"the inset's mouth does not follow A's own speech (correlation {corr:.2f})"
+    _, loud = best_lag(opening[speaking], envelope[index[speaking]], fps, 0.4)
+    print(
+        f"self-view: {summary}; mouth span {span} px, correlation {corr:.2f} with the jaw sent at lag "
+        f"{lag:.2f} s ({loud:.2f} with the clip's loudness)"
+    )
+    assert corr > 0.5, f"the inset's mouth does not follow the FUs A sent (correlation {corr:.2f})"
+    # `media` is what was captured, so the inset lags it by the look-ahead and the drawing (measured
+    # 0.24-0.27 s); never ahead of it, and not so far behind that the caller would see an echo
+    assert -0.05 <= lag <= 0.4, f"the inset's mouth is {lag:.2f} s behind the FUs A sent"
     for i, frame in kept.items():  # for a look at them
         write_png(tmp_path / f"frame-{i:03d}.png", frame)
