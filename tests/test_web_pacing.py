@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import pytest
 
 from lipsynch.server import RelayServer, ServerConfig
@@ -24,16 +26,22 @@ DRAWN = """async ([interval, stallAt]) => {
 }"""
 
 
-async def test_the_face_is_drawn_30_times_a_second_whatever_the_animation_rate() -> None:
+async def in_page(script: str, *calls: object) -> list[Any]:
+    """`script` evaluated in the relay's page once with each argument of `calls`, in turn."""
     async with RelayServer(ServerConfig(port=0)) as relay, playwright_api.async_playwright() as pw:
         browser = await launch_chromium(pw)
         try:
             page = await browser.new_page()
             await page.goto(f"http://127.0.0.1:{relay.port}/")
-            rates = {hz: await page.evaluate(DRAWN, [1 / hz, None]) for hz in (120, 60, 44, 33, 25)}
-            stalled = await page.evaluate(DRAWN, [1 / 60, 5.0])
+            return [await page.evaluate(script, arg) for arg in calls]
         finally:
             await browser.close()
+
+
+async def test_the_face_is_drawn_30_times_a_second_whatever_the_animation_rate() -> None:
+    hzs = (120, 60, 44, 33, 25)
+    *measured, stalled = await in_page(DRAWN, *([1 / hz, None] for hz in hzs), [1 / 60, 5.0])
+    rates = dict(zip(hzs, measured, strict=True))
     print(rates, stalled)
     for hz in (120, 60):
         assert 29 <= rates[hz]["fps"] <= 30.5 and rates[hz]["burst"] == 1, rates  # every other frame or less
@@ -60,18 +68,14 @@ SCALES = """async (phases) => {
 
 
 async def test_the_face_is_drawn_smaller_while_its_frames_come_late() -> None:
-    async with RelayServer(ServerConfig(port=0)) as relay, playwright_api.async_playwright() as pw:
-        browser = await launch_chromium(pw)
-        try:
-            page = await browser.new_page()
-            await page.goto(f"http://127.0.0.1:{relay.port}/")
-            on_time = await page.evaluate(SCALES, [[1 / 30, 20]])
-            # 20 fps: a size smaller each second to the smallest; then on time: back up, one size at a time
-            late = await page.evaluate(SCALES, [[0.05, 6], [1 / 30, 20]])
-            # on the edge: 30 fps at a smaller size, 23 at the larger; a failed growth waits twice as long
-            edge = await page.evaluate(SCALES, [[0.05, 1.5], [1 / 30, 6], [0.044, 0.5], [1 / 30, 6]])
-        finally:
-            await browser.close()
+    on_time, late, edge = await in_page(
+        SCALES,
+        [[1 / 30, 20]],
+        # 20 fps: a size smaller each second to the smallest; then on time: back up, one size at a time
+        [[0.05, 6], [1 / 30, 20]],
+        # on the edge: 30 fps at a smaller size, 23 at the larger; a failed growth waits twice as long
+        [[0.05, 1.5], [1 / 30, 6], [0.044, 0.5], [1 / 30, 6]],
+    )
     print(on_time, late, edge)
     assert on_time["seen"] == [[]] and on_time["note"] is None and on_time["summary"]["frames_at"] == {"1": 1}
     down, up = late["seen"]

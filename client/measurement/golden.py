@@ -317,29 +317,8 @@ def jitter_vectors(rng: random.Random) -> list[dict[str, Any]]:
                 delay += 1.5  # an outage
             arrivals.append((offset + media * (1 + drift) + delay, seq, media))
         arrivals.sort()
-        events: list[dict[str, Any]] = []
-        frames = []
-        now = offset
-        i = 0
-        while now < offset + 14.0:
-            while i < len(arrivals) and arrivals[i][0] <= now:
-                arrival, seq, media = arrivals[i]
-                jb.add(AudioPacket(seq, media, b""), arrival)
-                events.append({"add": [seq, media, arrival]})
-                i += 1
-            frame = jb.pop(now)
-            events.append({"pop": now})
-            frames.append(
-                None if frame is None else [frame.kind, frame.seq, frame.media_time, frame.underrun]
-            )
-            now += 0.02
         out.append(
-            {
-                "options": {"min_delay": 0.1 if k % 2 else 0.0, "max_delay": 0.4},
-                "events": events,
-                "frames": frames,
-                "stats": asdict(jb.stats),
-            }
+            _drive_jitter(jb, {"min_delay": 0.1 if k % 2 else 0.0, "max_delay": 0.4}, arrivals, offset)
         )
     own = random.Random(31)
     for hold, release in ((None, None), (1.0, 0.5), (0.3, None)):
@@ -363,6 +342,20 @@ def _jitter_held_vector(rng: random.Random, hold: float | None, release: float |
     if hold is not None:
         jb.hold_start(hold)
         events.append({"hold": hold})
+    return _drive_jitter(jb, {"min_delay": 0.1, "max_delay": 0.3}, arrivals, offset, events, release)
+
+
+def _drive_jitter(
+    jb: JitterBuffer,
+    options: dict[str, float],
+    arrivals: list[tuple[float, int, float]],
+    offset: float,
+    events: list[dict[str, Any]] | None = None,
+    release: float | None = None,
+) -> dict[str, Any]:
+    """One vector: `arrivals` (arrival, seq, media time) added as their times come, a frame pulled
+    every 20 ms for 14 s from `offset`, a held start released `release` s in; what went in and out."""
+    events = [] if events is None else events
     frames = []
     now = offset
     i = 0
@@ -379,12 +372,7 @@ def _jitter_held_vector(rng: random.Random, hold: float | None, release: float |
         events.append({"pop": now})
         frames.append(None if frame is None else [frame.kind, frame.seq, frame.media_time, frame.underrun])
         now += 0.02
-    return {
-        "options": {"min_delay": 0.1, "max_delay": 0.3},
-        "events": events,
-        "frames": frames,
-        "stats": asdict(jb.stats),
-    }
+    return {"options": options, "events": events, "frames": frames, "stats": asdict(jb.stats)}
 
 
 def receiver_vectors(rng: random.Random) -> list[dict[str, Any]]:
