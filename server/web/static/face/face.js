@@ -52,7 +52,8 @@ function rendererName(gl) {
 
 /**
  * On a CPU rasteriser a frame's cost is mostly its triangles, a pixel or two each at 400x300: with
- * `lodPixels` a face drawn small merges vertices that near (model.js coarserTriangles), from LOD_FROM.
+ * `lodPixels` a face drawn small merges vertices that near, and three times that on its flat parts
+ * (model.js coarserTriangles), from LOD_FROM.
  */
 export const LOD_PIXELS = 1.6;
 const LOD_STEP = 0.0025, LOD_FROM = 0.015;
@@ -142,7 +143,7 @@ export async function createFace(canvas, { baseUrl = "./face/", lodPixels = 0 } 
     if (!elements.has(radius)) {
       if (!coarse.has(model.triangles)) coarse.set(model.triangles, new Map());
       const built = coarse.get(model.triangles);
-      if (!built.has(radius)) built.set(radius, coarserTriangles(model.rest, indices, elements.get(0).ends, radius));
+      if (!built.has(radius)) built.set(radius, coarserTriangles(model.rest, model.restNormals, indices, elements.get(0).ends, radius));
       const { triangles: lodIndices, ends } = built.get(radius);
       const buffer = gl.createBuffer();
       gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, buffer);

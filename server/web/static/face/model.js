@@ -283,8 +283,13 @@ function rotateX(points, idx, centre, angleOf) {
 /**
  * A coarser mesh over the same vertices (the muscles move what is kept as before): each vertex joined,
  * along the mesh's edges, to a kept one within `radius` (so the lips either side of their parting line
- * never merge; rims kept first), triangles whose corners merged dropped. `ends`: the draw's ranges.
+ * never merge; rims kept first), or, where the surface is flat (`normals`: the rest normals), within
+ * FLAT_REACH radii; triangles whose corners merged dropped. `ends`: the draw's ranges.
  */
+// Flat: within FLAT_DEPTH radii of the kept vertex's tangent plane, the normals less than ~11 degrees
+// apart, neither on a rim. On a CPU rasteriser a frame's cost is mostly its triangles; curved parts
+// (lids, ears, nose, lips, the outline) keep the finer mesh, cheeks, brow and neck go coarser.
+const FLAT_REACH = 3, FLAT_DEPTH = 0.1, FLAT_COS = 0.98;
 const edgeGraphs = new WeakMap(); // triangles -> their edges, shared by every radius
 
 // Each vertex's neighbours along the mesh's edges (start/next) and which lie on a rim.
@@ -314,10 +319,14 @@ function edgeGraph(triangles, n) {
   return graph;
 }
 
-export function coarserTriangles(positions, triangles, ends, radius) {
+export function coarserTriangles(positions, normals, triangles, ends, radius) {
   const n = positions.length / 3;
   const { start, next, rim } = edgeGraph(triangles, n);
   const kept = new Int32Array(n).fill(-1), r2 = radius * radius, stack = [];
+  const far2 = r2 * FLAT_REACH * FLAT_REACH, depth = FLAT_DEPTH * radius;
+  const flat = (v, w, dx, dy, dz) => !rim[v] && !rim[w]
+    && Math.abs(dx * normals[3 * v] + dy * normals[3 * v + 1] + dz * normals[3 * v + 2]) <= depth
+    && normals[3 * v] * normals[3 * w] + normals[3 * v + 1] * normals[3 * w + 1] + normals[3 * v + 2] * normals[3 * w + 2] >= FLAT_COS;
   for (const pass of [1, 0]) {
     for (let v = 0; v < n; v++) {
       if (rim[v] !== pass || kept[v] >= 0) continue;
@@ -330,7 +339,8 @@ export function coarserTriangles(positions, triangles, ends, radius) {
           if (kept[w] >= 0) continue;
           const dx = positions[3 * w] - positions[3 * v], dy = positions[3 * w + 1] - positions[3 * v + 1];
           const dz = positions[3 * w + 2] - positions[3 * v + 2];
-          if (dx * dx + dy * dy + dz * dz <= r2) { kept[w] = v; stack.push(w); }
+          const d2 = dx * dx + dy * dy + dz * dz;
+          if (d2 <= r2 || (d2 <= far2 && flat(v, w, dx, dy, dz))) { kept[w] = v; stack.push(w); }
         }
       }
     }
