@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import os
 import shutil
 import sys
 import tempfile
@@ -27,6 +28,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from lipsynch.common.errors import AudioFormatError  # noqa: E402
+from scripts.proc_cpu import CpuMeter, by_kind, chromium_pids, tree  # noqa: E402
 from tests.browser import launch_chromium_async as launch_chromium  # noqa: E402
 from tests.web_support import (  # noqa: E402
     CLIP,
@@ -44,6 +46,34 @@ from tests.web_support import (  # noqa: E402
     stop_recording,
     wait_for,
 )
+
+#: How long the page plays the Python party's speech before its figures are read (s).
+PLAYED_S = 6.5
+
+
+def own_chromium() -> list[int]:
+    """This benchmark's Chromium (other Chromiums on the machine left out)."""
+    mine = set(tree([os.getpid()]))
+    return [pid for pid in chromium_pids() if pid in mine]
+
+
+async def drawn_scales(page: object, seconds: float, every: float = 0.5) -> list[float]:
+    """The face's drawn size every `every` s for `seconds` (the page's share of its default size)."""
+    scales = []
+    for _ in range(round(seconds / every)):
+        await asyncio.sleep(every)
+        scales.append((await stats(page))["drawing"]["scale"])
+    return scales
+
+
+def frame_cpu(down: dict[str, object]) -> str:
+    """The browser's CPU while the page played, per kind of process, and the GPU process's per frame shown."""
+    cpu: dict[str, float] = down.get("browser_cpu") or {}  # type: ignore[assignment]
+    fps = float(down["display_fps"] or 0)  # type: ignore[arg-type]
+    gpu = cpu.get("chromium gpu-process", 0.0)
+    parts = ", ".join(f"{k.removeprefix('chromium ')} {share}" for k, share in cpu.items() if share >= 1)
+    per_frame = f"{10 * gpu / fps:.1f} ms" if fps else "-"
+    return f"the browser's CPU as the page played (% of a core): {parts}; the GPU process {per_frame} a frame"
 
 
 async def python_to_browser(
@@ -75,7 +105,10 @@ async def python_to_browser(
                 "5",
             )
             await wait_for(page, "s.audio_packets > 0", 90)
-            await asyncio.sleep(6.5)
+            meter = CpuMeter(own_chromium())
+            meter.start()
+            scales = await drawn_scales(page, PLAYED_S)
+            used = by_kind(meter.stop(), PLAYED_S)
             s = await stats(page)
             await finish(party, 150)
             if record:
@@ -106,6 +139,9 @@ async def python_to_browser(
         }
     return {
         **recording,
+        # where the browser's CPU went while the page played (share of one core, %)
+        "browser_cpu": {name: round(share, 1) for name, _, share in used},
+        "scales": scales,
         "mouth_to_ear_ms": s["mouth_to_ear_ms"],
         "display_fps": s["display_fps"],
         "av_sync_ms": s["av_sync_ms"],
@@ -320,6 +356,8 @@ def main(argv: list[str] | None = None) -> int:
                 f"frames at each size {drawing.get('frames_at')}, {drawing.get('changes')} changes; "
                 f"{down['underruns']} underruns, jitter buffer target {down['jitter_target_ms']} ms"  # type: ignore[index]
             )
+            print(f"    {frame_cpu(down)}")  # type: ignore[arg-type]
+            print(f"    its drawn size every 0.5 s as it played: {' '.join(map(str, down['scales']))}")  # type: ignore[index]
             if "pattern_drawn_lag_ms" in down:
                 print(
                     f"    the known case as the page drew it: {down['pattern_drawn_lag_ms']} ms (longest gap "
