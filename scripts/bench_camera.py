@@ -11,7 +11,8 @@ beside a running call: a `lipsynch loopback` pinned to the other cores. The
 frame rate counts the wall time of tracking and estimating only (a camera
 delivers its frames decoded). Round trip: `client/measurement/camera_roundtrip.py`
 (its script is `camera_script.json`, 240 frames): each weight against the
-drawn one, and each muscle a viewer is shown (the frown and anger share the
+drawn one, where each expression drawn alone is read (the found weights per
+drawn unit), and each muscle a viewer is shown (the frown and anger share the
 corrugator's brows).
 
 Bit rate: the default head drawn by a script, tracked at 15 frames a second
@@ -435,6 +436,11 @@ def print_roundtrip(title: str, rt: dict[str, Any]) -> None:
             f"{name:>10} {e['mean']:6.3f} {e['p95']:6.3f} {e['max']:6.3f} {e['drawn_peak']:11.2f} "
             f"{e['found_peak']:11.2f}"
         )
+    names = list(rt["expressions"])
+    print("read as (the found weight per drawn unit, over the frames drawn with one expression):")
+    print(f"{'drawn':>10} " + " ".join(f"{n:>8}" for n in names))
+    for name, row in rt.get("confusion", {}).items():
+        print(f"{name:>10} " + " ".join(f"{row[n]:8.2f}" for n in names))
     shown = rt.get("shown", {})
     if shown:
         print("as shown (the weights combined into muscle pulls, drawn and found):")

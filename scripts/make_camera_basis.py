@@ -16,7 +16,8 @@ over one another, blinks, the head turning, nodding and tilting, and in
 every other one the mouth speaking (the speech columns at random); tracked
 in video mode as a call tracks them, read by the estimator with the basis
 above, and a ridge regression (standardised, the constant unpenalised) from
-its features to the drawn weights (`expression.CORRECTED`). None of these is the round trip's
+its features to the drawn weights (`expression.CORRECTED`: the corrugator's pull, which the frown
+and anger share, as the larger of their two weights). None of these is the round trip's
 script, which stays for measuring. About 5,000 frames: several minutes.
 
 With `--more-heads` the correction is learned on other heads too (never
@@ -51,8 +52,10 @@ import sys
 import numpy as np
 
 from lipsynch.client.camera.expression import (
+    ANGER_SHARE,
     BASIS_FILE,
     CORRECTED,
+    CORRUGATOR,
     EXPRESSIONS,
     FEATURE_POINTS,
     SPEECH,
@@ -237,6 +240,13 @@ def sequence(seed: int) -> tuple[list[dict[str, float]], list[dict[str, float]]]
     return weights, poses
 
 
+def correction_targets(weights: dict[str, float]) -> list[float]:
+    """What the correction is fitted to find: the drawn weights of `CORRECTED`, the corrugator's pull
+    being the larger of the frown's and anger's (each pulls it fully)."""
+    drawn = {**weights, CORRUGATOR: max(weights["frown"], weights["anger"])}
+    return [drawn[c] for c in CORRECTED]
+
+
 class _Features(ExpressionEstimator):
     """The estimator, keeping each calibrated frame's correction features instead of weighing them."""
 
@@ -254,7 +264,7 @@ class _Features(ExpressionEstimator):
 def fit_correction(
     heads: list[tuple[str, FaceModel | None, np.ndarray | None, tuple[int, ...]]], basis: Basis
 ) -> np.ndarray:
-    rows, targets = [], []
+    rows, targets, quiet = [], [], []
     for name, model, texture, seeds in heads:
         with FaceRenderer(640, 480, model=model, texture=texture) as renderer:
             for seed in seeds:
@@ -265,7 +275,8 @@ def fit_correction(
                         estimator.update(k / FPS, tracker.track(renderer.render(pose)).points)
                         if k / FPS in estimator.kept:
                             rows.append(estimator.kept[k / FPS])
-                            targets.append([w[c] for c in CORRECTED])
+                            targets.append(correction_targets(w))
+                            quiet.append(seed % 2 == 0)  # `sequence`: no speech
                 print(
                     f"{name}, sequence {seed}: {len(weights)} frames, {len(rows)} features so far", flush=True
                 )
@@ -281,7 +292,24 @@ def fit_correction(
     err = np.abs(np.clip(x @ m, 0, 1) - y)
     means = ", ".join(f"{n} {e:.3f}" for n, e in zip(CORRECTED, err.mean(axis=0), strict=True))
     print(f"fitted, |found - drawn| mean: {means}")
+    print_anger_share(np.clip(x @ m, 0, 1), y, np.array(quiet))
     return np.asarray(m)
+
+
+def print_anger_share(found: np.ndarray, drawn: np.ndarray, quiet: np.ndarray) -> None:
+    """Anger's read over the corrugator's on the quiet frames drawn with a frown alone or anger alone
+    (past 0.4), the figures `expression.ANGER_SHARE` is chosen by."""
+    col = {name: k for k, name in enumerate(CORRECTED)}
+    ratio = found[:, col["anger"]] / np.maximum(found[:, col[CORRUGATOR]], 1e-6)
+    others = drawn[:, [col[n] for n in ("smile", "surprise", "sadness")]].max(axis=1) == 0
+    brows = quiet & others & (drawn[:, col[CORRUGATOR]] > 0.4)
+    frown, anger = brows & (drawn[:, col["anger"]] == 0), brows & (drawn[:, col["anger"]] > 0.4)
+    if frown.any() and anger.any():
+        print(
+            f"anger / corrugator read: frowns ({frown.sum()} frames) 95th percentile "
+            f"{np.quantile(ratio[frown], 0.95):.2f}, anger ({anger.sum()}) 5th percentile "
+            f"{np.quantile(ratio[anger], 0.05):.2f}; ANGER_SHARE {ANGER_SHARE}"
+        )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -21,11 +21,13 @@ import pytest
 from lipsynch.client.camera import tracker as camera_tracker
 from lipsynch.client.camera.envelopes import CHANNELS, CameraExpressions
 from lipsynch.client.camera.expression import (
+    ANGER_SHARE,
     EXPRESSIONS,
     INNER_LIPS,
     ExpressionEstimator,
     Reading,
     SpeechGate,
+    split_brows,
 )
 from lipsynch.client.camera.pose import head_pose
 from lipsynch.common.events import ExpressionEvent
@@ -165,6 +167,7 @@ def faces() -> dict[str, np.ndarray]:
             "smile": renderer.render(full_pose(expression_pose("smile", 0.9))),
             "blink": renderer.render(full_pose(expression_pose("blink", 1.0))),
             "frown": renderer.render(full_pose(expression_pose("frown", 1.0))),
+            "anger": renderer.render(full_pose(expression_pose("anger", 1.0))),
             "open": renderer.render(full_pose({JAW: 100.0})),
             "open smile": renderer.render(full_pose({JAW: 100.0, **expression_pose("smile", 0.9)})),
         }
@@ -230,7 +233,28 @@ def test_our_rendered_frown_is_found_as_a_frown(
     estimator, t = calibrated(faces, tracker)
     frown = run(estimator, tracker, [faces["frown"]] * 8, t)
     assert frown[-1].weights["frown"] > 0.5
-    assert all(v < 0.3 for name, v in frown[-1].weights.items() if name not in ("frown", "anger"))
+    assert all(v < 0.3 for name, v in frown[-1].weights.items() if name != "frown"), frown[-1].weights
+
+
+def test_our_rendered_anger_is_found_as_anger_not_a_frown(
+    faces: dict[str, np.ndarray], tracker: camera_tracker.FaceTracker
+) -> None:
+    """Anger's brows are the frown's: they go to anger, whose upper lip shows, not half to each."""
+    estimator, t = calibrated(faces, tracker)
+    anger = run(estimator, tracker, [faces["anger"]] * 8, t)
+    assert anger[-1].weights["anger"] > 0.5
+    assert all(v < 0.3 for name, v in anger[-1].weights.items() if name != "anger"), anger[-1].weights
+
+
+def test_the_shared_brows_go_to_the_frown_or_to_anger() -> None:
+    lo, hi = ANGER_SHARE
+    assert split_brows(0.0, 0.8) == (0.8, 0.0)
+    assert split_brows(lo * 0.8, 0.8) == pytest.approx((0.8, 0.0))
+    assert split_brows(hi * 0.8, 0.8) == pytest.approx((0.0, 0.8))
+    assert split_brows(0.9, 0.5) == (0.0, 0.5)  # never more anger than brows
+    frown, anger = split_brows((lo + hi) / 2 * 0.6, 0.6)
+    assert frown == pytest.approx(0.3) and anger == pytest.approx(0.3)
+    assert split_brows(0.3, 0.0) == (0.0, 0.0)
 
 
 def test_talking_lips_start_no_smile_and_keep_one_held_before(

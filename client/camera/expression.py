@@ -22,8 +22,15 @@ has what a turned head leaves after the alignment (the default head seen
   on seeded sequences of the default head: expressions, blinks, speech and
   turns at random, tracked as a call tracks): from every column's weight,
   the displacement itself, the weights times the head's yaw and pitch, and
-  the pose, to each expression's weight but the frown's (`CORRECTED`),
-  clipped to [0, 1].
+  the pose, to each expression's weight but the frown's, and to the
+  corrugator's pull that the frown and anger share (`CORRECTED`), clipped to
+  [0, 1].
+- **Frown or anger** (`split_brows`): the two gather the brows alike, anger
+  adds the upper lip, so the landmarks tell well how far the brows are
+  gathered (the corrugator) but not whose; read apart, each took a share of
+  the other (a drawn frown of 0.8 read 0.5 and anger 0.3 beside it). The
+  corrugator goes to anger as far as the anger read is of it
+  (`ANGER_SHARE`), the rest to the frown.
 
 - **Calibration**: the neutral face is the per-coordinate median over the
   first `calibration_s` seconds of frames with a face; the mouth's and
@@ -71,11 +78,18 @@ from .pose import RIGID_POINTS, HeadPose, head_pose, similarity
 
 #: What the camera estimates (common/expressions' names).
 EXPRESSIONS: tuple[str, ...] = ("smile", "surprise", "frown", "sadness", "anger", "blink")
-#: Those the learned correction reads. Not the frown: a map trained to find it reads other brows as
-#: frowns (with the old, weak corrugator sadness's and surprise's, in 74 of the round trip's 163 frames
-#: without one; with today's the fitted head's and GRID's talkers': frown mean 0.12 -> 0.29 on the
-#: fitted head, 3 -> 7 false frowns on GRID, for 0.42 -> 0.29 at the 95th percentile on the default head).
-CORRECTED: tuple[str, ...] = ("smile", "surprise", "sadness", "anger", "blink")
+#: The corrugator's pull, which the frown and anger share (the larger of the two weights).
+CORRUGATOR = "corrugator"
+#: What the learned correction reads. Not the frown itself: a map trained to find it reads other brows
+#: as frowns (the fitted head's and GRID's talkers': frown mean 0.12 -> 0.29 on the fitted head, 3 -> 7
+#: false frowns on GRID); the corrugator, split between the frown and anger (`split_brows`), does not.
+CORRECTED: tuple[str, ...] = ("smile", "surprise", "sadness", "anger", "blink", CORRUGATOR)
+#: Anger's weight over the corrugator's below which the brows are all a frown's, above which all
+#: anger's (linear between). On the correction's training frames with no speech and one expression
+#: drawn past 0.4 (`scripts/make_camera_basis.py` prints them), the ratio was 0.28 at the frowns'
+#: median, 0.47 and 0.52 at their 90th and 95th percentiles, and 0.74 at anger's median, 0.60 and
+#: 0.57 at its 10th and 5th.
+ANGER_SHARE = (0.4, 0.6)
 #: The mouth's speech motion, explained but never sent (the FUs drive the mouth).
 SPEECH: tuple[str, ...] = ("jaw", "OO", "ILS", "ILI", "MENT", "LIPTUCK")
 #: What a turned head leaves after the alignment (perspective, the mesh's depth): explained, never sent.
@@ -132,6 +146,14 @@ def correction_features(weights: np.ndarray, moved: np.ndarray, pose: HeadPose) 
     y, p, r = pose.yaw / 10.0, pose.pitch / 10.0, pose.roll / 10.0
     terms = np.array([1.0, y, p, r, y * y, p * p, y * p, abs(y), abs(p), abs(r)])
     return np.concatenate([weights, moved, weights * abs(y), weights * abs(p), terms])
+
+
+def split_brows(anger: float, corrugator: float) -> tuple[float, float]:
+    """(frown, anger) from the corrugator's pull and the anger read, by `ANGER_SHARE`: the brows the
+    two share go to one or the other, not half to each."""
+    lo, hi = ANGER_SHARE
+    share = min(max((anger / max(corrugator, 1e-6) - lo) / (hi - lo), 0.0), 1.0)
+    return corrugator * (1.0 - share), corrugator * share
 
 
 def eye_distance(points: np.ndarray) -> float:
@@ -270,7 +292,9 @@ class ExpressionEstimator:
         out = {name: float(w[k]) for name, k in zip(EXPRESSIONS, self._cols, strict=True)}
         if self.basis.correction is not None:
             found = correction_features(w, moved, pose) @ self.basis.correction
-            out.update((name, min(max(float(v), 0.0), 1.0)) for name, v in zip(CORRECTED, found, strict=True))
+            read = {name: min(max(float(v), 0.0), 1.0) for name, v in zip(CORRECTED, found, strict=True)}
+            out["frown"], out["anger"] = split_brows(read.pop("anger"), read.pop(CORRUGATOR))
+            out.update(read)
         return out
 
     def update(self, t: float, points: np.ndarray | None) -> Reading:

@@ -7,7 +7,8 @@ mode, calibrated on the first 1.6 s). The renderer turns the head by the
 script's yaw, pitch and roll (`common.head_pose`'s axes, about the neck).
 
 Figures: per expression the mean and 95th percentile of |found - drawn|
-over the frames after calibration; yaw and pitch the same in degrees; blink
+over the frames after calibration, and where each drawn alone is read
+(`confusion`); yaw and pitch the same in degrees; blink
 recall, a drawn blink being found when the blink weight passes the sender's
 `BLINK_THRESHOLD` within 0.1 s of its peak (and the found blinks with no
 drawn one near). And per muscle the same for the face a viewer is shown
@@ -134,6 +135,20 @@ def _shown(weights: dict[str, float]) -> dict[str, float]:
     return combine({}, [expression_pose(n, v) for n, v in weights.items() if v > 0 and n != "blink"])
 
 
+def confusion(drawn: list[Drawn], readings: list[Reading], keep: list[int]) -> dict[str, dict[str, float]]:
+    """Where each expression is read: over the frames drawn with it alone at 0.3 or more (the blink
+    aside), the mean found weight of every expression, per unit of the drawn one."""
+    names = [n for n in EXPRESSIONS if n != "blink"]
+    out: dict[str, dict[str, float]] = {}
+    for name in names:
+        alone = [i for i in keep if drawn[i].weights[name] >= 0.3]
+        alone = [i for i in alone if all(drawn[i].weights[n] == 0 for n in names if n != name)]
+        if alone:
+            scale = sum(drawn[i].weights[name] for i in alone)
+            out[name] = {n: round(sum(readings[i].weights[n] for i in alone) / scale, 2) for n in names}
+    return out
+
+
 def compare(drawn: list[Drawn], readings: list[Reading], calibration_s: float = 1.6) -> dict[str, object]:
     keep = [i for i, d in enumerate(drawn) if d.t >= calibration_s]
     out: dict[str, object] = {"frames": len(drawn), "compared": len(keep)}
@@ -154,6 +169,7 @@ def compare(drawn: list[Drawn], readings: list[Reading], calibration_s: float = 
             "found_peak": round(found_peak, 2),
         }
     out["expressions"] = errors
+    out["confusion"] = confusion(drawn, readings, keep)
     drawn_pull = [_shown(drawn[i].weights) for i in keep]
     found_pull = [_shown(dict(readings[i].weights)) for i in keep]
     shown: dict[str, dict[str, float]] = {}

@@ -15,8 +15,18 @@
 import { RIGID_POINTS, headPose, similarity } from "./page_camera_pose.js";
 
 export const EXPRESSIONS = ["smile", "surprise", "frown", "sadness", "anger", "blink"];
-/** Those the learned correction reads (not the frown: expression.CORRECTED). */
-export const CORRECTED = ["smile", "surprise", "sadness", "anger", "blink"];
+/** Those the learned correction reads (not the frown, but the corrugator it shares with anger:
+ * expression.CORRECTED), and anger's share of the corrugator that makes it all a frown's, all anger's
+ * (expression.ANGER_SHARE). */
+export const CORRECTED = ["smile", "surprise", "sadness", "anger", "blink", "corrugator"];
+export const ANGER_SHARE = [0.4, 0.6];
+
+/** [frown, anger] from the corrugator's pull and the anger read (expression.split_brows). */
+export function splitBrows(anger, corrugator) {
+  const [lo, hi] = ANGER_SHARE;
+  const share = Math.min(Math.max((anger / Math.max(corrugator, 1e-6) - lo) / (hi - lo), 0), 1);
+  return [corrugator * (1 - share), corrugator * share];
+}
 /** Frames of calibration after which a blink is read against the median of those so far. */
 export const PROVISIONAL_FRAMES = 4;
 /** What the mouth's evidence drives, which speech does not start (expression.MOUTH_EXPRESSIONS). */
@@ -179,11 +189,15 @@ export class ExpressionEstimator {
     const corr = this.basis.correction;
     if (corr) {
       const f = correctionFeatures(w, moved, pose);
+      const read = {};
       CORRECTED.forEach((name, j) => {
         let v = 0;
         for (let i = 0; i < f.length; i++) v += f[i] * corr[i][j];
-        out[name] = Math.min(Math.max(v, 0), 1);
+        read[name] = Math.min(Math.max(v, 0), 1);
       });
+      [read.frown, read.anger] = splitBrows(read.anger, read.corrugator);
+      delete read.corrugator;
+      Object.assign(out, read);
     }
     return out;
   }
