@@ -287,7 +287,9 @@ export async function createFace(canvas, { baseUrl = "./face/", lodPixels = 0 } 
   /** Triangles drawn at `height` buffer pixels; `setLod(pixels)` (0: the whole mesh). */
   const drawn = (height) => elementsFor(height).ends[2];
   const setLod = (pixels) => { lod = pixels; };
+  /** Build the mesh for `height` now, not in the frame that first draws at that size. */
+  const prepare = (height) => { if (!lost) elementsFor(height); };
 
   // `image`: the atlas drawn now (at the start the default head's, decoded: a fitted face's build reads it)
-  return { render, resize, info, useFace, drawn, setLod, get model() { return model; }, get image() { return bitmap; } };
+  return { render, resize, info, useFace, drawn, setLod, prepare, get model() { return model; }, get image() { return bitmap; } };
 }

@@ -5,6 +5,8 @@
 // pixels of a 640x480 face (times the page's scale): a larger window shows the face larger, scaled up
 // by the compositor, for the same cost per frame.
 
+import { SIZES } from "./render_scale.js";
+
 /** The CSS size beyond which a CPU renderer's drawing buffer stops growing. */
 export const SOFTWARE_CAP = [640, 480];
 
@@ -31,9 +33,14 @@ export function bufferSize(cssWidth, cssHeight, ratio, scale, cap = null) {
  */
 export function fitFace(canvas, face, { scale = 1, software = false, redraw = () => {} } = {}) {
   let share = 1;
+  // the meshes of every size the page may step down to, built while idle: built in the frame that first
+  // drew at a size, each made that frame 24-29 ms longer on SwiftShader, just when frames came late
+  const idle = (f) => (globalThis.requestIdleCallback ? requestIdleCallback(f) : setTimeout(f, 50));
+  const prepare = (heights) => { for (const h of heights) idle(() => face.prepare?.(h)); };
   const fit = () => {
     const box = canvas.getBoundingClientRect();
     const size = (k) => bufferSize(box.width || 640, box.height || 480, devicePixelRatio || 1, k, software ? SOFTWARE_CAP : null);
+    if (String(size(scale)) !== String(fit.full)) prepare(SIZES.map((k) => size(scale * k)[1]));
     fit.full = size(scale);
     const [w, h] = size(scale * share);
     if (w === canvas.width && h === canvas.height) return;
