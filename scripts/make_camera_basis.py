@@ -264,7 +264,7 @@ class _Features(ExpressionEstimator):
 def fit_correction(
     heads: list[tuple[str, FaceModel | None, np.ndarray | None, tuple[int, ...]]], basis: Basis
 ) -> np.ndarray:
-    rows, targets, quiet = [], [], []
+    rows, targets, alone = [], [], []
     for name, model, texture, seeds in heads:
         with FaceRenderer(640, 480, model=model, texture=texture) as renderer:
             for seed in seeds:
@@ -276,7 +276,7 @@ def fit_correction(
                         if k / FPS in estimator.kept:
                             rows.append(estimator.kept[k / FPS])
                             targets.append(correction_targets(w))
-                            quiet.append(seed % 2 == 0)  # `sequence`: no speech
+                            alone.append(brows_alone(w) if seed % 2 == 0 else "")  # even: no speech
                 print(
                     f"{name}, sequence {seed}: {len(weights)} frames, {len(rows)} features so far", flush=True
                 )
@@ -292,24 +292,26 @@ def fit_correction(
     err = np.abs(np.clip(x @ m, 0, 1) - y)
     means = ", ".join(f"{n} {e:.3f}" for n, e in zip(CORRECTED, err.mean(axis=0), strict=True))
     print(f"fitted, |found - drawn| mean: {means}")
-    print_anger_share(np.clip(x @ m, 0, 1), y, np.array(quiet))
+    print_anger_share(np.clip(x @ m, 0, 1), np.array(alone))
     return np.asarray(m)
 
 
-def print_anger_share(found: np.ndarray, drawn: np.ndarray, quiet: np.ndarray) -> None:
-    """Anger's read over the corrugator's on the quiet frames drawn with a frown alone or anger alone
-    (past 0.4), the figures `expression.ANGER_SHARE` is chosen by."""
+def brows_alone(weights: dict[str, float]) -> str:
+    """The frown or anger when it is the one expression drawn (past 0.4, the blink aside), else none."""
+    drawn = [n for n in EXPRESSIONS if n != "blink" and weights[n] > 0]
+    return drawn[0] if len(drawn) == 1 and drawn[0] in ("frown", "anger") and weights[drawn[0]] > 0.4 else ""
+
+
+def print_anger_share(found: np.ndarray, alone: np.ndarray) -> None:
+    """Anger's read over the corrugator's on the frames without speech drawn with a frown alone or
+    anger alone (`brows_alone`), the figures `expression.ANGER_SHARE` is chosen by."""
     col = {name: k for k, name in enumerate(CORRECTED)}
     ratio = found[:, col["anger"]] / np.maximum(found[:, col[CORRUGATOR]], 1e-6)
-    others = drawn[:, [col[n] for n in ("smile", "surprise", "sadness")]].max(axis=1) == 0
-    brows = quiet & others & (drawn[:, col[CORRUGATOR]] > 0.4)
-    frown, anger = brows & (drawn[:, col["anger"]] == 0), brows & (drawn[:, col["anger"]] > 0.4)
-    if frown.any() and anger.any():
-        print(
-            f"anger / corrugator read: frowns ({frown.sum()} frames) 95th percentile "
-            f"{np.quantile(ratio[frown], 0.95):.2f}, anger ({anger.sum()}) 5th percentile "
-            f"{np.quantile(ratio[anger], 0.05):.2f}; ANGER_SHARE {ANGER_SHARE}"
-        )
+    for name, quantiles in (("frown", (0.5, 0.9, 0.95)), ("anger", (0.5, 0.1, 0.05))):
+        if (alone == name).any():
+            at = ", ".join(f"{q:.0%} {np.quantile(ratio[alone == name], q):.2f}" for q in quantiles)
+            print(f"anger / corrugator read, {name} alone drawn ({(alone == name).sum()} frames): {at}")
+    print(f"ANGER_SHARE {ANGER_SHARE}")
 
 
 def main(argv: list[str] | None = None) -> int:
