@@ -102,13 +102,15 @@ def build_peer_face(data: bytes) -> PeerFace | str:
 def warm_face_builds() -> None:
     """Do once, ahead, what building any peer's face starts with (the image decoders, the default
     head's parts a fitted one reuses), in the process that will build it."""
-    from PIL import Image
+    from PIL import Image, WebPImagePlugin  # noqa: F401 - the .face's texture is a WebP image
 
     from lipsynch.client.face import model_file  # noqa: F401 - imported ahead: what a build imports
     from lipsynch.client.face.model import warm_fitted_build
     from lipsynch.client.face.texture import face_texture, head_layers
 
-    Image.init()
+    # What opening it loads: the common formats' plugins and WebP's (with WebP known, not all of
+    # Pillow's forty, `Image.init`: 0.09-0.18 s more of imports on two busy cores)
+    Image.preinit()
     face_texture()
     head_layers()
     warm_fitted_build()

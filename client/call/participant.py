@@ -308,6 +308,9 @@ class Participant:
             if isinstance(msg, wire.PeerJoined):
                 self._peer_turns_head = "head" in msg.capabilities
                 self._peer_reads_params = "face_params" in msg.capabilities
+                expect = getattr(self.sink, "expect_face", None)  # (a render process makes room to build it)
+                if expect is not None and self.receive:
+                    expect(msg.face == FITTED_FACE)
             for report in self.receiver.on_message(msg, arrival):
                 await self._act(report, arrival)
 

@@ -10,7 +10,8 @@ child process the renderer shares nothing with the call but a pipe.
 A child that dies (killed, a crash in the GL driver) is replaced from the
 next frame, at most `MAX_RESTARTS` times a call; the sound never waits for
 it. The replacement is a standby: a second child started once the first has
-drawn (beside it, the two shared the CPU the call's start waits for), which
+drawn (beside it, the two shared the CPU the call's start waits for), and
+paused while the peer's fitted face is built (`PAUSE_AT_MOST`), which
 builds what it draws with (imports, the default head, its GL context
 or a hidden window, a first frame) and then idles, given the peer's face,
 the drawing's size and the mark as they change; taking over costs it only
@@ -91,6 +92,11 @@ STANDBY_NICE = 10
 #: Seconds after a standby took over before the next is started: the restart's first seconds are
 #: the drawing's, and the call's, to catch up in.
 STANDBY_AFTER = 2.0
+#: A standby still starting when the peer's fitted face is announced (its hello's face "fitted") or
+#: arrives is paused (SIGSTOP) until that face is built, at most this many seconds: the build, which
+#: the call's start waits for, had shared two busy cores with it (0.87-2.45 s after the face arrived
+#: in a 3 s loopback with --photo, 0.37-1.03 s without the standby).
+PAUSE_AT_MOST = 6.0
 #: After a pipe error, how long a child is given to show as gone: its end of the pipe closes as the
 #: kernel tears it down, a moment before `is_alive` can tell, and that moment is long under load.
 DEATH_WAIT = 1.0
@@ -459,6 +465,8 @@ class _RenderChild:
         self.face_gen: int | None = None
         self.face_built = True
         self._on_message = on_message
+        self._pause_lock = threading.Lock()
+        self.paused = False  # stopped by SIGSTOP (`pause`) until `resume`
         threading.Thread(target=self._read, name="lipsynch-render-out", daemon=True).start()
 
     def _read(self) -> None:
@@ -478,8 +486,26 @@ class _RenderChild:
     def alive(self) -> bool:
         return self.process.is_alive()
 
+    def pause(self) -> bool:
+        """Stop the process where it is (SIGSTOP; where there is none, nothing); whether it was."""
+        stop = getattr(signal, "SIGSTOP", None)
+        with self._pause_lock:
+            if not self.paused and stop is not None and self.process.pid is not None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(self.process.pid, stop)
+                    self.paused = True
+            return self.paused
+
+    def resume(self) -> None:
+        with self._pause_lock:
+            if self.paused and self.process.pid is not None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(self.process.pid, signal.SIGCONT)
+            self.paused = False
+
     def stop(self, timeout: float = 5.0) -> None:
         """End a process that has nothing to flush (a standby): asked to close, then terminated."""
+        self.resume()  # (a stopped process neither reads its pipe nor dies of SIGTERM)
         with contextlib.suppress(OSError, ValueError):
             self.conn.send(("close", None))
         self.process.join(timeout)
@@ -593,6 +619,7 @@ class ProcessSink:
                 child.face_built = True
             done = self._face_done.pop(gen, None)  # (a standby's builds are nobody's to wait for)
             if done is not None:
+                self._resume_standby()
                 done(failure, seconds)
         else:
             return False
@@ -690,6 +717,8 @@ class ProcessSink:
         died = time.monotonic()
         standby = self._standby
         self._standby = None
+        if standby is not None:
+            standby.resume()  # (paused for a build: it is the one needed now)
         if standby is not None and not (standby.alive and standby.ready.wait(START_TIMEOUT)):
             standby.stop(0.0)
             standby = None
@@ -862,6 +891,7 @@ class ProcessSink:
         self._face_done.clear()
         self._face_sent = ("face", face)
         self._send("face", face)
+        self._resume_standby()
 
     def load_face(self, data: bytes, done: Callable[[str | None, float], None]) -> None:
         """Build the peer's face from its `.face` bytes in the render process and show it from the
@@ -871,7 +901,30 @@ class ProcessSink:
         self._face_done.clear()
         self._face_done[self._face_gen] = done
         self._face_sent = ("face_data", bytes(data))
+        self._pause_standby()
         self._send("face_data", (self._face_gen, bytes(data)))
+
+    def expect_face(self, fitted: bool) -> None:
+        """The peer's hello said whether its fitted face follows (face "fitted"): if so, a standby
+        still starting is paused now, the warming that the build waits for then has the CPU too."""
+        if fitted:
+            self._pause_standby()
+
+    def _pause_standby(self) -> None:
+        """Pause a standby that is still starting until the peer's face is built (`PAUSE_AT_MOST`)."""
+        standby = self._standby
+        if standby is None or standby.ready.is_set() or standby.paused:
+            return
+        if standby.pause():
+            log.debug("the render process's standby waits for the peer's face to be built")
+            timer = threading.Timer(PAUSE_AT_MOST, standby.resume)
+            timer.daemon = True
+            timer.start()
+
+    def _resume_standby(self) -> None:
+        standby = self._standby
+        if standby is not None:
+            standby.resume()
 
     def audio(self, samples: np.ndarray) -> None:
         pcm = np.ascontiguousarray(samples, dtype=np.int16).tobytes()
