@@ -13,8 +13,10 @@ parties on 127.0.0.1); its `latency.json` and `bitrate.json` give the figures:
 - **photo**: the same call with A's face fitted to the test photo: A's face
   ready at B before B's first frame (`first_audio_s - model_ready_s` >= 0);
   reported: when B had it (`model_ready_s`, from the start of B's call), what
-  building it took in B's render process (`model_build_s`) and how long B's
-  start waited for it past its time (`start_held_s`, at most 1 s);
+  building it took in B's render process (`model_build_s`), how long from its
+  last chunk's arrival until it was shown (`model_after_arrival_s`), how long
+  B's start waited for it past its time (`start_held_s`, at most 1 s) and when
+  B played A's first audio (`first_audio_s`, from the start of B's call);
 - **duplex**: both parties talk (5.3 s against 6.05 s): each side's
   mouth-to-ear p50 and p95 <= 250 ms and display >= 27 fps;
 - **long**: the five LibriVox clips joined (24.7 s, `--no-check`): mouth-to-ear
@@ -112,12 +114,17 @@ def view_figures(folder: Path) -> dict[str, float | None]:
         figures["audio_bps"] = bitrate["audio_bps"]
         figures["fu_expr_bps"] = bitrate["fu_expr_bps"]
         figures["model_ready_s"] = bitrate.get("model_ready_s")
+        figures["model_arrived_s"] = bitrate.get("model_arrived_s")
+        figures["first_audio_s"] = bitrate.get("first_audio_s")
         figures["model_bytes"] = bitrate.get("model_bytes")
         figures["model_build_s"] = bitrate.get("model_build_s")
         figures["start_held_s"] = bitrate.get("start_held_s")
         ready, first = bitrate.get("model_ready_s"), bitrate.get("first_audio_s")
         if ready is not None and first is not None:
             figures["model_lead_s"] = round(first - ready, 3)  # ready this long before B's first frame
+        arrived = bitrate.get("model_arrived_s")
+        if ready is not None and arrived is not None:
+            figures["model_after_arrival_s"] = round(ready - arrived, 3)  # its build, as the call saw it
     return figures
 
 
@@ -228,6 +235,26 @@ TARGETS: list[tuple[str, Target]] = [
             _fig("photo", "model_build_s"),
             "report",
             unit="s",
+        ),
+    ),
+    (
+        "photo",
+        Target(
+            "photo: A's face shown at B after it arrived",
+            _fig("photo", "model_after_arrival_s"),
+            "report",
+            unit="s",
+            note="its last chunk in to its build shown",
+        ),
+    ),
+    (
+        "photo",
+        Target(
+            "photo: B's first audio",
+            _fig("photo", "first_audio_s"),
+            "report",
+            unit="s",
+            note="from the start of B's call",
         ),
     ),
     (

@@ -9,8 +9,11 @@ objects (shader compile, buffers, texture upload), the first frame drawn and rea
 encoder opened, and what a peer's face is built from (`warm_face_builds`: what the render process
 warms after its first frame). Then a real `ProcessSink` for a recording: its ``prepare`` (what a
 call waits for before it connects: the first child's first frame) and when its standby was ready,
-from the sink's start. Prints a table, seconds per run; the default head's cache (`derived_cache`)
-is used as a call uses it, so the first run after a change to the face's code builds it.
+from the sink's start; then the same with a peer's fitted face (the test photo's) announced and sent
+`FACE_AFTER` s after that first frame: how long from then until it was built and shown, the standby
+still starting meanwhile (it is paused for the build: `render_process.PAUSE_AT_MOST`). Prints a
+table, seconds per run; the default head's cache (`derived_cache`) is used as a call uses it, so
+the first run after a change to the face's code builds it.
 """
 
 from __future__ import annotations
@@ -19,12 +22,14 @@ import argparse
 import json
 import multiprocessing
 import os
+import queue
 import sys
 import tempfile
 import time
 from multiprocessing.connection import Connection
 from pathlib import Path
 
+PHOTO = Path(__file__).resolve().parent.parent / "tests" / "data" / "photos" / "astronaut.jpg"
 STEPS = (
     ("spawn", "process spawn (interpreter, to the child's first line)"),
     ("imports", "imports (numpy, moderngl, renderer, sinks)"),
@@ -101,7 +106,14 @@ def child_run(folder: Path) -> dict[str, float]:
     return marks
 
 
-def sink_run(folder: Path) -> dict[str, float]:
+#: In the fitted run, the peer's hello and its face come this long after the first frame (a caller
+#: joining as the call connects: in a loopback with --photo, 1-3 s, the standby still starting).
+FACE_AFTER = 0.5
+
+
+def sink_run(folder: Path, face: bytes | None = None) -> dict[str, float]:
+    """A `ProcessSink`'s start; with `face`, a fitted face announced and sent `FACE_AFTER` seconds
+    after its first frame, and how long its build took to be shown."""
     from lipsynch.client.call.render_process import ProcessSink, SinkSpec
 
     began = time.monotonic()
@@ -109,11 +121,24 @@ def sink_run(folder: Path) -> dict[str, float]:
     try:
         sink.prepare()
         prepared = time.monotonic() - began
+        figures = {"prepare": prepared}
+        if face is not None:
+            built: queue.Queue[str | None] = queue.Queue()
+            time.sleep(FACE_AFTER)
+            expect = getattr(sink, "expect_face", None)  # (an older render process has none)
+            if expect is not None:
+                expect(True)
+            sent = time.monotonic()
+            sink.load_face(face, lambda failure, seconds: built.put(failure))
+            if built.get(timeout=120) is not None:
+                raise SystemExit("bench_render_start: the fitted face was not built")
+            figures["face"] = time.monotonic() - sent
         standby = sink._standby  # noqa: SLF001 - measured from outside: when it said it was ready
         ready = None
         if standby is not None and standby.ready.wait(60.0) and standby.ready_at is not None:
             ready = standby.ready_at - began
-        return {"prepare": prepared, "standby": float("nan") if ready is None else ready}
+        figures["standby"] = float("nan") if ready is None else ready
+        return figures
     finally:
         sink.close()
 
@@ -127,15 +152,22 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     load = os.getloadavg()
     runs: list[dict[str, float]] = []
+    from lipsynch.client.face.photo import face_from_photo
+
+    face = face_from_photo(PHOTO).data
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(args.runs):
             run = child_run(Path(tmp))
             run.update(sink_run(Path(tmp)))
+            run.update({f"fitted_{k}": v for k, v in sink_run(Path(tmp), face).items()})
             runs.append(run)
     rows = [
         *STEPS,
         ("prepare", "ProcessSink.prepare (a recording)"),
         ("standby", "its standby ready"),
+        ("fitted_prepare", "with a fitted face: ProcessSink.prepare"),
+        ("fitted_face", f"  the face built and shown (sent {FACE_AFTER:g} s later)"),
+        ("fitted_standby", "  its standby ready"),
     ]
     print(f"render process start, seconds (load {load[0]:.2f} {load[1]:.2f} {load[2]:.2f})")
     print(f"{'step':<52}" + "".join(f"{'run ' + str(i + 1):>9}" for i in range(len(runs))))
