@@ -66,7 +66,9 @@ def descendants_cpu_seconds() -> float:
     return sum(times.get(pid, 0.0) for pid in mine - {os.getpid()})
 
 
-def measure(seconds: float, width: int, height: int, webgl: str | None = None) -> dict[str, Any]:
+def measure(
+    seconds: float, width: int, height: int, webgl: str | None = None, lod: float = 0
+) -> dict[str, Any]:
     from playwright.sync_api import sync_playwright
 
     poses = benchmark_poses(300)
@@ -75,8 +77,9 @@ def measure(seconds: float, width: int, height: int, webgl: str | None = None) -
         try:
             page = context.new_page()
             page.set_viewport_size({"width": width + 40, "height": height + 80})
-            page.goto(f"{url}face/test.html?w={width}&h={height}")
+            page.goto(f"{url}face/test.html?w={width}&h={height}&lod={lod}")
             info = page.evaluate("window.faceReady")
+            drawn = page.evaluate(f"window.face.drawn({height})")
             page.evaluate("poses => window.measureFps(poses, 1.0)", poses)  # warm up
             cpu_before = descendants_cpu_seconds()
             run = page.evaluate("([poses, s]) => window.measureFps(poses, s)", [poses, seconds])
@@ -97,6 +100,8 @@ def measure(seconds: float, width: int, height: int, webgl: str | None = None) -
         "renderer": info["renderer"],
         "vertices": info["vertices"],
         "triangles": info["triangles"],
+        "lod": lod,
+        "triangles_drawn": drawn,
         "width": width,
         "height": height,
         "frames": run["frames"],
@@ -190,6 +195,14 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="WebGL backend (default: tests/browser.py's, mesa unless LIPSYNCH_WEBGL says)",
     )
+    parser.add_argument(
+        "--lod",
+        type=float,
+        default=0,
+        metavar="PIXELS",
+        help="draw as the call page does, vertices within PIXELS merged (face.js LOD_PIXELS, 1.6;"
+        " default 0: the whole mesh)",
+    )
     parser.add_argument("--json", metavar="PATH", help="also write the result as JSON")
     parser.add_argument(
         "--split",
@@ -213,10 +226,11 @@ def main(argv: list[str] | None = None) -> int:
         print("bench_web_face: --seconds must be between 0.5 and 600", file=sys.stderr)
         return 2
     width, height = parse_size(args.size)
-    r = measure(args.seconds, width, height, args.webgl)
+    r = measure(args.seconds, width, height, args.webgl, args.lod)
+    mesh = f"{r['vertices']} vertices, {r['triangles']} triangles"
     rows = [
         ("renderer", r["renderer"]),
-        ("mesh", f"{r['vertices']} vertices, {r['triangles']} triangles"),
+        ("mesh", mesh if not args.lod else f"{mesh}, as the call page draws it {r['triangles_drawn']}"),
         ("canvas", f"{width}x{height}"),
         ("frames / seconds", f"{r['frames']} / {r['seconds']:.2f}"),
         ("fps", f"{r['fps']:.1f}"),
