@@ -15,8 +15,11 @@ echo "== pytest"
 # The suite starts a few hundred Python processes (calls, render, analysis and camera processes),
 # each importing the project: with its bytecode written once, each starts about 0.2 s sooner.
 unset PYTHONDONTWRITEBYTECODE
+# Two workers, each taking whole test files (so a module's call fixture runs once): the suite's calls
+# and browsers mostly wait on real clocks, and with one worker about one of the two cores stood idle.
+# `-n 0` among the arguments runs it in one process.
 status=0
-.venv/bin/python -m pytest -q "$@" || status=$?
+.venv/bin/python -m pytest -q -n 2 --dist loadfile "$@" || status=$?
 # pytest's 5 means no test ran at all: that is a failure here, not a pass.
 if [[ $status == 5 ]]; then echo "no tests ran"; exit 1; fi
 exit $status
