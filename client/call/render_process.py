@@ -94,8 +94,8 @@ STANDBY_NICE = 10
 STANDBY_AFTER = 2.0
 #: A standby still starting when the peer's fitted face is announced (its hello's face "fitted") or
 #: arrives is paused (SIGSTOP) until that face is built, at most this many seconds: the build, which
-#: the call's start waits for, had shared two busy cores with it (0.87-2.45 s after the face arrived
-#: in a 3 s loopback with --photo, 0.37-1.03 s without the standby).
+#: the call's start waits for, shared two busy cores with it (a 3 s loopback with --photo at load
+#: 3.4-6.3: built in 0.58-2.01 s beside it, 0.31-1.17 s with it paused).
 PAUSE_AT_MOST = 6.0
 #: After a pipe error, how long a child is given to show as gone: its end of the pipe closes as the
 #: kernel tears it down, a moment before `is_alive` can tell, and that moment is long under load.
