@@ -227,23 +227,15 @@ def test_our_rendered_face_is_tracked_and_its_smile_and_blink_found(
     assert blink[0].weights["blink"] > 0.6 and blink[1].weights["blink"] < 0.2
 
 
-def test_our_rendered_frown_is_found_as_a_frown(
-    faces: dict[str, np.ndarray], tracker: camera_tracker.FaceTracker
+@pytest.mark.parametrize("expression", ["frown", "anger"])
+def test_our_rendered_frown_and_anger_are_each_found_as_themselves(
+    faces: dict[str, np.ndarray], tracker: camera_tracker.FaceTracker, expression: str
 ) -> None:
+    """Anger's brows are the frown's: they go to one of the two (anger where its lip shows), not to both."""
     estimator, t = calibrated(faces, tracker)
-    frown = run(estimator, tracker, [faces["frown"]] * 8, t)
-    assert frown[-1].weights["frown"] > 0.5
-    assert all(v < 0.3 for name, v in frown[-1].weights.items() if name != "frown"), frown[-1].weights
-
-
-def test_our_rendered_anger_is_found_as_anger_not_a_frown(
-    faces: dict[str, np.ndarray], tracker: camera_tracker.FaceTracker
-) -> None:
-    """Anger's brows are the frown's: they go to anger, whose upper lip shows, not half to each."""
-    estimator, t = calibrated(faces, tracker)
-    anger = run(estimator, tracker, [faces["anger"]] * 8, t)
-    assert anger[-1].weights["anger"] > 0.5
-    assert all(v < 0.3 for name, v in anger[-1].weights.items() if name != "anger"), anger[-1].weights
+    shown = run(estimator, tracker, [faces[expression]] * 8, t)
+    assert shown[-1].weights[expression] > 0.5
+    assert all(v < 0.3 for name, v in shown[-1].weights.items() if name != expression), shown[-1].weights
 
 
 def test_the_shared_brows_go_to_the_frown_or_to_anger() -> None:
