@@ -296,9 +296,10 @@ function rotateX(points, idx, centre, angleOf) {
  * FLAT_REACH radii; triangles whose corners merged dropped. `ends`: the draw's ranges.
  */
 // Flat: within FLAT_DEPTH radii of the kept vertex's tangent plane, the normals less than ~11 degrees
-// apart, neither on a rim. On a CPU rasteriser a frame's cost is mostly its triangles; curved parts
-// (lids, ears, nose, lips, the outline) keep the finer mesh, cheeks, brow and neck go coarser.
-const FLAT_REACH = 3, FLAT_DEPTH = 0.1, FLAT_COS = 0.98;
+// apart, neither on a rim nor facing within ~9 degrees of sideways (the outline, as the camera sees the
+// face at rest: |normal z| < OUTLINE_Z). On a CPU rasteriser a frame's cost is mostly its triangles;
+// curved parts (lids, ears, nose, lips) and the outline keep the finer mesh, cheeks, brow and neck go coarser.
+const FLAT_REACH = 3, FLAT_DEPTH = 0.1, FLAT_COS = 0.98, OUTLINE_Z = 0.15;
 const edgeGraphs = new WeakMap(); // triangles -> their edges, shared by every radius
 
 // Each vertex's neighbours along the mesh's edges (start/next) and which lie on a rim.
@@ -334,6 +335,7 @@ export function coarserTriangles(positions, normals, triangles, ends, radius) {
   const kept = new Int32Array(n).fill(-1), r2 = radius * radius, stack = [];
   const far2 = r2 * FLAT_REACH * FLAT_REACH, depth = FLAT_DEPTH * radius;
   const flat = (v, w, dx, dy, dz) => !rim[v] && !rim[w]
+    && Math.abs(normals[3 * v + 2]) >= OUTLINE_Z && Math.abs(normals[3 * w + 2]) >= OUTLINE_Z
     && Math.abs(dx * normals[3 * v] + dy * normals[3 * v + 1] + dz * normals[3 * v + 2]) <= depth
     && normals[3 * v] * normals[3 * w] + normals[3 * v + 1] * normals[3 * w + 1] + normals[3 * v + 2] * normals[3 * w + 2] >= FLAT_COS;
   for (const pass of [1, 0]) {
