@@ -98,7 +98,7 @@ def main() -> int:
         ("chromium: NetAnalyzer (wall)", js["wholeMs"] * per_s),
         ("python: NetAnalyzer (thread CPU)", 1000 * py["cpu_s"] / py["seconds"]),
     ]
-    stale = "" if js["events"] == py["events"] else " (a stale export? see client/analysis/web_model.py)"
+    stale = "" if js["events"] == py["events"] else " (a stale export? see client/training/web_model.py)"
     print(
         f"{js['seconds']:.0f} s of audio, {js['channels']} channels, {js['layers']} layers; "
         f"{js['events']} FU events in the page, {py['events']} in Python{stale}"

@@ -81,7 +81,7 @@ def main() -> int:
     args = parser.parse_args()
     words = [w.lower() for w in args.words]
     if args.text:
-        from lipsynch.client.analysis.labelling import read_transcripts, transcript_words
+        from lipsynch.client.training.labelling import read_transcripts, transcript_words
 
         known = dictionary_words()
         for text in read_transcripts(args.text.read_text(encoding="utf-8")).values():

@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lipsynch.client.analysis.labelling import Labeller, phone_json, read_lexicon, transcript_words
 from lipsynch.client.audio.blocks import RATE
 from lipsynch.client.audio.files import read_audio_file
 from lipsynch.client.measurement.reference import load_reference, spans_from_doc
 from lipsynch.client.training.data import PHONES, LabelledClip, frame_targets, make_splits
+from lipsynch.client.training.labelling import Labeller, phone_json, read_lexicon, transcript_words
 
 from .conftest import LIBRIVOX
 

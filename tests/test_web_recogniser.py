@@ -28,13 +28,13 @@ from typing import Any
 import numpy as np
 import pytest
 
-from lipsynch.client.analysis import web_model
 from lipsynch.client.analysis.features import log_mel
 from lipsynch.client.analysis.fu_decoder import DecoderSettings, FixedLagDecoder
 from lipsynch.client.analysis.net_analyzer import NetAnalyzer
 from lipsynch.client.analysis.phone_net import BUNDLED, NetMeta, PhoneNet, _expected_shapes, load
 from lipsynch.client.audio.blocks import AudioBlock
 from lipsynch.client.audio.files import read_audio_file
+from lipsynch.client.training import web_model
 from lipsynch.common.events import FuEvent
 from lipsynch.server.web.static_files import inventory
 
@@ -216,7 +216,7 @@ def test_node_refuses_a_truncated_export(exports: dict, samples: np.ndarray, tmp
 def test_the_committed_export_is_fresh() -> None:
     fresh = web_model.build()
     committed = web_model.read(web_model.STATIC_RECOGNISER)
-    stale = "stale: run python -m lipsynch.client.analysis.web_model --out server/web/static/recogniser"
+    stale = "stale: run python -m lipsynch.client.training.web_model --out server/web/static/recogniser"
     assert committed.description == fresh.description, stale
     assert committed.binary == fresh.binary, stale
 

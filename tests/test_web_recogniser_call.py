@@ -27,11 +27,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from lipsynch.client.analysis import web_model
 from lipsynch.client.analysis.net_analyzer import NetAnalyzer
 from lipsynch.client.analysis.phone_net import BUNDLED, PhoneNet, load
 from lipsynch.client.audio.blocks import AudioBlock
 from lipsynch.client.audio.files import read_audio_file
+from lipsynch.client.training import web_model
 from lipsynch.common import wire
 from lipsynch.common.events import FuEvent
 from lipsynch.common.fu import CLOSED_FUS

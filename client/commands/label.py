@@ -152,9 +152,9 @@ _LABELLERS: dict[tuple[str, ...], object] = {}
 
 def _label_one(item: Item) -> dict[str, object]:
     """Runs in a worker process: one Labeller per process and set of lexicons, kept between clips."""
-    from lipsynch.client.analysis.labelling import Labeller, phone_json, read_lexicon
     from lipsynch.client.audio.blocks import RATE
     from lipsynch.client.audio.files import read_audio_file
+    from lipsynch.client.training.labelling import Labeller, phone_json, read_lexicon
 
     labeller = _LABELLERS.get(item.lexicon)
     if not isinstance(labeller, Labeller):
@@ -189,7 +189,7 @@ def _compare(doc: object, reference: Path, duration: float) -> dict[str, float]:
 def run(args: argparse.Namespace) -> int:
     if args.jobs < 1:
         raise InvalidInput("--jobs must be 1 or more")
-    from lipsynch.client.analysis.labelling import read_transcripts
+    from lipsynch.client.training.labelling import read_transcripts
 
     texts: dict[str, str] = {}
     for path in args.text:

@@ -16,5 +16,5 @@ package to find them (the relay imports no client code) or reach into
 another package's folder by path. What the page takes from the Python side
 is exported into `static/` and checked in, kept fresh by the tests: the
 face (``lipsynch face --export-web``) and the recogniser's weights (the
-client's `web_model`).
+exporter, ``python -m lipsynch.client.training.web_model``).
 """

@@ -1,5 +1,5 @@
 // The trained recogniser in the page: the Python `NetAnalyzer` (client/analysis/net_analyzer.py) ported
-// part for part, on the weights `python -m lipsynch.client.analysis.web_model` exports to ../recogniser/.
+// part for part, on the weights `python -m lipsynch.client.training.web_model` exports to ../recogniser/.
 //
 // - `LogMelStream`: log-mel frames of 10 ms (features.py): a 25 ms Hann window ending at the hop's end,
 //   a 512-point FFT (radix 2, below), 40 HTK-mel bands, the natural log of their power plus a floor;

@@ -24,9 +24,15 @@ from typing import Any
 
 import numpy as np
 
+from lipsynch.client.analysis.recognizer import (
+    FRAME_S,
+    Phone,
+    SearchSettings,
+    align,
+    drop_short_silences,
+    word_decoder,
+)
 from lipsynch.client.audio.blocks import RATE
-
-from .recognizer import FRAME_S, Phone, SearchSettings, align, drop_short_silences, word_decoder
 
 #: an aligned speech phone longer than this is a misalignment (a word stretched over a pause or noise)
 MAX_PHONE_S = 0.9
@@ -109,7 +115,7 @@ class Labeller:
         return word in self._added
 
     def whisper_words(self, samples: np.ndarray) -> list[str]:
-        from .transcriber import WhisperTranscriber, dictionary_words
+        from lipsynch.client.analysis.transcriber import WhisperTranscriber, dictionary_words
 
         if self._whisper is None:
             self._whisper = WhisperTranscriber(threads=1)

@@ -1,6 +1,6 @@
 """The trained recogniser for the browser: the bundled weights, the decoder's settings, the classes.
 
-``python -m lipsynch.client.analysis.web_model --out server/web/static/recogniser`` writes
+``python -m lipsynch.client.training.web_model --out server/web/static/recogniser`` writes
 what `server/web/static/js/recogniser.js` loads to run the same recogniser as
 `NetAnalyzer` in the page:
 
@@ -37,13 +37,12 @@ from typing import Any
 
 import numpy as np
 
+from lipsynch.client.analysis import features
+from lipsynch.client.analysis.fu_decoder import CLOSURE, DecoderSettings, FixedLagDecoder, pose_distances
+from lipsynch.client.analysis.phone_net import BUNDLED, KERNEL, PhoneNet, load
 from lipsynch.client.audio.blocks import RATE
 from lipsynch.common.errors import LipsynchError
 from lipsynch.common.fu import CLOSED_FUS, REST, fu_from_arpabet
-
-from . import features
-from .fu_decoder import CLOSURE, DecoderSettings, FixedLagDecoder, pose_distances
-from .phone_net import BUNDLED, KERNEL, PhoneNet, load
 
 FORMAT = "lipsynch-web-recogniser"
 VERSION = 1
@@ -161,7 +160,7 @@ def array(export: WebRecogniser, name: str) -> np.ndarray:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m lipsynch.client.analysis.web_model",
+        prog="python -m lipsynch.client.training.web_model",
         description="Export the trained recogniser (weights, decoder settings, classes) for the web page.",
     )
     parser.add_argument(
