@@ -168,11 +168,9 @@ export async function createFace(canvas, { baseUrl = "./face/", lodPixels = 0 } 
     objects = build();
     lost = false;
     lastKey = null;
-    uploaded = null;
   });
 
   let lastKey = null;
-  let uploaded = null; // the model whose vertices the buffers hold (null: not yet all of them)
   const triangles = model.triangleCount;
 
   /**
@@ -189,14 +187,11 @@ export async function createFace(canvas, { baseUrl = "./face/", lodPixels = 0 } 
     if (key !== lastKey) {  // a held pose (silence, a long vowel) is deformed once
       const positions = model.deform(muscles);
       const normals = model.computeNormals(positions);
-      // only the vertices a pose moves (or whose normals it turns); all of them after a new head
-      const runs = uploaded === model ? model.changing : [[0, model.vertexCount]];
-      for (const [buffer, data] of [[positionBuffer, positions], [normalBuffer, normals]]) {
-        gl.bindBuffer(gl.ARRAY_BUFFER, buffer);
-        for (const [first, count] of runs) gl.bufferSubData(gl.ARRAY_BUFFER, 12 * first, data, 3 * first, 3 * count);
-      }
+      gl.bindBuffer(gl.ARRAY_BUFFER, positionBuffer);
+      gl.bufferSubData(gl.ARRAY_BUFFER, 0, positions);
+      gl.bindBuffer(gl.ARRAY_BUFFER, normalBuffer);
+      gl.bufferSubData(gl.ARRAY_BUFFER, 0, normals);
       lastKey = key;
-      uploaded = model;
     }
     const width = viewport ? viewport[2] : gl.drawingBufferWidth;
     const height = viewport ? viewport[3] : gl.drawingBufferHeight;

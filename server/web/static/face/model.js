@@ -10,7 +10,6 @@
 // parameter is relaxed; an unknown one is an error.
 
 const DEG = Math.PI / 180;
-const RUN_GAP = 16; // vertices: nearer runs of changing ones are uploaded as one
 
 // Undo the byte planes (and deltas) the exporter stored the arrays as.
 export function decodeArray(raw, spec) {
@@ -157,14 +156,6 @@ export class FaceModel {
     for (let v = 0; v < n; v++) if (affected[v]) list.push(v);
     this.affected = Int32Array.from(list);
     this._sums = new Float64Array(3 * n);
-    // [first, count] of the vertex runs whose positions or normals a pose can change, runs less than
-    // RUN_GAP apart joined: what a renderer uploads again (half the vertices, in about 100 runs)
-    this.changing = [];
-    for (const v of this.affected) {
-      const last = this.changing[this.changing.length - 1];
-      if (last && v - (last[0] + last[1]) < RUN_GAP) last[1] = v - last[0] + 1;
-      else this.changing.push([v, 1]);
-    }
   }
 
   // The pose with every parameter present and within the model's range.
