@@ -41,6 +41,9 @@ def test_mouth_to_ear_and_stages_from_stamps() -> None:
     assert isinstance(stages, dict)
     assert stages["uplink"]["count"] == 10 and stages["uplink"]["p50"] == pytest.approx(1.0)
     assert stages["network"]["max"] == pytest.approx(22.0)
+    # the stages' means add up to mouth-to-ear's (their medians need not)
+    parts = sum(stages[name]["mean"] for name in ("encode", "network", "jitter_buffer", "device"))
+    assert parts == pytest.approx(m2e["mean"])
     assert report["av_sync_ms"] == {"p50": 4.0, "p95": 4.0, "count": 10, "max": 4.0}
     json.dumps(report, allow_nan=False)  # valid JSON, no NaN even for empty stages
     with pytest.raises(ValueError):

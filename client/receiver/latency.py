@@ -45,14 +45,19 @@ def percentile(values: Sequence[float], q: float) -> float:
     return float(np.percentile(np.asarray(values, dtype=float), q)) if len(values) else math.nan
 
 
-def summarise(values: Sequence[float], qs: Iterable[int] = (50, 95, 99)) -> dict[str, float | int | None]:
-    """Percentiles, count and max; percentiles are None (JSON null) without values."""
+def summarise(
+    values: Sequence[float], qs: Iterable[int] = (50, 95, 99), *, mean: bool = False
+) -> dict[str, float | int | None]:
+    """Percentiles, count and max; percentiles are None (JSON null) without values. With `mean`, the
+    mean too: the stages' means add up to mouth-to-ear's, where their medians need not."""
     out: dict[str, float | int | None] = {
         f"p{q}": round(percentile(values, q), 3) if values else None for q in qs
     }
     out["count"] = len(values)
     if values:
         out["max"] = round(max(values), 3)
+    if mean:
+        out["mean"] = round(float(np.mean(values)), 3) if values else None
     return out
 
 
@@ -114,15 +119,19 @@ class LatencyLog:
     def report(self) -> dict[str, object]:
         """The content of latency.json: milliseconds throughout."""
         ms = 1000.0
-        stages = {name: summarise([v * ms for v in self.interval(a, b)]) for name, a, b in STAGE_INTERVALS}
-        stages["device"] = {"p50": self.device_latency * ms, "p95": self.device_latency * ms}
+        stages = {
+            name: summarise([v * ms for v in self.interval(a, b)], mean=True)
+            for name, a, b in STAGE_INTERVALS
+        }
+        device = self.device_latency * ms
+        stages["device"] = {"p50": device, "p95": device, "mean": device}
         stages["render"] = summarise([v * ms for v in self.render])
         stages["display_lateness"] = summarise([v * ms for v in self.display_lateness])
         av = [abs(v) * ms for v in self.av_sync]
         late = sum(1 for m in self.fu_margin if m < 0)
         media, m2e = self.timeline()
         return {
-            "mouth_to_ear_ms": summarise([v * ms for v in m2e]),
+            "mouth_to_ear_ms": summarise([v * ms for v in m2e], mean=True),
             "latency_growth_ms": latency_growth([v * ms for v in m2e]),
             "timeline": {
                 "media_s": [round(m, 2) for m in media],
