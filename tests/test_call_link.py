@@ -7,7 +7,7 @@ import contextlib
 
 import pytest
 
-from lipsynch.client.call.link import Backoff, CallLink
+from lipsynch.client.call.link import KEEPALIVE_TICK, PING_TIMEOUT, Backoff, CallLink, PongWait
 from lipsynch.client.measurement.fault_proxy import FaultProxy, parse_faults
 from lipsynch.common import wire
 from lipsynch.common.errors import ConnectFailed, Refused
@@ -156,3 +156,15 @@ async def _drain(link: CallLink) -> None:
     with contextlib.suppress(Exception):
         while True:
             await link.recv()
+
+
+def test_a_pongs_wait_counts_only_the_time_this_process_ran() -> None:
+    """A look at the pong 2 s late (the process stopped, or starved) counts as one tick or two, so a
+    pong read after the wake-up is not given up on; looks on time add up to the timeout."""
+    wait = PongWait()
+    assert wait.advance(KEEPALIVE_TICK) == pytest.approx(KEEPALIVE_TICK)
+    assert wait.advance(2.0) == pytest.approx(KEEPALIVE_TICK + wait.cap)
+    assert wait.advance(-1.0) == pytest.approx(KEEPALIVE_TICK + wait.cap)  # a clock never runs back
+    on_time = PongWait()
+    looks = round(PING_TIMEOUT / KEEPALIVE_TICK)
+    assert [on_time.advance(KEEPALIVE_TICK) for _ in range(looks)][-1] == pytest.approx(PING_TIMEOUT)

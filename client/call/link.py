@@ -46,6 +46,8 @@ ROOM_FULL = 4003
 #: to spare (the relay's own keepalive waits 4 s). Two small frames every 2 s: about 50 bit/s.
 PING_INTERVAL = 2.0
 PING_TIMEOUT = 5.0
+#: How often the keepalive looks at its pong; a look this much later than due counts as one tick.
+KEEPALIVE_TICK = 0.25
 
 
 def _refused(reason: str, code: int) -> Refused:
@@ -73,6 +75,25 @@ class Backoff:
         while True:
             yield delay * (1 + self.jitter * (2 * rng.random() - 1))
             delay = min(delay * self.factor, self.maximum)
+
+
+@dataclass
+class PongWait:
+    """How long a ping has waited for its pong, counting only the time this process ran.
+
+    A process stopped or starved of CPU wakes late, and the pong already in its socket is read after
+    the timer that would give up on it: websockets' own keepalive then left a relay that had answered
+    (a party stopped for 2 s after a 3 s stall, at load 9). Each look counts at most `cap` seconds, so
+    a relay gone silent is still left within the timeout while this process runs on time.
+    """
+
+    cap: float = 2 * KEEPALIVE_TICK
+    waited: float = 0.0
+
+    def advance(self, elapsed: float) -> float:
+        """Count a look `elapsed` seconds after the one before; the time waited so far."""
+        self.waited += min(max(elapsed, 0.0), self.cap)
+        return self.waited
 
 
 class LinkClosed(CallError):
@@ -112,6 +133,7 @@ class CallLink:
         self._closing = False
         self._connected = asyncio.Event()
         self._reconnect_task: asyncio.Task[None] | None = None
+        self._keepalive_task: asyncio.Task[None] | None = None
         self._fatal: CallError | None = None
         self.on_state = on_state or (lambda state: None)
         self.welcome: wire.Welcome | None = None
@@ -141,8 +163,7 @@ class CallLink:
                 self.url,
                 open_timeout=timeout,
                 max_size=wire.MAX_MESSAGE_BYTES,
-                ping_interval=self.ping_interval,
-                ping_timeout=self.ping_timeout,
+                ping_interval=None,  # the link's own keepalive (`_keepalive`), started once welcomed
                 close_timeout=1,
             )
         except InvalidURI as exc:
@@ -170,7 +191,32 @@ class CallLink:
             await ws.close()
             raise ConnectFailed(f"{self.url} answered the hello with {msg.TYPE!r}, not a welcome")
         self.welcome = msg
+        if self._keepalive_task is not None:
+            self._keepalive_task.cancel()
+        self._keepalive_task = asyncio.get_running_loop().create_task(self._keepalive(ws))
         return ws
+
+    async def _keepalive(self, ws: ClientConnection) -> None:
+        """Ping every `ping_interval`; a pong not back after `ping_timeout` of this process's running
+        time (`PongWait`) ends the connection, and the link reconnects."""
+        loop = asyncio.get_running_loop()
+        while True:
+            await asyncio.sleep(self.ping_interval)
+            try:
+                pong = asyncio.ensure_future(await ws.ping())  # a future already: typed as one
+            except ConnectionClosed:
+                return
+            wait, last = PongWait(), loop.time()
+            while not pong.done():
+                await asyncio.wait([pong], timeout=KEEPALIVE_TICK)
+                now = loop.time()
+                if not pong.done() and wait.advance(now - last) >= self.ping_timeout:
+                    log.warning("no answer from %s for %.0f s; closing the connection", self.url, wait.waited)
+                    ws.transport.abort()  # recv() sees the connection lost, and reconnects
+                    return
+                last = now
+            if pong.cancelled() or pong.exception() is not None:
+                return  # the connection closed
 
     def _closed_error(self, exc: ConnectionClosed) -> CallError:
         frame = exc.rcvd
@@ -337,6 +383,8 @@ class CallLink:
             self._reconnect_task.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await self._reconnect_task
+        if self._keepalive_task is not None:
+            self._keepalive_task.cancel()
         ws, self._ws = self._ws, None
         if ws is not None:
             with contextlib.suppress(Exception):
