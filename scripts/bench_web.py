@@ -11,6 +11,9 @@
   makes its FUs; the Python party records an MP4 and writes its figures
   (`--stats`): mouth-to-ear, and the MP4 checked from pixels and samples.
 - The page's first load: every static file the page can load.
+- While the page plays: the CPU of each kind of Chromium process (the GPU process's per
+  frame shown) and the face's drawn size every 0.5 s (a size taken at the call's start
+  and kept is told from one the page keeps stepping to).
 """
 
 from __future__ import annotations
