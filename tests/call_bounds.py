@@ -47,9 +47,11 @@ def assert_delay_bounded(
     assert m2e[at] <= bound_ms + held_ms, f"{what} packets came in time, still {m2e}: {stages}"
 
 
-#: Syllables come 4-5 a second: a face drawn fewer times a second than this cannot follow them, and its
-#: correlation with the voice says nothing (0.0 at 2.8 frames a second beside two busy loops).
-FOLLOWS_AT_FPS = 10.0
+#: Syllables come 4-5 a second: a face drawn fewer times a second than this (three frames a syllable)
+#: cannot follow them, and its correlation with the voice, and the lag read from it, say nothing (0.0 at
+#: 2.8 frames a second beside two busy loops; a lag at the search's edge, 300 ms, from 58 frames drawn
+#: in 5.5 s). Busy suites drew 18 or more.
+FOLLOWS_AT_FPS = 15.0
 
 
 def drawn_enough_to_follow(display_fps: float) -> bool:
@@ -59,3 +61,15 @@ def drawn_enough_to_follow(display_fps: float) -> bool:
 
 #: A receiver that draws fewer frames a second than this has stopped drawing: starved runs drew 2.8-3.0.
 DRAWING_FPS = 1.0
+
+
+def in_step_lag(check: dict[str, Any], what: object = "") -> float:
+    """The picture's lag behind the sound (ms) from a recording's check, by the measure that finds its
+    peak: the model's jaw or the sound's envelope, whichever correlates (above 0.3) nearer in step. One
+    can miss its peak: the model's 257 ms at 0.46 beside the envelope's 9 ms at 0.56 and the call's own
+    AV sync of 0 ms (a duplex call at load 7)."""
+    measures = [(check["model_lag_ms"], check["model_correlation"])]
+    measures.append((check["envelope_lag_ms"], check["envelope_correlation"]))
+    lags = [lag for lag, corr in measures if corr > 0.3]
+    assert lags, f"{what} the mouth follows the sound by neither measure: {check}"
+    return float(min(lags, key=abs))

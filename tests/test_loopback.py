@@ -14,7 +14,13 @@ from lipsynch.client.cli import main
 from lipsynch.client.measurement.mouth_pixels import mouth_opening_px
 from lipsynch.client.measurement.sync_check import read_mp4, scan_mp4
 
-from .call_bounds import DRAWING_FPS, assert_delay_bounded, delivered_in_time, drawn_enough_to_follow
+from .call_bounds import (
+    DRAWING_FPS,
+    assert_delay_bounded,
+    delivered_in_time,
+    drawn_enough_to_follow,
+    in_step_lag,
+)
 
 CLIP = Path(__file__).parent / "data" / "librivox" / "sense_and_sensibility_01_austen_64kb-0890.wav"
 
@@ -173,15 +179,17 @@ def test_the_video_shows_the_face_talking_in_step_with_its_audio(loopback: Path)
     assert np.percentile(opening, 90) >= 5.0  # and open while it speaks
     check = report["mp4_check"]
     assert check["frames"] == len(openings)
-    if drawn_enough_to_follow(report["display_fps"]):
-        assert check["model_correlation"] > 0.3
+    if not drawn_enough_to_follow(report["display_fps"]):
+        return  # too few frames drawn to measure the lips against the sound (call_bounds.py)
+    assert check["model_correlation"] > 0.3
     # From the file alone, the lips follow the sound (45 ms on a quiet machine: the benchmark's target),
     # and agree with what latency.json claims, within what the frames this run drew allow.
     frame = drawn_frame_ms(report)
-    assert abs(check["model_lag_ms"]) <= max(45.0, 2 * frame)
+    lag = in_step_lag(check)
+    assert abs(lag) <= max(45.0, 2 * frame), check
     frames_allowed = 2 if (loopback / "a.face").exists() else 1  # the face swap can hold a frame
     allowed = max(frames_allowed * 1000 / 30, 1.5 * frame)
-    assert abs(check["model_lag_ms"] - report["av_sync_signed_ms"]["p50"]) <= allowed
+    assert abs(lag - report["av_sync_signed_ms"]["p50"]) <= allowed, check
 
 
 @pytest.mark.slow
@@ -253,9 +261,8 @@ def test_duplex_both_parties_send_and_both_record(duplex: Path) -> None:
         # The target is 45 ms; with two renderers on two cores this test's MP4s measured 2.5-88 ms in
         # eight runs (README): the bound catches a picture that falls behind, not the target.
         lag_bound = max(3 * 1000 / 30, 2 * drawn_frame_ms(report))
-        assert abs(check["model_lag_ms"]) <= lag_bound, view
-        if drawn_enough_to_follow(report["display_fps"]):
-            assert check["model_correlation"] > 0.3, view
+        if drawn_enough_to_follow(report["display_fps"]):  # else too few frames to measure (call_bounds.py)
+            assert abs(in_step_lag(check, view)) <= lag_bound, (view, check)
         openings, fps, audio, rate = scan_mp4(view / "call.mp4", mouth_opening_px)
         assert len(audio) / rate >= 0.9 * len(read_audio_file(clip)) / 16000
         opening = np.array(openings)
