@@ -63,13 +63,12 @@ def drawn_enough_to_follow(display_fps: float) -> bool:
 DRAWING_FPS = 1.0
 
 
-def in_step_lag(check: dict[str, Any], what: object = "") -> float:
+def in_step_lag(check: dict[str, Any]) -> float | None:
     """The picture's lag behind the sound (ms) from a recording's check, by the measure that finds its
-    peak: the model's jaw or the sound's envelope, whichever correlates (above 0.3) nearer in step. One
-    can miss its peak: the model's 257 ms at 0.46 beside the envelope's 9 ms at 0.56 and the call's own
-    AV sync of 0 ms (a duplex call at load 7)."""
+    peak: the model's jaw or the sound's envelope, whichever correlates (above 0.3) nearer in step; None
+    where neither does. One can miss its peak: the model's 257 ms at 0.46 beside the envelope's 9 ms at
+    0.56 and the call's own AV sync of 0 ms (a duplex call at load 7)."""
     measures = [(check["model_lag_ms"], check["model_correlation"])]
     measures.append((check["envelope_lag_ms"], check["envelope_correlation"]))
-    lags = [lag for lag, corr in measures if corr > 0.3]
-    assert lags, f"{what} the mouth follows the sound by neither measure: {check}"
-    return float(min(lags, key=abs))
+    lags = [float(lag) for lag, corr in measures if corr > 0.3]
+    return min(lags, key=abs) if lags else None

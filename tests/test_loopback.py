@@ -186,7 +186,7 @@ def test_the_video_shows_the_face_talking_in_step_with_its_audio(loopback: Path)
     # and agree with what latency.json claims, within what the frames this run drew allow.
     frame = drawn_frame_ms(report)
     lag = in_step_lag(check)
-    assert abs(lag) <= max(45.0, 2 * frame), check
+    assert lag is not None and abs(lag) <= max(45.0, 2 * frame), check
     frames_allowed = 2 if (loopback / "a.face").exists() else 1  # the face swap can hold a frame
     allowed = max(frames_allowed * 1000 / 30, 1.5 * frame)
     assert abs(lag - report["av_sync_signed_ms"]["p50"]) <= allowed, check
@@ -262,7 +262,8 @@ def test_duplex_both_parties_send_and_both_record(duplex: Path) -> None:
         # eight runs (README): the bound catches a picture that falls behind, not the target.
         lag_bound = max(3 * 1000 / 30, 2 * drawn_frame_ms(report))
         if drawn_enough_to_follow(report["display_fps"]):  # else too few frames to measure (call_bounds.py)
-            assert abs(in_step_lag(check, view)) <= lag_bound, (view, check)
+            lag = in_step_lag(check)
+            assert lag is not None and abs(lag) <= lag_bound, (view, check)
         openings, fps, audio, rate = scan_mp4(view / "call.mp4", mouth_opening_px)
         assert len(audio) / rate >= 0.9 * len(read_audio_file(clip)) / 16000
         opening = np.array(openings)

@@ -16,6 +16,7 @@ from lipsynch.common.fu import jaw_opening
 from lipsynch.common.timeline import Timeline
 
 from .browser import launch_chromium_async as launch_chromium
+from .call_bounds import in_step_lag
 from .web_support import (
     CLIP,
     RelayProcess,
@@ -263,12 +264,10 @@ async def test_a_browser_party_talks_to_a_python_party_that_records(tmp_path: Pa
     # The face moved with the voice: then in step (45 ms the target), within two of the frames it drew,
     # by either measure, as for the page's recording above: one can miss its peak (the model's 163 ms at
     # correlation 0.34 beside the envelope's 0 at 0.35, one quiet suite run); a late picture moves both.
-    measures = [(check.model_lag_ms, check.model_correlation)]
-    measures.append((check.envelope_lag_ms, check.envelope_correlation))
-    lags = [lag for lag, corr in measures if corr > 0.3]
-    if lags:
+    lag = in_step_lag(check.as_dict())
+    if lag is not None:
         drawn_ms = 1000.0 / max(report["display_fps"], 1.0)
-        assert min(abs(lag) for lag in lags) <= max(45.0, 2 * drawn_ms), check
+        assert abs(lag) <= max(45.0, 2 * drawn_ms), check
 
 
 async def test_two_browser_tabs_in_one_room(tmp_path: Path) -> None:
