@@ -47,16 +47,22 @@ def assert_delay_bounded(
     assert m2e[at] <= bound_ms + held_ms, f"{what} packets came in time, still {m2e}: {stages}"
 
 
-#: Syllables come 4-5 a second: a face drawn fewer times a second than this (three frames a syllable)
-#: cannot follow them, and its correlation with the voice, and the lag read from it, say nothing (0.0 at
-#: 2.8 frames a second beside two busy loops; a lag at the search's edge, 300 ms, from 58 frames drawn
-#: in 5.5 s). Busy suites drew 18 or more.
-FOLLOWS_AT_FPS = 15.0
+#: Syllables come 4-5 a second: a face drawn fewer times a second than this cannot follow them, and its
+#: correlation with the voice says nothing (0.0 at 2.8 frames a second beside two busy loops).
+FOLLOWS_AT_FPS = 10.0
+#: The lag read from that correlation's peak needs three frames a syllable: from 58 frames drawn in
+#: 5.5 s (10.5 a second) it came out at the search's edge, 300 ms. Busy suites drew 18 or more.
+TIMED_AT_FPS = 15.0
 
 
 def drawn_enough_to_follow(display_fps: float) -> bool:
     """Whether a receiver drew often enough for its mouth's correlation with the voice to be measured."""
     return display_fps >= FOLLOWS_AT_FPS
+
+
+def drawn_enough_to_time(display_fps: float) -> bool:
+    """Whether a receiver drew often enough for its picture's lag behind the sound to be measured."""
+    return display_fps >= TIMED_AT_FPS
 
 
 #: A receiver that draws fewer frames a second than this has stopped drawing: starved runs drew 2.8-3.0.

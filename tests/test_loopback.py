@@ -19,6 +19,7 @@ from .call_bounds import (
     assert_delay_bounded,
     delivered_in_time,
     drawn_enough_to_follow,
+    drawn_enough_to_time,
     in_step_lag,
 )
 
@@ -182,6 +183,8 @@ def test_the_video_shows_the_face_talking_in_step_with_its_audio(loopback: Path)
     if not drawn_enough_to_follow(report["display_fps"]):
         return  # too few frames drawn to measure the lips against the sound (call_bounds.py)
     assert check["model_correlation"] > 0.3
+    if not drawn_enough_to_time(report["display_fps"]):
+        return
     # From the file alone, the lips follow the sound (45 ms on a quiet machine: the benchmark's target),
     # and agree with what latency.json claims, within what the frames this run drew allow.
     frame = drawn_frame_ms(report)
@@ -250,9 +253,8 @@ def test_duplex_both_parties_send_and_both_record(duplex: Path) -> None:
         assert_delay_bounded(report, 1000, what=view)
         # Two renderers on two cores draw the face smaller when they cannot keep 30 fps at full size:
         # measured 28.6-29.4 fps that way, 22.8-25.2 without (README).
-        assert report["display_fps"] >= DRAWING_FPS, (
-            view
-        )  # both kept drawing (the rate: the README's duplex row)
+        # both kept drawing (the rate: the README's duplex row)
+        assert report["display_fps"] >= DRAWING_FPS, view
         sizes = report["playout"]["render_scale"]
         assert sum(sizes["frames_at"].values()) == pytest.approx(1.0, abs=1e-3), view
         if report["display_fps"] < 27:
@@ -261,8 +263,10 @@ def test_duplex_both_parties_send_and_both_record(duplex: Path) -> None:
         # The target is 45 ms; with two renderers on two cores this test's MP4s measured 2.5-88 ms in
         # eight runs (README): the bound catches a picture that falls behind, not the target.
         lag_bound = max(3 * 1000 / 30, 2 * drawn_frame_ms(report))
-        if drawn_enough_to_follow(report["display_fps"]):  # else too few frames to measure (call_bounds.py)
-            lag = in_step_lag(check)
+        lag = in_step_lag(check)  # measured where enough frames were drawn (call_bounds.py)
+        if drawn_enough_to_follow(report["display_fps"]):
+            assert lag is not None, (view, check)
+        if drawn_enough_to_time(report["display_fps"]):
             assert lag is not None and abs(lag) <= lag_bound, (view, check)
         openings, fps, audio, rate = scan_mp4(view / "call.mp4", mouth_opening_px)
         assert len(audio) / rate >= 0.9 * len(read_audio_file(clip)) / 16000
