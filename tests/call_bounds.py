@@ -50,8 +50,9 @@ def assert_delay_bounded(
 #: Syllables come 4-5 a second: a face drawn fewer times a second than this cannot follow them, and its
 #: correlation with the voice says nothing (0.0 at 2.8 frames a second beside two busy loops).
 FOLLOWS_AT_FPS = 10.0
-#: The lag read from that correlation's peak needs three frames a syllable: from 58 frames drawn in
-#: 5.5 s (10.5 a second) it came out at the search's edge, 300 ms. Busy suites drew 18 or more.
+#: A correlation above 0.3 with the voice, and the lag read from its peak, need three frames a syllable:
+#: at 10-15 frames a second loopback calls measured 0.20-0.26, and from 58 frames drawn in 5.5 s the lag
+#: came out at the search's edge, 300 ms. Busy suites drew 18 or more.
 TIMED_AT_FPS = 15.0
 
 

@@ -248,7 +248,8 @@ async def test_a_call_whose_parties_sit_on_different_relays_has_its_figures(clus
     assert b.returncode == 0, err_b.decode()[-800:]
     report = json.loads(stats.read_text())
     m2e = report["mouth_to_ear_ms"]
-    assert m2e["count"] >= 140, m2e  # the 3 s clip is 150 packets, every one probed
+    # the 3 s clip is 150 packets, every one probed, but those skipped to catch up after a busy spell
+    assert m2e["count"] >= 140 - report["playout"]["skipped"], m2e
     # within the jitter buffer's cap and the stages where this machine delivered the packets in time
     # (call_bounds.py); the 250 ms target is scripts/bench_cross_node_call.py's
     assert 0 < m2e["p95"], m2e

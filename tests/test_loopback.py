@@ -18,7 +18,6 @@ from .call_bounds import (
     DRAWING_FPS,
     assert_delay_bounded,
     delivered_in_time,
-    drawn_enough_to_follow,
     drawn_enough_to_time,
     in_step_lag,
 )
@@ -180,11 +179,9 @@ def test_the_video_shows_the_face_talking_in_step_with_its_audio(loopback: Path)
     assert np.percentile(opening, 90) >= 5.0  # and open while it speaks
     check = report["mp4_check"]
     assert check["frames"] == len(openings)
-    if not drawn_enough_to_follow(report["display_fps"]):
+    if not drawn_enough_to_time(report["display_fps"]):
         return  # too few frames drawn to measure the lips against the sound (call_bounds.py)
     assert check["model_correlation"] > 0.3
-    if not drawn_enough_to_time(report["display_fps"]):
-        return
     # From the file alone, the lips follow the sound (45 ms on a quiet machine: the benchmark's target),
     # and agree with what latency.json claims, within what the frames this run drew allow.
     frame = drawn_frame_ms(report)
@@ -263,10 +260,8 @@ def test_duplex_both_parties_send_and_both_record(duplex: Path) -> None:
         # The target is 45 ms; with two renderers on two cores this test's MP4s measured 2.5-88 ms in
         # eight runs (README): the bound catches a picture that falls behind, not the target.
         lag_bound = max(3 * 1000 / 30, 2 * drawn_frame_ms(report))
-        lag = in_step_lag(check)  # measured where enough frames were drawn (call_bounds.py)
-        if drawn_enough_to_follow(report["display_fps"]):
-            assert lag is not None, (view, check)
-        if drawn_enough_to_time(report["display_fps"]):
+        if drawn_enough_to_time(report["display_fps"]):  # else too few frames to measure (call_bounds.py)
+            lag = in_step_lag(check)
             assert lag is not None and abs(lag) <= lag_bound, (view, check)
         openings, fps, audio, rate = scan_mp4(view / "call.mp4", mouth_opening_px)
         assert len(audio) / rate >= 0.9 * len(read_audio_file(clip)) / 16000

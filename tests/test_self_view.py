@@ -115,7 +115,11 @@ async def test_the_callers_own_face_is_drawn_in_a_corner_moving_with_its_speech_
         said = len(read_audio_file(A_CLIP)) / 16000
         while a.result.media_seconds_sent < said - 0.05 and not calling.done():
             await asyncio.sleep(0.05)
-        await asyncio.sleep(1.2)  # A silent for a while, its inset at rest
+        # A silent for a while, its inset at rest: until A's capture clock is 1.2 s past its speech (the
+        # sending may lag the capture on a loaded machine, which left 4 silent frames after a fixed wait)
+        silent_until = first[0][1] + said + 1.2 - first[0][0] if first else a.now() + 1.2
+        while a.now() < silent_until and not calling.done():
+            await asyncio.sleep(0.05)
         hidden_at = a.now()
         a.press_key("self-view")
         drawn = a.receiver.stats.frames_shown
