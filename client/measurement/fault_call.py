@@ -225,7 +225,9 @@ async def run_fault_call(options: FaultCallOptions, progress: Progress | None = 
     delays: list[tuple[float, float, float, float]] = []
     async with _relays(options) as relays, _watching(relays) as bystanders:
         token = relays.token
-        async with FaultProxy(relays.b_upstream, options.plan) as proxy:
+        # the plan waits for A's first packet (`_drive`): a start-up slower than the fault's time made
+        # it early, and B's next connection had it again (two drops of one)
+        async with FaultProxy(relays.b_upstream, options.plan, wait_for_begin=True) as proxy:
             sink = ProcessSink(
                 SinkSpec("recording", options.width, options.height, options.fps, path=str(mp4))
             )

@@ -23,7 +23,9 @@ Two parts, as everywhere in the project (docs/design.md section 6):
   or stalled link feels back-pressure.
 
 The plan's clock starts when the proxy starts, or again at `begin()` (a
-benchmark starts it when the call's audio starts flowing). Faults are
+benchmark starts it when the call's audio starts flowing); with
+`wait_for_begin` the plan does nothing before `begin()`, so a fault is not
+made on a start-up that took longer than its time. Faults are
 written as text too (`parse_faults`): ``stall@6+0.5``, ``jitter@6+6=0.06``,
 ``cap@6+6=32000``, ``delay@0+inf=0.05``, ``drop@6``, ``drop@6+1`` (refused
 for a second), each optionally ending in ``/up`` or ``/down`` for one
@@ -342,9 +344,12 @@ class _Pump:
                 return
             origin = proxy.origin
             offset = 0
-            for release, n in self.schedule.segments(proxy.loop_time() - origin, len(data)):
-                self.queue.append((origin + release, data[offset : offset + n]))
-                offset += n
+            if not proxy.begun:  # the plan waits for `begin()`: passed on as it comes
+                self.queue.append((proxy.loop_time(), data))
+            else:
+                for release, n in self.schedule.segments(proxy.loop_time() - origin, len(data)):
+                    self.queue.append((origin + release, data[offset : offset + n]))
+                    offset += n
             self.backlog += len(data)
             stats = proxy.stats.max_backlog
             stats[self.direction] = max(stats[self.direction], self.backlog)
@@ -391,8 +396,11 @@ class FaultProxy:
         host: str = "127.0.0.1",
         port: int = 0,
         buffer_bytes: int = 64 * 1024,
+        wait_for_begin: bool = False,
     ) -> None:
         self.upstream = upstream
+        #: Whether the plan is running: from the start, or with `wait_for_begin` from `begin()`.
+        self.begun = not wait_for_begin
         self.plan = plan or FaultPlan()
         self.host = host
         self._port = port
@@ -429,6 +437,7 @@ class FaultProxy:
         for schedule in self._schedules:
             schedule.shift(now - self.origin)
         self.origin = now
+        self.begun = True
         self.origin_monotonic = time.monotonic()
         self._moved.set()
         self._moved = asyncio.Event()
@@ -469,7 +478,7 @@ class FaultProxy:
 
     async def _connection(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         accepted = self.loop_time()
-        if self.plan.refuses(accepted - self.origin):
+        if self.begun and self.plan.refuses(accepted - self.origin):
             self.stats.refused += 1
             writer.transport.abort()
             return
@@ -521,7 +530,7 @@ class FaultProxy:
         """Return at the plan's first drop after the connection was accepted (the plan's clock may move)."""
         while True:
             moved = self._moved
-            drop = self.plan.next_drop(accepted - self.origin)
+            drop = self.plan.next_drop(accepted - self.origin) if self.begun else None
             if drop is None:
                 await moved.wait()
                 continue
