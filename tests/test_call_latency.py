@@ -90,3 +90,17 @@ def test_envelope_per_frame() -> None:
     x[rate // 2 :] = 1000
     env = audio_envelope(x, rate, fps, 30)
     assert env[:15].max() == 0 and env[15:].min() == pytest.approx(1000)
+
+
+def test_a_stage_below_zero_is_drawn_from_an_axis_that_reaches_it(tmp_path: Path) -> None:
+    """Under load a packet can be stamped played before it was received (a slot concealed before the
+    late packet came): the per-stage panel then draws that stage's bar from 0 downwards, not an error."""
+    log = LatencyLog()
+    for seq in range(200):
+        log.stamp(seq, "capture", seq * 0.02)
+        log.stamp(seq, "send", seq * 0.02 + 0.002)
+        log.stamp(seq, "playout", seq * 0.02 + 0.15)
+        log.stamp(seq, "receive", seq * 0.02 + 0.16 + (seq % 7) * 0.001)  # after its playout
+    path = tmp_path / "latency.png"
+    write_latency_png(path, log)
+    assert np.asarray(Image.open(path).convert("RGB")).shape == (1040, 900, 3)

@@ -132,18 +132,25 @@ def _stages(draw: ImageDraw.ImageDraw, top: int, log: LatencyLog) -> None:
     draw.text((MARGIN, top + 4), "per stage: p50 bar, p95 whisker (ms)", fill=INK, font=font)
     if not rows:
         return
-    hi = max(percentile(v, 95) for _, v in rows) * 1.15 or 1.0
+    # A stage can come out below 0 (a packet played at a time stamped before it arrived, one clock
+    # read against another under load): the axis then reaches below 0 and the bar starts at 0.
+    lo = min(0.0, min(percentile(v, 50) for _, v in rows))
+    hi = max(percentile(v, 95) for _, v in rows) * 1.15
+    hi = hi if hi > lo else lo + 1.0
     left, right = MARGIN + 70, WIDTH - 20
+
+    def x_of(ms: float) -> float:
+        return left + (right - left) * (ms - lo) / (hi - lo)
+
     for i, (name, vals) in enumerate(rows):
         y = top + 34 + i * 48
         p50, p95 = percentile(vals, 50), percentile(vals, 95)
         draw.text((MARGIN - 50, y + 8), name, fill=INK, font=font)
-        x50 = left + (right - left) * p50 / hi
-        x95 = left + (right - left) * p95 / hi
-        draw.rectangle([left, y, x50, y + 26], fill=BAR)
+        x0, x50, x95 = x_of(0.0), x_of(p50), x_of(p95)
+        draw.rectangle([min(x0, x50), y, max(x0, x50), y + 26], fill=BAR)
         draw.line([(x50, y + 13), (x95, y + 13)], fill=INK, width=2)
         draw.line([(x95, y + 5), (x95, y + 21)], fill=INK, width=2)
-        draw.text((x95 + 6, y + 6), f"{p50:.1f} / {p95:.1f}", fill=INK, font=font)
+        draw.text((max(x0, x95) + 6, y + 6), f"{p50:.1f} / {p95:.1f}", fill=INK, font=font)
 
 
 def write_latency_png(path: str | Path, log: LatencyLog) -> None:
