@@ -100,9 +100,8 @@ def assert_recovered(call: FaultCall, figures: dict[str, Any]) -> None:
         f"the sound did not resume after the fault: {played:.1f} of {left:.1f} s {summary}"
     )
     assert figures["played_twice"] == 0 and figures["duplicates_received"] == 0
-    if not drawn_enough_to_follow(
-        call.report["display_fps"]
-    ):  # a starved machine's few frames cannot follow a voice
+    # a starved machine's few frames cannot follow a voice
+    if not drawn_enough_to_follow(call.report["display_fps"]):
         return
     assert figures["mouth_corr_before"] is not None and figures["mouth_corr_before"] > FOLLOWS, summary
     assert figures["mouth_corr_after"] is not None and figures["mouth_corr_after"] > FOLLOWS, summary

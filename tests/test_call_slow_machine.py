@@ -21,7 +21,7 @@ from lipsynch.client.receiver.render_scale import HOLD
 from lipsynch.common.muscles import Pose
 from lipsynch.server.config import ServerConfig
 from lipsynch.server.relay import RelayServer
-from tests.call_bounds import DELIVERED_IN_TIME_MS
+from tests.call_bounds import delivered_in_time
 from tests.test_call_faults import start_party
 
 
@@ -68,8 +68,8 @@ async def test_a_machine_too_slow_to_draw_shows_fewer_frames_and_keeps_the_sound
     # The drawing never delays the sound: within the jitter buffer's cap (300 ms) and the stages, and
     # no stream of underruns, wherever this machine got the packets to B in time (`call_bounds`; a
     # starved run's B reads them late whatever it draws: p95 600 ms, 15 underruns beside other tests).
-    network = np.array(party.latency.interval("send", "receive")) * 1000
-    print("network p99", np.percentile(network, 99), "m2e p95", np.percentile(m2e, 95))
-    if len(network) and np.percentile(network, 99) <= DELIVERED_IN_TIME_MS:
+    report = party.latency.report()
+    print("network", report["stages_ms"]["network"], "mouth-to-ear", report["mouth_to_ear_ms"])
+    if delivered_in_time(report):
         assert np.percentile(m2e, 95) <= 400
         assert party.receiver.underruns_mid_stream() <= 10
