@@ -467,6 +467,8 @@ class _RenderChild:
         self._on_message = on_message
         self._pause_lock = threading.Lock()
         self.paused = False  # stopped by SIGSTOP (`pause`) until `resume`
+        #: its pipe reached its end: the child is gone or going, however long the kernel takes to say so
+        self.pipe_closed = False
         threading.Thread(target=self._read, name="lipsynch-render-out", daemon=True).start()
 
     def _read(self) -> None:
@@ -479,6 +481,7 @@ class _RenderChild:
                 elif not self._on_message(self, kind, arg):
                     self.replies.put((kind, arg))
         except (EOFError, OSError):
+            self.pipe_closed = True
             self.process.join(1.0)
             self.replies.put(("error", f"the render process exited (code {self.process.exitcode})"))
 
@@ -629,8 +632,13 @@ class ProcessSink:
         return not self._closed and not self._child.alive
 
     def _dying(self) -> bool:
-        """After a pipe error: is the child dead, or dying (given `DEATH_WAIT` to show it)?"""
+        """After a pipe error: is the child dead, or dying (given `DEATH_WAIT` to show it)? One whose
+        pipe has closed is, though it may not show it yet: killed beside two busy loops, a render
+        process still showed alive (exit code None) 2 s after its pipe closed, and the call ended."""
         self._child.process.join(DEATH_WAIT)
+        if self._child.alive and self._child.pipe_closed:
+            self._child.process.kill()  # (it can draw no more: make sure it is gone)
+            return True
         return not self._child.alive
 
     def _send(self, op: str, arg: object) -> None:
