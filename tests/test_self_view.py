@@ -150,7 +150,9 @@ async def test_the_callers_own_face_is_drawn_in_a_corner_moving_with_its_speech_
     # A's media time each frame showed: captured then (the first block ends at `first` then), less
     # the look-ahead (about 0.1 s; the best lag below takes what it was)
     media = first[0][0] + times - first[0][1]
-    shown = times < hidden_at
+    # shown: before the key, less a frame or three (a frame is drawn at or after its slot, so one whose
+    # slot came just before the key may be drawn after it, hidden: border 110 in the last such frame)
+    shown = times < hidden_at - 0.1
     speaking = shown & (media > 0.3) & (media < said)
     silent = shown & (media > said + 0.5)
     after = times > hidden_at + 0.2
