@@ -31,7 +31,7 @@ from tests.browser import WEBGL_ARGS, launch_chromium  # noqa: E402
 from tests.static_server import serve_static  # noqa: E402
 
 #: What the page's first load fetches for the face (test.html itself excluded).
-FACE_FILES = ("face.js", "model.js", "camera.js", "face.json", "face.bin", "face.webp")
+FACE_FILES = ("face.js", "model.js", "camera.js", "redraw.js", "face.json", "face.bin", "face.webp")
 
 
 def percentile(values: list[float], q: float) -> float:
@@ -67,7 +67,7 @@ def descendants_cpu_seconds() -> float:
 
 
 def measure(
-    seconds: float, width: int, height: int, webgl: str | None = None, lod: float = 0
+    seconds: float, width: int, height: int, webgl: str | None = None, lod: float = 0, whole: bool = False
 ) -> dict[str, Any]:
     from playwright.sync_api import sync_playwright
 
@@ -80,10 +80,12 @@ def measure(
             page.goto(f"{url}face/test.html?w={width}&h={height}&lod={lod}")
             info = page.evaluate("window.faceReady")
             drawn = page.evaluate(f"window.face.drawn({height})")
-            page.evaluate("poses => window.measureFps(poses, 1.0)", poses)  # warm up
+            page.evaluate("([poses, w]) => window.measureFps(poses, 1.0, w)", [poses, whole])  # warm up
+            before = page.evaluate("window.redrawn()")
             cpu_before = descendants_cpu_seconds()
-            run = page.evaluate("([poses, s]) => window.measureFps(poses, s)", [poses, seconds])
+            run = page.evaluate("([poses, s, w]) => window.measureFps(poses, s, w)", [poses, seconds, whole])
             cpu = descendants_cpu_seconds() - cpu_before
+            after = page.evaluate("window.redrawn()")
             loaded = page.evaluate(
                 "() => performance.getEntriesByType('resource')"
                 ".map(e => [e.name, e.transferSize, e.encodedBodySize])"
@@ -111,6 +113,9 @@ def measure(
         "interval_ms_p95": percentile(intervals, 95),
         "js_ms_p50": percentile(render_ms, 50),
         "js_ms_p95": percentile(render_ms, 95),
+        # the mean share of each frame's pixels drawn again (face/redraw.js; 1 with --whole)
+        "redrawn_share": (after["share"] * after["frames"] - (before["share"] or 0) * before["frames"])
+        / max(after["frames"] - before["frames"], 1),
         # every browser process (page, GPU, compositor), all cores, per frame drawn
         "browser_cpu_ms_per_frame": cpu * 1000 / max(run["frames"], 1),
         "load_average": os.getloadavg()[0],
@@ -133,7 +138,7 @@ SPLIT_JS = """
   const scissored = (pose) => {
     gl.enable(gl.SCISSOR_TEST);
     gl.scissor(0, 0, 2, 2);
-    face.render(pose);
+    face.render(pose, { whole: true });
     gl.disable(gl.SCISSOR_TEST);
   };
   for (const lod of lods) { face.setLod(lod); face.render(poses[0]); sync(); }
@@ -143,8 +148,8 @@ SPLIT_JS = """
       face.setLod(lod);
       part.deform.push(time(() => model.deform(p)));
       part.normals.push(time(() => model.computeNormals(model.positions)));
-      part.frame.push(time(() => { face.render(q); sync(); }));
-      part.same_pose.push(time(() => { face.render(q); sync(); }));
+      part.frame.push(time(() => { face.render(q, { whole: true }); sync(); }));
+      part.same_pose.push(time(() => { face.render(q, { whole: true }); sync(); }));
       part.vertices.push(time(() => { scissored(q); sync(); }));
     });
   }
@@ -203,6 +208,11 @@ def main(argv: list[str] | None = None) -> int:
         help="draw as the call page does, vertices within PIXELS merged (face.js LOD_PIXELS, 1.6;"
         " default 0: the whole mesh)",
     )
+    parser.add_argument(
+        "--whole",
+        action="store_true",
+        help="draw every frame whole (as before the face kept its last frame and drew only what changed)",
+    )
     parser.add_argument("--json", metavar="PATH", help="also write the result as JSON")
     parser.add_argument(
         "--split",
@@ -226,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
         print("bench_web_face: --seconds must be between 0.5 and 600", file=sys.stderr)
         return 2
     width, height = parse_size(args.size)
-    r = measure(args.seconds, width, height, args.webgl, args.lod)
+    r = measure(args.seconds, width, height, args.webgl, args.lod, args.whole)
     mesh = f"{r['vertices']} vertices, {r['triangles']} triangles"
     rows = [
         ("renderer", r["renderer"]),
@@ -236,6 +246,7 @@ def main(argv: list[str] | None = None) -> int:
         ("fps", f"{r['fps']:.1f}"),
         ("frame interval p50 / p95", f"{r['interval_ms_p50']:.1f} / {r['interval_ms_p95']:.1f} ms"),
         ("JS per frame p50 / p95", f"{r['js_ms_p50']:.1f} / {r['js_ms_p95']:.1f} ms"),
+        ("share of a frame drawn", f"{r['redrawn_share']:.2f} (mean; 1: every frame whole)"),
         ("browser CPU per frame", f"{r['browser_cpu_ms_per_frame']:.1f} ms (all its processes and cores)"),
         ("machine load average", f"{r['load_average']:.1f}"),
     ]

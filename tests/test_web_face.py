@@ -305,6 +305,39 @@ def test_the_call_pages_coarser_mesh_looks_the_same(browser: Any, site: str, siz
     assert counts[0] == 34700 and counts[1] < 0.8 * counts[0], counts
 
 
+@pytest.mark.parametrize("lod", [0, 1.6])
+def test_drawing_only_what_changed_gives_the_whole_frame(browser: Any, site: str, lod: float) -> None:
+    """The canvas keeps its last frame and a new pose draws only the rectangle it changes (face/redraw.js):
+    along a spoken phrase with a smile and blinks, then a turned head and back, each frame equals the same
+    pose drawn whole, pixel for pixel; a talking face with its head still draws well under all of it."""
+    width, height = 400, 300
+    page = open_face(browser, site, f"w={width}&h={height}&lod={lod}")[0]
+    try:
+        spoken = benchmark_poses(45)
+        turned = [{**pose, "head_yaw": 10.0} for pose in spoken[30:32]]
+        poses = [*spoken[:30], *turned, *spoken[32:]]
+        kept, whole, shares = [], [], []
+        for pose in poses:
+            before = page.evaluate("window.redrawn()")
+            kept.append(capture_frame(page, pose, width, height, whole=False))
+            after = page.evaluate("window.redrawn()")
+            shares.append(after["share"] * after["frames"] - (before["share"] or 0) * before["frames"])
+            whole.append(capture_frame(page, pose, width, height, whole=True))
+        for i, (a, b) in enumerate(zip(kept, whole, strict=True)):
+            assert np.array_equal(a, b), (i, int(np.abs(a.astype(int) - b.astype(int)).max()))
+        assert len({a.tobytes() for a in kept}) > 10  # the face moved
+        talking = [s for i, s in enumerate(shares) if 1 <= i < 30]
+        assert max(talking) < 0.6 and float(np.mean(talking)) < 0.4, talking
+        assert shares[30] == 1.0 and shares[32] == 1.0  # the head turned, and turned back: drawn whole
+    finally:
+        page.close()
+
+
+def capture_frame(page: Any, pose: Pose, width: int, height: int, *, whole: bool) -> np.ndarray:
+    data = base64.b64decode(page.evaluate("([p, w]) => window.capture(p, w)", [pose, whole]))
+    return np.frombuffer(data, np.uint8).reshape(height, width, 3)
+
+
 def test_unknown_pose_parameter_is_an_error(face_page: tuple[Any, dict[str, Any]]) -> None:
     page, _ = face_page
     message = page.evaluate(
@@ -330,7 +363,7 @@ def test_first_load_of_the_face_is_small(face_page: tuple[Any, dict[str, Any]]) 
         "() => performance.getEntriesByType('resource').map(e => [e.name.split('/').pop(), e.transferSize])"
     )
     sizes = dict(loaded)
-    for name in ("face.js", "model.js", "camera.js", "face.json", "face.bin", "face.webp"):
+    for name in ("face.js", "model.js", "camera.js", "redraw.js", "face.json", "face.bin", "face.webp"):
         assert sizes.get(name, 0) > 0, f"{name} was not loaded"
     total = sum(size for name, size in sizes.items() if name != "test.html")
     assert total <= FACE_BYTES_MAX, f"the face's files weigh {total:,} bytes"

@@ -12,6 +12,7 @@
 import { Camera } from "./camera.js";
 import { splitHead } from "./head.js";
 import { coarserTriangles, loadDescription, loadModel } from "./model.js";
+import { changedRect, headTurn } from "./redraw.js";
 
 const GL_FEATURES = "WebGL2 is not available in this browser (the face needs it: is WebGL or hardware acceleration turned off?)";
 
@@ -124,14 +125,14 @@ export async function createFace(canvas, { baseUrl = "./face/", lodPixels = 0 } 
     const full = gl.createBuffer();
     gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, full);
     gl.bufferData(gl.ELEMENT_ARRAY_BUFFER, indices, gl.STATIC_DRAW);
-    elements.set(0, { buffer: full, ends: [draw.front_closed_triangles, draw.closed_triangles, model.triangleCount] });
+    elements.set(0, { buffer: full, triangles: indices, ends: [draw.front_closed_triangles, draw.closed_triangles, model.triangleCount] });
     gl.bindVertexArray(null);
     const backgroundVao = gl.createVertexArray();
 
     const texture = upload(gl.createTexture());
     gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.LINEAR_MIPMAP_NEAREST);
     gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MAG_FILTER, gl.LINEAR);
-    return { faceProgram, backgroundProgram, uniforms, vao, positionBuffer, normalBuffer, backgroundVao, texture, elements };
+    return { faceProgram, backgroundProgram, uniforms, vao, positionBuffer, normalBuffer, backgroundVao, texture, elements, frame: null };
   }
 
   // The triangles to draw `height` buffer pixels high: the whole mesh, or a coarser one (LOD_PIXELS).
@@ -148,7 +149,7 @@ export async function createFace(canvas, { baseUrl = "./face/", lodPixels = 0 } 
       const buffer = gl.createBuffer();
       gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, buffer);
       gl.bufferData(gl.ELEMENT_ARRAY_BUFFER, lodIndices, gl.STATIC_DRAW);
-      elements.set(radius, { buffer, ends });
+      elements.set(radius, { buffer, triangles: lodIndices, ends });
     }
     return elements.get(radius);
   }
@@ -173,34 +174,49 @@ export async function createFace(canvas, { baseUrl = "./face/", lodPixels = 0 } 
   let lastKey = null;
   const triangles = model.triangleCount;
 
-  /**
-   * Draw `pose`; with `viewport` ([x, y, width, height] in buffer pixels, from the bottom left) into that
-   * rectangle only, the rest of the frame kept; with `framebuffer` (a WebGLFramebuffer with colour and
-   * depth) into it rather than the canvas: the page's self-view is drawn so, and copied into a corner.
-   */
-  function render(pose = {}, { viewport = null, framebuffer = null } = {}) {
-    if (lost) return;  // nothing can be drawn until the context is restored
-    const { faceProgram, backgroundProgram, uniforms, vao, positionBuffer, normalBuffer, backgroundVao, texture } =
-      objects;
-    const { muscles, head } = splitHead(pose);  // the head turns in the vertex shader (head.js)
-    const key = poseKey(muscles);
-    if (key !== lastKey) {  // a held pose (silence, a long vowel) is deformed once
-      const positions = model.deform(muscles);
-      const normals = model.computeNormals(positions);
-      gl.bindBuffer(gl.ARRAY_BUFFER, positionBuffer);
-      gl.bufferSubData(gl.ARRAY_BUFFER, 0, positions);
-      gl.bindBuffer(gl.ARRAY_BUFFER, normalBuffer);
-      gl.bufferSubData(gl.ARRAY_BUFFER, 0, normals);
-      lastKey = key;
-    }
-    const width = viewport ? viewport[2] : gl.drawingBufferWidth;
-    const height = viewport ? viewport[3] : gl.drawingBufferHeight;
+  // The canvas's frame is drawn into a framebuffer of the face's own and copied to the canvas, so it is
+  // kept from one frame to the next (WebGL's own buffer is not): a new pose draws only the rectangle it
+  // changes (redraw.js). `shown`: what that frame holds.
+  let shown = null; // { width, height, elements, front, head, model, positions, normals }
+  const redrawn = { frames: 0, share: 0 }; // frames drawn on the canvas, and the sum of their shares drawn
+
+  function frameOf(width, height) {
+    const old = objects.frame;
+    if (old && old.width === width && old.height === height) return old;
+    if (old) deleteFrame(old);
+    const storage = (format) => {
+      const r = gl.createRenderbuffer();
+      gl.bindRenderbuffer(gl.RENDERBUFFER, r);
+      gl.renderbufferStorage(gl.RENDERBUFFER, format, width, height);
+      return r;
+    };
+    const color = storage(gl.RGBA8), depth = storage(gl.DEPTH_COMPONENT24);
+    const framebuffer = gl.createFramebuffer();
     gl.bindFramebuffer(gl.FRAMEBUFFER, framebuffer);
-    if (viewport) {
-      gl.viewport(...viewport);
+    gl.framebufferRenderbuffer(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.RENDERBUFFER, color);
+    gl.framebufferRenderbuffer(gl.FRAMEBUFFER, gl.DEPTH_ATTACHMENT, gl.RENDERBUFFER, depth);
+    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+    objects.frame = { framebuffer, color, depth, width, height };
+    shown = null;
+    return objects.frame;
+  }
+
+  function deleteFrame({ framebuffer, color, depth }) {
+    gl.deleteFramebuffer(framebuffer);
+    gl.deleteRenderbuffer(color);
+    gl.deleteRenderbuffer(depth);
+  }
+
+  /** The posed mesh into `framebuffer` (null: the canvas), within `viewport`, only `scissor` if given. */
+  function drawScene(framebuffer, viewport, scissor, head, front, elements) {
+    const { faceProgram, backgroundProgram, uniforms, vao, backgroundVao, texture } = objects;
+    const [, , width, height] = viewport;
+    gl.bindFramebuffer(gl.FRAMEBUFFER, framebuffer);
+    gl.viewport(...viewport);
+    if (scissor) {
       gl.enable(gl.SCISSOR_TEST);
-      gl.scissor(...viewport);
-    } else gl.viewport(0, 0, width, height);
+      gl.scissor(...scissor);
+    }
     gl.clearColor(0, 0, 0, 0);
     gl.clearDepth(1);
     gl.depthMask(true);
@@ -218,15 +234,14 @@ export async function createFace(canvas, { baseUrl = "./face/", lodPixels = 0 } 
     gl.bindTexture(gl.TEXTURE_2D, texture);
     gl.uniform1i(uniforms.texture, 0);
     gl.bindVertexArray(vao);
-    const { buffer, ends: [frontClosed, closed, all] } = elementsFor(height);
+    const { buffer, ends: [frontClosed, closed, all] } = elements;
     gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, buffer);
     // closed parts with back faces culled (from near the front, the backward-facing ones are skipped
     // outright), then the open parts (lids, mouth) from both sides
-    const front = camera.isFrontal(draw.back_skip_degrees, head) ? frontClosed : closed;
     gl.enable(gl.CULL_FACE);
     gl.cullFace(gl.BACK);
     gl.frontFace(gl.CCW);
-    gl.drawElements(gl.TRIANGLES, 3 * front, indexType, 0);
+    gl.drawElements(gl.TRIANGLES, 3 * (front ? frontClosed : closed), indexType, 0);
     gl.disable(gl.CULL_FACE);
     gl.drawElements(gl.TRIANGLES, 3 * (all - closed), indexType, 3 * closed * indexBytes);
     // the background last, on the far plane: only the pixels the face left empty are shaded
@@ -238,8 +253,69 @@ export async function createFace(canvas, { baseUrl = "./face/", lodPixels = 0 } 
     gl.bindVertexArray(null);
     gl.depthMask(true);
     gl.depthFunc(gl.LESS);
-    if (viewport) gl.disable(gl.SCISSOR_TEST);
+    if (scissor) gl.disable(gl.SCISSOR_TEST);
     if (framebuffer) gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+  }
+
+  /**
+   * Draw `pose`; with `viewport` ([x, y, width, height] in buffer pixels, from the bottom left) into that
+   * rectangle only, the rest of the frame kept; with `framebuffer` (a WebGLFramebuffer with colour and
+   * depth) into it rather than the canvas: the page's self-view is drawn so, and copied into a corner.
+   * On the canvas only what changed since the frame before is drawn again (`redrawn()` says how much),
+   * or with `whole` all of it.
+   */
+  function render(pose = {}, { viewport = null, framebuffer = null, whole = false } = {}) {
+    if (lost) return;  // nothing can be drawn until the context is restored
+    const { muscles, head } = splitHead(pose);  // the head turns in the vertex shader (head.js)
+    const key = poseKey(muscles);
+    if (key !== lastKey) {  // a held pose (silence, a long vowel) is deformed once
+      const positions = model.deform(muscles);
+      const normals = model.computeNormals(positions);
+      gl.bindBuffer(gl.ARRAY_BUFFER, objects.positionBuffer);
+      gl.bufferSubData(gl.ARRAY_BUFFER, 0, positions);
+      gl.bindBuffer(gl.ARRAY_BUFFER, objects.normalBuffer);
+      gl.bufferSubData(gl.ARRAY_BUFFER, 0, normals);
+      lastKey = key;
+    }
+    const front = camera.isFrontal(draw.back_skip_degrees, head);
+    if (viewport || framebuffer) {
+      const at = viewport ?? [0, 0, gl.drawingBufferWidth, gl.drawingBufferHeight];
+      drawScene(framebuffer, at, viewport, head, front, elementsFor(at[3]));
+      return;
+    }
+    const width = gl.drawingBufferWidth, height = gl.drawingBufferHeight;
+    const frame = frameOf(width, height);
+    const elements = elementsFor(height);
+    const headKey = head ? head.join(",") : "";
+    let rect = null;
+    if (!whole && shown && shown.elements === elements && shown.front === front && shown.head === headKey && shown.model === model) {
+      rect = changedRect({
+        before: [shown.positions, shown.normals], after: [model.positions, model.normals],
+        triangles: elements.triangles, touched: shown.touched, vp: camera.viewProjection(width / height),
+        width, height, turn: headTurn(head, model.headPivot, model.headWeights),
+      });
+    }
+    if (rect !== "none") drawScene(frame.framebuffer, [0, 0, width, height], rect, head, front, elements);
+    else { // a copy alone does not wake the canvas: WebGL clears a shown frame at its next clear or draw
+      gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+      gl.enable(gl.SCISSOR_TEST);
+      gl.scissor(0, 0, 1, 1);
+      gl.clear(gl.DEPTH_BUFFER_BIT);
+      gl.disable(gl.SCISSOR_TEST);
+    }
+    gl.bindFramebuffer(gl.READ_FRAMEBUFFER, frame.framebuffer);
+    gl.bindFramebuffer(gl.DRAW_FRAMEBUFFER, null);
+    gl.blitFramebuffer(0, 0, width, height, 0, 0, width, height, gl.COLOR_BUFFER_BIT, gl.NEAREST);
+    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+    redrawn.frames++;
+    redrawn.share += rect === "none" ? 0 : rect === null ? 1 : rect[2] * rect[3] / (width * height);
+    if (!shown || shown.model !== model) {
+      const n = model.positions.length;
+      shown = { positions: new Float32Array(n), normals: new Float32Array(n), touched: new Uint8Array(n / 3) };
+    }
+    shown.positions.set(model.positions);
+    shown.normals.set(model.normals);
+    Object.assign(shown, { width, height, elements, front, head: headKey, model });
   }
 
   /**
@@ -254,6 +330,7 @@ export async function createFace(canvas, { baseUrl = "./face/", lodPixels = 0 } 
     model = next;
     bitmap = image;
     lastKey = null;
+    shown = null; // the next frame is drawn whole, with the new head
     if (lost) return;  // built with the new head when the context is restored
     if (same) { upload(old.texture); return; }
     objects = build();
@@ -265,6 +342,7 @@ export async function createFace(canvas, { baseUrl = "./face/", lodPixels = 0 } 
     gl.deleteBuffer(old.positionBuffer);
     gl.deleteBuffer(old.normalBuffer);
     for (const { buffer } of old.elements.values()) gl.deleteBuffer(buffer);
+    if (old.frame) deleteFrame(old.frame);
   }
 
   function resize(width, height) {
@@ -286,5 +364,8 @@ export async function createFace(canvas, { baseUrl = "./face/", lodPixels = 0 } 
   const prepare = (height) => { if (!lost) elementsFor(height); };
 
   // `image`: the atlas drawn now (at the start the default head's, decoded: a fitted face's build reads it)
-  return { render, resize, info, useFace, drawn, setLod, prepare, get model() { return model; }, get image() { return bitmap; } };
+  /** The canvas frames drawn, and the share of their pixels drawn again, on average. */
+  const redrawnShare = () => ({ frames: redrawn.frames, share: redrawn.frames ? redrawn.share / redrawn.frames : null });
+
+  return { render, resize, info, useFace, drawn, setLod, prepare, redrawn: redrawnShare, get model() { return model; }, get image() { return bitmap; } };
 }
