@@ -5,7 +5,7 @@
 // within its hold waits twice as long the next time. Pure: the caller passes the intervals.
 
 export const SIZES = [1, 0.8, 0.64, 0.5]; // shares of each side of the page's default drawing buffer
-const DOWN = 1.15, UP = 1.035; // slots: under 26 frames a second at 30; at 29 or more
+const DOWN = 1.2, UP = 1.035; // slots: under 25 frames a second at 30 (the least a call page shows); at 29 or more
 const HOLD = 1, HOLD_UP = 4, MAX_HOLD_UP = 32; // s after a change; after a step down before growing
 const LONGEST = 0.2; // s: a longer interval (a stall, a hidden tab) counts as this
 
