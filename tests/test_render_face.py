@@ -210,3 +210,46 @@ def test_a_face_drawn_smaller_and_stretched_looks_like_the_full_size_one(
     finally:
         renderer.set_scale(1.0)
     assert np.array_equal(fu_frame(renderer, "AA"), full["AA"])  # full size again: the same pixels
+
+
+@pytest.mark.parametrize("samples", [0, 4])
+def test_drawing_only_what_changed_gives_the_whole_frame(samples: int) -> None:
+    """The renderer keeps its last frame and a new pose draws only the rectangle it changes
+    (`face.redraw`): along a spoken phrase with a smile and blinks, a turned head, a held head turned,
+    an inset shown and hidden, a smaller size and back, and another camera, every frame equals the same
+    pose drawn whole, pixel for pixel; a talking face with its head still draws well under all of it."""
+    from lipsynch.client.face.redraw import changed_rect
+    from lipsynch.client.measurement.render_benchmark import benchmark_poses
+
+    spoken = benchmark_poses(40)
+    turned = [{**pose, "head_yaw": 12.0, "head_pitch": -4.0} for pose in spoken[20:26]]
+    steps: list[tuple[dict[str, float], str]] = [(dict(p), "") for p in spoken[:20]]
+    steps += [(p, "") for p in turned] + [(p, "inset") for p in spoken[26:30]]
+    steps += [(p, "") for p in spoken[30:33]] + [(spoken[33], "small"), (spoken[34], "")]
+    steps += [(spoken[35], "camera"), *[(p, "") for p in spoken[36:]]]
+    shares = []
+    with FaceRenderer(320, 240, samples=samples) as kept, FaceRenderer(320, 240, samples=samples) as whole:
+        for pose, what in steps:
+            for r in (kept, whole):
+                r.set_scale(0.8 if what == "small" else 1.0)
+                if what == "camera":
+                    r.camera = Camera(yaw_deg=6.0)
+            before = kept._shown
+            frame = kept.render(pose, inset=pose if what == "inset" else None)
+            whole._shown = None
+            expected = whole.render(pose, inset=pose if what == "inset" else None)
+            assert np.array_equal(frame, expected), (len(shares), what)
+            if before is not None and kept._shown is not None and before.drawn_alike(kept._shown):
+                now = kept._shown
+                size = (kept.width, kept.height)
+                faces = kept.model.mesh.triangles
+                rect = changed_rect(
+                    (before.positions, before.normals),
+                    (now.positions, now.normals),
+                    faces,
+                    now.view_projection,
+                    size,
+                )
+                shares.append(1.0 if rect is None else rect[2] * rect[3] / (size[0] * size[1]))
+    assert len(shares) >= 25, shares  # most frames were drawn as a rectangle of changes
+    assert float(np.mean(shares[:19])) < 0.4, shares  # talking, the head still: the mouth's part

@@ -56,7 +56,9 @@ class FaceScene:
         static = np.hstack([mesh.uvs, mesh.material]).astype("f4")
         self.static = ctx.buffer(static.tobytes())
         self.indices = ctx.buffer(mesh.triangles.astype("i4").tobytes())
-        self.head_weight = ctx.buffer(head_weights(mesh, model.rest_positions).astype("f4").tobytes())
+        #: (V,) how far each vertex follows the head's turn, as the vertex shader has it
+        self.head_weights = head_weights(mesh, model.rest_positions)
+        self.head_weight = ctx.buffer(self.head_weights.astype("f4").tobytes())
         self.head_pivot = head_pivot(model.jaw_pivot)
         #: the head's rotation (3x3) for the next draws, None facing the camera (`head_turn`)
         self.head: np.ndarray | None = None
@@ -96,9 +98,11 @@ class FaceScene:
         camera: Camera,
         size: tuple[int, int] | None = None,
         viewport: tuple[int, int, int, int] | None = None,
+        scissor: tuple[int, int, int, int] | None = None,
     ) -> None:
         """Draw the posed face (vertex positions and normals) into `framebuffer` (of `size`), or
-        into only its `viewport` (x, y from the bottom left, w, h: an inset over another face)."""
+        into only its `viewport` (x, y from the bottom left, w, h: an inset over another face); with
+        `scissor` (the same form) only those pixels of the frame change (`redraw`)."""
         ctx = self.ctx
         width, height = size or framebuffer.size
         framebuffer.use()
@@ -106,8 +110,9 @@ class FaceScene:
             framebuffer.clear(depth=1.0, viewport=viewport)
             width, height = viewport[2], viewport[3]
         else:
-            framebuffer.clear(depth=1.0)
+            framebuffer.clear(depth=1.0, viewport=scissor)
         ctx.viewport = viewport or (0, 0, width, height)
+        ctx.scissor = scissor
         # a moderngl Context has no depth_mask (a Framebuffer has): these three assignments only set a
         # Python attribute, and GL keeps writing depth
         ctx.depth_mask = True  # type: ignore[attr-defined]  # see above
@@ -144,6 +149,7 @@ class FaceScene:
         self.background_vao.render(moderngl.TRIANGLES, vertices=3)
         ctx.depth_mask = True  # type: ignore[attr-defined]  # not a Context property (see above)
         ctx.depth_func = "<"
+        ctx.scissor = None
 
     def release(self) -> None:
         for obj in (

@@ -1,0 +1,78 @@
+"""Which rectangle of a frame a new pose changes, so that a renderer keeping its last frame draws only that.
+
+On a CPU rasteriser (Mesa's llvmpipe) most of a frame's cost is shading its pixels, and while a person
+talks with the head still only the mouth, the jaw and now and then the lids and brows move. The
+rectangle holds every triangle that a changed vertex (its position or its normal) touches, before and
+after the change; within it every triangle is drawn in the usual order, so its pixels are those of a
+whole frame. The call page does the same (server/web/static/face/redraw.js).
+
+Pure: the caller passes the arrays and the projection.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: A rectangle (x, y from the bottom left, width, height) in frame pixels, as GL's scissor takes it.
+Rect = tuple[int, int, int, int]
+#: Nothing drawn changes: the frame kept is the frame.
+UNCHANGED: Rect = (0, 0, 0, 0)
+#: Past this share of the frame the whole frame is drawn: the rectangle would save little.
+MOST_OF_FRAME = 0.6
+#: Pixels around the rectangle: a triangle's edge pixels, rounding.
+MARGIN = 2
+
+
+def turned(points: np.ndarray, head: np.ndarray | None, pivot: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """`points` (N, 3) where the face's vertex shader places them: the head's turn about `pivot`,
+    followed by each vertex as far as its weight says (`head_turn`)."""
+    if head is None:
+        return points
+    moved = (points - pivot) @ head.T + pivot
+    placed: np.ndarray = points + weights[:, None] * (moved - points)
+    return placed
+
+
+def changed_rect(
+    before: tuple[np.ndarray, np.ndarray],
+    after: tuple[np.ndarray, np.ndarray],
+    triangles: np.ndarray,
+    view_projection: np.ndarray,
+    size: tuple[int, int],
+    place: tuple[np.ndarray | None, np.ndarray, np.ndarray] = (None, np.zeros(3), np.zeros(0)),
+) -> Rect | None:
+    """The rectangle to draw again when the vertices go from `before` to `after` ((positions, normals),
+    (V, 3) each), `UNCHANGED` when nothing drawn changes, or None when a whole frame is the better draw.
+    `triangles` (T, 3) the vertex indices drawn; `view_projection` the camera's (4x4, row-major);
+    `place` the head's turn, pivot and weights (`turned`)."""
+    (p0, n0), (p1, n1) = before, after
+    changed = np.flatnonzero((p0 != p1).ravel() | (n0 != n1).ravel()) // 3
+    if changed.size == 0:
+        return UNCHANGED
+    moved = np.zeros(len(p0), bool)
+    moved[changed] = True
+    hit = moved[triangles]
+    corner = np.zeros(len(p0), bool)  # every corner of a triangle with a changed corner
+    corner[triangles[hit[:, 0] | hit[:, 1] | hit[:, 2]]] = True
+    touched = np.flatnonzero(corner)
+    if touched.size == 0:
+        return UNCHANGED  # only vertices that no drawn triangle uses
+    head, pivot, weights = place
+    corners = []
+    for points in (p0, p1):
+        ahead = turned(points[touched], head, pivot, weights[touched] if head is not None else weights)
+        clip = np.c_[ahead, np.ones(len(ahead))] @ view_projection.T
+        if not np.all(clip[:, 3] > 1e-6):
+            return None  # at or behind the eye
+        corners.append(clip[:, :2] / clip[:, 3:4])
+    ndc = np.concatenate(corners)
+    width, height = size
+    lo = (ndc.min(axis=0) + 1.0) * 0.5 * (width, height)
+    hi = (ndc.max(axis=0) + 1.0) * 0.5 * (width, height)
+    x0, y0 = max(0, int(np.floor(lo[0])) - MARGIN), max(0, int(np.floor(lo[1])) - MARGIN)
+    x1, y1 = min(width, int(np.ceil(hi[0])) + MARGIN), min(height, int(np.ceil(hi[1])) + MARGIN)
+    if x1 <= x0 or y1 <= y0:
+        return UNCHANGED  # all of it outside the frame
+    if (x1 - x0) * (y1 - y0) > MOST_OF_FRAME * width * height:
+        return None
+    return (x0, y0, x1 - x0, y1 - y0)
