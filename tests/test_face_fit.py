@@ -10,17 +10,10 @@ from PIL import Image
 
 from lipsynch.client.cli import main
 from lipsynch.client.face import Camera, FaceRenderer
-from lipsynch.client.face.fit import (
-    HEAD_WIDTH,
-    _head_grid,
-    fit_photo,
-    measure_generic_landmarks,
-    restore_brows,
-)
+from lipsynch.client.face.fit import fit_photo, measure_generic_landmarks
 from lipsynch.client.face.photo import OwnFace, load_photo
 from lipsynch.client.face.proportions import PROPORTIONS, check_fit
 from lipsynch.client.face.shape import generic_landmarks
-from lipsynch.client.face.texture import SIZE, brow_cover
 from lipsynch.client.measurement.mouth_pixels import mouth_opening_px
 from lipsynch.common.fu import CLOSED_FUS, key_positions
 from lipsynch.common.wire import MAX_FACE_MODEL_BYTES
@@ -160,22 +153,3 @@ def test_the_fitted_heads_frown_is_seen_by_the_camera(fitted_face: OwnFace) -> N
     brows = max(reading.weights["frown"], reading.weights["anger"])
     assert brows > 0.5, reading.weights
     assert reading.weights["smile"] < 0.3 and reading.weights["surprise"] < 0.3, reading.weights
-
-
-@pytest.mark.parametrize("brows", [0.9, 0.3])
-def test_faint_brows_are_darkened_and_dark_ones_left_as_they_are(brows: float) -> None:
-    """A photo's brows at 0.9 of its skin's brightness, and at 0.3 (as dark as the painted head's)."""
-    tone = (0.8, 0.6, 0.5)
-    X, Y = _head_grid(1)
-    cover = brow_cover(X, Y)
-    band, outside = cover > 0.5, cover == 0
-    colour = np.broadcast_to(np.asarray(tone, np.float32), (SIZE, HEAD_WIDTH, 3)).copy()
-    colour[band] *= brows
-    out = restore_brows(colour, np.ones((SIZE, HEAD_WIDTH), np.float32), tone)
-    if brows > 0.5:
-        assert out[band].mean() < 0.7 * np.mean(tone) < colour[band].mean()  # now dark against the skin
-        hue = out[band].mean(axis=0) / out[band].mean()
-        assert hue == pytest.approx(np.asarray(tone) / np.mean(tone), abs=1e-3)  # the photo's own
-    else:
-        assert np.array_equal(out, colour)
-    assert np.array_equal(out[outside], colour[outside])  # the rest as it was

@@ -445,25 +445,21 @@ def delight(colour: np.ndarray, alpha: np.ndarray, tone: tuple[float, float, flo
 
 #: Restored brows are at most this bright against the skin tone (luminance)...
 BROW_CONTRAST = 0.5
-#: ...and cover the photo's by this much...
+#: ...and cover the photo's by this much.
 BROW_OPACITY = 0.8
-#: ...where the photo's brow colour (the mean of its darkest `BROW_DARKEST` of the brows' band) is
-#: this bright against the skin or more; none below the first, in between a share. The test photo's
-#: faint brows: 0.75; the default head's painted ones, which the tracker follows, as a photo: 0.41.
-BROW_FAINT = (0.45, 0.65)
+#: The photo's brow colour is the mean of its darkest pixels in the brows' band, this share of them.
 BROW_DARKEST = 0.25
 
 
 def restore_brows(colour: np.ndarray, alpha: np.ndarray, tone: tuple[float, float, float]) -> np.ndarray:
-    """Faint brows in the photo painted over in their own hue, dark enough to be seen moving.
+    """The photo's brows painted over in their own hue, dark enough to be seen moving.
 
     Faint brows (a fair-haired caller, a small photo enlarged three times) stay faint on the
     fitted head, and the camera's tracker then does not follow them: on the test photo its brow
     points did not move at all when the fitted head frowned, and the frown was never found. A
     viewer reads a frown from the brows too. So the brows' band (where the generic head's brows
     are, which the fit lands on the photo's) is painted in the colour of the photo's darkest
-    pixels there, darkened to at most `BROW_CONTRAST` of the skin's luminance; brows already
-    dark (`BROW_FAINT`) are left as the photo has them.
+    pixels there, darkened to at most `BROW_CONTRAST` of the skin's luminance.
     """
     X, Y = _head_grid(1)
     cover = brow_cover(X, Y).astype(np.float32) * alpha
@@ -473,12 +469,9 @@ def restore_brows(colour: np.ndarray, alpha: np.ndarray, tone: tuple[float, floa
     pixels = colour[band]
     luminance = pixels.mean(axis=-1)
     darkest = pixels[luminance <= np.quantile(luminance, BROW_DARKEST)].mean(axis=0)
-    skin = max(float(np.mean(tone)), 1e-6)
-    faint = float(A.smoothstep(BROW_FAINT[0], BROW_FAINT[1], np.array(float(darkest.mean()) / skin)))
-    if faint <= 0.0:
-        return colour
-    brow = darkest * min(1.0, BROW_CONTRAST * skin / max(float(darkest.mean()), 1e-6))
-    amount = (BROW_OPACITY * faint * cover)[..., None]
+    limit = BROW_CONTRAST * float(np.mean(tone))
+    brow = darkest * min(1.0, limit / max(float(darkest.mean()), 1e-6))
+    amount = (BROW_OPACITY * cover)[..., None]
     restored: np.ndarray = colour * (1 - amount) + brow.astype(np.float32) * amount
     return restored
 
