@@ -133,23 +133,3 @@ def test_photos_the_fit_cannot_use_get_one_line(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and err[0].startswith("fitting") and message in err[1], err
     assert "Traceback" not in "\n".join(err)
-
-
-def test_the_fitted_heads_frown_is_seen_by_the_camera(fitted_face: OwnFace) -> None:
-    """The photo's faint brows are painted over (`restore_brows`): the tracker follows them down.
-
-    Unpainted, the tracker's brow points stayed where they were when the fitted head frowned: no
-    frown was read (sadness 0.32)."""
-    from lipsynch.client.camera.expression import ExpressionEstimator
-    from lipsynch.client.camera.tracker import FaceTracker
-    from lipsynch.common.expressions import expression_pose
-    from lipsynch.common.muscles import full_pose
-
-    neutral, frown = (render(fitted_face, full_pose(p)) for p in ({}, expression_pose("frown", 1.0)))
-    estimator = ExpressionEstimator()
-    with FaceTracker() as tracker:
-        for k in range(48):  # calibrated on 1.6 s of the neutral face, then the frown
-            reading = estimator.update(k / 30, tracker.track(neutral if k < 40 else frown).points)
-    brows = max(reading.weights["frown"], reading.weights["anger"])
-    assert brows > 0.5, reading.weights
-    assert reading.weights["smile"] < 0.3 and reading.weights["surprise"] < 0.3, reading.weights

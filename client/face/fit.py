@@ -35,7 +35,7 @@ from . import anatomy as A
 from . import landmarks as L
 from .camera import Camera
 from .shape import PARTING_POINTS, generic_landmarks, warp_points
-from .texture import HAIR, SIZE, SKIN, brow_cover, face_texture, head_layers
+from .texture import HAIR, SIZE, SKIN, face_texture, head_layers
 
 #: The atlas's head region and the part of it a fit replaces (atlas pixels, x0, y0, x1, y1).
 HEAD_WIDTH = int(A.HEAD_U_SPAN * SIZE)
@@ -379,7 +379,6 @@ def fit_landmarks(img: np.ndarray, pts: np.ndarray) -> FaceFit:
     inside = (sx >= 0) & (sx <= img.shape[1] - 1) & (sy >= 0) & (sy <= img.shape[0] - 1)
     alpha *= inside
     colour = delight(colour, alpha, tone)
-    colour = restore_brows(colour, alpha, tone)
     rows = np.nonzero(alpha.max(axis=1) > 1e-3)[0]
     cols = np.nonzero(alpha.max(axis=0) > 1e-3)[0]
     if rows.size == 0 or cols.size == 0:
@@ -441,39 +440,6 @@ def delight(colour: np.ndarray, alpha: np.ndarray, tone: tuple[float, float, flo
     rgb = rgb + (CAST_REMOVED * shift * alpha[..., None]) * rgb.sum(axis=-1, keepdims=True)
     delit: np.ndarray = np.maximum(rgb, 0.0) * gain[..., None].astype(np.float32)
     return delit
-
-
-#: Restored brows are at most this bright against the skin tone (luminance)...
-BROW_CONTRAST = 0.5
-#: ...and cover the photo's by this much.
-BROW_OPACITY = 0.8
-#: The photo's brow colour is the mean of its darkest pixels in the brows' band, this share of them.
-BROW_DARKEST = 0.25
-
-
-def restore_brows(colour: np.ndarray, alpha: np.ndarray, tone: tuple[float, float, float]) -> np.ndarray:
-    """The photo's brows painted over in their own hue, dark enough to be seen moving.
-
-    Faint brows (a fair-haired caller, a small photo enlarged three times) stay faint on the
-    fitted head, and the camera's tracker then does not follow them: on the test photo its brow
-    points did not move at all when the fitted head frowned, and the frown was never found. A
-    viewer reads a frown from the brows too. So the brows' band (where the generic head's brows
-    are, which the fit lands on the photo's) is painted in the colour of the photo's darkest
-    pixels there, darkened to at most `BROW_CONTRAST` of the skin's luminance.
-    """
-    X, Y = _head_grid(1)
-    cover = brow_cover(X, Y).astype(np.float32) * alpha
-    band = cover > 0.5
-    if not band.any():
-        return colour
-    pixels = colour[band]
-    luminance = pixels.mean(axis=-1)
-    darkest = pixels[luminance <= np.quantile(luminance, BROW_DARKEST)].mean(axis=0)
-    limit = BROW_CONTRAST * float(np.mean(tone))
-    brow = darkest * min(1.0, limit / max(float(darkest.mean()), 1e-6))
-    amount = (BROW_OPACITY * cover)[..., None]
-    restored: np.ndarray = colour * (1 - amount) + brow.astype(np.float32) * amount
-    return restored
 
 
 def _blur(values: np.ndarray, sigma: float) -> np.ndarray:

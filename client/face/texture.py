@@ -95,8 +95,13 @@ def _paint_head(h: int, w: int, rng: np.random.Generator) -> tuple[np.ndarray, n
     )
     lip_colour *= (1 + 0.04 * fine)[..., None]
     img = _mix(img, lip_colour, lips)
+    # brows: an arc over each eye, thick at the inner end
+    s = np.clip((ax - 0.08) / 0.42, 0.0, 1.0)
+    centre = A.BROW_Y + 0.035 + 0.035 * np.sin(np.pi * s * 0.9) - 0.02 * s
+    thickness = 0.026 * (1 - 0.6 * s)
     strands = np.clip(0.85 + 0.3 * smooth_noise((h, w), 1.5, rng), 0.0, 1.0)
-    img = _mix(img, BROW, brow_cover(X, Y) * strands * 0.92)
+    brow = _soft(thickness - np.abs(Y - centre), 0.008) * ((ax > 0.07) & (ax < 0.52)) * strands
+    img = _mix(img, BROW, brow * 0.92)
     # hair: above the hairline and over the sides, where the ears would be
     strands = 0.6 * smooth_noise((h, w), 1.5, rng, stretch=12.0) + 0.4 * smooth_noise(
         (h, w), 4, rng, stretch=6.0
@@ -105,17 +110,6 @@ def _paint_head(h: int, w: int, rng: np.random.Generator) -> tuple[np.ndarray, n
     sheen = np.exp(-((Y - 0.95) ** 2) / 0.02) * 0.25  # light catching the top of the head
     hair_colour = HAIR * (1 + 0.22 * strands + 0.06 * big + sheen)[..., None]
     return img, hair_colour, hair_cover(X, Y + 0.015 * wisps, strands)
-
-
-def brow_cover(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Where the brows are at model (x, y) of the generic head, 0..1: an arc over each eye, thick at
-    the inner end (a fitted face's photo lands its own brows there, see `fit.restore_brows`)."""
-    ax = np.abs(x)
-    s = np.clip((ax - 0.08) / 0.42, 0.0, 1.0)
-    centre = A.BROW_Y + 0.035 + 0.035 * np.sin(np.pi * s * 0.9) - 0.02 * s
-    thickness = 0.026 * (1 - 0.6 * s)
-    cover: np.ndarray = _soft(thickness - np.abs(y - centre), 0.008) * ((ax > 0.07) & (ax < 0.52))
-    return cover
 
 
 def hair_cover(x: np.ndarray, y: np.ndarray, strands: np.ndarray) -> np.ndarray:
