@@ -216,9 +216,10 @@ def test_a_face_drawn_smaller_and_stretched_looks_like_the_full_size_one(
 def test_drawing_only_what_changed_gives_the_whole_frame(samples: int) -> None:
     """The renderer keeps its last frame and a new pose draws only the rectangle it changes
     (`face.redraw`): along a spoken phrase with a smile and blinks, a turned head, a held head turned,
-    an inset shown and hidden, a smaller size and back, and another camera, every frame equals the same
-    pose drawn whole, pixel for pixel; a talking face with its head still draws well under all of it."""
-    from lipsynch.client.face.redraw import changed_rect
+    an inset shown and hidden, a smaller size and back, another camera and another texture, every frame
+    equals the same pose drawn whole, pixel for pixel; a talking face with its head still draws well
+    under all of it."""
+    from lipsynch.client.face.texture import face_texture
     from lipsynch.client.measurement.render_benchmark import benchmark_poses
 
     spoken = benchmark_poses(40)
@@ -226,7 +227,8 @@ def test_drawing_only_what_changed_gives_the_whole_frame(samples: int) -> None:
     steps: list[tuple[dict[str, float], str]] = [(dict(p), "") for p in spoken[:20]]
     steps += [(p, "") for p in turned] + [(p, "inset") for p in spoken[26:30]]
     steps += [(p, "") for p in spoken[30:33]] + [(spoken[33], "small"), (spoken[34], "")]
-    steps += [(spoken[35], "camera"), *[(p, "") for p in spoken[36:]]]
+    steps += [(spoken[35], "camera"), (spoken[36], ""), (spoken[37], "texture"), (spoken[38], "")]
+    darker = (face_texture() * 0.8).astype(np.uint8)
     shares = []
     with FaceRenderer(320, 240, samples=samples) as kept, FaceRenderer(320, 240, samples=samples) as whole:
         for pose, what in steps:
@@ -234,22 +236,14 @@ def test_drawing_only_what_changed_gives_the_whole_frame(samples: int) -> None:
                 r.set_scale(0.8 if what == "small" else 1.0)
                 if what == "camera":
                     r.camera = Camera(yaw_deg=6.0)
-            before = kept._shown
+                if what == "texture":
+                    r.set_texture(darker)
             frame = kept.render(pose, inset=pose if what == "inset" else None)
-            whole._shown = None
+            whole._kept.forget()
             expected = whole.render(pose, inset=pose if what == "inset" else None)
             assert np.array_equal(frame, expected), (len(shares), what)
-            if before is not None and kept._shown is not None and before.drawn_alike(kept._shown):
-                now = kept._shown
-                size = (kept.width, kept.height)
-                faces = kept.model.mesh.triangles
-                rect = changed_rect(
-                    (before.positions, before.normals),
-                    (now.positions, now.normals),
-                    faces,
-                    now.view_projection,
-                    size,
-                )
-                shares.append(1.0 if rect is None else rect[2] * rect[3] / (size[0] * size[1]))
-    assert len(shares) >= 25, shares  # most frames were drawn as a rectangle of changes
-    assert float(np.mean(shares[:19])) < 0.4, shares  # talking, the head still: the mouth's part
+            rect = kept._kept.last
+            shares.append(1.0 if rect is None else rect[2] * rect[3] / (kept.width * kept.height))
+    assert sum(s < 1.0 for s in shares) >= 25, shares  # most frames were drawn as a rectangle of changes
+    assert float(np.mean(shares[1:20])) < 0.4, shares  # talking, the head still: the mouth's part
+    assert shares[20] == shares[26] == shares[34] == shares[35] == shares[37] == 1.0, shares  # drawn whole

@@ -83,6 +83,27 @@ def test_a_window_draws_smaller_and_stretches_as_headless_does(display: str, mod
     assert not np.array_equal(soft, sharp)  # it did draw smaller
 
 
+def test_a_window_drawing_only_what_changed_shows_the_whole_frame(display: str, model: FaceModel) -> None:
+    """A window keeps the face's last frame off screen and a new pose draws only what it changes
+    (`face.redraw`): along a spoken phrase with an inset and the camera orbited, each frame shown
+    equals the same pose drawn again whole, pixel for pixel."""
+    from lipsynch.client.measurement.render_benchmark import benchmark_poses
+
+    poses = benchmark_poses(24)
+    with FaceWindow(320, 240, model=model) as window:
+        for i, pose in enumerate(poses):
+            inset = pose if 8 <= i < 12 else None
+            if i == 16:
+                window.camera = window.camera.orbit(6.0, 0.0)
+            positions = model.deform(pose)
+            normals = model.normals(positions)
+            shown = window.draw_positions(positions, normals, read=True, inset=inset)
+            rect = window._kept.last
+            window._kept.forget()
+            assert np.array_equal(shown, window.draw_positions(positions, normals, read=True, inset=inset)), i
+            assert i in (0, 8, 12, 16) or rect is not None, i  # a rectangle of changes, not the whole
+
+
 def test_no_display_is_a_device_error(monkeypatch: pytest.MonkeyPatch, model: FaceModel) -> None:
     from lipsynch.common.errors import DeviceError
 

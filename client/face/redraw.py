@@ -11,7 +11,14 @@ Pure: the caller passes the arrays and the projection.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    from .camera import Camera
+    from .scene import FaceScene
 
 #: A rectangle (x, y from the bottom left, width, height) in frame pixels, as GL's scissor takes it.
 Rect = tuple[int, int, int, int]
@@ -76,3 +83,82 @@ def changed_rect(
     if (x1 - x0) * (y1 - y0) > MOST_OF_FRAME * width * height:
         return None
     return (x0, y0, x1 - x0, y1 - y0)
+
+
+@dataclass(frozen=True)
+class _Shown:
+    """What a kept frame shows: the mesh drawn, the scene and texture it was drawn with (by identity),
+    the head's turn, the camera's view and projection, whether the hidden back was skipped, whether an
+    inset was drawn over it."""
+
+    scene: object
+    texture: object
+    positions: np.ndarray
+    normals: np.ndarray
+    head: np.ndarray | None
+    view_projection: np.ndarray
+    skip_hidden_back: bool
+    inset: bool
+
+    def drawn_alike(self, other: _Shown) -> bool:
+        """Whether a frame drawn as `other` differs from this one only where the mesh moved."""
+        return (
+            self.scene is other.scene
+            and self.texture is other.texture
+            and _same_turn(self.head, other.head)
+            and np.array_equal(self.view_projection, other.view_projection)
+            and self.skip_hidden_back == other.skip_hidden_back
+            and self.inset == other.inset
+        )
+
+
+def _same_turn(a: np.ndarray | None, b: np.ndarray | None) -> bool:
+    return (a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))
+
+
+class KeptFrame:
+    """A frame a renderer keeps from one draw to the next: what it shows, and what of it the next
+    mesh changes. `forget()` when the frame was drawn otherwise (another size, face or texture)."""
+
+    def __init__(self) -> None:
+        self.shown: _Shown | None = None
+        #: what the last `changes` found: a rectangle, `UNCHANGED`, or None (drawn whole)
+        self.last: Rect | None = None
+
+    def forget(self) -> None:
+        self.shown = None
+
+    def changes(
+        self,
+        positions: np.ndarray,
+        normals: np.ndarray,
+        scene: FaceScene,
+        camera: Camera,
+        size: tuple[int, int],
+        inset: bool = False,
+    ) -> Rect | None:
+        """What drawing `positions` and `normals` with `scene` and `camera` changes in the kept frame
+        of `size` (`changed_rect`), None to draw it whole; the frame is then taken as drawn so."""
+        head = scene.head
+        now = _Shown(
+            scene,
+            scene.texture,
+            positions.copy(),
+            normals.copy(),
+            None if head is None else head.copy(),
+            camera.view_projection(size[0] / size[1]),
+            scene.skip_hidden_back,
+            inset,
+        )
+        before, self.shown, self.last = self.shown, now, None
+        if before is None or not before.drawn_alike(now):
+            return None
+        self.last = changed_rect(
+            (before.positions, before.normals),
+            (positions, normals),
+            scene.model.mesh.triangles,
+            now.view_projection,
+            size,
+            (head, scene.head_pivot, scene.head_weights),
+        )
+        return self.last

@@ -8,7 +8,6 @@ visible `FaceWindow` with the same `FaceScene`, then reads the window back.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
 from types import TracebackType
 from typing import Literal
 
@@ -22,37 +21,11 @@ from .camera import Camera
 from .head_turn import head_matrix
 from .inset import Inset
 from .model import FaceModel
-from .redraw import UNCHANGED, Rect, changed_rect
+from .redraw import UNCHANGED, KeptFrame
 from .reduced import MIN_SCALE, ReducedDraw
 from .scene import FaceScene
 
 Backend = Literal["headless", "glfw"]
-
-
-@dataclass(frozen=True)
-class _Shown:
-    """What the kept full-size frame shows: the mesh drawn, the head's turn, the camera's view and
-    projection, whether the hidden back was skipped, whether an inset was drawn over it."""
-
-    positions: np.ndarray
-    normals: np.ndarray
-    head: np.ndarray | None
-    view_projection: np.ndarray
-    skip_hidden_back: bool
-    inset: bool
-
-    def drawn_alike(self, other: _Shown) -> bool:
-        """Whether a frame drawn as `other` differs from this one only where the mesh moved."""
-        return (
-            _same_turn(self.head, other.head)
-            and np.array_equal(self.view_projection, other.view_projection)
-            and self.skip_hidden_back == other.skip_hidden_back
-            and self.inset == other.inset
-        )
-
-
-def _same_turn(a: np.ndarray | None, b: np.ndarray | None) -> bool:
-    return (a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))
 
 
 def create_headless_context() -> moderngl.Context:
@@ -98,7 +71,7 @@ class FaceRenderer:
         self._reduced: ReducedDraw | None = None
         self._inset: Inset | None = None  # a second, small face in a corner (`render(inset=)`)
         #: the frame kept from the last draw at full size, whose changes alone are drawn (`redraw`)
-        self._shown: _Shown | None = None
+        self._kept = KeptFrame()
         if backend == "headless":
             self.ctx = create_headless_context()
             self._fbo: moderngl.Framebuffer | None = self.ctx.simple_framebuffer(
@@ -170,7 +143,7 @@ class FaceRenderer:
         size = (self.width, self.height)
         with self.ctx:  # make our context current: another renderer may have taken over
             if self.scale < 1.0:
-                self._shown = None  # the full-size frame is not kept meanwhile
+                self._kept.forget()  # the full-size frame is not kept meanwhile
                 if self._reduced is None:
                     self._reduced = ReducedDraw(self.ctx)
                 small = self._reduced.framebuffer(size, self.scale)
@@ -182,34 +155,15 @@ class FaceRenderer:
                 self._draw_inset(self._fbo, size, inset)
             else:
                 target = self._msaa or self._fbo
-                rect = self._changed_rect(positions, normals, inset is not None)
+                rect = self._kept.changes(
+                    positions, normals, self.scene, self.camera, size, inset is not None
+                )
                 if rect != UNCHANGED:
                     self.scene.draw(target, positions, normals, self.camera, scissor=rect)
                 self._draw_inset(target, size, inset)
                 if self._msaa is not None:
                     self.ctx.copy_framebuffer(self._fbo, self._msaa)
             return _rgb(self._fbo.read(components=3, alignment=1), self._fbo.size)
-
-    def _changed_rect(self, positions: np.ndarray, normals: np.ndarray, inset: bool) -> Rect | None:
-        """What of the kept frame the new mesh changes (`redraw`): None to draw it whole."""
-        shown, head = self._shown, self.scene.head
-        vp = self.camera.view_projection(self.width / self.height)
-        now = _Shown(
-            positions.copy(),
-            normals.copy(),
-            None if head is None else head.copy(),
-            vp,
-            self.scene.skip_hidden_back,
-            inset,
-        )
-        self._shown = now
-        if shown is None or not shown.drawn_alike(now):
-            return None
-        place = (head, self.scene.head_pivot, self.scene.head_weights)
-        size = (self.width, self.height)
-        return changed_rect(
-            (shown.positions, shown.normals), (positions, normals), self.model.mesh.triangles, vp, size, place
-        )
 
     def _draw_inset(
         self, framebuffer: moderngl.Framebuffer, size: tuple[int, int], pose: Mapping[str, float] | None
@@ -243,13 +197,13 @@ class FaceRenderer:
                 self.scene = FaceScene(self.ctx, self.model, texture)
         self._last_key = None
         self._last_mesh = None
-        self._shown = None
+        self._kept.forget()
 
     def set_texture(self, rgb: np.ndarray) -> None:
         """Replace the face's texture atlas ((H, W, 3) uint8, row 0 at v = 0)."""
         with self.ctx:
             self.scene.set_texture(rgb)
-        self._shown = None
+        self._kept.forget()
 
     def close(self) -> None:
         if self.window is not None:

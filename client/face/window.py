@@ -29,6 +29,7 @@ from .camera import Camera
 from .head_turn import head_matrix
 from .inset import Inset
 from .model import FaceModel
+from .redraw import UNCHANGED, KeptFrame
 from .reduced import ReducedDraw
 from .scene import FaceScene
 
@@ -87,6 +88,10 @@ class FaceWindow:
         self.scale = 1.0
         self._reduced: ReducedDraw | None = None
         self._inset: Inset | None = None
+        #: the face's last full-size frame, kept off screen (a window's own buffers are not kept
+        #: after a swap): a new pose draws only what it changes (`redraw`), then it is copied on screen
+        self._frame: moderngl.Framebuffer | None = None
+        self._kept = KeptFrame()
         self.on_expression = on_expression
         self._keys: deque[str] = deque()
         self._dragging = False
@@ -103,6 +108,7 @@ class FaceWindow:
         self.scene.release()
         self.model = model or FaceModel()
         self.scene = FaceScene(self.ctx, self.model, texture)
+        self._kept.forget()
 
     # input -----------------------------------------------------------------
 
@@ -204,7 +210,13 @@ class FaceWindow:
                 lambda fbo: self.scene.draw(fbo, positions, normals, self.camera),
             )
         else:
-            self.scene.draw(self.ctx.screen, positions, normals, self.camera, size=size)
+            frame = self._frame_of(size)
+            rect = self._kept.changes(positions, normals, self.scene, self.camera, size)
+            if rect != UNCHANGED:
+                self.scene.draw(frame, positions, normals, self.camera, scissor=rect)
+            self.ctx.copy_framebuffer(self.ctx.screen, frame)
+        if self.scale < 1.0:
+            self._kept.forget()
         if inset is not None:
             if self._inset is None:
                 self._inset = Inset(self.ctx)
@@ -213,6 +225,15 @@ class FaceWindow:
         glfw.swap_buffers(self._window)
         glfw.poll_events()
         return pixels
+
+    def _frame_of(self, size: tuple[int, int]) -> moderngl.Framebuffer:
+        """The off-screen frame at the window's `size`, made again (and drawn whole) on a new size."""
+        if self._frame is None or self._frame.size != size:
+            if self._frame is not None:
+                self._frame.release()
+            self._frame = self.ctx.simple_framebuffer(size, components=3)
+            self._kept.forget()
+        return self._frame
 
     def read_pixels(self) -> np.ndarray:
         w, h = self.framebuffer_size
@@ -234,6 +255,8 @@ class FaceWindow:
             self._reduced.release()
         if self._inset is not None:
             self._inset.release()
+        if self._frame is not None:
+            self._frame.release()
         self.ctx.release()
         glfw.destroy_window(self._window)
         self._window = None  # type: ignore[assignment]  # closed: only an open window uses it
