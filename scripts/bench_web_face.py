@@ -31,7 +31,16 @@ from tests.browser import WEBGL_ARGS, launch_chromium  # noqa: E402
 from tests.static_server import serve_static  # noqa: E402
 
 #: What the page's first load fetches for the face (test.html itself excluded).
-FACE_FILES = ("face.js", "model.js", "camera.js", "redraw.js", "face.json", "face.bin", "face.webp")
+FACE_FILES = (
+    "face.js",
+    "model.js",
+    "camera.js",
+    "redraw.js",
+    "target.js",
+    "face.json",
+    "face.bin",
+    "face.webp",
+)
 
 
 def percentile(values: list[float], q: float) -> float:

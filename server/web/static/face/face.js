@@ -13,6 +13,7 @@ import { Camera } from "./camera.js";
 import { splitHead } from "./head.js";
 import { coarserTriangles, loadDescription, loadModel } from "./model.js";
 import { changedRect, headTurn } from "./redraw.js";
+import { colourDepthTarget, deleteTarget } from "./target.js";
 
 const GL_FEATURES = "WebGL2 is not available in this browser (the face needs it: is WebGL or hardware acceleration turned off?)";
 
@@ -183,28 +184,10 @@ export async function createFace(canvas, { baseUrl = "./face/", lodPixels = 0 } 
   function frameOf(width, height) {
     const old = objects.frame;
     if (old && old.width === width && old.height === height) return old;
-    if (old) deleteFrame(old);
-    const storage = (format) => {
-      const r = gl.createRenderbuffer();
-      gl.bindRenderbuffer(gl.RENDERBUFFER, r);
-      gl.renderbufferStorage(gl.RENDERBUFFER, format, width, height);
-      return r;
-    };
-    const color = storage(gl.RGBA8), depth = storage(gl.DEPTH_COMPONENT24);
-    const framebuffer = gl.createFramebuffer();
-    gl.bindFramebuffer(gl.FRAMEBUFFER, framebuffer);
-    gl.framebufferRenderbuffer(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.RENDERBUFFER, color);
-    gl.framebufferRenderbuffer(gl.FRAMEBUFFER, gl.DEPTH_ATTACHMENT, gl.RENDERBUFFER, depth);
-    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
-    objects.frame = { framebuffer, color, depth, width, height };
+    if (old) deleteTarget(gl, old);
+    objects.frame = colourDepthTarget(gl, width, height);
     shown = null;
     return objects.frame;
-  }
-
-  function deleteFrame({ framebuffer, color, depth }) {
-    gl.deleteFramebuffer(framebuffer);
-    gl.deleteRenderbuffer(color);
-    gl.deleteRenderbuffer(depth);
   }
 
   /** The posed mesh into `framebuffer` (null: the canvas), within `viewport`, only `scissor` if given. */
@@ -342,7 +325,7 @@ export async function createFace(canvas, { baseUrl = "./face/", lodPixels = 0 } 
     gl.deleteBuffer(old.positionBuffer);
     gl.deleteBuffer(old.normalBuffer);
     for (const { buffer } of old.elements.values()) gl.deleteBuffer(buffer);
-    if (old.frame) deleteFrame(old.frame);
+    if (old.frame) deleteTarget(gl, old.frame);
   }
 
   function resize(width, height) {

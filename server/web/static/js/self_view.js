@@ -10,6 +10,7 @@
 // costs one deformation and one small drawing per new pose, at most `fps` a second (fewer while the page
 // is behind), a copy per frame, and nothing while hidden (its button, aria-pressed).
 
+import { colourDepthTarget, deleteTarget } from "../face/target.js";
 import { FaceParamsDecoder } from "./face_params.js";
 import { FuStreamDecoder } from "./fu_stream.js";
 import { HEAD_KEYS, HeadPoseTrack } from "./head_track.js";
@@ -141,20 +142,8 @@ export class SelfView {
     const gl = this.gl;
     const t = this.target;
     if (t && t.width === width && t.height === height) return t;
-    if (t) { gl.deleteFramebuffer(t.framebuffer); gl.deleteRenderbuffer(t.color); gl.deleteRenderbuffer(t.depth); }
-    const storage = (format) => {
-      const r = gl.createRenderbuffer();
-      gl.bindRenderbuffer(gl.RENDERBUFFER, r);
-      gl.renderbufferStorage(gl.RENDERBUFFER, format, width, height);
-      return r;
-    };
-    const color = storage(gl.RGBA8), depth = storage(gl.DEPTH_COMPONENT24);
-    const framebuffer = gl.createFramebuffer();
-    gl.bindFramebuffer(gl.FRAMEBUFFER, framebuffer);
-    gl.framebufferRenderbuffer(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.RENDERBUFFER, color);
-    gl.framebufferRenderbuffer(gl.FRAMEBUFFER, gl.DEPTH_ATTACHMENT, gl.RENDERBUFFER, depth);
-    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
-    this.target = { framebuffer, color, depth, width, height };
+    if (t) deleteTarget(gl, t);
+    this.target = colourDepthTarget(gl, width, height);
     this.stale = true;
     return this.target;
   }
