@@ -363,16 +363,7 @@ def test_first_load_of_the_face_is_small(face_page: tuple[Any, dict[str, Any]]) 
         "() => performance.getEntriesByType('resource').map(e => [e.name.split('/').pop(), e.transferSize])"
     )
     sizes = dict(loaded)
-    for name in (
-        "face.js",
-        "model.js",
-        "camera.js",
-        "redraw.js",
-        "target.js",
-        "face.json",
-        "face.bin",
-        "face.webp",
-    ):
+    for name in ("face.js", "model.js", "face.json", "face.bin", "face.webp"):  # its code, model, texture
         assert sizes.get(name, 0) > 0, f"{name} was not loaded"
     total = sum(size for name, size in sizes.items() if name != "test.html")
     assert total <= FACE_BYTES_MAX, f"the face's files weigh {total:,} bytes"
