@@ -9,13 +9,17 @@ import pytest
 from PIL import Image
 
 from lipsynch.client.cli import main
-from lipsynch.client.face import Camera, FaceRenderer
+from lipsynch.client.face import Camera, FaceModel, FaceRenderer
+from lipsynch.client.face import anatomy as A
 from lipsynch.client.face.fit import fit_photo, measure_generic_landmarks
 from lipsynch.client.face.photo import OwnFace, load_photo
 from lipsynch.client.face.proportions import PROPORTIONS, check_fit
-from lipsynch.client.face.shape import generic_landmarks
+from lipsynch.client.face.shape import build_warp, generic_landmarks, generic_points
+from lipsynch.client.face.warp import LandmarkWarp
 from lipsynch.client.measurement.mouth_pixels import mouth_opening_px
+from lipsynch.common.expressions import expression_pose
 from lipsynch.common.fu import CLOSED_FUS, key_positions
+from lipsynch.common.muscles import full_pose
 from lipsynch.common.wire import MAX_FACE_MODEL_BYTES
 
 
@@ -79,6 +83,45 @@ def test_the_fitted_face_is_the_photos_not_the_painted_one(fitted_face: OwnFace,
     painted = default[int(y) - 3 : int(y) + 4, int(x) - 3 : int(x) + 4].reshape(-1, 3).mean(axis=0)
     assert np.abs(cheek - painted).max() > 12  # a paler skin than the painted head's
     assert np.abs(fitted.astype(int) - default).mean() > 8
+
+
+def moved_by(model: FaceModel, expression: str, vertices: list[int]) -> float:
+    """How far `vertices` move in the picture's plane at the full expression, in the head's eye distances."""
+    moved = model.deform(full_pose(expression_pose(expression, 1.0))) - model.rest_positions
+    eyes = model.landmarks.eye_centres
+    return float(
+        np.linalg.norm(moved[vertices, :2], axis=1).mean() / np.linalg.norm(eyes[1, :2] - eyes[0, :2])
+    )
+
+
+def test_the_fitted_face_moves_as_far_as_the_default_one_for_its_size(fitted_face: OwnFace) -> None:
+    """A smile moves the fitted lip corners, a frown the inner brows, about as far for the face's size
+    as the default head's (the same vertices: a fitted mesh is the default one bent). Before the
+    muscles' pull was sized by the warp, the test photo's corners moved 0.76 of the default's."""
+    default, fitted = FaceModel(), fitted_face.model()
+    corners = [default.landmarks.left_corner, default.landmarks.right_corner]
+    rest = default.rest_positions
+    front = np.nonzero(default.mesh.mask("skin") & (rest[:, 2] > 0.5))[0]
+    brows = [
+        int(front[np.argmin(np.hypot(rest[front, 0] - x, rest[front, 1] - A.BROW_Y))]) for x in (-0.12, 0.12)
+    ]
+    for expression, vertices in (("smile", corners), ("frown", brows)):
+        share = moved_by(fitted, expression, vertices) / moved_by(default, expression, vertices)
+        assert 0.85 < share < 1.35, (expression, share)
+
+
+def test_the_warps_local_scale_is_its_jacobians() -> None:
+    """`LandmarkWarp.jacobian` against finite differences, on a warp that bends the face unevenly."""
+    rng = np.random.default_rng(3)
+    sources = rng.uniform(-0.8, 0.8, (40, 2))
+    warp = LandmarkWarp(sources, sources * (1.1, 0.95) + rng.normal(0, 0.02, sources.shape))
+    points, h = rng.uniform(-0.6, 0.6, (5, 2)), 1e-6
+    numeric = np.stack([(warp(points + d) - warp(points - d)) / (2 * h) for d in ((h, 0), (0, h))], axis=2)
+    np.testing.assert_allclose(warp.jacobian(points), numeric, atol=1e-6)
+    assert warp.local_scale(tuple(points[0])) == pytest.approx(
+        np.sqrt(abs(np.linalg.det(numeric[0]))), abs=1e-6
+    )
+    assert build_warp(generic_points()).local_scale((0.2, -0.5)) == pytest.approx(1.0, abs=1e-9)
 
 
 def test_the_stored_landmarks_of_the_default_head_are_current() -> None:

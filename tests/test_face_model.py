@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from lipsynch.client.face import FaceModel
+from lipsynch.client.face import anatomy as A
 from lipsynch.client.face.muscles import MuscleField, combine
 from lipsynch.common.errors import InvalidInput
 from lipsynch.common.fu import CLOSED_FUS, key_positions
@@ -46,7 +47,12 @@ def test_every_muscle_moves_some_vertices_and_none_absurdly(model: FaceModel, mu
     moved = np.count_nonzero(d > 1e-3)
     assert moved >= 20, f"{muscle} moves only {moved} vertices"
     assert d.max() > 0.01  # more than a millimetre (1 unit = 10 cm)
-    assert d.max() < 0.15, f"{muscle} moves a vertex {d.max() * 10:.1f} cm"
+    # 1.5 cm on the default head, as much more on a larger face (a fitted face's pulls are sized to it)
+    eyes = model.landmarks.eye_centres
+    size = float(np.linalg.norm(eyes[1, :2] - eyes[0, :2])) / (2 * A.EYE_X)
+    assert d.max() < 0.15 * size, (
+        f"{muscle} moves a vertex {d.max() * 10:.1f} cm on a face {size:.2f} times as large"
+    )
 
 
 def test_jaw_moves_the_lower_face_only_and_not_absurdly(model: FaceModel) -> None:

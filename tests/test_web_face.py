@@ -413,10 +413,13 @@ def test_the_peers_fitted_face_is_built_from_its_chunks(
     diff = np.abs(atlas.reshape(expected.shape).astype(np.int16) - expected).max(axis=2)
     assert diff.max() <= 2 and diff.mean() < 0.5, (diff.max(), diff.mean())
     model = fitted_face.model()
-    for name in ("rest", "AA", "TH", "smile", "v", "blink"):  # the warped mesh, muscles, jaw joint, lids
-        data = base64.b64decode(page.evaluate("p => window.deformed(p)", POSES[name]))
+    # the warped mesh, muscles, jaw joint, lids; every kind of muscle, each sized by the warp
+    poses = {name: POSES[name] for name in ("rest", "AA", "TH", "smile", "v", "blink")}
+    poses |= {e: combine(rest_pose(), [expression_pose(e, 1.0)]) for e in ("surprise", "sadness", "anger")}
+    for name, pose in poses.items():
+        data = base64.b64decode(page.evaluate("p => window.deformed(p)", pose))
         positions = np.frombuffer(data, np.float32).reshape(-1, 3)
-        assert float(np.abs(positions - model.deform(POSES[name])).max()) < 1e-5, name
+        assert float(np.abs(positions - model.deform(pose)).max()) < 1e-5, name
 
 
 #: The poses the fitted head is drawn in: the jaw, the lips' sphincter, the lip tuck with the jaw open,

@@ -11,12 +11,19 @@ build the same warp from the same numbers without running a detector.
 the back of the head), carries the eyes, lids and mouth parts along rigidly
 with the points they sit behind, and `warp_muscles` moves every muscle's
 attachment and insertion with the skin, so a smile pulls the fitted lip
-corners toward the fitted cheekbones.
+corners toward the fitted cheekbones, and sizes its pull as the warp sizes
+the skin it pulls (`LandmarkWarp.local_scale` at the insertion): the same
+contraction moves a fitted face as far, for its own features, as the
+default head. Unsized, a smile moved the test photo's fitted lip corners
+0.064 eye distances where the default head's move 0.085 (the warp enlarges
+the skin around its corners 1.35 times, the pull stayed the default
+head's), and the camera's tracker saw them move half as far.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import replace
 from functools import lru_cache
 from importlib import resources
@@ -144,13 +151,20 @@ def warp_point(warp: LandmarkWarp, point: tuple[float, float, float]) -> tuple[f
 
 
 def warp_muscles(muscles: list[Muscle], warp: LandmarkWarp) -> list[Muscle]:
-    """The muscles with their attachment and insertion points moved by `warp`."""
+    """The muscles with their attachment and insertion points moved by `warp`, each pulling as much
+    farther as the warp enlarges the face around its insertion; the sphincter, as its own zone is
+    enlarged (its centre is not where it pulls: the lips about it, squeezed or stretched unlike)."""
     out: list[Muscle] = []
     scale = warp.scale()
     for m in muscles:
         if isinstance(m, LinearMuscle):
             out.append(
-                replace(m, attachment=warp_point(warp, m.attachment), insertion=warp_point(warp, m.insertion))
+                replace(
+                    m,
+                    attachment=warp_point(warp, m.attachment),
+                    insertion=warp_point(warp, m.insertion),
+                    strength=m.strength * warp.local_scale(m.insertion[:2]),
+                )
             )
         elif isinstance(m, SheetMuscle):
             out.append(
@@ -159,6 +173,7 @@ def warp_muscles(muscles: list[Muscle], warp: LandmarkWarp) -> list[Muscle]:
                     origin=warp_point(warp, m.origin),
                     insertion=warp_point(warp, m.insertion),
                     half_width=m.half_width * scale,
+                    strength=m.strength * warp.local_scale(m.insertion[:2]),
                 )
             )
         else:
@@ -171,6 +186,7 @@ def warp_muscles(muscles: list[Muscle], warp: LandmarkWarp) -> list[Muscle]:
                     m,
                     centre=warp_point(warp, m.centre),
                     semi_axes=(m.semi_axes[0] * widen, m.semi_axes[1] * scale),
+                    strength=m.strength * math.sqrt(abs(widen) * scale),
                 )
             )
     return out

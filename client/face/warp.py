@@ -67,6 +67,20 @@ class LandmarkWarp:
         pts = np.atleast_2d(np.asarray(points, np.float64))
         return self._kernel(pts) @ self.weights
 
+    def jacobian(self, points: np.ndarray) -> np.ndarray:
+        """(N, 2, 2) derivatives of the warped (x, y) (rows) by the point's (x, y) (columns)."""
+        pts = np.atleast_2d(np.asarray(points, np.float64))
+        kernel = self._kernel(pts)
+        out = np.empty((len(pts), 2, 2))
+        for j in range(2):
+            slope = kernel * (self.sources[None, :, j] - pts[:, j, None]) / (self.sigma * self.sigma)
+            out[:, :, j] = self.affine[j] + slope @ self.weights
+        return out
+
+    def local_scale(self, point: tuple[float, float]) -> float:
+        """How much the warp enlarges the face around `point` (square root of the Jacobian's determinant)."""
+        return float(np.sqrt(abs(np.linalg.det(self.jacobian(np.array([point[:2]]))[0]))))
+
     def scale(self) -> float:
         """The affine part's mean scale (square root of its determinant)."""
         return float(np.sqrt(abs(np.linalg.det(self.affine[:2]))))

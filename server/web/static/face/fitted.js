@@ -10,7 +10,8 @@
 //   1. readFaceFile: header, SHA-256, msgpack body, every field checked (model_file.decode);
 //   2. LandmarkWarp (warp.py): an affine part by least squares, Gaussian radial functions for the rest;
 //   3. warpMesh and warpMuscles (shape.py): the skin bent (only the affine part at the back of the
-//      head), eyes, lids, mouth parts and ears carried along, every muscle's ends moved;
+//      head), eyes, lids, mouth parts and ears carried along, every muscle's ends moved and its pull
+//      sized as the warp sizes the face around its insertion;
 //   4. the muscles' fields built again on the bent skin (muscles.py build_fields: Waters' fields,
 //      the slide over the tissue, the bulge, six passes of neighbour smoothing, the lip sides);
 //   5. the texture: the painted head's skin and hair tinted to the photo's skin and hair, the photo's
@@ -237,6 +238,21 @@ export class LandmarkWarp {
     return [u, v];
   }
 
+  /** How much the warp enlarges the face around (x, y): the square root of its Jacobian's determinant. */
+  localScale(x, y) {
+    const s = this.sources, w = this.weights, a = this.affine, k = 2 * this.sigma * this.sigma, n = this.n;
+    const s2 = this.sigma * this.sigma;
+    let xx = a[0], yx = a[1], xy = a[2], yy = a[3]; // d(warped x, y) / dx, then / dy
+    for (let j = 0; j < n; j++) {
+      const dx = s[2 * j] - x, dy = s[2 * j + 1] - y;
+      const e = Math.exp(-(dx * dx + dy * dy) / k);
+      const ex = e * dx / s2, ey = e * dy / s2;
+      xx += ex * w[2 * j]; yx += ex * w[2 * j + 1];
+      xy += ey * w[2 * j]; yy += ey * w[2 * j + 1];
+    }
+    return Math.sqrt(Math.abs(xx * yy - xy * yx));
+  }
+
   /** The affine part's mean scale (square root of its determinant). */
   scale() { const a = this.affine; return Math.sqrt(Math.abs(a[0] * a[3] - a[1] * a[2])); }
 }
@@ -297,14 +313,25 @@ function warpPoint(warp, point) {
 function warpMuscles(muscles, warp, anatomy) {
   const scale = warp.scale();
   const { mouth_y: mouthY, mouth_half_width: halfWidth } = anatomy;
+  // each pulls as much farther as the warp enlarges the face around its insertion; the sphincter, as
+  // its own zone is enlarged
+  const sized = (m, at) => m.strength * warp.localScale(at[0], at[1]);
   return muscles.map((m) => {
-    if (m.kind === "linear") return { ...m, attachment: warpPoint(warp, m.attachment), insertion: warpPoint(warp, m.insertion) };
+    if (m.kind === "linear") {
+      return { ...m, attachment: warpPoint(warp, m.attachment), insertion: warpPoint(warp, m.insertion), strength: sized(m, m.insertion) };
+    }
     if (m.kind === "sheet") {
-      return { ...m, origin: warpPoint(warp, m.origin), insertion: warpPoint(warp, m.insertion), half_width: m.half_width * scale };
+      return {
+        ...m, origin: warpPoint(warp, m.origin), insertion: warpPoint(warp, m.insertion),
+        half_width: m.half_width * scale, strength: sized(m, m.insertion),
+      };
     }
     const left = warp.map(-halfWidth, mouthY), right = warp.map(halfWidth, mouthY);
     const widen = (right[0] - left[0]) / (2 * halfWidth);
-    return { ...m, centre: warpPoint(warp, m.centre), semi_axes: [m.semi_axes[0] * widen, m.semi_axes[1] * scale] };
+    return {
+      ...m, centre: warpPoint(warp, m.centre), semi_axes: [m.semi_axes[0] * widen, m.semi_axes[1] * scale],
+      strength: m.strength * Math.sqrt(Math.abs(widen) * scale),
+    };
   });
 }
 
