@@ -16,6 +16,17 @@ from lipsynch.server.relay import RelayServer
 CLIP = Path(__file__).parent / "data" / "librivox" / "sense_and_sensibility_01_austen_64kb-0880.wav"
 
 
+async def read_until(process: asyncio.subprocess.Process, text: bytes) -> bytes:
+    """`process`'s standard error up to and including the line that holds `text` (all of it if it ends)."""
+    assert process.stderr is not None
+    lines = []
+    while line := await process.stderr.readline():
+        lines.append(line)
+        if text in line:
+            break
+    return b"".join(lines)
+
+
 async def party(
     url: str, token: str, name: str, *extra: str, env: dict[str, str]
 ) -> asyncio.subprocess.Process:
@@ -54,9 +65,13 @@ async def test_the_window_shows_the_peer_for_the_length_of_its_speech(
     async with RelayServer(ServerConfig(port=0)) as server:
         token = server.token_for("w")
         viewer = await party(server.url, token, "B", "--fps", "30", *talks, env=env)
+        # B talks too: A starts once B's analysis is ready, or a busy machine can end A's 3 s before
+        # B's first word, and B then waits for a peer that has left
+        said = await asyncio.wait_for(read_until(viewer, b"waiting for the peer"), 60) if talks else b""
         speaker = await party(server.url, token, "A", "--headless", "--audio", str(CLIP), *own, env=env)
         _, speaker_err = await asyncio.wait_for(speaker.communicate(), 60)
         _, viewer_err = await asyncio.wait_for(viewer.communicate(), 60)
+        viewer_err = said + viewer_err
     assert speaker.returncode == 0, speaker_err.decode()
     assert viewer.returncode == 0, viewer_err.decode()
     text = viewer_err.decode()
