@@ -320,7 +320,9 @@ def test_a_5_fps_video_is_paced_on_the_media_clock_and_never_blocks_the_call(
             t0 = time.perf_counter()
             events += [e for update in source.advance(media) for e in update.events]
             took.append(time.perf_counter() - t0)
-            time.sleep(step / 2)  # the media clock runs at twice real time: the frames keep up
+            # the media clock runs at real time, as a call's does (at twice real time, a suite at load 5
+            # tracked 10 of the 16 frames: each had 0.1 s of the machine)
+            time.sleep(step)
             if source.stats.frames or source.stats.error:
                 media += step
     finally:
