@@ -118,7 +118,8 @@ def _same_turn(a: np.ndarray | None, b: np.ndarray | None) -> bool:
 
 class KeptFrame:
     """A frame a renderer keeps from one draw to the next: what it shows, and what of it the next
-    mesh changes. `forget()` when the frame was drawn otherwise (another size, face or texture)."""
+    mesh changes. A new face, texture, head turn or camera it sees for itself; `forget()` when the
+    frame itself was lost or drawn otherwise (made again at a new size, a smaller face stretched)."""
 
     def __init__(self) -> None:
         self.shown: _Shown | None = None

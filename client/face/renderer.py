@@ -197,13 +197,11 @@ class FaceRenderer:
                 self.scene = FaceScene(self.ctx, self.model, texture)
         self._last_key = None
         self._last_mesh = None
-        self._kept.forget()
 
     def set_texture(self, rgb: np.ndarray) -> None:
         """Replace the face's texture atlas ((H, W, 3) uint8, row 0 at v = 0)."""
         with self.ctx:
             self.scene.set_texture(rgb)
-        self._kept.forget()
 
     def close(self) -> None:
         if self.window is not None:

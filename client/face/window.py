@@ -108,7 +108,6 @@ class FaceWindow:
         self.scene.release()
         self.model = model or FaceModel()
         self.scene = FaceScene(self.ctx, self.model, texture)
-        self._kept.forget()
 
     # input -----------------------------------------------------------------
 
@@ -201,6 +200,7 @@ class FaceWindow:
         glfw.make_context_current(self._window)
         size = self.framebuffer_size
         if self.scale < 1.0:
+            self._kept.forget()  # the full-size frame is not kept meanwhile
             if self._reduced is None:
                 self._reduced = ReducedDraw(self.ctx)
             self._reduced.draw(
@@ -215,8 +215,6 @@ class FaceWindow:
             if rect != UNCHANGED:
                 self.scene.draw(frame, positions, normals, self.camera, scissor=rect)
             self.ctx.copy_framebuffer(self.ctx.screen, frame)
-        if self.scale < 1.0:
-            self._kept.forget()
         if inset is not None:
             if self._inset is None:
                 self._inset = Inset(self.ctx)

@@ -178,7 +178,7 @@ export async function createFace(canvas, { baseUrl = "./face/", lodPixels = 0 } 
   // The canvas's frame is drawn into a framebuffer of the face's own and copied to the canvas, so it is
   // kept from one frame to the next (WebGL's own buffer is not): a new pose draws only the rectangle it
   // changes (redraw.js). `shown`: what that frame holds.
-  let shown = null; // { width, height, elements, front, head, model, positions, normals }
+  let shown = null; // { elements, front, head, model, positions, normals, touched } (frameOf: a new size)
   const redrawn = { frames: 0, share: 0 }; // frames drawn on the canvas, and the sum of their shares drawn
 
   function frameOf(width, height) {
@@ -298,7 +298,7 @@ export async function createFace(canvas, { baseUrl = "./face/", lodPixels = 0 } 
     }
     shown.positions.set(model.positions);
     shown.normals.set(model.normals);
-    Object.assign(shown, { width, height, elements, front, head: headKey, model });
+    Object.assign(shown, { elements, front, head: headKey, model });
   }
 
   /**
