@@ -6,7 +6,8 @@ rectangle holds every triangle that a changed vertex (its position or its normal
 after the change; within it every triangle is drawn in the usual order, so its pixels are those of a
 whole frame. The call page does the same (server/web/static/face/redraw.js).
 
-Pure: the caller passes the arrays and the projection.
+`changed_rect` is pure: the caller passes the arrays and the projection; `KeptFrame` holds what a
+renderer's kept frame shows and draws into it through the scene.
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
+    import moderngl
+
     from .camera import Camera
     from .scene import FaceScene
 
@@ -87,10 +90,12 @@ def changed_rect(
 
 @dataclass(frozen=True)
 class _Shown:
-    """What a kept frame shows: the mesh drawn, the scene and texture it was drawn with (by identity),
+    """What a kept frame shows: the buffer that holds it, the scene and texture it was drawn with (by
+    identity),
     the head's turn, the camera's view and projection, whether the hidden back was skipped, whether an
     inset was drawn over it."""
 
+    target: object
     scene: object
     texture: object
     positions: np.ndarray
@@ -103,7 +108,8 @@ class _Shown:
     def drawn_alike(self, other: _Shown) -> bool:
         """Whether a frame drawn as `other` differs from this one only where the mesh moved."""
         return (
-            self.scene is other.scene
+            self.target is other.target
+            and self.scene is other.scene
             and self.texture is other.texture
             and _same_turn(self.head, other.head)
             and np.array_equal(self.view_projection, other.view_projection)
@@ -118,8 +124,8 @@ def _same_turn(a: np.ndarray | None, b: np.ndarray | None) -> bool:
 
 class KeptFrame:
     """A frame a renderer keeps from one draw to the next: what it shows, and what of it the next
-    mesh changes. A new face, texture, head turn or camera it sees for itself; `forget()` when the
-    frame itself was lost or drawn otherwise (made again at a new size, a smaller face stretched)."""
+    mesh changes. Another buffer, face, texture, head turn or camera it sees for itself; `forget()`
+    draws the next frame whole."""
 
     def __init__(self) -> None:
         self.shown: _Shown | None = None
@@ -135,13 +141,15 @@ class KeptFrame:
         normals: np.ndarray,
         scene: FaceScene,
         camera: Camera,
-        size: tuple[int, int],
+        target: moderngl.Framebuffer,
         inset: bool = False,
     ) -> Rect | None:
-        """What drawing `positions` and `normals` with `scene` and `camera` changes in the kept frame
-        of `size` (`changed_rect`), None to draw it whole; the frame is then taken as drawn so."""
-        head = scene.head
+        """What drawing `positions` and `normals` with `scene` and `camera` changes in the frame kept
+        in `target` (`changed_rect`), None to draw it whole; the frame is then taken as drawn so, with
+        an inset over it or not."""
+        head, size = scene.head, target.size
         now = _Shown(
+            target,
             scene,
             scene.texture,
             positions.copy(),
@@ -163,3 +171,17 @@ class KeptFrame:
             (head, scene.head_pivot, scene.head_weights),
         )
         return self.last
+
+    def draw(
+        self,
+        scene: FaceScene,
+        camera: Camera,
+        target: moderngl.Framebuffer,
+        positions: np.ndarray,
+        normals: np.ndarray,
+        inset: bool = False,
+    ) -> None:
+        """Draw the mesh with `scene` into `target`, which keeps its last frame: only what it changes."""
+        rect = self.changes(positions, normals, scene, camera, target, inset)
+        if rect != UNCHANGED:
+            scene.draw(target, positions, normals, camera, scissor=rect)

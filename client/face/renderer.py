@@ -21,7 +21,7 @@ from .camera import Camera
 from .head_turn import head_matrix
 from .inset import Inset
 from .model import FaceModel
-from .redraw import UNCHANGED, KeptFrame
+from .redraw import KeptFrame
 from .reduced import MIN_SCALE, ReducedDraw
 from .scene import FaceScene
 
@@ -143,11 +143,12 @@ class FaceRenderer:
         size = (self.width, self.height)
         with self.ctx:  # make our context current: another renderer may have taken over
             if self.scale < 1.0:
-                self._kept.forget()  # the full-size frame is not kept meanwhile
                 if self._reduced is None:
                     self._reduced = ReducedDraw(self.ctx)
                 small = self._reduced.framebuffer(size, self.scale)
-                self.scene.draw(small, positions, normals, self.camera)
+                self._kept.draw(
+                    self.scene, self.camera, small, positions, normals, inset is not None and not stretch
+                )
                 if not stretch:
                     self._draw_inset(small, small.size, inset)
                     return _rgb(small.read(components=3, alignment=1), small.size)
@@ -155,11 +156,7 @@ class FaceRenderer:
                 self._draw_inset(self._fbo, size, inset)
             else:
                 target = self._msaa or self._fbo
-                rect = self._kept.changes(
-                    positions, normals, self.scene, self.camera, size, inset is not None
-                )
-                if rect != UNCHANGED:
-                    self.scene.draw(target, positions, normals, self.camera, scissor=rect)
+                self._kept.draw(self.scene, self.camera, target, positions, normals, inset is not None)
                 self._draw_inset(target, size, inset)
                 if self._msaa is not None:
                     self.ctx.copy_framebuffer(self._fbo, self._msaa)

@@ -29,7 +29,7 @@ from .camera import Camera
 from .head_turn import head_matrix
 from .inset import Inset
 from .model import FaceModel
-from .redraw import UNCHANGED, KeptFrame
+from .redraw import KeptFrame
 from .reduced import ReducedDraw
 from .scene import FaceScene
 
@@ -200,20 +200,17 @@ class FaceWindow:
         glfw.make_context_current(self._window)
         size = self.framebuffer_size
         if self.scale < 1.0:
-            self._kept.forget()  # the full-size frame is not kept meanwhile
             if self._reduced is None:
                 self._reduced = ReducedDraw(self.ctx)
             self._reduced.draw(
                 self.ctx.screen,
                 size,
                 self.scale,
-                lambda fbo: self.scene.draw(fbo, positions, normals, self.camera),
+                lambda fbo: self._kept.draw(self.scene, self.camera, fbo, positions, normals),
             )
         else:
             frame = self._frame_of(size)
-            rect = self._kept.changes(positions, normals, self.scene, self.camera, size)
-            if rect != UNCHANGED:
-                self.scene.draw(frame, positions, normals, self.camera, scissor=rect)
+            self._kept.draw(self.scene, self.camera, frame, positions, normals)
             self.ctx.copy_framebuffer(self.ctx.screen, frame)
         if inset is not None:
             if self._inset is None:
@@ -230,7 +227,6 @@ class FaceWindow:
             if self._frame is not None:
                 self._frame.release()
             self._frame = self.ctx.simple_framebuffer(size, components=3)
-            self._kept.forget()
         return self._frame
 
     def read_pixels(self) -> np.ndarray:
