@@ -78,7 +78,7 @@ async def test_the_window_shows_the_peer_for_the_length_of_its_speech(
     shown = re.search(r"received (\d+) audio packets, showed (\d+) frames", text)
     assert shown is not None, text
     packets, frames = int(shown.group(1)), int(shown.group(2))
-    assert packets == 150  # the whole 3 s clip
+    assert packets == 150, text + speaker_err.decode()  # the whole 3 s clip
     # the window kept drawing through the speech: at least 2 frames a second (its rate is a benchmark's,
     # `lipsynch face --benchmark`; 36-90 frames here, 8 on a machine with four times its cores' work)
     assert frames >= 6
