@@ -1,6 +1,7 @@
 """Writes client/camera/camera_basis.json: what each expression does to the tracked landmarks.
 
-  .venv/bin/python scripts/make_camera_basis.py [--more-heads]
+  .venv/bin/python scripts/make_camera_basis.py [--more-heads] [--photo-heads [--default-weight W]]
+      [--out FILE] [--save-features NPZ]
 
 Renders the default head at 640x480 with nothing, then each expression (and
 each of the mouth's speech parameters) at a third, two thirds and full
@@ -38,6 +39,47 @@ and the default head lost (surprise 0.144 -> 0.153, sadness 0.122 -> 0.151,
 anger 0.223 -> 0.243). The file is the default head's. About 13,000
 frames: half an hour.
 
+With `--photo-heads` the correction is learned on heads fitted to real
+photos too, whose skin is blurry and low in contrast as the test photo's is
+and as a caller's camera sees it: one frame of each of five GRID talkers of
+tests/data/real_face (`PHOTO_HEADS`: bbaf2n, brbk7n, lbbc2a, sbia1a, swiz3n;
+the frame with the lips closest and the eyes open, `closed_lips_frame`),
+fitted by the photo fit (`fitted_to_frame`), two seeded sequences each, the
+default head's frames weighing `--default-weight` each (3). That is a leak
+for `tests/test_real_face.py`, which tracks the same clips (one frame of each
+of those five talkers is in the training). About 10,400 frames: 11 minutes.
+Measured and not kept (round trip p95; the default head's weight 3, and 1,
+10 and 30 refitted on the same frames' features, `--save-features`; the
+round trip's figures are the same run after run; `tests/test_real_face.py`
+and `tests/test_camera.py` passed at weights 3 and 10):
+
+    head       weight  smile  surprise  frown  sadness  anger
+    default    before  0.124  0.144     0.133  0.119    0.093
+               1       0.134  0.166     0.191  0.235    0.188
+               3       0.112  0.157     0.163  0.186    0.151
+               10      0.106  0.146     0.150  0.147    0.106
+               30      0.109  0.141     0.139  0.123    0.095
+    astronaut  before  0.373  0.327     0.800  0.316    0.800
+               1       0.205  0.298     0.800  0.419    0.800
+               3       0.218  0.295     0.800  0.384    0.800
+               10      0.266  0.301     0.800  0.386    0.800
+               30      0.305  0.310     0.800  0.382    0.800
+
+The fitted head's smile and surprise are read better, its sadness worse
+(a frown is read as sadness, 0.25 -> 0.41 of it at weight 3) and its frown
+and anger not at all better (found peaks 0.31 and 0.22, were 0.35 and
+0.21); the default head stays within 0.15 only from weight 10, and then
+the fitted head gains on two expressions. The astronaut's brows are not the
+talkers': on the five training talkers the correction learned on the default
+head alone already reads the corrugator at 0.58 to 0.85 of the drawn pull,
+and on the five other talkers (held out, fitted as the five are) the round
+trip's anger p95 went 0.45 to 0.80 -> 0.18 to 0.80 at weight 1 (pwij3p
+0.727 -> 0.182, id2_vcd_swwp2s 0.800 -> 0.309, lwbsza 0.800 -> 0.378,
+lbax4n 0.800 as before), the smile 0.34 to 0.59 -> 0.21 to 0.38 and the
+surprise 0.10 to 0.25 -> 0.09 to 0.22, their sadness worse as the
+astronaut's (0.23 to 0.40 -> 0.27 to 0.46), while the astronaut's anger
+stayed 0.800 at every weight.
+
 Rerun it when the face model or the tracker changes; `tests/test_camera.py`
 checks the file is current enough to find a smile as a smile.
 """
@@ -48,7 +90,10 @@ import argparse
 import json
 import random
 import sys
+import time
+from pathlib import Path
 
+import av
 import numpy as np
 
 from lipsynch.client.camera.expression import (
@@ -68,6 +113,7 @@ from lipsynch.client.camera.expression import (
 from lipsynch.client.camera.pose import HeadPose
 from lipsynch.client.camera.tracker import FaceTracker
 from lipsynch.client.face import FaceRenderer, model_file
+from lipsynch.client.face import landmarks as L
 from lipsynch.client.face.fit import compose_atlas, fit_photo
 from lipsynch.client.face.model import FaceModel
 from lipsynch.client.face.photo import OwnFace
@@ -98,6 +144,18 @@ RIDGE = 1e-4
 #: the photo was taken with, sequence seeds) of the heads fitted to a render of one.
 VARIED_HEADS = ((0, (10, 11)), (1, (12, 13)), (2, (14, 15)), (3, (16, 17)))
 FITTED_HEADS = ((4, 0.5, (20, 21)), (5, 0.0, (22, 23)), (6, 0.3, (24, 25)))
+#: `--photo-heads`: (GRID talker, sequence seeds) of the heads fitted to one frame of a real talker.
+REAL_FACES = Path(__file__).resolve().parents[1] / "tests" / "data" / "real_face"
+PHOTO_HEADS = (
+    ("bbaf2n", (30, 31)),
+    ("brbk7n", (32, 33)),
+    ("lbbc2a", (34, 35)),
+    ("sbia1a", (36, 37)),
+    ("swiz3n", (38, 39)),
+)
+#: `--photo-heads`: the default head's frames weigh this much each (the others one), unless
+#: `--default-weight` says otherwise.
+DEFAULT_WEIGHT = 3.0
 SKIN_TONES = (
     (0.86, 0.68, 0.58),
     (0.76, 0.57, 0.45),
@@ -150,18 +208,52 @@ def fitted_to_render(seed: int, smile: float) -> OwnFace:
     return OwnFace.from_bytes(model_file.encode(fit))
 
 
-def training_heads(more: bool) -> list[tuple[str, FaceModel | None, np.ndarray | None, tuple[int, ...]]]:
-    """(name, model, texture, sequence seeds) of the heads the correction is learned on."""
-    heads: list[tuple[str, FaceModel | None, np.ndarray | None, tuple[int, ...]]] = [
-        ("default", None, None, tuple(range(SEQUENCES)))
-    ]
+def closed_lips_frame(clip: Path) -> tuple[int, np.ndarray]:
+    """(index, RGB) of the clip's frame with the lips closest, among those with the eyes open (at
+    least 0.85 of the clip's median opening: no blink, no lowered lids)."""
+    with av.open(str(clip)) as container:
+        frames = [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
+    looks = []
+    for k, frame in enumerate(frames):
+        pts = L.detect(frame, what=f"{clip.name} frame {k}")
+        right, left = L.eye_centres(pts)
+        eyes = float(np.linalg.norm(left - right))
+        lids = (np.linalg.norm(pts[159] - pts[145]) + np.linalg.norm(pts[386] - pts[374])) / eyes
+        looks.append((float(np.linalg.norm(pts[13] - pts[14])) / eyes, float(lids), k))
+    median_lids = float(np.median([lids for _, lids, _ in looks]))
+    _, _, k = min(look for look in looks if look[1] >= 0.85 * median_lids)
+    return k, frames[k]
+
+
+def fitted_to_frame(clip: Path) -> OwnFace:
+    """A head fitted, by the photo fit, to one frame of a real talker's clip (`closed_lips_frame`)."""
+    k, frame = closed_lips_frame(clip)
+    print(f"{clip.stem}: fitted to frame {k}", flush=True)
+    fit = fit_photo(np.ascontiguousarray(frame), what=f"{clip.name} frame {k}")
+    return OwnFace.from_bytes(model_file.encode(fit))
+
+
+Head = tuple[str, FaceModel | None, np.ndarray | None, tuple[int, ...], float]
+
+
+def training_heads(more: bool, photos: bool = False, default_weight: float | None = None) -> list[Head]:
+    """(name, model, texture, sequence seeds, weight of each frame) of the heads the correction is
+    learned on."""
+    if default_weight is None:
+        default_weight = DEFAULT_WEIGHT if photos else 1.0
+    heads: list[Head] = [("default", None, None, tuple(range(SEQUENCES)), default_weight)]
     if more:
         heads += [
-            (f"bent {h}", FaceModel(varied_shape(h)), varied_texture(h), seeds) for h, seeds in VARIED_HEADS
+            (f"bent {h}", FaceModel(varied_shape(h)), varied_texture(h), seeds, 1.0)
+            for h, seeds in VARIED_HEADS
         ]
         for h, smile, seeds in FITTED_HEADS:
             face = fitted_to_render(h, smile)
-            heads.append((f"fitted to bent {h}", face.model(), face.texture(), seeds))
+            heads.append((f"fitted to bent {h}", face.model(), face.texture(), seeds, 1.0))
+    if photos:
+        for talker, seeds in PHOTO_HEADS:
+            face = fitted_to_frame(REAL_FACES / f"{talker}.mp4")
+            heads.append((f"fitted to {talker}", face.model(), face.texture(), seeds, 1.0))
     return heads
 
 
@@ -261,11 +353,10 @@ class _Features(ExpressionEstimator):
         return dict.fromkeys(EXPRESSIONS, 0.0)
 
 
-def fit_correction(
-    heads: list[tuple[str, FaceModel | None, np.ndarray | None, tuple[int, ...]]], basis: Basis
-) -> np.ndarray:
-    rows, targets, alone = [], [], []
-    for name, model, texture, seeds in heads:
+def fit_correction(heads: list[Head], basis: Basis, save: Path | None = None) -> np.ndarray:
+    rows, targets, alone, weight, head_of = [], [], [], [], []
+    began = time.monotonic()
+    for name, model, texture, seeds, head_weight in heads:
         with FaceRenderer(640, 480, model=model, texture=texture) as renderer:
             for seed in seeds:
                 weights, poses = sequence(seed)
@@ -277,21 +368,31 @@ def fit_correction(
                             rows.append(estimator.kept[k / FPS])
                             targets.append(correction_targets(w))
                             alone.append(brows_alone(w) if seed % 2 == 0 else "")  # even: no speech
+                            weight.append(head_weight)
+                            head_of.append(name)
                 print(
-                    f"{name}, sequence {seed}: {len(weights)} frames, {len(rows)} features so far", flush=True
+                    f"{name}, sequence {seed}: {len(weights)} frames, {len(rows)} features so far, "
+                    f"{time.monotonic() - began:.0f} s",
+                    flush=True,
                 )
-    x, y = np.array(rows), np.array(targets)
+    x, y, wt = np.array(rows), np.array(targets), np.array(weight)
+    if save is not None:
+        np.savez_compressed(save, x=x, y=y, weight=wt, alone=np.array(alone), head=np.array(head_of))
     constant = x.shape[1] - 10  # `correction_features`' constant term
     scale = x.std(axis=0)
     scale[scale == 0] = 1.0
     scale[constant] = 1.0
     xs = x / scale
-    penalty = RIDGE * len(x) * np.eye(x.shape[1])
+    penalty = RIDGE * wt.sum() * np.eye(x.shape[1])
     penalty[constant, constant] = 0.0
-    m = np.linalg.solve(xs.T @ xs + penalty, xs.T @ y) / scale[:, None]
+    m = np.linalg.solve((xs * wt[:, None]).T @ xs + penalty, (xs * wt[:, None]).T @ y) / scale[:, None]
     err = np.abs(np.clip(x @ m, 0, 1) - y)
-    means = ", ".join(f"{n} {e:.3f}" for n, e in zip(CORRECTED, err.mean(axis=0), strict=True))
-    print(f"fitted, |found - drawn| mean: {means}")
+    heads_of = np.array(head_of)
+    for name in dict.fromkeys(head_of):
+        means = ", ".join(
+            f"{n} {e:.3f}" for n, e in zip(CORRECTED, err[heads_of == name].mean(axis=0), strict=True)
+        )
+        print(f"fitted, {name}, |found - drawn| mean: {means}")
     print_anger_share(np.clip(x @ m, 0, 1), np.array(alone))
     return np.asarray(m)
 
@@ -319,6 +420,26 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--more-heads", action="store_true", help="learn the correction on other heads too")
+    parser.add_argument(
+        "--photo-heads",
+        action="store_true",
+        help="and on heads fitted to frames of real talkers (PHOTO_HEADS)",
+    )
+    parser.add_argument(
+        "--default-weight",
+        type=float,
+        metavar="W",
+        help=f"the default head's frames' weight (with --photo-heads {DEFAULT_WEIGHT}, else 1)",
+    )
+    parser.add_argument(
+        "--out", type=Path, default=BASIS_FILE, help="where to write the file (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--save-features",
+        type=Path,
+        metavar="NPZ",
+        help="also write the training's features and targets here",
+    )
     args = parser.parse_args(argv)
     columns = EXPRESSIONS + SPEECH + VIEW
     out: dict[str, object] = {"columns": list(columns), "feature_points": list(FEATURE_POINTS)}
@@ -341,12 +462,14 @@ def main(argv: list[str] | None = None) -> int:
             track(tracker, renderer.render(full_pose({})))
         matrix = np.array([displacements[c] for c in columns], np.float64).T
         basis = Basis(tuple(columns), matrix, np.array(neutral, np.float64))
-    correction = fit_correction(training_heads(args.more_heads), basis)
+    correction = fit_correction(
+        training_heads(args.more_heads, args.photo_heads, args.default_weight), basis, args.save_features
+    )
     out["displacements"] = displacements
     out["canonical"] = [[round(float(v), 3) for v in p] for p in neutral]
     out["correction"] = [[float(f"{v:.6g}") for v in row] for row in correction]
-    BASIS_FILE.write_text(json.dumps(out) + "\n")
-    print(f"wrote {BASIS_FILE.name}")
+    args.out.write_text(json.dumps(out) + "\n")
+    print(f"wrote {args.out}")
     return 0
 
 
