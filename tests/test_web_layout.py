@@ -152,7 +152,9 @@ async def test_the_call_page_at_a_phone_and_a_desktop_light_and_dark(tmp_path: P
             await page.goto(f"{relay.http}/?room=look&token={token}&name=tab")
             try:
                 joined = "s.state === 'in call' && s.audio_packets > 50 && s.mouth_to_ear_ms.count > 3"
-                s = await wait_for(page, f"{joined} && s.self_view && s.self_view.fus > 5", 60)
+                s = await wait_for(
+                    page, f"{joined} && s.self_view && s.self_view.fus > 5 && s.self_view.ready", 60
+                )
             except AssertionError:
                 raise AssertionError(await stop(party)) from None
             print(f"in call after {clock() - began:.1f} s")
