@@ -142,13 +142,6 @@ def test_one_slow_frame_does_not_change_the_size() -> None:
     assert rule.changes == 0 and rule.scale == 1.0
 
 
-def test_a_burst_of_slow_frames_among_fast_ones_does_not_change_the_size() -> None:
-    rule = RenderScale(FPS)
-    for i in range(600):
-        rule.drawn(0.060 if i % 60 >= 56 else 0.012)  # four 60 ms frames every 2 s, 12 ms otherwise
-    assert rule.changes == 0 and rule.scale == 1.0
-
-
 def test_at_the_edge_between_two_sizes_it_tries_the_larger_one_ever_more_rarely() -> None:
     rule = RenderScale(FPS)
     # contention makes the larger size far slower than its pixels predict: 12 ms at 0.64 predicts

@@ -21,11 +21,10 @@ slow down together, so the ratio outlasts the load.
 The rule, after any change waiting `HOLD` seconds before the next:
 
 - step down a size when the smoothed drawing time passes `DOWN_SHARE` of a
-  slot and the last second's frames average more than `UP_SHARE` (a burst
-  of slow frames among fast ones is not a slow machine), unless that
-  smaller size just proved no faster;
+  slot, unless that smaller size just proved no faster;
 - a step down that made frames less than `GAIN` times faster is undone at
-  once, and that size is not tried again for `HOLD_UP` seconds;
+  once, and that size is not tried again for `HOLD_UP` seconds, doubled
+  each time it proves no faster again;
 - step back up when today's time times the measured ratio (at most the
   ratio of the areas: more is contention, or a load that changed while it
   measured) is under `UP_SHARE` of a slot: after a transient load that is
@@ -34,11 +33,10 @@ The rule, after any change waiting `HOLD` seconds before the next:
   time alone is under `DOWN_SHARE`, so that a ratio measured in a bad moment
   cannot keep the face small when a larger face may cost the same;
 - a larger size given up again within `HOLD_UP` of growing to it (a failed
-  try) makes growing wait `HOLD_UP`, unless frames at the smaller size get
-  `EASED` times faster (the load eased);
-- each wasted change (a step down undone, a failed try) doubles `HOLD_UP`,
-  up to `MAX_HOLD_UP`, so that a machine at the edge does not swing between
-  two sizes: it tries the other one ever more rarely.
+  try) doubles `HOLD_UP` (to `MAX_HOLD_UP`), and growing then waits that
+  long, unless frames at the smaller size get `EASED` times faster (the
+  load eased), so that a machine at the edge does not swing between two
+  sizes: it tries the larger one ever more rarely.
 
 Pure: the caller passes how long each frame took to draw.
 """
@@ -56,7 +54,7 @@ DOWN_SHARE = 0.8
 UP_SHARE = 0.6
 GAIN = 1.1  # a step down that made frames less than this much faster did not help
 HOLD = 1.0  # seconds after a change before the next one
-HOLD_UP = 4.0  # seconds before retrying a size that did not work; doubled by each wasted change
+HOLD_UP = 4.0  # seconds before retrying a size that failed; doubled each time it fails again
 MAX_HOLD_UP = 32.0
 EASED = 0.75  # frames this much faster than after a failed try: the load eased, no need to wait
 MIN_FRAMES = 10  # frames measured at a new size before it is compared with the last
@@ -87,6 +85,7 @@ class RenderScale:
     _failed: float | None = None
     _hold_up: float = HOLD_UP
     _no_gain_until: dict[int, float] = field(default_factory=dict)  # level -> `_clock`: not tried before
+    _no_gain_hold: dict[int, float] = field(default_factory=dict)
     _warnings: list[str] = field(default_factory=list)
 
     @property
@@ -113,7 +112,7 @@ class RenderScale:
             return None
         if self._left is not None and self._learn():
             return self._change(self.level - 1, undo=True)
-        if self._slow() and self.level + 1 < len(SIZES):
+        if self.draw_time > DOWN_SHARE * self.period and self.level + 1 < len(SIZES):
             if self._clock >= self._no_gain_until.get(self.level + 1, 0.0):
                 return self._change(self.level + 1)
             return None  # a smaller face was no faster a moment ago
@@ -139,17 +138,12 @@ class RenderScale:
         if not down:
             return False
         if ratio >= GAIN:
+            self._no_gain_hold.pop(pair, None)  # it helped: the next time it does not, wait HOLD_UP again
             return False
-        self._no_gain_until[pair] = self._clock + self._hold_up
-        self._hold_up = min(MAX_HOLD_UP, 2 * self._hold_up)  # a change wasted: the next try waits longer
+        hold = self._no_gain_hold.get(pair, HOLD_UP)
+        self._no_gain_until[pair] = self._clock + hold
+        self._no_gain_hold[pair] = min(MAX_HOLD_UP, 2 * hold)
         return True
-
-    def _slow(self) -> bool:
-        """Frames take more than `DOWN_SHARE` of a slot (smoothed), and not only a burst of slow ones: the
-        last second's frames take more than `UP_SHARE` on average."""
-        assert self.draw_time is not None
-        mean = sum(self._recent) / len(self._recent) if self._recent else self.draw_time
-        return self.draw_time > DOWN_SHARE * self.period and mean > UP_SHARE * self.period
 
     def _measured(self) -> float:
         assert self.draw_time is not None
