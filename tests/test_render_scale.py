@@ -71,19 +71,14 @@ def test_a_renderer_slow_for_its_pixels_draws_smaller_until_it_keeps_up_and_hold
     cost: float, settles: float, words: list[str]
 ) -> None:
     rule = RenderScale(FPS)
-    scales = run(rule, pixels(0.006, cost), 60)
+    scales = run(rule, pixels(0.006, cost), 30)
     assert scales[0][1] == 1.0 and scales[-1][1] == settles
-    assert rule.frames_at[settles] >= 0.9 * len(scales)
+    # no swinging: the larger size measured slow, and today's time is not under 0.6 of a slot either
+    assert rule.changes == len(words)
+    assert rule.frames_at[settles] >= 30 * FPS - 70
     said = rule.warnings()
-    assert all(w in text for w, text in zip(words, said, strict=False))
+    assert len(said) == len(words) and all(w in text for w, text in zip(words, said, strict=True))
     assert f"frames took {round(1000 * (0.006 + cost))} ms of a 33 ms slot" in said[0]
-    # It keeps up there: the larger size is tried again now and then (in case what it measured there
-    # has changed), each try waiting twice as long as the one before, and never grows further.
-    tries = [t for t, s in changes_at(scales) if s > settles and t > 2 * HOLD * len(words)]
-    assert 2 <= len(tries) <= 4  # after 4, 8, 16 and 32 s
-    gaps = np.diff(tries)
-    assert all(later > 1.8 * earlier for earlier, later in zip(gaps, gaps[1:], strict=False))
-    assert max(s for t, s in scales if t > 2 * HOLD * len(words)) == SIZES[SIZES.index(settles) - 1]
 
 
 @pytest.mark.parametrize(
@@ -179,14 +174,3 @@ def test_after_failed_tries_a_load_that_eases_lets_it_grow_without_waiting_the_l
     quiet = run(rule, same_at_any_size(0.008), 10)  # then the contention goes away
     back = [t for t, s in quiet if s == 1.0]
     assert back and back[0] <= 4.0
-
-
-def test_a_size_judged_in_a_bad_moment_does_not_keep_the_face_small() -> None:
-    # the load goes away just as it steps down: 0.8 seems to draw far faster than full size did, but
-    # frames cost 24 ms at any size (over 0.6 of a slot: growing by the measured ratio waits)
-    rule = RenderScale(FPS)
-    scales = run(rule, busy_for(1.0, 1.7, same_at_any_size(0.024)), 30)
-    assert changes_at(scales)[0][1] == 0.8
-    back = [t for t, s in scales if t > 2.0 and s == 1.0]
-    assert back and back[0] <= 1.0 + HOLD_UP + 1.0  # tried again after HOLD_UP, and it kept up
-    assert all(s == 1.0 for t, s in scales if t >= back[0])

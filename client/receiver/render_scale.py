@@ -10,13 +10,12 @@ same way: resolution first, frame rate last.
 How much a smaller face saves is not known in advance: on a CPU rasteriser
 that shades every pixel it is most of a frame's cost, but a renderer that
 redraws only what changed (`face.redraw`) costs about as much at any size.
-So the rule measures it: when it changes size it compares the median
-drawing time over the last `HOLD` seconds at the size it left with the
-median over the first `HOLD` seconds (and `MIN_FRAMES` frames) at the new
-one, leaving out the first frame, which draws the whole frame at its new
-size. That gives the ratio of the two sizes' costs on this machine, blended
-with what the earlier changes between them measured; under load both sizes
-slow down together, so the ratio outlasts the load.
+So the rule measures it: when it changes size it compares the mean drawing
+time over the last `HOLD` seconds at the size it left with the mean over the
+first `HOLD` seconds at the new one (leaving out the first frame, which
+draws the whole frame at its new size). That gives the ratio of the two
+sizes' costs on this machine; under load both grow together, so the ratio
+outlasts the load.
 
 The rule, after any change waiting `HOLD` seconds before the next:
 
@@ -30,13 +29,13 @@ The rule, after any change waiting `HOLD` seconds before the next:
   measured) is under `UP_SHARE` of a slot: after a transient load that is
   as soon as the frames are fast again;
 - `HOLD_UP` seconds after the last change, try the larger size if today's
-  time alone is under `DOWN_SHARE`, so that a ratio measured in a bad moment
-  cannot keep the face small when a larger face may cost the same;
+  time alone is under `UP_SHARE`, so that a ratio measured in a bad moment
+  cannot keep the face small;
 - a larger size given up again within `HOLD_UP` of growing to it (a failed
   try) doubles `HOLD_UP` (to `MAX_HOLD_UP`), and growing then waits that
   long, unless frames at the smaller size get `EASED` times faster (the
   load eased), so that a machine at the edge does not swing between two
-  sizes: it tries the larger one ever more rarely.
+  sizes.
 
 Pure: the caller passes how long each frame took to draw.
 """
@@ -44,7 +43,6 @@ Pure: the caller passes how long each frame took to draw.
 from __future__ import annotations
 
 import math
-import statistics
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -57,7 +55,6 @@ HOLD = 1.0  # seconds after a change before the next one
 HOLD_UP = 4.0  # seconds before retrying a size that failed; doubled each time it fails again
 MAX_HOLD_UP = 32.0
 EASED = 0.75  # frames this much faster than after a failed try: the load eased, no need to wait
-MIN_FRAMES = 10  # frames measured at a new size before it is compared with the last
 SMOOTHING = 0.15  # weight of the newest frame in the smoothed drawing time
 
 
@@ -70,14 +67,13 @@ class RenderScale:
     draw_time: float | None = None  # seconds a frame takes to draw at this size, smoothed
     changes: int = 0
     frames_at: dict[float, int] = field(default_factory=dict)  # frames drawn at each size
-    #: level L -> the time to draw at SIZES[L - 1] over the time at SIZES[L], as the changes between
-    #: them measured it
+    #: level L -> the time to draw at SIZES[L - 1] over the time at SIZES[L], as last measured
     _ratios: dict[int, float] = field(default_factory=dict)
     _clock: float = 0.0  # seconds of frames since the start
     _since_change: float = 0.0  # seconds of frames since the last change
     _left: tuple[int, float] | None = None  # the level left at the last change and its time there
     #: the frames drawn at this size over the last `HOLD` (not the first after a change, which draws the
-    #: whole frame at its new size): their median, not the smoothed time that crossed a bound, is compared
+    #: whole frame at its new size): their mean, not the smoothed time that crossed a bound, is compared
     _recent: deque[float] = field(default_factory=deque)
     _grew: bool = False  # the last change was a step up
     #: the last change gave up a larger size within `_hold_up` of growing to it (a failed try): the time
@@ -106,9 +102,9 @@ class RenderScale:
         self.draw_time = t if self.draw_time is None else self.draw_time + SMOOTHING * (t - self.draw_time)
         if self._since_change > step or self.changes == 0:
             self._recent.append(t)
-            if len(self._recent) > max(MIN_FRAMES, math.ceil(HOLD * self.fps)):
+            if len(self._recent) > math.ceil(HOLD * self.fps):
                 self._recent.popleft()
-        if self._since_change < HOLD or (self._left is not None and len(self._recent) < MIN_FRAMES):
+        if self._since_change < HOLD:
             return None
         if self._left is not None and self._learn():
             return self._change(self.level - 1, undo=True)
@@ -129,10 +125,7 @@ class RenderScale:
         down = left < self.level
         larger, smaller = (before, now) if down else (now, before)
         pair = max(left, self.level)
-        ratio = larger / max(smaller, 1e-6)
-        if pair in self._ratios:  # with what it measured the last times: one noisy second is not the verdict
-            ratio = math.sqrt(ratio * self._ratios[pair])
-        self._ratios[pair] = ratio
+        self._ratios[pair] = ratio = larger / max(smaller, 1e-6)
         if self._failed is not None:
             self._failed = now
         if not down:
@@ -147,10 +140,10 @@ class RenderScale:
 
     def _measured(self) -> float:
         assert self.draw_time is not None
-        return statistics.median(self._recent) if self._recent else self.draw_time
+        return sum(self._recent) / len(self._recent) if self._recent else self.draw_time
 
     def _may_grow(self) -> bool:
-        """Whether a size larger is predicted to draw within `UP_SHARE` of a slot, or is worth a try."""
+        """Whether a size larger would draw within `UP_SHARE` of a slot (as measured; tried after a hold)."""
         assert self.draw_time is not None
         waited = self._since_change >= self._hold_up
         if self._failed is not None and not waited and self._measured() >= EASED * self._failed:
@@ -158,8 +151,8 @@ class RenderScale:
         # As measured, but no more than the areas' ratio: more is contention or a load that changed while
         # it measured, which a try settles (and a failed try waits `_hold_up` before the next).
         ratio = min(self._ratios.get(self.level, math.inf), (SIZES[self.level - 1] / self.scale) ** 2)
-        if waited:  # try it if it may keep up: what was measured there may be stale
-            return self.draw_time * min(ratio, 1.0) < DOWN_SHARE * self.period
+        if waited:
+            ratio = min(ratio, 1.0)  # try it: what was measured there may be stale
         return self.draw_time * ratio < UP_SHARE * self.period
 
     def _change(self, level: int, undo: bool = False) -> float:
@@ -176,7 +169,7 @@ class RenderScale:
         # until frames say better: the time at the new size as the ratio measured last predicts it
         ratio = max(1e-6, self._ratios.get(level if down else self.level, 1.0))
         self.draw_time = before / ratio if down else before * ratio
-        left = self.scale
+        smaller = self.scale
         self.level = level
         self._since_change = 0.0
         self.changes += 1
@@ -187,7 +180,7 @@ class RenderScale:
             )
         elif undo:
             self._warnings.append(
-                f"drawing the face at {self.scale:.0%} size again: at {left:.0%} it drew no faster "
+                f"drawing the face at {self.scale:.0%} size again: at {smaller:.0%} it drew no faster "
                 f"({1000 * before:.0f} ms a frame)"
             )
         elif level == 0:
