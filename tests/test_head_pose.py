@@ -13,9 +13,9 @@ from pathlib import Path
 import msgpack
 import pytest
 
-from lipsynch.client.call.head_pose_sender import HeadPoseFilter, HeadPoseQueue, HeadScript
+from lipsynch.client.call.head_pose_sender import REFRESH, HeadPoseFilter, HeadPoseQueue, HeadScript
 from lipsynch.common.errors import InvalidField, ProtocolError
-from lipsynch.common.head_pose import head_at
+from lipsynch.common.head_pose import HOLD, head_at
 from lipsynch.common.wire import COMPACT_HEAD, PROTOCOL_VERSION, Audio, Expr, HeadPose, encode, parse
 
 #: The last commit before the head message: its decoder is what an old peer runs.
@@ -129,8 +129,9 @@ def test_a_still_head_sends_nothing_and_one_held_away_is_refreshed() -> None:
     assert _run(HeadScript([(0.0, 0.3, -0.2, 0.0)]), 10.0) == []
     held = _run(HeadScript([(0.0, 20.0, 0.0, 0.0)]), 10.0)
     times = [s[0] for m in held for s in m.samples]
-    assert times[0] == 0.0 and len(times) == 6  # the first, then every 2 s
-    assert all(2.0 <= b - a <= 2.1 for a, b in zip(times, times[1:], strict=False))
+    assert REFRESH < HOLD  # the receiver never lets go of a head held away
+    assert times[0] == 0.0 and len(times) == 1 + int(10.0 // REFRESH)  # the first, then every REFRESH s
+    assert all(REFRESH <= b - a <= REFRESH + 0.1 for a, b in zip(times, times[1:], strict=False))
 
 
 def test_jitter_within_the_dead_band_sends_nothing() -> None:

@@ -35,6 +35,10 @@ from lipsynch.common.head_pose import Sample, head_at
 
 #: A pose sample every this many seconds of media time at most (30 Hz).
 MAX_RATE = 30.0
+#: A head held still away from the camera is sent again after this many seconds: the receiver holds
+#: the last pose for `head_pose.HOLD` (5 s), so 2 s to spare. Every 2 s cost the camera's conversation
+#: (`scripts/bench_camera.py`) 18 bit/s more, with the shown head's error the same.
+REFRESH = 3.0
 
 
 def _quantised(t: float, yaw: float, pitch: float, roll: float) -> Sample:
@@ -57,7 +61,7 @@ class HeadPoseFilter:
         dead_band: float = 2.0,
         max_rate: float = MAX_RATE,
         max_delay: float = 0.15,
-        refresh: float = 2.0,
+        refresh: float = REFRESH,
     ) -> None:
         self.dead_band = dead_band
         self.min_interval = 1.0 / max_rate

@@ -7,6 +7,8 @@
 import { headAt } from "./head_track.js";
 
 export const MAX_RATE = 30;
+/** Re-sent after this long held still: the receiver holds the last pose 5 s (as client/call/head_pose_sender.py's REFRESH). */
+export const REFRESH = 3;
 /** As on the wire: angles in quarter degrees within +-90, times in whole centiseconds. */
 const STEPS_PER_DEGREE = 4, MAX_DEGREES = 90, MAX_SAMPLES = 32;
 
@@ -22,7 +24,7 @@ function quantised(t, yaw, pitch, roll) {
 }
 
 export class HeadPoseFilter {
-  constructor({ deadBand = 2, maxRate = MAX_RATE, maxDelay = 0.15, refresh = 2 } = {}) {
+  constructor({ deadBand = 2, maxRate = MAX_RATE, maxDelay = 0.15, refresh = REFRESH } = {}) {
     Object.assign(this, { deadBand, minInterval: 1 / maxRate, maxDelay, refresh });
     this.known = []; // sent, newest last (the last two are all the rule needs)
     this.pending = []; // kept, waiting for company
