@@ -85,9 +85,19 @@ async def start(*args: str) -> asyncio.subprocess.Process:
 
 
 def output(proc: asyncio.subprocess.Process) -> str:
-    path: Path = proc.log_path  # type: ignore[attr-defined]
-    text = path.read_text(errors="replace")
+    text: str | None = getattr(proc, "log_text", None)  # kept once the process has finished
+    if text is None:
+        path: Path = proc.log_path  # type: ignore[attr-defined]
+        text = path.read_text(errors="replace")
     return "\n".join(line for line in text.splitlines() if not line.startswith("INFO: "))
+
+
+def _keep_output(proc: asyncio.subprocess.Process) -> None:
+    """The finished process's output read into memory and its file removed (no logs left behind)."""
+    path: Path = proc.log_path  # type: ignore[attr-defined]
+    if getattr(proc, "log_text", None) is None:
+        proc.log_text = path.read_text(errors="replace")  # type: ignore[attr-defined]
+    path.unlink(missing_ok=True)
 
 
 async def finish(proc: asyncio.subprocess.Process, timeout: float = 30.0) -> str:
@@ -96,7 +106,9 @@ async def finish(proc: asyncio.subprocess.Process, timeout: float = 30.0) -> str
     except TimeoutError:
         proc.kill()
         await proc.wait()
+        _keep_output(proc)
         raise AssertionError(f"lipsynch did not finish within {timeout:.0f} s:\n{output(proc)}") from None
+    _keep_output(proc)
     return output(proc)
 
 
