@@ -83,7 +83,17 @@ def launch_chromium(
         args=args,
         ignore_default_args=["--headless"],
     )
-    context.on("close", lambda _: shutil.rmtree(profile, ignore_errors=True))
+    original_close = context.close
+
+    def close(*args: Any, **kwargs: Any) -> None:
+        """Closed, then its profile removed (removed on the close event, Chromium could still be
+        writing it, and a folder was left behind)."""
+        try:
+            original_close(*args, **kwargs)
+        finally:
+            shutil.rmtree(profile, ignore_errors=True)
+
+    context.close = close
     return context
 
 
