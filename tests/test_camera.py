@@ -399,6 +399,34 @@ PARAMETER_MESSAGES = {
     "ping",
     "bye",
 }
+#: How a picture's bytes begin: PNG, JPEG, RIFF (WebP, AVI), EBML (WebM), an MP4 box, an MPEG-4 frame.
+IMAGE_SIGNATURES = (b"\x89PNG", b"\xff\xd8\xff", b"RIFF", b"\x1aE\xdf\xa3", b"ftyp", b"\x00\x00\x01\xb6")
+
+
+def image_signatures(data: bytes) -> list[bytes]:
+    """The picture signatures inside one message's byte and text fields. Its numbers are not searched:
+    a time stamp's eight bytes once held FF D8 FF, and a wall clock's doubles can hold anything."""
+    import msgpack
+
+    blobs: list[bytes] = []
+
+    def walk(value: object) -> None:
+        if isinstance(value, bytes):
+            blobs.append(value)
+        elif isinstance(value, str):
+            blobs.append(value.encode())
+        elif isinstance(value, msgpack.ExtType):
+            blobs.append(value.data)
+        elif isinstance(value, dict):
+            for k, v in value.items():
+                walk(k)
+                walk(v)
+        elif isinstance(value, list | tuple):
+            for v in value:
+                walk(v)
+
+    walk(msgpack.unpackb(data, raw=False, strict_map_key=False))
+    return [magic for magic in IMAGE_SIGNATURES for blob in blobs if magic in blob]
 
 
 @pytest.mark.parametrize("reads_params", [False, True], ids=["old peer", "face_params peer"])
@@ -468,8 +496,7 @@ async def test_a_call_with_a_video_sends_its_smile_and_no_image_bytes(
         assert msg.TYPE in PARAMETER_MESSAGES, msg.TYPE
         assert len(data) < 400, (msg.TYPE, len(data))  # a 640x480 frame is 900 kB raw, kilobytes coded
         if msg.TYPE != "audio":  # (Opus packets are noise-like: any three bytes turn up at times)
-            for magic in (b"\x89PNG", b"\xff\xd8\xff", b"ftyp", b"\x00\x00\x01\xb6"):
-                assert magic not in data
+            assert not image_signatures(data), (msg.TYPE, data)
         if isinstance(msg, wire.Expr):
             exprs.append(msg.to_event())
         if isinstance(msg, wire.HeadPose):

@@ -32,6 +32,7 @@ from lipsynch.common.face_params import FaceParamsDecoder
 from lipsynch.common.head_pose import head_rotation
 from lipsynch.server.web import vendor
 from tests.test_camera import PARAMETER_MESSAGES as CALLER_MESSAGES
+from tests.test_camera import image_signatures
 
 from .camera_video import write_head_video
 
@@ -275,8 +276,7 @@ def parsed(received: list[bytes]) -> list[Any]:
         assert msg.TYPE in PARAMETER_MESSAGES, msg.TYPE
         if msg.TYPE != "audio":  # (Opus packets are noise-like: any three bytes turn up at times)
             assert len(data) < 400, (msg.TYPE, len(data))  # a 640x480 frame is 900 kB raw, kilobytes coded
-            for magic in (b"\x89PNG", b"\xff\xd8\xff", b"RIFF", b"\x1aE\xdf\xa3", b"ftyp"):
-                assert magic not in data
+            assert not image_signatures(data), (msg.TYPE, data)
         out.append(msg)
     return out
 
