@@ -15,6 +15,7 @@ import wave
 from collections.abc import Iterator
 from pathlib import Path
 
+import msgpack
 import numpy as np
 import pytest
 
@@ -406,8 +407,6 @@ IMAGE_SIGNATURES = (b"\x89PNG", b"\xff\xd8\xff", b"RIFF", b"\x1aE\xdf\xa3", b"ft
 def image_signatures(data: bytes) -> list[bytes]:
     """The picture signatures inside one message's byte and text fields. Its numbers are not searched:
     a time stamp's eight bytes once held FF D8 FF, and a wall clock's doubles can hold anything."""
-    import msgpack
-
     blobs: list[bytes] = []
 
     def walk(value: object) -> None:

@@ -91,9 +91,8 @@ def changed_rect(
 @dataclass(frozen=True)
 class _Shown:
     """What a kept frame shows: the buffer that holds it, the scene and texture it was drawn with (by
-    identity),
-    the head's turn, the camera's view and projection, whether the hidden back was skipped, whether an
-    inset was drawn over it."""
+    identity), the head's turn, the camera's view and projection, whether the hidden back was skipped,
+    whether an inset was drawn over it."""
 
     target: object
     scene: object
