@@ -1,7 +1,8 @@
 """The camera's figures: tracked frames a second on one core at 640x480, and the round trip.
 
     .venv/bin/python scripts/bench_camera.py [--frames 150] [--core 1] [--no-call] [--no-roundtrip]
-        [--no-bitrate] [--photo tests/data/photos/astronaut.jpg] [--json out.json] [--write-call DIR]
+        [--no-bitrate] [--photo tests/data/photos/astronaut.jpg] [--real-face-heads]
+        [--json out.json] [--write-call DIR]
 
 Tracking: frames of the default head (turning, smiling, blinking) are drawn
 first, then this process is pinned to one core (`--core`; MediaPipe's own
@@ -13,7 +14,10 @@ delivers its frames decoded). Round trip: `client/measurement/camera_roundtrip.p
 (its script is `camera_script.json`, 240 frames): each weight against the
 drawn one, where each expression drawn alone is read (the found weights per
 drawn unit), and each muscle a viewer is shown (the frown and anger share the
-corrugator's brows).
+corrugator's brows). With `--real-face-heads` also on a head fitted to one
+frame of each real talker of tests/data/real_face (the photo fit, as a
+caller's own face; `real_face.fitted_to_frame`), a row each: the 95th
+percentiles only.
 
 Bit rate: the default head drawn by a script, tracked at 15 frames a second
 (every other frame, as the camera's process takes a 30 fps camera), and what
@@ -352,6 +356,11 @@ def main(argv: list[str] | None = None) -> int:
         default=str(REPO / "tests" / "data" / "photos" / "astronaut.jpg"),
         help="also the round trip on a head fitted to this photo ('' for none)",
     )
+    parser.add_argument(
+        "--real-face-heads",
+        action="store_true",
+        help="also the round trip on heads fitted to each real talker's clip (a table row each; minutes)",
+    )
     parser.add_argument("--json", metavar="PATH")
     parser.add_argument(
         "--head-delay",
@@ -408,6 +417,8 @@ def main(argv: list[str] | None = None) -> int:
             rt = run_roundtrip(photo=photo)
             results["roundtrip" if photo is None else "roundtrip_fitted"] = rt
             print_roundtrip(title, rt)
+        if args.real_face_heads:
+            results["roundtrip_real_face_heads"] = real_face_heads(run_roundtrip)
     if not args.no_bitrate:
         os.sched_setaffinity(0, others | {args.core})
         bitrate = {}
@@ -426,6 +437,31 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
     return 0
+
+
+def real_face_heads(run_roundtrip: Any) -> dict[str, Any]:
+    """The round trip on a head fitted to each real talker's clip, printed a row each as it goes."""
+    from lipsynch.client.measurement.real_face import fitted_to_frame
+
+    clips = sorted((REPO / "tests" / "data" / "real_face").glob("*.mp4"))
+    print(f"\nround trip on heads fitted to {len(clips)} real talkers' frames (p95 of |found - drawn|)")
+    names = ("smile", "surprise", "frown", "sadness", "anger")
+    print(
+        f"{'head':>15} " + " ".join(f"{n:>8}" for n in names) + f" {'yaw':>5} {'pitch':>5} {'roll':>5} blinks"
+    )
+    out = {}
+    for clip in clips:
+        rt = run_roundtrip(face=fitted_to_frame(clip))
+        out[clip.stem] = rt
+        e, h, b = rt["expressions"], rt["head_deg"], rt["blinks"]
+        print(
+            f"{clip.stem:>15} "
+            + " ".join(f"{e[n]['p95']:8.3f}" for n in names)
+            + f" {h['yaw']['p95']:5.2f} {h['pitch']['p95']:5.2f} {h['roll']['p95']:5.2f}"
+            + f" {b['found']}/{b['drawn']}",
+            flush=True,
+        )
+    return out
 
 
 def print_roundtrip(title: str, rt: dict[str, Any]) -> None:

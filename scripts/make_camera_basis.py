@@ -93,7 +93,6 @@ import sys
 import time
 from pathlib import Path
 
-import av
 import numpy as np
 
 from lipsynch.client.camera.expression import (
@@ -113,11 +112,11 @@ from lipsynch.client.camera.expression import (
 from lipsynch.client.camera.pose import HeadPose
 from lipsynch.client.camera.tracker import FaceTracker
 from lipsynch.client.face import FaceRenderer, model_file
-from lipsynch.client.face import landmarks as L
 from lipsynch.client.face.fit import compose_atlas, fit_photo
 from lipsynch.client.face.model import FaceModel
 from lipsynch.client.face.photo import OwnFace
 from lipsynch.client.face.shape import PARTING_POINTS, generic_points
+from lipsynch.client.measurement.real_face import fitted_to_frame
 from lipsynch.common.expressions import combine, expression_pose
 from lipsynch.common.head_pose import HEAD_PITCH, HEAD_ROLL, HEAD_YAW
 from lipsynch.common.muscles import JAW, JAW_CLOSED, full_pose
@@ -205,31 +204,6 @@ def fitted_to_render(seed: int, smile: float) -> OwnFace:
     ) as renderer:
         photo = renderer.render(full_pose(expression_pose("smile", smile)))
     fit = fit_photo(np.ascontiguousarray(photo[40:440, 160:480]), what="a render")
-    return OwnFace.from_bytes(model_file.encode(fit))
-
-
-def closed_lips_frame(clip: Path) -> tuple[int, np.ndarray]:
-    """(index, RGB) of the clip's frame with the lips closest, among those with the eyes open (at
-    least 0.85 of the clip's median opening: no blink, no lowered lids)."""
-    with av.open(str(clip)) as container:
-        frames = [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
-    looks = []
-    for k, frame in enumerate(frames):
-        pts = L.detect(frame, what=f"{clip.name} frame {k}")
-        right, left = L.eye_centres(pts)
-        eyes = float(np.linalg.norm(left - right))
-        lids = (np.linalg.norm(pts[159] - pts[145]) + np.linalg.norm(pts[386] - pts[374])) / eyes
-        looks.append((float(np.linalg.norm(pts[13] - pts[14])) / eyes, float(lids), k))
-    median_lids = float(np.median([lids for _, lids, _ in looks]))
-    _, _, k = min(look for look in looks if look[1] >= 0.85 * median_lids)
-    return k, frames[k]
-
-
-def fitted_to_frame(clip: Path) -> OwnFace:
-    """A head fitted, by the photo fit, to one frame of a real talker's clip (`closed_lips_frame`)."""
-    k, frame = closed_lips_frame(clip)
-    print(f"{clip.stem}: fitted to frame {k}", flush=True)
-    fit = fit_photo(np.ascontiguousarray(frame), what=f"{clip.name} frame {k}")
     return OwnFace.from_bytes(model_file.encode(fit))
 
 

@@ -40,14 +40,15 @@ has what a turned head leaves after the alignment (the default head seen
   weight is 0 but the blink's, read against the median of the frames so
   far from the `PROVISIONAL_FRAMES`th on: eyes are open in most frames from
   the first, and a blink in the first 1.5 s is a blink (half the blinks of
-  the GRID clips in tests/data/real_face were there). The head's pitch in
-  the first `PROVISIONAL_FRAMES` frames is taken for level (not re-taken
-  every frame of the 1.5 s: a head that moved meanwhile read as going back
-  to level while it stayed where it went): a face's
-  proportions other than the default head's read as a pitch (a head fitted
-  to a photo read 7 degrees up), and a camera above the screen sees the
-  caller looking down; yaw and roll, which the face's symmetry fixes, are
-  taken as measured.
+  the GRID clips in tests/data/real_face were there). The head's pose in
+  the first `PROVISIONAL_FRAMES` frames (each angle's median) is taken for
+  level, facing the screen (not re-taken every frame of the 1.5 s: a head
+  that moved meanwhile read as going back to level while it stayed where it
+  went): a face's proportions other than the default head's read as a
+  pitch (a head fitted to a photo read 7 degrees up), its asymmetry as a
+  yaw and a roll (heads fitted to GRID talkers' frames read up to 7 degrees
+  of yaw and 2.7 of roll at rest), and a camera above or beside the screen
+  sees the caller looking down or turned.
 - **Speech**: the mouth stays the FUs', and a talker's lips read as smiles,
   sadness and anger (GRID's talkers, tests/data/real_face, who never smile:
   34 onsets in 15 s). While the lips open and close (`SpeechGate`: the gap
@@ -184,6 +185,11 @@ def bounded_ridge(
     return w
 
 
+def median_pose(poses: Sequence[HeadPose]) -> HeadPose:
+    """Each angle's median over `poses`."""
+    return HeadPose(*(float(np.median([getattr(p, a) for p in poses])) for a in ("yaw", "pitch", "roll")))
+
+
 def lip_gap(points: np.ndarray) -> float:
     """How far the inner lips are apart (eye distances; about 0 closed)."""
     upper, lower = INNER_LIPS
@@ -247,9 +253,9 @@ class ExpressionEstimator:
         self.ease_s = ease_s
         self.neutral: np.ndarray | None = None
         self._calibrating: list[np.ndarray] = []
-        self._pitches: list[float] = []
-        #: the head's pitch against the default head while calibrating, taken for level (`pose`)
-        self.pitch_offset = 0.0
+        self._first_poses: list[HeadPose] = []
+        #: the head's pose against the default head's while calibrating, taken for level
+        self.level = HeadPose(0.0, 0.0, 0.0)
         self._calibration_start: float | None = None
         self._smooth = dict.fromkeys(EXPRESSIONS, 0.0)
         self._last_t: float | None = None
@@ -310,10 +316,13 @@ class ExpressionEstimator:
             measured = head_pose(points, self.basis.canonical)
             if self.neutral is None:
                 self._calibrate(t, points)
-                if len(self._pitches) < PROVISIONAL_FRAMES:  # the head's level from its first frames
-                    self._pitches.append(measured.pitch)
-                    self.pitch_offset = float(np.median(self._pitches))
-            pose = HeadPose(measured.yaw, measured.pitch - self.pitch_offset, measured.roll)
+                if len(self._first_poses) < PROVISIONAL_FRAMES:  # the head's level from its first frames
+                    self._first_poses.append(measured)
+                    self.level = median_pose(self._first_poses)
+            level = self.level
+            pose = HeadPose(
+                measured.yaw - level.yaw, measured.pitch - level.pitch, measured.roll - level.roll
+            )
         if points is None or self.neutral is None:
             fade = math.exp(-dt / self.ease_s) if self.ease_s > 0 else 0.0
             for name in EXPRESSIONS:

@@ -211,11 +211,14 @@ def compare(drawn: list[Drawn], readings: list[Reading], calibration_s: float = 
     return out
 
 
-def run_roundtrip(script: Path = SCRIPT, photo: str | None = None) -> dict[str, object]:
-    """The figures for the default head, or for one fitted to `photo`."""
+def run_roundtrip(
+    script: Path = SCRIPT, photo: str | None = None, face: OwnFace | None = None
+) -> dict[str, object]:
+    """The figures for the default head, or for one fitted to `photo` (or `face`, already fitted)."""
     drawn = drawn_frames(script)
     fps = float(json.loads(script.read_text())["fps"])
-    face = face_from_photo(photo) if photo is not None else None
+    if photo is not None:
+        face = face_from_photo(photo)
     frames = render(drawn, face=face)
     readings, per_frame = track(frames, fps)
     report = compare(drawn, readings)

@@ -6,6 +6,10 @@ tracked by a fresh video-mode face mesh and read by one estimator that calibrate
 would see: its blinks, and its expression onsets (an expression reaching the onset level, which on
 a talker with a straight face is speech read as an expression). Used by `tests/test_real_face.py`
 (hand-marked blinks and a nod) and `scripts/bench_real_face.py` (false onsets).
+
+And heads fitted to a real talker's frame (`fitted_to_frame`), as a caller's own face is fitted to
+a photo: other faces than the default head for the round trip on our own face
+(`scripts/bench_camera.py --real-face-heads`) and for `scripts/make_camera_basis.py --photo-heads`.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import numpy as np
 
 from lipsynch.client.camera.envelopes import CODES, CameraExpressions
 from lipsynch.client.camera.expression import ExpressionEstimator, Reading
+from lipsynch.client.face.photo import OwnFace
 
 #: A nod is found when the head's pitch has moved this far from where it was just before.
 NOD_DEGREES = 2.0
@@ -72,3 +77,35 @@ def nod_found(readings: list[Reading], t: float, until: float, tolerance: float)
     if found is None or any(d < NOD_DEGREES / 2 for rt, d in moved if found <= rt <= until - tolerance):
         return None
     return found
+
+
+def closed_lips_frame(clip: Path) -> tuple[int, np.ndarray]:
+    """(index, RGB) of the clip's frame with the lips closest, among those with the eyes open (at
+    least 0.85 of the clip's median opening: no blink, no lowered lids)."""
+    import av
+
+    from lipsynch.client.face import landmarks
+
+    with av.open(str(clip)) as container:
+        frames = [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
+    looks = []
+    for k, frame in enumerate(frames):
+        pts = landmarks.detect(frame, what=f"{clip.name} frame {k}")
+        right, left = landmarks.eye_centres(pts)
+        eyes = float(np.linalg.norm(left - right))
+        lids = (np.linalg.norm(pts[159] - pts[145]) + np.linalg.norm(pts[386] - pts[374])) / eyes
+        looks.append((float(np.linalg.norm(pts[13] - pts[14])) / eyes, float(lids), k))
+    median_lids = float(np.median([lids for _, lids, _ in looks]))
+    _, _, k = min(look for look in looks if look[1] >= 0.85 * median_lids)
+    return k, frames[k]
+
+
+def fitted_to_frame(clip: Path) -> OwnFace:
+    """A head fitted, by the photo fit, to one frame of a real talker's clip (`closed_lips_frame`)."""
+    from lipsynch.client.face import model_file
+    from lipsynch.client.face.fit import fit_photo
+
+    k, frame = closed_lips_frame(clip)
+    print(f"{clip.stem}: fitted to frame {k}", flush=True)
+    fit = fit_photo(np.ascontiguousarray(frame), what=f"{clip.name} frame {k}")
+    return OwnFace.from_bytes(model_file.encode(fit))

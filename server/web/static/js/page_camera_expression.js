@@ -7,7 +7,8 @@
 // chin, in eye distances, is explained by bounded ridge least squares as a sum of what each expression
 // does to the default head (camera_basis.json's columns, speech and view columns thrown away), read
 // through the basis's learned linear correction. The neutral mouth and chin are the calibration's closest-
-// lipped fifth of frames (a caller may speak from the start). The head's pitch while calibrating is taken for level;
+// lipped fifth of frames (a caller may speak from the start). The head's pose in its first frames (each angle's
+// median) is taken for level, facing the screen;
 // while calibrating, from its 4th frame, only a blink is read, against the median of the frames so far.
 // While the lips open and close (speech: `SpeechGate`), the expressions read from the mouth may fall but
 // not rise, so a talker's lips are not read as smiles, sadness or anger.
@@ -139,6 +140,8 @@ export class SpeechGate {
   }
 }
 
+const AXES = ["yaw", "pitch", "roll"];
+
 function median(values) {
   const s = Float64Array.from(values).sort();
   const m = s.length >> 1;
@@ -151,8 +154,8 @@ export class ExpressionEstimator {
     Object.assign(this, { basis, calibrationS, ridge, alpha, deadZone, easeS });
     this.neutral = null;
     this.calibrating = [];
-    this.pitches = [];
-    this.pitchOffset = 0;
+    this.firstPoses = [];
+    this.level = { yaw: 0, pitch: 0, roll: 0 };
     this.calibrationStart = null;
     this.smooth = Object.fromEntries(EXPRESSIONS.map((n) => [n, 0]));
     this.lastT = null;
@@ -215,12 +218,12 @@ export class ExpressionEstimator {
       const measured = headPose(points, this.basis.canonical);
       if (this.neutral === null) {
         this.calibrate(t, points);
-        if (this.pitches.length < PROVISIONAL_FRAMES) { // the head's level from its first frames
-          this.pitches.push(measured.pitch);
-          this.pitchOffset = median(this.pitches);
+        if (this.firstPoses.length < PROVISIONAL_FRAMES) { // the head's level from its first frames
+          this.firstPoses.push(measured);
+          this.level = Object.fromEntries(AXES.map((a) => [a, median(this.firstPoses.map((p) => p[a]))]));
         }
       }
-      pose = { yaw: measured.yaw, pitch: measured.pitch - this.pitchOffset, roll: measured.roll };
+      pose = Object.fromEntries(AXES.map((a) => [a, measured[a] - this.level[a]]));
     }
     if (points === null || this.neutral === null) {
       const fade = this.easeS > 0 ? Math.exp(-dt / this.easeS) : 0;
