@@ -428,28 +428,18 @@ def image_signatures(data: bytes) -> list[bytes]:
     return [magic for magic in IMAGE_SIGNATURES for blob in blobs if magic in blob]
 
 
-@pytest.mark.parametrize("reads_params", [False, True], ids=["old peer", "face_params peer"])
-async def test_a_call_with_a_video_sends_its_smile_and_no_image_bytes(
-    faces: dict[str, np.ndarray], tmp_path: Path, reads_params: bool
-) -> None:
-    """Party A calls with `--video`; party B is a bare websocket that keeps every frame the relay
-    forwards. A B whose hello lacks `face_params` gets `expr` and `head` messages and never a
-    `face_params` frame; one that has it gets the camera's frames as `face_params`, read here by
-    the receiver's own decoder."""
+async def call_with_video(
+    audio: Path, video: Path, caps: tuple[str, ...], wait_for_tracker: bool = True
+) -> tuple[int | None, str, list[bytes]]:
+    """Party A (`lipsynch call --video`, its own process) through a real relay to B, a bare websocket
+    that keeps every frame the relay forwards: A's exit code, what A said, what B got. B joins once A
+    can track (A waits for B to speak), or at once (`wait_for_tracker=False`)."""
     import websockets
 
     from lipsynch.common import wire
-    from lipsynch.common.face_params import FaceParamsDecoder
     from lipsynch.server.config import ServerConfig
     from lipsynch.server.relay import RelayServer
 
-    # the smile comes 3.4 s in and is held 1.6 s: beside two busy loops the tracker's first face took
-    # about 3 s (every frame before it skipped as late), and then it took fewer than half the frames
-    seconds = 6.2
-    audio = short_speech(tmp_path / "a.wav", seconds)
-    frames = [faces["neutral"]] * int(3.4 * FPS) + [faces["smile"]] * int(1.6 * FPS)
-    frames += [faces["turned"]] * (int(seconds * FPS) - len(frames))
-    video = write_video(tmp_path / "a.mp4", frames, FPS)
     async with RelayServer(ServerConfig(host="127.0.0.1", port=0)) as server:
         token = server.token_for("cam")
         party_a = await asyncio.create_subprocess_exec(
@@ -462,15 +452,13 @@ async def test_a_call_with_a_video_sends_its_smile_and_no_image_bytes(
         )
         assert party_a.stderr is not None
         said = ""
-        while "face tracker ready" not in said:  # B joins once A can track (A waits for B to speak)
+        while wait_for_tracker and "face tracker ready" not in said:
             line = await asyncio.wait_for(party_a.stderr.readline(), 120)
             assert line, said
             said += line.decode()
         received: list[bytes] = []
         async with websockets.connect(server.url) as ws:
-            caps = ("audio:opus", "fu", "expr", "head") + (("face_params",) if reads_params else ())
-            hello = wire.Hello("cam", token, "B", capabilities=caps)
-            await ws.send(wire.encode(hello))
+            await ws.send(wire.encode(wire.Hello("cam", token, "B", capabilities=caps)))
             ended = asyncio.create_task(party_a.wait())
             while not ended.done():
                 recv = asyncio.create_task(ws.recv())
@@ -483,7 +471,55 @@ async def test_a_call_with_a_video_sends_its_smile_and_no_image_bytes(
                 else:
                     recv.cancel()
         said += (await party_a.stderr.read()).decode()
-    assert party_a.returncode == 0, said
+    return party_a.returncode, said, received
+
+
+async def test_a_recordings_first_frames_wait_for_the_tracker_not_skipped(
+    faces: dict[str, np.ndarray], tmp_path: Path
+) -> None:
+    """B is there from the start, so A's audio would begin before its face tracker has loaded (0.7 s
+    on a quiet machine, in a process of its own): a recording waits for it, and a blink 0.4 s into the
+    video, which the frames skipped as late took with them, reaches B."""
+    from lipsynch.common import wire
+
+    audio = short_speech(tmp_path / "a.wav", 3.0)
+    frames = [faces["neutral"]] * 6 + [faces["blink"]] * 4 + [faces["neutral"]] * int(2.4 * FPS)
+    video = write_video(tmp_path / "a.mp4", frames, FPS)
+    returncode, said, received = await call_with_video(
+        audio, video, ("audio:opus", "fu", "expr", "head"), wait_for_tracker=False
+    )
+    assert returncode == 0, said
+    assert said.index("face tracker ready") < said.index("in call"), said
+    blinks = [
+        msg.to_event()
+        for msg in map(wire.parse, received)
+        if isinstance(msg, wire.Expr) and msg.name == "blink"
+    ]
+    assert blinks, said
+    assert 0.4 - 0.1 <= blinks[0].points[0][0] <= 0.4 + 0.3, [b.points for b in blinks]
+
+
+@pytest.mark.parametrize("reads_params", [False, True], ids=["old peer", "face_params peer"])
+async def test_a_call_with_a_video_sends_its_smile_and_no_image_bytes(
+    faces: dict[str, np.ndarray], tmp_path: Path, reads_params: bool
+) -> None:
+    """Party A calls with `--video`; party B is a bare websocket that keeps every frame the relay
+    forwards. A B whose hello lacks `face_params` gets `expr` and `head` messages and never a
+    `face_params` frame; one that has it gets the camera's frames as `face_params`, read here by
+    the receiver's own decoder."""
+    from lipsynch.common import wire
+    from lipsynch.common.face_params import FaceParamsDecoder
+
+    # the smile comes 3.4 s in and is held 1.6 s: beside two busy loops the tracker's first face took
+    # about 3 s (every frame before it skipped as late), and then it took fewer than half the frames
+    seconds = 6.2
+    audio = short_speech(tmp_path / "a.wav", seconds)
+    frames = [faces["neutral"]] * int(3.4 * FPS) + [faces["smile"]] * int(1.6 * FPS)
+    frames += [faces["turned"]] * (int(seconds * FPS) - len(frames))
+    video = write_video(tmp_path / "a.mp4", frames, FPS)
+    caps = ("audio:opus", "fu", "expr", "head") + (("face_params",) if reads_params else ())
+    returncode, said, received = await call_with_video(audio, video, caps)
+    assert returncode == 0, said
     assert "landmarks only; no picture is sent" in said
     kinds: dict[str, int] = {}
     exprs: list[ExpressionEvent] = []

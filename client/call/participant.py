@@ -90,6 +90,9 @@ FU_BATCH_GAP = 0.05
 FACE_WAIT = 1.0
 #: How long after the last audio of a peer that left its face stays (the frames of that audio).
 FACE_AFTER_LAST_WORD = 0.25
+#: How long a recording as the camera (`--video`) waits for its face tracker before the audio starts
+#: (0.9 s on a quiet machine; up to 10 s measured under load).
+TRACKER_WAIT_S = 20.0
 
 
 @dataclass
@@ -468,10 +471,26 @@ class Participant:
         if setter is not None:
             setter(face)
 
+    async def _wait_for_recording_tracker(self) -> None:
+        """A recording's frames are paced by the call's media time from the first audio, and those that
+        come before the face tracker has loaded are skipped as late (and its calibration with them):
+        so a recording waits for the tracker, up to `TRACKER_WAIT_S`. A live camera does not: the call
+        never waits for the camera, which joins in when it is ready."""
+        camera = self.camera
+        if camera is None or camera.spec.live or camera.ready.is_set():
+            return
+        self.on_state("waiting for the face tracker before the recording starts")
+        if not await asyncio.to_thread(camera.ready.wait, TRACKER_WAIT_S):
+            self.on_state(
+                f"warning: the face tracker is not ready after {TRACKER_WAIT_S:.0f} s; "
+                "the recording starts without it, and its first frames are skipped"
+            )
+
     async def _send_loop(self) -> None:
         assert self.source is not None and self.sender is not None
         sender = self.sender
         worker = await asyncio.to_thread(self._start_analysis)  # models load before audio flows
+        await self._wait_for_recording_tracker()
         if not self._peer_present.is_set():
             self.on_state("waiting for the peer")
             try:

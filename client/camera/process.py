@@ -76,7 +76,11 @@ def _child(conn: Connection, spec: FrameSpec, cells: Any, late: float, max_fps: 
 
     threading.Thread(target=watch, name="camera-close", daemon=True).start()
     source.start()
+    told_ready = False
     while not closing.is_set():
+        if not told_ready and source.ready.is_set():
+            send(("ready",))
+            told_ready = True
         readings = source.drain()
         if readings:
             send(("readings", readings))
@@ -121,6 +125,7 @@ class CameraProcess:
         self._process: Any = None
         self._reader: threading.Thread | None = None
         self._events = 0
+        self.ready = threading.Event()
 
     def start(self) -> None:
         if self._process is not None:
@@ -138,13 +143,21 @@ class CameraProcess:
         self._reader.start()
 
     def _read(self) -> None:
+        try:
+            self._read_messages()
+        finally:
+            self.ready.set()  # a child that has gone is nothing to wait for
+
+    def _read_messages(self) -> None:
         assert self._conn is not None
         while True:
             try:
                 kind, *rest = self._conn.recv()
             except (EOFError, OSError):
                 return
-            if kind == "readings":
+            if kind == "ready":
+                self.ready.set()
+            elif kind == "readings":
                 readings: list[Reading] = rest[0]
                 with self._lock:
                     self._readings += readings

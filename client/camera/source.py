@@ -68,6 +68,10 @@ class CameraFeed(Protocol):
     envelopes: CameraExpressions
     #: the newest frame's estimate (None before the first): whether the camera sees the face now
     latest: Reading | None
+    #: where the frames come from (`spec.live`: a camera device, else a recording paced by the call)
+    spec: FrameSpec
+    #: set once the tracker has loaded, or the camera has failed: nothing more to wait for
+    ready: threading.Event
 
     def start(self) -> None: ...
     def advance(self, media_time: float) -> list[CameraUpdate]: ...
@@ -150,6 +154,7 @@ class CameraSource:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._last_stamp: float | None = None
+        self.ready = threading.Event()
 
     # -- the call's side ----------------------------------------------------------
 
@@ -214,6 +219,7 @@ class CameraSource:
             try:
                 tracker.track(np.zeros((MAX_SIZE[1], MAX_SIZE[0], 3), np.uint8))  # the graph's first frame
                 self.on_state(f"face tracker ready ({time.monotonic() - began:.1f} s)")
+                self.ready.set()
                 self._read(tracker)
             finally:
                 tracker.close()
@@ -222,6 +228,8 @@ class CameraSource:
         except Exception as exc:  # the camera must never take the call down
             log.exception("camera thread")
             self._failed(f"the camera stopped: {exc}")
+        finally:
+            self.ready.set()
 
     def _failed(self, text: str) -> None:
         self.stats.error = text

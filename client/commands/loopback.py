@@ -7,7 +7,9 @@ real time (Opus audio, FU events from the streaming analysis, automatic
 expressions), and has party B play it on a virtual audio clock and render
 the face headless. It writes DIR/call.mp4 (B's view of A, with A's audio as
 B heard it), DIR/latency.json, DIR/latency.png and DIR/bitrate.json, then
-checks call.mp4 from its pixels and samples alone.
+checks call.mp4 from its pixels and samples alone. What party A said goes to
+DIR/party_a.log; its warnings (a --video it could not read, say) and its
+camera's summary are also printed.
 
   lipsynch loopback --audio a.wav --peer-audio b.wav --headless --out out/duplex
 

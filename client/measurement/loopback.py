@@ -134,7 +134,7 @@ async def run_loopback(options: LoopbackOptions, progress: Progress | None = Non
         sender = await _start_sender(options, server.url, token)
         ticker = asyncio.create_task(_report_progress(say, receiver, duration))
         try:
-            await asyncio.wait_for(
+            a_log = await asyncio.wait_for(
                 _wait_sender(sender, receiving, out / "party_a.log"), duration + CALL_MARGIN
             )
         except TimeoutError:
@@ -145,6 +145,9 @@ async def run_loopback(options: LoopbackOptions, progress: Progress | None = Non
                 sender.kill()
                 await sender.wait()
     wall = time.monotonic() - began
+    (out / "party_a.log").write_text(a_log)  # what party A said (a failed one's is written too)
+    for line in party_a_notes(a_log):
+        say(f"party A: {line}")
     core = receiver.receiver
     seconds = (core.last_media or 0.0) - (core.first_media or 0.0)
     bitrate = bitrate_report(
@@ -173,6 +176,16 @@ async def run_loopback(options: LoopbackOptions, progress: Progress | None = Non
     files["latency.json"].write_text(json.dumps(report, indent=2, allow_nan=False) + "\n")
     files["bitrate.json"].write_text(json.dumps(bitrate, indent=2, allow_nan=False) + "\n")
     return LoopbackResult(report, bitrate, files, seconds, wall)
+
+
+#: Party A's lines a loopback's user is told (the rest stay in party_a.log): its warnings (a camera or
+#: recording it could not use, and the call going on without it) and its camera's summary.
+PARTY_A_NOTES = ("warning:", "the call goes on", "camera:", "face tracker ready")
+
+
+def party_a_notes(log: str) -> list[str]:
+    """The lines of party A's log that say something went wrong, or what its camera did."""
+    return [line.strip() for line in log.splitlines() if any(n in line for n in PARTY_A_NOTES)]
 
 
 def _check_recordings(path: Path, say: Callable[[str], None]) -> dict[str, object]:
