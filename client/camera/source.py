@@ -18,6 +18,7 @@ going from the voice cues; the expression eases back to neutral on its own
 from __future__ import annotations
 
 import contextlib
+import itertools
 import logging
 import os
 import sys
@@ -219,7 +220,6 @@ class CameraSource:
             try:
                 tracker.track(np.zeros((MAX_SIZE[1], MAX_SIZE[0], 3), np.uint8))  # the graph's first frame
                 self.on_state(f"face tracker ready ({time.monotonic() - began:.1f} s)")
-                self.ready.set()
                 self._read(tracker)
             finally:
                 tracker.close()
@@ -236,7 +236,13 @@ class CameraSource:
         self.on_state(f"warning: {text}; the call goes on from the voice")
 
     def _read(self, tracker: FaceTracker) -> None:
-        for t, rgb in read_frames(self.spec):
+        frames = iter(read_frames(self.spec))
+        # Ready once the source is open and its first frame decoded: a recording's clock starts then
+        # (on a loaded machine opening the file took 2 s after the tracker had loaded, every frame of
+        # them was skipped as late, and the calibration took in the smile that came after).
+        first = next(frames, None)
+        self.ready.set()
+        for t, rgb in itertools.chain(() if first is None else (first,), frames):
             if self._stop.is_set():
                 return
             self.stats.frames += 1
