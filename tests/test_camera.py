@@ -228,6 +228,28 @@ def test_our_rendered_face_is_tracked_and_its_smile_and_blink_found(
     assert blink[0].weights["blink"] > 0.6 and blink[1].weights["blink"] < 0.2
 
 
+def test_a_caller_smiling_as_the_call_starts_reads_neutral_once_the_neutral_settles(
+    faces: dict[str, np.ndarray], tracker: camera_tracker.FaceTracker
+) -> None:
+    """Calibrated on a smile (the first 1.6 s), the straight face after it reads as something (sad);
+    the neutral taken again over the first `settle_s` seconds is the straight face, and a smile then
+    reads as a smile."""
+    estimator = ExpressionEstimator()
+    start = run(estimator, tracker, [faces["smile"]] * int(1.6 * FPS))
+    assert estimator.neutral is not None and not estimator.settled
+    t = len(start) / FPS
+    frames = int((estimator.settle_s + 0.6) * FPS) - len(start)
+    straight = run(estimator, tracker, [faces["neutral"]] * frames, t)
+    assert estimator.settled
+    t += frames / FPS
+    unsettled = [r for r in straight if r.t < estimator.settle_s - 0.1]
+    assert max(max(r.weights.values()) for r in unsettled) > 0.15  # calibrated smiling: reads wrong
+    assert max(straight[-1].weights.values()) == 0.0, straight[-1].weights
+    smile = run(estimator, tracker, [faces["smile"]] * 8, t)
+    assert smile[-1].weights["smile"] > 0.6
+    assert all(v < 0.3 for name, v in smile[-1].weights.items() if name != "smile"), smile[-1].weights
+
+
 @pytest.mark.parametrize("expression", ["frown", "anger"])
 def test_our_rendered_frown_and_anger_are_each_found_as_themselves(
     faces: dict[str, np.ndarray], tracker: camera_tracker.FaceTracker, expression: str

@@ -34,9 +34,10 @@ has what a turned head leaves after the alignment (the default head seen
 
 - **Calibration**: the neutral face is the per-coordinate median over the
   first `calibration_s` seconds of frames with a face; the mouth's and
-  chin's, over the fifth of them with the lips closest (`CLOSED_SHARE`): a
-  caller who speaks from the start would otherwise have a half-open neutral
-  mouth, and a closed one read as smiling and sad. Until then every
+  chin's, over those with the lips closed (`CLOSED_GAP`; where too few
+  are, the fifth with the lips closest, `CLOSED_SHARE`): a caller who
+  speaks from the start would otherwise have a half-open neutral mouth,
+  and a closed one read as smiling and sad. Until then every
   weight is 0 but the blink's, read against the median of the frames so
   far from the `PROVISIONAL_FRAMES`th on: eyes are open in most frames from
   the first, and a blink in the first 1.5 s is a blink (half the blinks of
@@ -49,6 +50,14 @@ has what a turned head leaves after the alignment (the default head seen
   yaw and a roll (heads fitted to GRID talkers' frames read up to 7 degrees
   of yaw and 2.7 of roll at rest), and a camera above or beside the screen
   sees the caller looking down or turned.
+  The neutral is taken once more at `settle_s` (10 s), over the first
+  calibration's frames and those since with the head facing the camera
+  (`FRONTAL_DEG`): a caller who smiles as the call starts ("hello!") was
+  calibrated smiling and read as sad for the rest of the call; a median
+  over those frames is a smile only where the caller smiled for more than
+  half of them. (Over every frame, a head turned 15 degrees for most of
+  the conversation script's first ten seconds made the neutral a turned
+  face's: its frown's 95th percentile 0.08 -> 0.47.)
 - **Speech**: the mouth stays the FUs', and a talker's lips read as smiles,
   sadness and anger (GRID's talkers, tests/data/real_face, who never smile:
   34 onsets in 15 s). While the lips open and close (`SpeechGate`: the gap
@@ -114,9 +123,15 @@ SPEECH_PROMINENCE = 0.06
 SPEECH_WINDOW_S = 0.5
 #: ...and lasts this long after the last such open and close (a sentence's pauses, the lips settling).
 SPEECH_HANG_S = 0.8
-#: The mouth's and chin's feature points, whose neutral is the calibration's closest-lipped frames...
+#: The mouth's and chin's feature points, whose neutral is the calibration's closed-lipped frames...
 MOUTH_POINTS: tuple[int, ...] = FEATURE_POINTS[32:]
-#: ...this share of them (at least 3).
+#: ...those with the lips closer than this (eye distances; closed lips read -0.003 to 0.003, a
+#: talker's open ones 0.05-0.15), or where too few are, this share of them with the lips closest
+#: (at least 3).
+CLOSED_GAP = 0.02
+#: After the first calibration, only frames with the head within this of level (yaw and pitch,
+#: degrees) go into the neutral taken again at `settle_s`.
+FRONTAL_DEG = 4.0
 CLOSED_SHARE = 0.2
 
 
@@ -190,6 +205,23 @@ def median_pose(poses: Sequence[HeadPose]) -> HeadPose:
     return HeadPose(*(float(np.median([getattr(p, a) for p in poses])) for a in ("yaw", "pitch", "roll")))
 
 
+def neutral_face(frames: np.ndarray) -> np.ndarray:
+    """The per-coordinate median of aligned frames; the mouth's and chin's over those with the lips
+    closed (`CLOSED_GAP`), or where fewer than `CLOSED_SHARE` of them are, over that share with the
+    lips closest (at least 3): the mouth at rest is closed. (Not the closest share always: a smile
+    presses the lips a little closer than a straight face, and ten seconds that began with a smile
+    took the smile's mouth for the neutral one.)"""
+    neutral: np.ndarray = np.median(frames, axis=0)
+    gaps = np.array([lip_gap(f) for f in frames])
+    share = max(3, round(CLOSED_SHARE * len(frames)))
+    closed = np.flatnonzero(gaps < CLOSED_GAP)
+    if len(closed) < share:
+        closed = np.argsort(gaps, kind="stable")[:share]
+    mouth = list(MOUTH_POINTS)
+    neutral[mouth] = np.median(frames[closed][:, mouth], axis=0)
+    return neutral
+
+
 def lip_gap(points: np.ndarray) -> float:
     """How far the inner lips are apart (eye distances; about 0 closed)."""
     upper, lower = INNER_LIPS
@@ -240,6 +272,7 @@ class ExpressionEstimator:
         self,
         basis: Basis | None = None,
         calibration_s: float = 1.5,
+        settle_s: float = 10.0,
         ridge: float = 2e-4,
         alpha: float = 0.5,
         dead_zone: float = 0.15,
@@ -247,6 +280,9 @@ class ExpressionEstimator:
     ) -> None:
         self.basis = basis or default_basis()
         self.calibration_s = calibration_s
+        self.settle_s = settle_s
+        #: the neutral is the one taken at `settle_s` (no more frames are kept for it)
+        self.settled = False
         self.ridge = ridge
         self.alpha = alpha
         self.dead_zone = dead_zone
@@ -264,22 +300,25 @@ class ExpressionEstimator:
         self.frames = 0
         self.faces = 0
 
-    def _calibrate(self, t: float, points: np.ndarray) -> None:
+    def _calibrate(self, t: float, points: np.ndarray, pose: HeadPose) -> None:
+        """Keep the frame, aligned onto the first; the neutral from them at `calibration_s`, and again
+        at `settle_s` from them and the frames since with the head facing the camera (`FRONTAL_DEG`:
+        a turned head's landmarks, aligned, are not a frontal face's)."""
         if self._calibration_start is None:
             self._calibration_start = t
+        elapsed = t - self._calibration_start
+        if self.neutral is not None and max(abs(pose.yaw), abs(pose.pitch)) > FRONTAL_DEG:
+            return
         ref = self._calibrating[0] if self._calibrating else points
         idx = list(RIGID_POINTS)
         scale, rot, shift = similarity(points[idx], ref[idx])
         self._calibrating.append(scale * points @ rot.T + shift)
-        if t - self._calibration_start >= self.calibration_s and len(self._calibrating) >= 3:
-            frames = np.stack(self._calibrating)
-            self.neutral = np.median(frames, axis=0)
-            # the mouth at rest is closed: its neutral from the frames with the lips closest
-            gaps = [lip_gap(f) for f in frames]
-            closest = np.argsort(gaps, kind="stable")[: max(3, round(CLOSED_SHARE * len(frames)))]
-            mouth = list(MOUTH_POINTS)
-            self.neutral[mouth] = np.median(frames[closest][:, mouth], axis=0)
+        if self.neutral is None and elapsed >= self.calibration_s and len(self._calibrating) >= 3:
+            self.neutral = neutral_face(np.stack(self._calibrating))
+        elif self.neutral is not None and elapsed >= self.settle_s:
+            self.neutral = neutral_face(np.stack(self._calibrating))
             self._calibrating = []
+            self.settled = True
 
     def solve(self, points: np.ndarray, neutral: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Every column's weight for one frame against the calibrated neutral face (or `neutral`),
@@ -314,15 +353,15 @@ class ExpressionEstimator:
         if points is not None:
             self.faces += 1
             measured = head_pose(points, self.basis.canonical)
-            if self.neutral is None:
-                self._calibrate(t, points)
-                if len(self._first_poses) < PROVISIONAL_FRAMES:  # the head's level from its first frames
-                    self._first_poses.append(measured)
-                    self.level = median_pose(self._first_poses)
+            if self.neutral is None and len(self._first_poses) < PROVISIONAL_FRAMES:
+                self._first_poses.append(measured)  # the head's level from its first frames
+                self.level = median_pose(self._first_poses)
             level = self.level
             pose = HeadPose(
                 measured.yaw - level.yaw, measured.pitch - level.pitch, measured.roll - level.roll
             )
+            if not self.settled:
+                self._calibrate(t, points, pose)
         if points is None or self.neutral is None:
             fade = math.exp(-dt / self.ease_s) if self.ease_s > 0 else 0.0
             for name in EXPRESSIONS:

@@ -6,8 +6,9 @@
 // of frames with a face) by a similarity on the rigid points; the motion of the brows, lids, mouth and
 // chin, in eye distances, is explained by bounded ridge least squares as a sum of what each expression
 // does to the default head (camera_basis.json's columns, speech and view columns thrown away), read
-// through the basis's learned linear correction. The neutral mouth and chin are the calibration's closest-
-// lipped fifth of frames (a caller may speak from the start). The head's pose in its first frames (each angle's
+// through the basis's learned linear correction. The neutral mouth and chin are the calibration's frames
+// with the lips closed (a caller may speak from the start), taken again over the first 10 s (a caller may
+// smile as the call starts). The head's pose in its first frames (each angle's
 // median) is taken for level, facing the screen;
 // while calibrating, from its 4th frame, only a blink is read, against the median of the frames so far.
 // While the lips open and close (speech: `SpeechGate`), the expressions read from the mouth may fall but
@@ -35,9 +36,14 @@ export const MOUTH_EXPRESSIONS = ["smile", "sadness", "anger"];
 /** The inner lips' points (upper, lower), and what counts as speech (expression.SPEECH_*). */
 const INNER_LIPS = [13, 14];
 export const SPEECH_PROMINENCE = 0.06, SPEECH_WINDOW_S = 0.5, SPEECH_HANG_S = 0.8;
-/** The mouth's and chin's feature points, whose neutral is the calibration's closest-lipped frames, this
- * share of them, at least 3 (expression.MOUTH_POINTS, CLOSED_SHARE). */
+/** The mouth's and chin's feature points, whose neutral is the calibration's frames with the lips closed
+ * (a gap under CLOSED_GAP eye distances), or where fewer than CLOSED_SHARE of them are, that share with
+ * the lips closest, at least 3 (expression.MOUTH_POINTS, CLOSED_GAP, CLOSED_SHARE). */
 export const MOUTH_POINTS = [61, 291, 0, 17, 13, 14, 37, 267, 84, 314, 40, 270, 91, 321, 78, 308, 152];
+export const CLOSED_GAP = 0.02;
+/** After the first calibration, only frames with the head within this of level (degrees of yaw and pitch)
+ * go into the neutral taken again at `settleS` (expression.FRONTAL_DEG). */
+export const FRONTAL_DEG = 4;
 export const CLOSED_SHARE = 0.2;
 
 /** The basis as the relay serves it (`/vendor/camera_basis.json`, client/camera/camera_basis.json). */
@@ -148,10 +154,29 @@ function median(values) {
   return s.length % 2 ? s[m] : (s[m - 1] + s[m]) / 2;
 }
 
+/** The per-coordinate median of aligned frames; the mouth's and chin's over those with the lips closed (or
+ * the closest share of them, `MOUTH_POINTS`): the mouth at rest is closed. */
+function neutralFace(frames, n) {
+  const neutral = new Float64Array(n);
+  for (let i = 0; i < n; i++) neutral[i] = median(frames.map((f) => f[i]));
+  const share = Math.max(3, Math.round(CLOSED_SHARE * frames.length));
+  let closed = frames.filter((f) => lipGap(f) < CLOSED_GAP);
+  if (closed.length < share) {
+    closed = frames.map((f, k) => [lipGap(f), k]).sort((a, b) => a[0] - b[0]).slice(0, share).map(([, k]) => frames[k]);
+  }
+  for (const p of MOUTH_POINTS) {
+    for (let d = 0; d < 3; d++) neutral[3 * p + d] = median(closed.map((f) => f[3 * p + d]));
+  }
+  return neutral;
+}
+
 /** Frames' landmarks (or null: no usable face) in, smoothed expression weights and the head out. */
 export class ExpressionEstimator {
-  constructor(basis, { calibrationS = 1.5, ridge = 2e-4, alpha = 0.5, deadZone = 0.15, easeS = 0.15 } = {}) {
-    Object.assign(this, { basis, calibrationS, ridge, alpha, deadZone, easeS });
+  constructor(basis, {
+    calibrationS = 1.5, settleS = 10, ridge = 2e-4, alpha = 0.5, deadZone = 0.15, easeS = 0.15,
+  } = {}) {
+    Object.assign(this, { basis, calibrationS, settleS, ridge, alpha, deadZone, easeS });
+    this.settled = false;
     this.neutral = null;
     this.calibrating = [];
     this.firstPoses = [];
@@ -165,21 +190,21 @@ export class ExpressionEstimator {
     this.faces = 0;
   }
 
-  calibrate(t, points) {
+  /** Keep the frame, aligned onto the first; the neutral from them at `calibrationS`, and again at `settleS`
+   * from them and the frames since with the head facing the camera (FRONTAL_DEG): a caller smiling as the
+   * call starts is not read as sad for the rest of it. */
+  calibrate(t, points, pose) {
     if (this.calibrationStart === null) this.calibrationStart = t;
+    const elapsed = t - this.calibrationStart;
+    if (this.neutral !== null && Math.max(Math.abs(pose.yaw), Math.abs(pose.pitch)) > FRONTAL_DEG) return;
     const ref = this.calibrating.length ? this.calibrating[0] : points;
     this.calibrating.push(aligned(points, ref));
-    if (t - this.calibrationStart >= this.calibrationS && this.calibrating.length >= 3) {
-      const n = points.length;
-      this.neutral = new Float64Array(n);
-      for (let i = 0; i < n; i++) this.neutral[i] = median(this.calibrating.map((f) => f[i]));
-      // the mouth at rest is closed: its neutral from the frames with the lips closest
-      const closest = this.calibrating.map((f, k) => [lipGap(f), k]).sort((a, b) => a[0] - b[0])
-        .slice(0, Math.max(3, Math.round(CLOSED_SHARE * this.calibrating.length))).map(([, k]) => this.calibrating[k]);
-      for (const p of MOUTH_POINTS) {
-        for (let d = 0; d < 3; d++) this.neutral[3 * p + d] = median(closest.map((f) => f[3 * p + d]));
-      }
+    if (this.neutral === null && elapsed >= this.calibrationS && this.calibrating.length >= 3) {
+      this.neutral = neutralFace(this.calibrating, points.length);
+    } else if (this.neutral !== null && elapsed >= this.settleS) {
+      this.neutral = neutralFace(this.calibrating, points.length);
       this.calibrating = [];
+      this.settled = true;
     }
   }
 
@@ -216,14 +241,12 @@ export class ExpressionEstimator {
     if (points !== null) {
       this.faces++;
       const measured = headPose(points, this.basis.canonical);
-      if (this.neutral === null) {
-        this.calibrate(t, points);
-        if (this.firstPoses.length < PROVISIONAL_FRAMES) { // the head's level from its first frames
-          this.firstPoses.push(measured);
-          this.level = Object.fromEntries(AXES.map((a) => [a, median(this.firstPoses.map((p) => p[a]))]));
-        }
+      if (this.neutral === null && this.firstPoses.length < PROVISIONAL_FRAMES) { // level: the first frames'
+        this.firstPoses.push(measured);
+        this.level = Object.fromEntries(AXES.map((a) => [a, median(this.firstPoses.map((p) => p[a]))]));
       }
       pose = Object.fromEntries(AXES.map((a) => [a, measured[a] - this.level[a]]));
+      if (!this.settled) this.calibrate(t, points, pose);
     }
     if (points === null || this.neutral === null) {
       const fade = this.easeS > 0 ? Math.exp(-dt / this.easeS) : 0;
