@@ -151,7 +151,10 @@ async def test_the_call_page_at_a_phone_and_a_desktop_light_and_dark(tmp_path: P
             await page.set_viewport_size({"width": 1280, "height": 800})
             await page.goto(f"{relay.http}/?room=look&token={token}&name=tab")
             try:
+                # the indicator's own figures too: it judges from 2 s of played sound and 5 probes on
+                # (a loaded machine's page was in call, its tooltip still without them)
                 joined = "s.state === 'in call' && s.audio_packets > 50 && s.mouth_to_ear_ms.count > 3"
+                joined += " && s.connection && s.connection.frames > 0 && s.connection.m2e_p95_ms !== null"
                 s = await wait_for(
                     page, f"{joined} && s.self_view && s.self_view.fus > 5 && s.self_view.ready", 60
                 )
