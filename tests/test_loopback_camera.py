@@ -101,12 +101,11 @@ def test_the_peer_shows_the_recordings_smile_and_turn_where_it_smiled_and_turned
     turned = within(rows, TURN[0] + 0.4, TURN[1] - 0.1)
     facing = np.concatenate([within(rows, 0.5, TURN[0] - 0.1), within(rows, TURN[1] + 0.5, END - 0.3)])
     assert len(rest) >= 10 and len(smiling) >= 10 and len(turned) >= 10, len(rows)
-    # The smile widens the mouth (0.59 -> 0.65 eye distances, the medians on a quiet machine), but
-    # speech widens it too at times (to 0.68 at rest): so, at least four times as often as at rest,
-    # wider than 95 % of the rest's frames (nine in ten on a quiet machine; a loaded one shows less)
-    wide = float(np.percentile(rest[:, 2], 95))
-    share = float((smiling[:, 2] > wide).mean())
-    assert share >= 0.2, (wide, share, np.round(smiling[:, 2], 3), camera)
+    # The smile widens the mouth: the median over its span 0.65 eye distances against 0.59 at rest on a
+    # quiet machine, 0.63-0.66 with the camera tracking 33-44 of the 186 frames on a loaded one. Speech
+    # moves single frames as far (0.55-0.68 at rest), not the median of seconds of them.
+    widths = (float(np.median(rest[:, 2])), float(np.median(smiling[:, 2])))
+    assert widths[1] > widths[0] + 0.02, (widths, np.round(smiling[:, 2], 3), camera)
     # the head turns to the recording's side (its yaw reads 14-17 deg), and faces the viewer around it
     assert int((turned[:, 1] > YAW / 2).sum()) >= 5, (np.round(turned[:, 1], 1), camera)
     assert float(np.median(np.abs(facing[:, 1]))) < 3.0, (np.round(facing[:, 1], 1), camera)
