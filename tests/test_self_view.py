@@ -29,6 +29,8 @@ from .conftest import LIBRIVOX
 from .test_call_fault_recovery import joined
 
 A_CLIP = LIBRIVOX / "sense_and_sensibility_01_austen_64kb-0920.wav"  # 6.4 s
+#: How long A stays silent after its speech, its inset at rest (on A's capture clock).
+SILENCE_S = 2.5
 
 
 def test_the_self_view_poses_what_was_sent_on_the_callers_capture_clock() -> None:
@@ -115,9 +117,10 @@ async def test_the_callers_own_face_is_drawn_in_a_corner_moving_with_its_speech_
         said = len(read_audio_file(A_CLIP)) / 16000
         while a.result.media_seconds_sent < said - 0.05 and not calling.done():
             await asyncio.sleep(0.05)
-        # A silent for a while, its inset at rest: until A's capture clock is 1.2 s past its speech (the
-        # sending may lag the capture on a loaded machine, which left 4 silent frames after a fixed wait)
-        silent_until = first[0][1] + said + 1.2 - first[0][0] if first else a.now() + 1.2
+        # A silent for a while, its inset at rest: until A's capture clock is 2.5 s past its speech (the
+        # sending may lag the capture on a loaded machine, which left 4 silent frames after a fixed wait;
+        # with 1.2 s, a suite's loaded run still drew speech's 3-4 px in all 18 frames of the silence)
+        silent_until = first[0][1] + said + SILENCE_S - first[0][0] if first else a.now() + SILENCE_S
         while a.now() < silent_until and not calling.done():
             await asyncio.sleep(0.05)
         hidden_at = a.now()
