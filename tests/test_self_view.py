@@ -200,11 +200,16 @@ async def test_the_callers_own_face_is_drawn_in_a_corner_moving_with_its_speech_
     )
     # (0.61-0.82 on a quiet machine; 0.47-0.66 beside two busy loops, and 0.36-0.40 in a suite with a
     # browser test beside it, where the render process falls behind and a drawn frame stands for several
-    # slots; a mouth that did not follow would be near 0: held to 0.3, as the loopback calls' are).
-    # Too few frames drawn to follow a voice say nothing either way (call_bounds.py).
+    # slots; a mouth that did not follow would be near 0: held to 0.3 where three frames a syllable were
+    # drawn, as the loopback calls' are, and to 0.1 at 10-15 frames a second, where loopback calls
+    # measured 0.20-0.26 and a suite's self-view 0.26 at 12 frames a second). Too few frames drawn to
+    # follow a voice say nothing either way (call_bounds.py).
+    timed = drawn_enough_to_time(drawn_fps)
     if follows:
-        assert corr > 0.3, f"the inset's mouth does not follow the FUs A sent (correlation {corr:.2f})"
-    if drawn_enough_to_time(drawn_fps):  # the lag read from the peak needs three frames a syllable
+        assert corr > (0.3 if timed else 0.1), (
+            f"the inset's mouth does not follow the FUs A sent (correlation {corr:.2f}): {summary}"
+        )
+    if timed:  # the lag read from the peak needs three frames a syllable
         # `media` is what was captured, so the inset lags it by the look-ahead and the drawing (measured
         # 0.24-0.27 s); never ahead of it, and not so far behind that the caller would see an echo (at
         # 13.9 frames a second in a busy suite the peak came out at 0.50 s)
