@@ -129,10 +129,10 @@ MOUTH_POINTS: tuple[int, ...] = FEATURE_POINTS[32:]
 #: talker's open ones 0.05-0.15), or where too few are, this share of them with the lips closest
 #: (at least 3).
 CLOSED_GAP = 0.02
+CLOSED_SHARE = 0.2
 #: After the first calibration, only frames with the head within this of level (yaw and pitch,
 #: degrees) go into the neutral taken again at `settle_s`.
 FRONTAL_DEG = 4.0
-CLOSED_SHARE = 0.2
 
 
 @dataclass(frozen=True)

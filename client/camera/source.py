@@ -71,7 +71,8 @@ class CameraFeed(Protocol):
     latest: Reading | None
     #: where the frames come from (`spec.live`: a camera device, else a recording paced by the call)
     spec: FrameSpec
-    #: set once the tracker has loaded, or the camera has failed: nothing more to wait for
+    #: set once the tracker has loaded and the source's first frame is decoded, or the camera has
+    #: failed: nothing more to wait for
     ready: threading.Event
 
     def start(self) -> None: ...

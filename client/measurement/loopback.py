@@ -145,7 +145,6 @@ async def run_loopback(options: LoopbackOptions, progress: Progress | None = Non
                 sender.kill()
                 await sender.wait()
     wall = time.monotonic() - began
-    (out / "party_a.log").write_text(a_log)  # what party A said (a failed one's is written too)
     for line in party_a_notes(a_log):
         say(f"party A: {line}")
     core = receiver.receiver
@@ -273,8 +272,8 @@ async def _wait_sender(
 ) -> str:
     """Wait for party A to finish; if B fails first, stop A and raise B's error.
 
-    A that fails ends the call at once (B would wait for a peer that never
-    speaks), and its whole log goes to `log_path` (the error names it); A that
+    A's whole log goes to `log_path`. A that fails ends the call at once (B
+    would wait for a peer that never speaks; the error names the log); A that
     finishes leaves B `DRAIN_TIMEOUT` seconds to play out.
     """
     assert sender.stderr is not None
@@ -288,12 +287,12 @@ async def _wait_sender(
         raise failed
     data = (await reading).decode("utf-8", "replace")
     await sender.wait()
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    log_path.write_text(data)
     if sender.returncode != 0:
         receiving.cancel()
         await asyncio.gather(receiving, return_exceptions=True)
         lines = [line for line in data.strip().splitlines() if line.strip()]
-        log_path.parent.mkdir(parents=True, exist_ok=True)
-        log_path.write_text(data)
         why = lines[-1] if lines else f"exit {sender.returncode}"
         raise CallError(f"party A failed: {why} (its log: {log_path})")
     try:

@@ -41,10 +41,10 @@ export const SPEECH_PROMINENCE = 0.06, SPEECH_WINDOW_S = 0.5, SPEECH_HANG_S = 0.
  * the lips closest, at least 3 (expression.MOUTH_POINTS, CLOSED_GAP, CLOSED_SHARE). */
 export const MOUTH_POINTS = [61, 291, 0, 17, 13, 14, 37, 267, 84, 314, 40, 270, 91, 321, 78, 308, 152];
 export const CLOSED_GAP = 0.02;
+export const CLOSED_SHARE = 0.2;
 /** After the first calibration, only frames with the head within this of level (degrees of yaw and pitch)
  * go into the neutral taken again at `settleS` (expression.FRONTAL_DEG). */
 export const FRONTAL_DEG = 4;
-export const CLOSED_SHARE = 0.2;
 
 /** The basis as the relay serves it (`/vendor/camera_basis.json`, client/camera/camera_basis.json). */
 export class Basis {
@@ -160,9 +160,10 @@ function neutralFace(frames, n) {
   const neutral = new Float64Array(n);
   for (let i = 0; i < n; i++) neutral[i] = median(frames.map((f) => f[i]));
   const share = Math.max(3, Math.round(CLOSED_SHARE * frames.length));
-  let closed = frames.filter((f) => lipGap(f) < CLOSED_GAP);
+  const gaps = frames.map(lipGap);
+  let closed = frames.filter((_, k) => gaps[k] < CLOSED_GAP);
   if (closed.length < share) {
-    closed = frames.map((f, k) => [lipGap(f), k]).sort((a, b) => a[0] - b[0]).slice(0, share).map(([, k]) => frames[k]);
+    closed = frames.map((_, k) => k).sort((a, b) => gaps[a] - gaps[b]).slice(0, share).map((k) => frames[k]);
   }
   for (const p of MOUTH_POINTS) {
     for (let d = 0; d < 3; d++) neutral[3 * p + d] = median(closed.map((f) => f[3 * p + d]));
